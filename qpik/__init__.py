@@ -1,0 +1,31 @@
+"""qpik: redundancy resolution of robot arms by quadratic programming.
+
+Equation numbers refer to chapter 3 of Asada & Slotine, "Kinematics II:
+Differential Motion".
+"""
+
+from .analysis import DEFAULT_TOL as DEFAULT_TOL
+from .analysis import JacobianAnalysis as JacobianAnalysis
+from .analysis import analyze as analyze
+from .backends import available_solvers as available_solvers
+from .errors import FrameNotFoundError as FrameNotFoundError
+from .errors import QpikError as QpikError
+from .errors import RobotLoadError as RobotLoadError
+from .errors import SingularJacobianError as SingularJacobianError
+from .errors import SolverError as SolverError
+from .errors import TaskFileError as TaskFileError
+from .inverse import damped_least_squares as damped_least_squares
+from .inverse import nullspace_projector as nullspace_projector
+from .inverse import resolved_rate as resolved_rate
+from .inverse import weighted_min_norm as weighted_min_norm
+from .inverse import weighted_pinv as weighted_pinv
+from .jacobian import axis_jacobian as axis_jacobian
+from .limits import joint_velocity_bounds as joint_velocity_bounds
+from .qp import VelocityQP as VelocityQP
+from .qp import VelocityResult as VelocityResult
+from .qp import solve_velocity_qp as solve_velocity_qp
+from .robot import Robot as Robot
+from .robot import list_robots as list_robots
+from .robot import load_robot as load_robot
+
+__version__ = "0.1.0"

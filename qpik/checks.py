@@ -1,0 +1,98 @@
+"""Argument validation shared by every public function.
+
+Each check names the argument and the expected shape, so that bad input fails here
+with a clear message and never reaches Pinocchio's C++ assertions or a solver.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def vector(x: Any, name: str, size: int | None = None) -> Array:
+    """Return ``x`` as a finite float vector of the given size, or raise ValueError."""
+    try:
+        v = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric vector, got {type(x).__name__}") from exc
+    if v.ndim != 1 or (size is not None and v.shape[0] != size):
+        want = f"({size},)" if size is not None else "(k,)"
+        raise ValueError(f"{name} must have shape {want}, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} contains NaN or inf: {v}")
+    return v
+
+
+def matrix(x: Any, name: str, rows: int | None = None, cols: int | None = None) -> Array:
+    """Return ``x`` as a finite 2-D float array of the given shape, or raise ValueError."""
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric matrix, got {type(x).__name__}") from exc
+    want = f"({rows if rows is not None else 'm'}, {cols if cols is not None else 'n'})"
+    if a.ndim != 2 or (rows is not None and a.shape[0] != rows) or (
+        cols is not None and a.shape[1] != cols
+    ):
+        raise ValueError(f"{name} must have shape {want}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return a
+
+
+def bounds(
+    lower: Any, upper: Any, n: int
+) -> tuple[Array | None, Array | None]:
+    """Validate optional box bounds of size n: finite or ±inf, and lower <= upper."""
+    out = []
+    for value, name in ((lower, "lower"), (upper, "upper")):
+        if value is None:
+            out.append(None)
+            continue
+        v = np.asarray(value, dtype=float)
+        if v.ndim == 0:
+            v = np.full(n, float(v))
+        if v.shape != (n,):
+            raise ValueError(f"{name} must have shape ({n},), got shape {v.shape}")
+        if np.any(np.isnan(v)):
+            raise ValueError(f"{name} contains NaN")
+        out.append(v)
+    lo, up = out
+    if lo is not None and up is not None and np.any(lo > up):
+        bad = np.flatnonzero(lo > up)
+        raise ValueError(f"lower > upper at indices {bad.tolist()}: the box is empty")
+    return lo, up
+
+
+def weight(W: Any, n: int) -> Array | None:
+    """Validate the joint-space weight W of eq. 3-43 (symmetric positive definite).
+
+    Returns None for W=None (identity), a positive 1-D array for a diagonal W, or a
+    symmetric positive definite (n, n) array. The error says which check failed.
+    """
+    if W is None:
+        return None
+    w = np.asarray(W, dtype=float)
+    if w.ndim == 1:
+        if w.shape != (n,):
+            raise ValueError(f"W (diagonal) has wrong shape: expected ({n},), got {w.shape}")
+        if not np.all(np.isfinite(w)):
+            raise ValueError("W contains NaN or inf")
+        if np.any(w <= 0.0):
+            raise ValueError(f"W is not positive definite: diagonal entries {w[w <= 0].tolist()}")
+        return w
+    if w.shape != (n, n):
+        raise ValueError(f"W has wrong shape: expected ({n}, {n}) or ({n},), got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError("W contains NaN or inf")
+    if not np.allclose(w, w.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(w).max())):
+        raise ValueError("W is not symmetric")
+    try:
+        np.linalg.cholesky(w)
+    except np.linalg.LinAlgError:
+        raise ValueError("W is not positive definite (Cholesky factorisation failed)") from None
+    return w

@@ -1,0 +1,64 @@
+"""The exceptions of qpik. All derive from :class:`QpikError`.
+
+Exceptions are for misuse (bad shapes, unknown names, broken files) and carry the
+objects needed to debug them. Infeasible targets in the control loop are *not*
+exceptions: they are statuses on the result.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .analysis import JacobianAnalysis
+
+
+class QpikError(Exception):
+    """Base class of every error raised by qpik."""
+
+
+class FrameNotFoundError(QpikError, KeyError):
+    """A frame name that the robot model does not have."""
+
+    def __init__(self, frame: str, available: list[str], robot: str = "robot") -> None:
+        self.frame = frame
+        self.closest = difflib.get_close_matches(frame, available, n=5, cutoff=0.3)
+        hint = ", ".join(repr(n) for n in self.closest) or "none"
+        super().__init__(
+            f"frame {frame!r} not found in {robot}; closest frame names: {hint}"
+        )
+
+    def __str__(self) -> str:  # KeyError would quote the message otherwise
+        return str(self.args[0])
+
+
+class SingularJacobianError(QpikError, ValueError):
+    """J is rank deficient within tolerance; ``analysis`` says which directions are lost."""
+
+    def __init__(self, message: str, analysis: JacobianAnalysis) -> None:
+        super().__init__(message)
+        self.analysis = analysis
+
+
+class SolverError(QpikError, RuntimeError):
+    """A QP backend raised, returned a non-solved status or a non-finite vector."""
+
+    def __init__(self, solver: str, status: str, detail: Any = None) -> None:
+        self.solver = solver
+        self.status = status
+        self.detail = detail
+        super().__init__(f"QP backend {solver!r} failed: {status}")
+
+
+class RobotLoadError(QpikError, ValueError):
+    """A robot manifest or URDF that cannot be loaded."""
+
+
+class TaskFileError(QpikError, ValueError):
+    """A task file that does not validate: names the file, the key path and what was expected."""
+
+    def __init__(self, path: str, key: str, message: str) -> None:
+        self.path = path
+        self.key = key
+        super().__init__(f"{path}: {key}: {message}" if key else f"{path}: {message}")

@@ -1,0 +1,1 @@
+"""Worked examples of the reference text, runnable from ``qpik example``."""

@@ -1,0 +1,79 @@
+"""Joint position and velocity limits as box bounds on qdot.
+
+Position limits become velocity bounds through one step of length dt:
+lower = gain·(q_min + margin − q)/dt and upper = gain·(q_max − margin − q)/dt,
+intersected with ±v_max (and with qdot_prev ± accel_max·dt when given).
+
+Why gain < 1: with gain = 1 a single step may land exactly on the limit, and the
+bound then jumps from "far" to "zero" in one step, which is a velocity
+discontinuity; with gain < 1 the remaining distance shrinks geometrically (by a
+factor 1 − gain per step), so the joint approaches its limit smoothly and never
+crosses it.
+
+A configuration already outside its limits never yields an empty interval: both
+bounds then point back inside and both are capped at v_max, so the joint returns at
+a bounded speed (between gain·distance/dt and v_max) instead of the QP becoming
+infeasible.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import checks
+from .checks import Array
+from .robot import Robot
+
+DEFAULT_GAIN = 0.5
+
+
+def velocity_bounds(q: Array, q_min: Array, q_max: Array, v_max: Array, dt: float,
+                    gain: float = DEFAULT_GAIN, margin: float = 0.0,
+                    qdot_prev: Array | None = None, accel_max: Array | None = None,
+                    out: tuple[Array, Array] | None = None) -> tuple[Array, Array]:
+    """The array core of :func:`joint_velocity_bounds` (no validation, writes into ``out``)."""
+    lo, up = out if out is not None else (np.empty_like(q), np.empty_like(q))
+    k = gain / dt
+    np.multiply(k, q_min + margin - q, out=lo)
+    np.multiply(k, q_max - margin - q, out=up)
+    # Clip both to ±v_max: outside a limit the bound that points back inside is then
+    # capped at v_max too, so the interval stays non-empty and the return speed bounded.
+    np.clip(lo, -v_max, v_max, out=lo)
+    np.clip(up, -v_max, v_max, out=up)
+    if accel_max is not None and qdot_prev is not None:
+        np.maximum(lo, qdot_prev - accel_max * dt, out=lo)
+        np.minimum(up, qdot_prev + accel_max * dt, out=up)
+        # Acceleration may not trap a joint: keep the interval non-empty.
+        bad = lo > up
+        if bad.any():
+            mid = np.clip(qdot_prev, -v_max, v_max)[bad]
+            lo[bad] = np.minimum(lo[bad], mid)
+            up[bad] = np.maximum(up[bad], mid)
+    return lo, up
+
+
+def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT_GAIN,
+                          margin: float = 0.0, qdot_prev: Any = None,
+                          accel_max: Any = None) -> tuple[Array, Array]:
+    """(lower, upper) bounds on qdot that keep q inside [q_min, q_max] after a step dt."""
+    q = robot.check_q(q)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+    if not (0.0 < gain <= 1.0):
+        raise ValueError(f"gain must be in (0, 1], got {gain}")
+    if margin < 0 or np.any(2 * margin >= robot.q_max - robot.q_min):
+        raise ValueError(f"margin must be >= 0 and smaller than half of every joint range, "
+                         f"got {margin}")
+    prev = None if qdot_prev is None else checks.vector(qdot_prev, "qdot_prev", robot.nv)
+    acc = None
+    if accel_max is not None:
+        acc = np.broadcast_to(np.asarray(accel_max, dtype=float), (robot.nv,)).copy()
+        acc = checks.vector(acc, "accel_max", robot.nv)
+        if np.any(acc <= 0):
+            raise ValueError("accel_max must be positive")
+        if prev is None:
+            raise ValueError("accel_max needs qdot_prev (the previous joint velocity)")
+    return velocity_bounds(q, robot.q_min, robot.q_max, robot.v_max, dt, gain, margin,
+                           prev, acc)

@@ -1,0 +1,229 @@
+"""The weighted minimum-norm problem of eq. 3-43 as a QP, with joint-velocity bounds.
+
+    min ½ qdotᵀ W qdot   s.t.   J qdot = ṗ,   lower <= qdot <= upper
+
+With no bound active its solution is eq. 3-49. When ṗ cannot be met inside the
+bounds, the direction of ṗ is kept and its speed scaled: the largest α in [0, 1]
+with J qdot = α ṗ feasible (a linear programme), then the minimum-W-norm qdot at
+that α. When α would be ~0 (ṗ points along a blocked direction, or the bounds
+exclude every multiple of ṗ) the bounded least-squares solution is returned.
+Whatever happens, the returned qdot is finite and inside the bounds.
+
+Recovery: the scaled and least-squares solves fall back on an exact active-set backend
+(daqp, then quadprog) when the chosen backend fails on them; ``solver`` on the result
+says which one solved it.
+
+Projection: a backend's tiny bound violation (at most ``bound_tol``, default 1e-6
+relative) is clipped back into the box before returning; larger violations count
+as a backend failure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.optimize
+
+from . import checks
+from .backends import SolverChain, available_solvers
+from .checks import Array
+from .errors import SolverError
+
+OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "failed"
+
+#: α below this counts as "no progress possible along ṗ" (least-squares fallback).
+ALPHA_MIN = 1e-6
+
+
+@dataclass
+class VelocityResult:
+    """Outcome of one velocity QP. ``residual`` is ‖J qdot − alpha·ṗ‖."""
+
+    qdot: Array
+    status: str
+    alpha: float
+    active_lower: Array
+    active_upper: Array
+    solver: str
+    solve_time: float
+    residual: float
+    message: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == OPTIMAL
+
+
+def active_bounds(x: Array, lo: Array, up: Array, tol: float = 1e-9) -> tuple[Array, Array]:
+    """Indices of x at its lower and at its upper bound (relative tolerance)."""
+    scale_lo = tol * np.maximum(1.0, np.abs(lo))
+    scale_up = tol * np.maximum(1.0, np.abs(up))
+    return np.flatnonzero(x <= lo + scale_lo), np.flatnonzero(x >= up - scale_up)
+
+
+class VelocityQP:
+    """A reusable solver for the velocity QP of fixed size n joints, m task rows.
+
+    Buffers and the backend (a persistent, warm-started OSQP or ProxQP where chosen)
+    are kept between calls, so repeated solves pay no fresh setup.
+    ``fallback`` lists backends tried in order when the first raises, fails or
+    returns a non-finite vector; without it such a failure raises SolverError.
+    """
+
+    def __init__(self, n: int, m: int, solver: str | None = None,
+                 fallback: Sequence[str] = (), *, bound_tol: float = 1e-6,
+                 eq_tol: float = 1e-6, direct: bool = True, **options: Any) -> None:
+        if n < 1 or m < 0:
+            raise ValueError(f"VelocityQP needs n >= 1 and m >= 0, got n={n}, m={m}")
+        self.n, self.m = n, m
+        self.bound_tol, self.eq_tol = bound_tol, eq_tol
+        self._chain = SolverChain(solver, fallback, n, m, options, direct)
+        self._ls_args = (solver, fallback, n, options, direct)
+        self._ls_chain: SolverChain | None = None
+        self._recovery_chain: SolverChain | None = None
+        self._H = np.empty((n, n))
+        self._g = np.zeros(n)
+        self._inf = np.full(n, np.inf)
+
+    @property
+    def solver(self) -> str:
+        return self._chain.name
+
+    def _weight_into_H(self, W: Array | None) -> None:
+        if W is None:
+            self._H[:] = 0.0
+            self._H.flat[:: self.n + 1] = 1.0
+        elif W.ndim == 1:
+            self._H[:] = 0.0
+            self._H.flat[:: self.n + 1] = W
+        else:
+            self._H[:] = W
+
+    def _checker(self, J: Array, b: Array, lo: Array, up: Array):
+        bt, et = self.bound_tol, self.eq_tol
+
+        def check(x: Array) -> str | None:
+            viol = max(float(np.max(lo - x, initial=0.0)), float(np.max(x - up, initial=0.0)))
+            scale = max(1.0, float(np.max(np.abs(np.concatenate([lo, up])[
+                np.isfinite(np.concatenate([lo, up]))]), initial=1.0)))
+            if viol > bt * scale:
+                return f"bound violation {viol:.3g}"
+            if J.shape[0] and np.max(np.abs(J @ x - b)) > et * max(1.0, float(np.abs(b).max())):
+                return f"equality residual {np.max(np.abs(J @ x - b)):.3g}"
+            return None
+
+        return check
+
+    def solve(self, J: Any, pdot: Any, W: Any = None, lower: Any = None,
+              upper: Any = None) -> VelocityResult:
+        n, m = self.n, self.m
+        J = checks.matrix(J, "J", m, n)
+        pdot = checks.vector(pdot, "pdot", m)
+        W = checks.weight(W, n)
+        lo, up = checks.bounds(lower, upper, n)
+        lo = -self._inf if lo is None else lo
+        up = self._inf if up is None else up
+        self._weight_into_H(W)
+        try:
+            x, name, t = self._chain.solve(self._H, self._g, J, pdot, lo, up,
+                                           self._checker(J, pdot, lo, up))
+            return self._result(x, OPTIMAL, 1.0, J, pdot, lo, up, name, t)
+        except SolverError as first_failure:
+            return self._infeasible(J, pdot, W, lo, up, first_failure)
+
+    # -- infeasible targets --------------------------------------------------------
+    def _infeasible(self, J: Array, pdot: Array, W: Array | None, lo: Array, up: Array,
+                    failure: SolverError) -> VelocityResult:
+        alpha = max_feasible_alpha(J, pdot, lo, up)
+        if alpha is not None and alpha >= 1.0 - 1e-9:
+            # The target was feasible: the backend itself failed.
+            raise failure
+        if alpha is not None and alpha > ALPHA_MIN:
+            # At α* the feasible set can shrink to a point; first-order solvers then call
+            # it infeasible. Back off α slightly, and let an active-set backend (exact on
+            # such problems) take over where the chosen one still fails.
+            failure = None
+            for shrink in SCALE_MARGINS:
+                a = alpha * (1.0 - shrink)
+                b = a * pdot
+                try:
+                    x, name, t = self._recovery().solve(self._H, self._g, J, b, lo, up,
+                                                        self._checker(J, b, lo, up))
+                except SolverError as exc:
+                    failure = exc
+                    continue
+                return self._result(x, SCALED, a, J, pdot, lo, up, name, t,
+                                    f"ṗ scaled to {a:.6g} of its speed to fit the bounds")
+            assert failure is not None
+            raise failure
+        return self._least_squares(J, pdot, W, lo, up)
+
+    def _recovery(self) -> SolverChain:
+        if self._recovery_chain is None:
+            solver, fallback, n, options, direct = self._ls_args
+            extra = [s for s in RECOVERY_SOLVERS if s != self.solver and s not in fallback
+                     and s in available_solvers()]
+            self._recovery_chain = SolverChain(solver, [*fallback, *extra], n, self.m,
+                                               options, direct)
+        return self._recovery_chain
+
+    def _least_squares(self, J: Array, pdot: Array, W: Array | None, lo: Array,
+                       up: Array) -> VelocityResult:
+        if self._ls_chain is None:
+            solver, fallback, n, options, direct = self._ls_args
+            extra = [s for s in RECOVERY_SOLVERS if s != self.solver and s not in fallback
+                     and s in available_solvers()]
+            self._ls_chain = SolverChain(solver, [*fallback, *extra], n, 0, options, direct)
+        H = J.T @ J
+        # A tiny W-regularisation keeps H definite; it selects the W-smallest solution.
+        H += LS_REGULARIZATION * max(1.0, float(np.trace(H)) / self.n) * self._H
+        g = -(J.T @ pdot)
+        x, name, t = self._ls_chain.solve(H, g, None, None, lo, up,
+                                          self._checker(J[:0], pdot[:0], lo, up))
+        achieved = J @ np.clip(x, lo, up)
+        norm2 = float(pdot @ pdot)
+        alpha = float(np.clip(achieved @ pdot / norm2, 0.0, 1.0)) if norm2 > 0 else 0.0
+        return self._result(x, LEAST_SQUARES, alpha, J, pdot, lo, up, name, t,
+                            "ṗ is not achievable inside the bounds: bounded least squares")
+
+    def _result(self, x: Array, status: str, alpha: float, J: Array, pdot: Array,
+                lo: Array, up: Array, name: str, t: float, message: str = "") -> VelocityResult:
+        x = np.clip(x, lo, up)  # documented projection of tiny violations
+        al, au = active_bounds(x, lo, up)
+        res = float(np.linalg.norm(J @ x - alpha * pdot))
+        return VelocityResult(x, status, alpha, al, au, name, t, res, message)
+
+
+LS_REGULARIZATION = 1e-10
+#: Relative reductions of α* tried in turn for the scaled solve (see _infeasible).
+SCALE_MARGINS = (1e-9, 1e-6)
+#: Exact active-set backends that take over the scaled and least-squares solves when the
+#: chosen backend fails on them (the feasible set at α* may be a single point).
+RECOVERY_SOLVERS = ("daqp", "quadprog")
+
+
+def max_feasible_alpha(J: Array, pdot: Array, lo: Array, up: Array) -> float | None:
+    """max α in [0, 1] s.t. J qdot = α ṗ, lo <= qdot <= up (LP, HiGHS); None if infeasible."""
+    m, n = J.shape
+    c = np.zeros(n + 1)
+    c[-1] = -1.0
+    A_eq = np.hstack([J, -pdot[:, None]])
+    bnds = [(None if not np.isfinite(a) else a, None if not np.isfinite(b) else b)
+            for a, b in zip(lo, up, strict=True)] + [(0.0, 1.0)]
+    res = scipy.optimize.linprog(c, A_eq=A_eq, b_eq=np.zeros(m), bounds=bnds, method="highs")
+    if res.status != 0:
+        return None
+    return float(res.x[-1])
+
+
+def solve_velocity_qp(J: Any, pdot: Any, W: Any = None, lower: Any = None, upper: Any = None,
+                      solver: str | None = None, fallback: Sequence[str] = (),
+                      **options: Any) -> VelocityResult:
+    """One-shot form of :class:`VelocityQP` (eq. 3-43 with bounds); see the module doc."""
+    J = checks.matrix(J, "J")
+    return VelocityQP(J.shape[1], J.shape[0], solver, fallback, **options).solve(
+        J, pdot, W, lower, upper)

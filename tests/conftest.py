@@ -1,0 +1,34 @@
+import functools
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import qpik
+
+
+@functools.cache
+def robot(name: str) -> qpik.Robot:
+    return qpik.load_robot(name)
+
+
+ALL_ROBOTS = sorted(qpik.list_robots())
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261212)
+
+
+def fd_jacobian(r: qpik.Robot, q: np.ndarray, frame: str | None = None,
+                h: float = 1e-6) -> np.ndarray:
+    """Central differences of frame_pose: position difference and rotation log (base axes)."""
+    J = np.zeros((6, r.nv))
+    for i in range(r.nv):
+        dq = np.zeros(r.nv)
+        dq[i] = h
+        Tp = r.frame_pose(pin.integrate(r.model, q, dq), frame)
+        Tm = r.frame_pose(pin.integrate(r.model, q, -dq), frame)
+        J[:3, i] = (Tp.translation - Tm.translation) / (2 * h)
+        J[3:, i] = pin.log3(Tp.rotation @ Tm.rotation.T) / (2 * h)
+    return J

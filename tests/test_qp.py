@@ -1,0 +1,153 @@
+"""Issue 3: the velocity QP against the closed form, with bounds, infeasibility, fallbacks."""
+
+import numpy as np
+import pytest
+from helpers import random_problem, w_norm
+
+import qpik
+from qpik import backends
+
+ACCURACY = {"daqp": 1e-9, "quadprog": 1e-9, "clarabel": 1e-9, "piqp": 1e-9,
+            "osqp": 1e-7, "proxqp": 1e-7}
+SOLVERS = qpik.available_solvers()
+
+
+def test_required_backends_available():
+    assert {"osqp", "proxqp", "daqp", "quadprog", "clarabel"} <= set(SOLVERS)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_no_active_bound_equals_closed_form(solver, rng):
+    worst = 0.0
+    qp = qpik.VelocityQP(7, 6, solver=solver)
+    for _ in range(500):
+        J, W, p = random_problem(rng)
+        x_closed = qpik.weighted_min_norm(J, p, W)
+        box = 2 * np.abs(x_closed).max() + 1.0
+        r = qp.solve(J, p, W, -box, box)
+        assert r.status == "optimal" and r.alpha == 1.0
+        assert r.active_lower.size == 0 and r.active_upper.size == 0
+        worst = max(worst, np.abs(r.qdot - x_closed).max() / max(1.0, np.abs(x_closed).max()))
+    assert worst <= ACCURACY.get(solver, 1e-7), worst
+
+
+def reference_qp(J, p, W, lo, up):
+    """An independent solve of the same QP: SciPy's trust-constr is too loose, so use
+    clarabel through qpsolvers with its generic (not qpik's) interface."""
+    import qpsolvers
+
+    return qpsolvers.solve_qp(W, np.zeros(len(lo)), A=J, b=p, lb=lo, ub=up, solver="clarabel",
+                              tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_active_bounds_feasible_by_construction(solver, rng):
+    hits = 0
+    for _ in range(100):
+        J, W, _ = random_problem(rng)
+        lo, up = -rng.uniform(0.2, 1.0, 7), rng.uniform(0.2, 1.0, 7)
+        x_star = rng.uniform(lo, up)
+        p = J @ x_star
+        r = qpik.solve_velocity_qp(J, p, W, lo, up, solver=solver)
+        assert r.status == "optimal"
+        assert np.all(r.qdot >= lo) and np.all(r.qdot <= up)
+        np.testing.assert_allclose(J @ r.qdot, p, atol=1e-6)
+        ref = reference_qp(J, p, W, lo, up)
+        assert w_norm(r.qdot, W) <= w_norm(ref, W) * (1 + 1e-6) + 1e-9
+        assert w_norm(r.qdot, W) <= w_norm(x_star, W) + 1e-9
+        hits += len(r.active_lower) + len(r.active_upper)
+    assert hits > 0  # bounds really were active
+
+
+@pytest.mark.parametrize("solver", ["daqp", "quadprog", "osqp", "proxqp"])
+def test_too_fast_target_is_scaled(solver, rng, record_property):
+    margins: dict = {}
+    for _ in range(30):
+        J, W, _ = random_problem(rng)
+        lo, up = -np.ones(7), np.ones(7)
+        p = J @ rng.uniform(-0.9, 0.9, 7) * 5.0  # surely out of reach at full speed
+        r = qpik.solve_velocity_qp(J, p, W, lo, up, solver=solver)
+        assert r.status == "scaled" and 0.0 < r.alpha < 1.0
+        assert np.all(r.qdot >= lo) and np.all(r.qdot <= up)
+        np.testing.assert_allclose(J @ r.qdot, r.alpha * p, atol=1e-6)
+        assert r.residual < 1e-6
+        # Maximal up to the documented back-off (qpik.qp.SCALE_MARGINS).
+        alpha_max = qpik.qp.max_feasible_alpha(J, p, lo, up)
+        assert alpha_max * (1 - qpik.qp.SCALE_MARGINS[-1]) <= r.alpha <= alpha_max
+        margins[solver] = max(margins.get(solver, 0), 1 - r.alpha / alpha_max)
+    record_property("alpha_backoff", margins)
+    print(solver, "largest alpha back-off", margins)
+
+
+def test_blocked_direction_gives_least_squares():
+    # planar2r stretched out along x: it cannot move radially (eq. 3-38).
+    r2 = qpik.load_robot("planar2r")
+    J = r2.jacobian([0.0, 0.0])[:2]
+    res = qpik.solve_velocity_qp(J, [1.0, 0.0], None, -np.ones(2), np.ones(2))
+    assert res.status == "least_squares" and res.alpha == pytest.approx(0.0, abs=1e-9)
+    assert np.all(np.isfinite(res.qdot)) and np.all(np.abs(res.qdot) <= 1.0)
+    # Mixed direction: least squares moves along the feasible component.
+    res = qpik.solve_velocity_qp(J, [1.0, 0.5], None, -np.ones(2), np.ones(2))
+    assert res.status == "least_squares"
+    np.testing.assert_allclose((J @ res.qdot)[1], 0.5, atol=1e-6)
+
+
+def test_bounds_excluding_zero_motion_give_least_squares(rng):
+    J, W, p = random_problem(rng)
+    lo, up = np.full(7, 0.5), np.full(7, 1.0)  # e.g. every joint forced back inside
+    res = qpik.solve_velocity_qp(J, np.zeros(6), W, lo, up)
+    assert res.status in ("least_squares", "optimal")
+    assert np.all(res.qdot >= lo) and np.all(res.qdot <= up)
+
+
+class _Broken(backends.Backend):
+    name = "daqp"
+
+    def _solve(self, H, g, A, b, lb, ub):
+        raise RuntimeError("deliberate failure")
+
+
+def test_failing_backend_raises_solver_error_or_falls_back(monkeypatch, rng):
+    J, W, p = random_problem(rng)
+    monkeypatch.setitem(backends._DIRECT, "daqp", _Broken)
+    with pytest.raises(qpik.SolverError) as err:
+        qpik.solve_velocity_qp(J, p, W, -10 * np.ones(7), 10 * np.ones(7), solver="daqp")
+    assert err.value.solver == "daqp" and "deliberate failure" in err.value.status
+    r = qpik.solve_velocity_qp(J, p, W, -10 * np.ones(7), 10 * np.ones(7), solver="daqp",
+                               fallback=["quadprog"])
+    assert r.solver == "quadprog" and r.status == "optimal"
+    np.testing.assert_allclose(r.qdot, qpik.weighted_min_norm(J, p, W), atol=1e-9)
+
+
+def test_non_finite_solution_is_a_failure(monkeypatch, rng):
+    class NaNs(backends.Backend):
+        name = "daqp"
+
+        def _solve(self, H, g, A, b, lb, ub):
+            return np.full(self.n, np.nan), "solved"
+
+    monkeypatch.setitem(backends._DIRECT, "daqp", NaNs)
+    J, W, p = random_problem(rng)
+    with pytest.raises(qpik.SolverError, match="non-finite"):
+        qpik.solve_velocity_qp(J, p, W, -10 * np.ones(7), 10 * np.ones(7), solver="daqp")
+
+
+def test_unknown_solver_and_empty_box():
+    with pytest.raises(ValueError, match="not available"):
+        qpik.solve_velocity_qp(np.eye(2), [1, 1], solver="nope")
+    with pytest.raises(ValueError, match="lower > upper"):
+        qpik.solve_velocity_qp(np.eye(2), [1, 1], lower=[1, 1], upper=[0, 0])
+
+
+@pytest.mark.parametrize("solver", ["osqp", "proxqp"])
+def test_persistent_backends_are_set_up_once(solver, rng, monkeypatch):
+    qp = qpik.VelocityQP(7, 6, solver=solver)
+    backend = qp._chain.backends[0]
+    J, W, p = random_problem(rng)
+    qp.solve(J, p, W, -10 * np.ones(7), 10 * np.ones(7))
+    inner = backend._solver if solver == "osqp" else backend._qp
+    for _ in range(20):
+        J, W, p = random_problem(rng)
+        r = qp.solve(J, p, W, -10 * np.ones(7), 10 * np.ones(7))
+        np.testing.assert_allclose(r.qdot, qpik.weighted_min_norm(J, p, W), atol=1e-7)
+    assert (backend._solver if solver == "osqp" else backend._qp) is inner
