@@ -1,0 +1,170 @@
+"""The redundancy-resolution controller: robot + prioritised tasks + joint limits.
+
+Each step: update the kinematics once, let every task write its (J, ṗ) into buffers
+allocated when it was added, stack them per priority level (rows scaled by √weight,
+so tasks of one level are combined by weighted least squares), compute the joint
+velocity bounds of :func:`qpik.joint_velocity_bounds`, and hand the levels to a
+reusable :class:`qpik.hierarchy.Hierarchy`. Infeasible targets and solver failures
+are statuses on the :class:`Solution`, never exceptions.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import checks
+from .checks import Array
+from .hierarchy import METHODS, Hierarchy
+from .limits import DEFAULT_GAIN, velocity_bounds
+from .robot import Robot
+from .tasks.base import Task
+
+
+@dataclass
+class Solution:
+    """One control step's outcome."""
+
+    qdot: Array
+    status: str
+    alpha: float
+    residuals: list[float]
+    active_lower: Array
+    active_upper: Array
+    solve_time: float
+    timing: dict[str, float]
+    method_used: str
+    solver: str
+    message: str = ""
+    level_status: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _Entry:
+    task: Task
+    priority: int
+    weight: float
+
+
+class Controller:
+    """Strict-priority differential IK for a robot.
+
+    ``W`` weighs joint velocities (eq. 3-43; 1-D for a diagonal). ``limits`` applies
+    the position and velocity limits as bounds at every level (``limit_gain`` and
+    ``margin`` as in :func:`qpik.joint_velocity_bounds`). ``method`` is "qp" (cascade
+    of QPs, bounds at every level) or "nullspace" (recursive closed form).
+    """
+
+    def __init__(self, robot: Robot, dt: float, W: Any = None, solver: str | None = None,
+                 limits: bool = True, method: str = "qp", *, limit_gain: float = DEFAULT_GAIN,
+                 margin: float = 0.0, fallback: Sequence[str] = (), **options: Any) -> None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        self.robot, self.dt = robot, float(dt)
+        self.W = checks.weight(W, robot.nv)
+        self.solver, self.method, self.limits = solver, method, bool(limits)
+        self.limit_gain, self.margin = limit_gain, margin
+        self.fallback, self.options = tuple(fallback), options
+        self._entries: list[_Entry] = []
+        self._hierarchy: Hierarchy | None = None
+        self.time = 0.0
+        n = robot.nv
+        self._lo, self._up = np.empty(n), np.empty(n)
+        self.last: Solution | None = None
+
+    # -- tasks -----------------------------------------------------------------------
+    def add_task(self, task: Task, priority: int = 0, weight: float = 1.0) -> Task:
+        """Add a task at ``priority`` (lower number = strictly higher priority)."""
+        if not isinstance(task, Task):
+            raise TypeError(f"task must be a qpik task, got {type(task).__name__}")
+        if not (np.isfinite(weight) and weight > 0):
+            raise ValueError(f"weight must be a positive number, got {weight}")
+        if int(priority) != priority:
+            raise ValueError(f"priority must be an integer, got {priority}")
+        task.bind(self.robot)
+        self._entries.append(_Entry(task, int(priority), float(weight)))
+        self._hierarchy = None
+        return task
+
+    def remove_task(self, task: Task) -> None:
+        before = len(self._entries)
+        self._entries = [e for e in self._entries if e.task is not task]
+        if len(self._entries) == before:
+            raise ValueError("remove_task: that task is not in this controller")
+        self._hierarchy = None
+
+    @property
+    def levels(self) -> list[list[Task]]:
+        return [[e.task for e in group] for group in self._groups()]
+
+    def _groups(self) -> list[list[_Entry]]:
+        prios = sorted({e.priority for e in self._entries})
+        return [[e for e in self._entries if e.priority == p] for p in prios]
+
+    def _build(self) -> None:
+        groups = self._groups()
+        if not groups:
+            raise ValueError("the controller has no task: add_task() first")
+        n = self.robot.nv
+        self._plan = []
+        for group in groups:
+            m = sum(e.task.dim for e in group)
+            J, p = np.zeros((m, n)), np.zeros(m)
+            weights = np.concatenate([np.full(e.task.dim, e.weight) for e in group])
+            uniform = bool(np.all(weights == weights[0]))
+            self._plan.append((group, J, p, None if uniform else weights))
+        self._hierarchy = Hierarchy(n, [len(p) for _, _, p, _ in self._plan], self.W,
+                                    self.method, self.solver, self.fallback, **self.options)
+
+    # -- control -------------------------------------------------------------------------
+    def solve(self, q: Any) -> Solution:
+        """Joint velocity at q for all tasks, their priorities and the limits."""
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        if self._hierarchy is None:
+            self._build()
+        self.robot.update(q)
+        t1 = time.perf_counter()
+        levels = []
+        for group, J, p, w in self._plan:
+            row = 0
+            for e in group:
+                e.task.set_time(self.time)
+                Jt, pt = e.task.compute(q)
+                m = len(pt)
+                J[row:row + m] = Jt
+                p[row:row + m] = pt
+                row += m
+            levels.append((J, p, w))
+        if self.limits:
+            r = self.robot
+            lo, up = velocity_bounds(q, r.q_min, r.q_max, r.v_max, self.dt, self.limit_gain,
+                                     self.margin, out=(self._lo, self._up))
+        else:
+            lo = up = None
+        t2 = time.perf_counter()
+        res = self._hierarchy.solve(levels, lo, up)
+        t3 = time.perf_counter()
+        sol = Solution(res.qdot, res.status, res.alpha, res.residuals, res.active_lower,
+                       res.active_upper, res.solve_time,
+                       {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
+                        "total": t3 - t0}, res.method_used, res.solver, res.message,
+                       res.level_status)
+        self.last = sol
+        return sol
+
+    def step(self, q: Any) -> Array:
+        """Solve at q, integrate qdot over dt on the configuration manifold, advance time."""
+        sol = self.solve(q)
+        q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
+        self.time += self.dt
+        return q_next
+
+    def reset(self, t: float = 0.0) -> None:
+        self.time = float(t)

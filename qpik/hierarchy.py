@@ -1,0 +1,306 @@
+"""Strict task priorities: a list of levels (J_k, ṗ_k), level 0 the most important.
+
+Two methods, with identical results when no bound is active:
+
+``method="qp"`` — a cascade of QPs. Level 0 with at most n rows is the chapter's
+    problem exactly: min qdotᵀWqdot s.t. J₀ qdot = ṗ₀ and the bounds
+    (:class:`qpik.VelocityQP`, with its scaled and least-squares recovery). Any other
+    level k is the least-squares problem
+        min ‖J_k qdot − ṗ_k‖² + μ qdotᵀWqdot  s.t.  C qdot = C qdot_{k−1},  bounds,
+    where the rows C span all higher levels' Jacobians (held at the values they
+    achieved) and the tiny μ (``regularization``, relative to ‖J_k‖²) makes the
+    W-smallest minimiser the unique one — the W-weighted tie-break of eq. 3-49.
+``method="nullspace"`` — the closed form
+        qdot = J₁⁺ṗ₁ + N₁(J₂N₁)⁺(ṗ₂ − J₂J₁⁺ṗ₁),   recursively over the levels,
+    with W-weighted pseudo-inverses (computed in whitened coordinates y = Lᵀqdot,
+    W = LLᵀ, where every projector is orthogonal) and damping of σ(J_kN_{k−1}) below
+    ``threshold`` (algorithmic singularities). It has no inequalities: when its
+    solution would leave the bounds, that step is solved by the QP cascade instead
+    (``method_used`` says so), so the returned qdot always respects the bounds.
+
+Rows within a level can carry weights (weighted least squares between the tasks of
+one level).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import checks
+from .backends import SolverChain
+from .checks import Array
+from .errors import SolverError
+from .inverse import damping_for
+from .qp import FAILED, LEAST_SQUARES, OPTIMAL, RECOVERY_SOLVERS, VelocityQP, active_bounds
+
+METHODS = ("qp", "nullspace")
+
+
+@dataclass
+class HierarchyResult:
+    """qdot for all levels; ``residuals[k]`` = ‖J_k qdot − ṗ_k‖ (unweighted)."""
+
+    qdot: Array
+    status: str
+    alpha: float
+    residuals: list[float]
+    active_lower: Array
+    active_upper: Array
+    solver: str
+    solve_time: float
+    method_used: str
+    message: str = ""
+    level_status: list[str] = field(default_factory=list)
+
+
+Level = tuple[Array, Array] | tuple[Array, Array, Array]
+
+
+class Hierarchy:
+    """Reusable solver for a fixed structure: n joints and ``dims[k]`` rows per level."""
+
+    def __init__(self, n: int, dims: Sequence[int], W: Any = None, method: str = "qp",
+                 solver: str | None = None, fallback: Sequence[str] = (),
+                 damping: float = 1e-2, threshold: float = 1e-3,
+                 regularization: float = 1e-10, rank_tol: float = 1e-9,
+                 **options: Any) -> None:
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if not dims or any(d < 1 for d in dims):
+            raise ValueError(f"every level needs at least one row, got dims={list(dims)}")
+        self.n, self.dims, self.method = n, list(dims), method
+        self.W = checks.weight(W, n)
+        self.damping, self.threshold = damping, threshold
+        self.regularization, self.rank_tol = regularization, rank_tol
+        self._solver_args = (solver, tuple(fallback), options)
+        self.solver = solver
+        self._hard0 = dims[0] <= n
+        self._vqp = VelocityQP(n, dims[0], solver, fallback, **options) if self._hard0 else None
+        self._chains: dict[int, SolverChain] = {}
+        self._Wm = np.diag(self.W) if self.W is not None and self.W.ndim == 1 else (
+            np.eye(n) if self.W is None else self.W)
+        if self.W is None:
+            self._whiten = np.ones(n)
+        elif self.W.ndim == 1:
+            self._whiten = 1.0 / np.sqrt(self.W)
+        else:
+            self._L = np.linalg.cholesky(self.W)
+            self._whiten = None
+        self._inf = np.full(n, np.inf)
+
+    # -- helpers ---------------------------------------------------------------------
+    def _chain(self, m: int) -> SolverChain:
+        chain = self._chains.get(m)
+        if chain is None:
+            solver, fallback, options = self._solver_args
+            name = solver
+            extra = [s for s in RECOVERY_SOLVERS if s != name and s not in fallback]
+            from .backends import available_solvers
+
+            extra = [s for s in extra if s in available_solvers()]
+            chain = self._chains[m] = SolverChain(solver, [*fallback, *extra], self.n, m,
+                                                  options)
+        return chain
+
+    def _check_levels(self, levels: Sequence[Level]) -> list[tuple[Array, Array, Array | None]]:
+        if len(levels) != len(self.dims):
+            raise ValueError(f"levels must have {len(self.dims)} entries, got {len(levels)}")
+        out = []
+        for k, (level, m) in enumerate(zip(levels, self.dims, strict=True)):
+            if len(level) not in (2, 3):
+                raise ValueError(f"levels[{k}] must be (J, pdot) or (J, pdot, row_weights)")
+            J = checks.matrix(level[0], f"levels[{k}] J", m, self.n)
+            p = checks.vector(level[1], f"levels[{k}] pdot", m)
+            w = None
+            if len(level) == 3 and level[2] is not None:
+                w = checks.vector(level[2], f"levels[{k}] row_weights", m)
+                if np.any(w <= 0):
+                    raise ValueError(f"levels[{k}] row_weights must be positive")
+            out.append((J, p, w))
+        return out
+
+    # -- solve -------------------------------------------------------------------------
+    def solve(self, levels: Sequence[Level], lower: Any = None,
+              upper: Any = None) -> HierarchyResult:
+        lv = self._check_levels(levels)
+        lo, up = checks.bounds(lower, upper, self.n)
+        lo = -self._inf if lo is None else lo
+        up = self._inf if up is None else up
+        t0 = time.perf_counter()
+        if self.method == "nullspace":
+            x = self._nullspace(lv)
+            tol = 1e-12 * np.maximum(1.0, np.abs(np.concatenate([lo, up])))
+            if np.all(x >= lo - tol[: self.n]) and np.all(x <= up + tol[self.n:]):
+                x = np.clip(x, lo, up)
+                res = self._residuals(lv, x)
+                al, au = active_bounds(x, lo, up)
+                status = OPTIMAL if res[0] <= 1e-9 * max(1.0, np.abs(lv[0][1]).max()) \
+                    else LEAST_SQUARES
+                return HierarchyResult(x, status, 1.0, res, al, au, "closed form",
+                                       time.perf_counter() - t0, "nullspace")
+            out = self._cascade(lv, lo, up, t0)
+            out.method_used = "qp (the nullspace solution left the bounds)"
+            return out
+        return self._cascade(lv, lo, up, t0)
+
+    @staticmethod
+    def _residuals(lv, x: Array) -> list[float]:
+        return [float(np.linalg.norm(J @ x - p)) for J, p, _ in lv]
+
+    def _to_y(self, J: Array) -> Array:
+        """J L⁻ᵀ: the Jacobian in whitened coordinates y = Lᵀ qdot."""
+        if self._whiten is not None:
+            return J * self._whiten
+        import scipy.linalg
+
+        return scipy.linalg.solve_triangular(self._L, J.T, lower=True).T
+
+    def _from_y(self, y: Array) -> Array:
+        if self._whiten is not None:
+            return self._whiten * y
+        import scipy.linalg
+
+        return scipy.linalg.solve_triangular(self._L.T, y, lower=False)
+
+    def _nullspace(self, lv) -> Array:
+        n = self.n
+        y = np.zeros(n)
+        N = np.eye(n)
+        for J, p, w in lv:
+            Jy = self._to_y(J)
+            r = p - Jy @ y
+            if w is not None:
+                sw = np.sqrt(w)
+                Jy, r = Jy * sw[:, None], r * sw
+            B = Jy @ N
+            U, s, Vt = np.linalg.svd(B, full_matrices=False)
+            keep = s > self.rank_tol * max(1.0, s[0] if s.size else 0.0)
+            if not keep.any():
+                continue
+            s_min = s[keep][-1]
+            lam2 = damping_for(s_min, self.damping, True, self.threshold)
+            sk = s[keep]
+            y = y + Vt[keep].T @ ((sk / (sk * sk + lam2)) * (U[:, keep].T @ r))
+            N = N - Vt[keep].T @ Vt[keep]
+        return self._from_y(y)
+
+    def _cascade(self, lv, lo: Array, up: Array, t0: float) -> HierarchyResult:
+        n = self.n
+        x = np.clip(np.zeros(n), lo, up)
+        C: Array | None = None
+        status, alpha, message, solver = OPTIMAL, 1.0, "", self.solver or ""
+        level_status: list[str] = []
+        for k, (J, p, w) in enumerate(lv):
+            try:
+                if k == 0 and self._hard0:
+                    r = self._vqp.solve(J, p, self.W, lo, up)
+                    x, status, alpha, message, solver = (r.qdot, r.status, r.alpha,
+                                                         r.message, r.solver)
+                else:
+                    x, solver = self._least_squares_level(J, p, w, C, x, lo, up)
+                    r = None
+                level_status.append(r.status if r is not None else OPTIMAL)
+            except SolverError as exc:
+                level_status.append(FAILED)
+                status, message = FAILED, f"level {k}: {exc}"
+                break
+            C = J if C is None else np.vstack([C, J])
+            if C.shape[0] > n or (k > 0 and k < len(lv) - 1):
+                C = self._row_basis(C)
+        # Freedom left after all levels (fewer stacked rows than joints): take the
+        # W-smallest qdot among the lexicographic optima. A single hard level has had
+        # it already (VelocityQP minimises the W-norm); with >= n rows C is taken to
+        # have full rank (an exactly singular stack keeps the proximal solution).
+        if status != FAILED and C is not None and C.shape[0] < n and not (
+                len(lv) == 1 and self._hard0):
+            try:
+                x = self._tie_break(C, x, lo, up)
+            except SolverError as exc:
+                message = f"tie-break: {exc}"
+        al, au = active_bounds(x, lo, up)
+        return HierarchyResult(x, status, alpha, self._residuals(lv, x), al, au, solver,
+                               time.perf_counter() - t0, "qp", message, level_status)
+
+    def _row_basis(self, C: Array) -> Array:
+        """Orthonormal rows spanning the rows of C (drops dependent ones)."""
+        _, s, Vt = np.linalg.svd(C, full_matrices=False)
+        keep = s > self.rank_tol * max(1.0, s[0])
+        return Vt[keep]
+
+    def _least_squares_level(self, J, p, w, C, x_prev, lo, up) -> tuple[Array, str]:
+        """min ‖J x − p‖² (+ μ‖x − x_c‖²_W) s.t. C x = C x_prev and the bounds.
+
+        The proximal term keeps H definite. One proximal refinement (x_c = the first
+        solution) removes its O(μ) bias; the tie-break between minimisers is left to
+        the final W-norm pass of the cascade.
+        """
+        Jw, pw = (J, p) if w is None else (J * np.sqrt(w)[:, None], p * np.sqrt(w))
+        H = Jw.T @ Jw
+        mu = self.regularization * max(1.0, float(np.trace(H)) / self.n)
+        H += mu * self._Wm
+        g0 = -(Jw.T @ pw)
+        A, d = None, None
+        if C is not None:
+            if C.shape[0] >= self.n:  # higher levels fix everything: nothing left to do
+                return x_prev, "none"
+            A, d = C, C @ x_prev
+        x, name = self._solve_refined(H, g0, mu, A, d, lo, up, x_prev)
+        return x, name
+
+    def _solve_refined(self, H, g0, mu, A, d, lo, up, x_prev) -> tuple[Array, str]:
+        for attempt in range(2):
+            try:
+                m = 0 if A is None else A.shape[0]
+                chain = self._chain(m)
+                check = _box_check(lo, up, A, d)
+                x, name, _ = chain.solve(H, g0, A, d, lo, up, check)
+                x, name, _ = chain.solve(H, g0 - mu * (self._Wm @ x), A, d, lo, up, check)
+                return np.clip(x, lo, up), name
+            except SolverError:
+                if attempt or A is None:
+                    raise
+                A = self._row_basis(A)  # dependent rows (e.g. a singular level 0)
+                if A.shape[0] >= self.n:
+                    return x_prev, "none"
+                d = A @ x_prev
+        raise AssertionError("unreachable")
+
+    def _tie_break(self, C: Array, x: Array, lo: Array, up: Array) -> Array:
+        """The W-smallest qdot that keeps every level's achieved value (eq. 3-49's choice)."""
+        C = self._row_basis(C)
+        if C.shape[0] >= self.n:
+            return x
+        d = C @ x
+        chain = self._chain(C.shape[0])
+        xt, _, _ = chain.solve(self._Wm, np.zeros(self.n), C, d, lo, up,
+                               _box_check(lo, up, C, d))
+        return np.clip(xt, lo, up)
+
+
+def _box_check(lo: Array, up: Array, C: Array | None = None, d: Array | None = None):
+    def check(x: Array) -> str | None:
+        scale = 1e-6 * np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
+        if np.any(x < lo - scale) or np.any(x > up + 1e-6 * np.maximum(1.0, np.abs(
+                np.where(np.isfinite(up), up, 0.0)))):
+            return "bound violation"
+        if C is not None and np.max(np.abs(C @ x - d)) > 1e-6 * max(1.0, np.abs(d).max()):
+            return f"higher-level drift {np.max(np.abs(C @ x - d)):.3g}"
+        return None
+
+    return check
+
+
+def solve_hierarchy(levels: Sequence[Level], W: Any = None, lower: Any = None,
+                    upper: Any = None, method: str = "qp", solver: str | None = None,
+                    **options: Any) -> HierarchyResult:
+    """Strict-priority resolution of ``levels`` = [(J_0, ṗ_0), (J_1, ṗ_1), ...]; see module doc."""
+    if not levels:
+        raise ValueError("levels must contain at least one (J, pdot) pair")
+    J0 = checks.matrix(levels[0][0], "levels[0] J")
+    dims = [np.asarray(level[0]).shape[0] if np.ndim(level[0]) == 2 else 0 for level in levels]
+    return Hierarchy(J0.shape[1], dims, W, method, solver, **options).solve(levels, lower, upper)

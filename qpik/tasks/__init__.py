@@ -1,0 +1,19 @@
+"""Tasks: each maps a configuration to the pair (J, ṗ) that the resolution core consumes.
+
+A task has a dimension m, an error e(q) and a Jacobian J (m x nv), and asks for the
+task velocity ṗ = ṗ_ff + K·e. The controller calls ``bind`` once (frame ids resolved,
+buffers allocated) and ``compute`` every step after the robot's kinematics have been
+updated at q.
+"""
+
+from .base import Task as Task
+from .elbow import ElbowTask as ElbowTask
+from .elbow import SwivelTask as SwivelTask
+from .elbow import swivel_angle as swivel_angle
+from .gradient import JointLimitAvoidance as JointLimitAvoidance
+from .gradient import Manipulability as Manipulability
+from .linear import LinearTask as LinearTask
+from .frame import OrientationTask as OrientationTask
+from .frame import PoseTask as PoseTask
+from .frame import PositionTask as PositionTask
+from .posture import PostureTask as PostureTask

@@ -1,0 +1,107 @@
+"""The task interface shared by every task."""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..checks import Array
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+    from ..trajectory import Trajectory
+
+
+class Task(abc.ABC):
+    """A task of full dimension ``full_dim``, optionally masked to some components.
+
+    Subclasses fill ``self._J`` (full_dim x nv) and ``self._e`` (full_dim) in
+    ``_evaluate``; the base class applies the mask, the gain and the feedforward term
+    ṗ = ṗ_ff + K·e and returns views into buffers allocated once in ``bind``.
+    A trajectory, if set, moves the task's reference by an offset with known velocity
+    (the feedforward) in the task's own coordinates.
+    """
+
+    full_dim: int = 0
+    name: str = "task"
+
+    def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
+        if not np.isfinite(gain) or gain < 0:
+            raise ValueError(f"gain must be a finite number >= 0, got {gain}")
+        self.gain = float(gain)
+        self._mask_arg = None if mask is None else [int(i) for i in mask]
+        self.trajectory: Trajectory | None = None
+        self.robot: Robot | None = None
+        self._time = 0.0
+
+    # -- set-up ----------------------------------------------------------------------
+    def bind(self, robot: Robot) -> None:
+        """Resolve names and allocate buffers for this robot (called by add_task)."""
+        self.robot = robot
+        self._setup(robot)
+        full = self.full_dim
+        mask = list(range(full)) if self._mask_arg is None else self._mask_arg
+        if not mask or len(set(mask)) != len(mask) or min(mask) < 0 or max(mask) >= full:
+            raise ValueError(
+                f"{self.name}: mask must list distinct components in 0..{full - 1}, "
+                f"got {self._mask_arg}")
+        self.mask = np.array(mask, dtype=int)
+        self._masked = len(mask) != full
+        self._J = np.zeros((full, robot.nv))
+        self._e = np.zeros(full)
+        self._ff = np.zeros(full)
+        self._pdot = np.zeros(len(mask))
+        if self.trajectory is not None:
+            self.trajectory.resize(full)
+
+    def follow(self, trajectory: Trajectory | None) -> Task:
+        """Move the reference along ``trajectory`` (offsets in the task's coordinates)."""
+        self.trajectory = trajectory
+        if trajectory is not None and self.robot is not None:
+            trajectory.resize(self.full_dim)
+        return self
+
+    def _setup(self, robot: Robot) -> None:
+        """Resolve frames for ``robot``; default: nothing to resolve."""
+        return None
+
+    @property
+    def dim(self) -> int:
+        """m, the number of controlled components."""
+        return len(self.mask) if hasattr(self, "mask") else (
+            len(self._mask_arg) if self._mask_arg is not None else self.full_dim)
+
+    def set_time(self, t: float) -> None:
+        self._time = t
+
+    # -- per step ----------------------------------------------------------------------
+    @abc.abstractmethod
+    def _evaluate(self, q: Array) -> None:
+        """Fill self._J and self._e at q (kinematics already updated) and self._ff."""
+
+    def compute(self, q: Array) -> tuple[Array, Array]:
+        """(J, ṗ) at q, masked. Requires robot.update(q) to have been called."""
+        self._ff[:] = 0.0
+        self._evaluate(q)
+        full = self._ff + self.gain * self._e
+        if self._masked:
+            np.take(full, self.mask, out=self._pdot)
+            return self._J[self.mask], self._pdot
+        self._pdot[:] = full
+        return self._J, self._pdot
+
+    def error(self, q: Array) -> Array:
+        """e(q) of the controlled components (after the last compute's kinematics)."""
+        return self._e[self.mask].copy()
+
+    def reference_offset(self) -> tuple[Array | None, Array | None]:
+        """Trajectory offset and its velocity at the current time (None if no trajectory)."""
+        if self.trajectory is None:
+            return None, None
+        return self.trajectory(self._time)
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": self.name, "dim": self.dim, "gain": self.gain}

@@ -1,0 +1,143 @@
+"""The elbow of a 7-DoF arm: its position, and its swivel angle about the shoulder–wrist axis.
+
+With the hand fixed, the elbow of a human-like arm can still swing on a circle about
+the line from shoulder to wrist (section 3.2.2); the swivel angle ψ parametrises that
+self-motion. With s, e, w the shoulder, elbow and wrist points, u = (w − s)/‖w − s‖
+the axis, d = P(e − s) the elbow's offset from the axis and r = P z_ref a fixed
+reference direction (P = I − uuᵀ projects onto the plane normal to u):
+
+    ψ = atan2(u · (r × d), r · d).
+
+Its 1 x nv Jacobian follows by the chain rule from the three point Jacobians J_s, J_e,
+J_w (see ``_swivel_jacobian``) and is checked against finite differences in the tests.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..checks import Array
+from ..errors import QpikError
+from .base import Task
+from .frame import PositionTask
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class ElbowTask(PositionTask):
+    """Position of the robot's elbow frame (``robot.elbow`` unless ``frame`` is given)."""
+
+    name = "elbow"
+
+    def __init__(self, target: Any = None, gain: float = 1.0, frame: str | None = None,
+                 mask=None) -> None:
+        super().__init__(frame, target, gain, mask)
+        self._explicit = frame
+
+    def _setup(self, robot) -> None:
+        frame = self._explicit or robot.elbow
+        if frame is None:
+            raise QpikError(f"ElbowTask: robot {robot.name!r} names no elbow frame; "
+                            "pass frame=")
+        self.frame = frame
+        super()._setup(robot)
+
+
+def _reference(u: Array) -> Array:
+    """World z, or world x when the axis is nearly vertical."""
+    z = np.array([0.0, 0.0, 1.0])
+    return z if abs(z @ u) < 0.95 else np.array([1.0, 0.0, 0.0])
+
+
+def swivel_angle(s: Array, e: Array, w: Array, ref: Array) -> float:
+    """ψ of the elbow e about the axis s → w, measured from the reference direction."""
+    a = w - s
+    u = a / np.linalg.norm(a)
+    b = e - s
+    d = b - (b @ u) * u
+    r = ref - (ref @ u) * u
+    return float(np.arctan2(u @ np.cross(r, d), r @ d))
+
+
+def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Array,
+                     Jw: Array) -> tuple[float, Array]:
+    """(ψ, ∂ψ/∂q) by differentiating ψ = atan2(y, x) through u, d and r."""
+    a = w - s
+    L = np.linalg.norm(a)
+    u = a / L
+    b = e - s
+    ub = u @ b
+    d = b - ub * u
+    r = ref - (ref @ u) * u
+    P = np.eye(3) - np.outer(u, u)
+    da = Jw - Js
+    db = Je - Js
+    du = (P / L) @ da  # du = P da / L
+    dd = P @ db - ub * du - np.outer(u, b @ du)  # d(Pb) = P db − (u·b) du − u (b·du)
+    dr = -(ref @ u) * du - np.outer(u, ref @ du)
+    rxd = np.cross(r, d)
+    x = r @ d
+    y = u @ rxd
+    dx = d @ dr + r @ dd
+    dy = rxd @ du + np.cross(d, u) @ dr + np.cross(u, r) @ dd
+    return float(np.arctan2(y, x)), (x * dy - y * dx) / (x * x + y * y)
+
+
+class SwivelTask(Task):
+    """1-D swivel angle ψ of the elbow about the shoulder–wrist axis (7-DoF arms).
+
+    ``target=None`` holds the angle found at the first solve; the error is wrapped to
+    (−π, π]. Needs the robot's ``shoulder``, ``elbow`` and ``wrist`` frames.
+    """
+
+    name = "swivel"
+    full_dim = 1
+
+    def __init__(self, target: float | None = None, gain: float = 1.0,
+                 shoulder: str | None = None, elbow: str | None = None,
+                 wrist: str | None = None) -> None:
+        super().__init__(gain)
+        self.target = None if target is None else float(target)
+        self._names = (shoulder, elbow, wrist)
+        self.ref: Array | None = None
+        self.angle = float("nan")
+
+    def _setup(self, robot) -> None:
+        names = [n or getattr(robot, k) for n, k in
+                 zip(self._names, ("shoulder", "elbow", "wrist"), strict=True)]
+        if None in names:
+            raise QpikError(f"SwivelTask: robot {robot.name!r} must name shoulder, elbow "
+                            "and wrist frames (robot.toml) or pass them")
+        self.frames = names
+        self.fids = [robot.frame_id(n) for n in names]
+        self._Jp = [np.zeros((6, robot.nv)) for _ in range(3)]
+
+    def set_target(self, angle: float) -> None:
+        if not np.isfinite(angle):
+            raise ValueError(f"swivel target must be a finite angle in rad, got {angle}")
+        self.target = float(angle)
+
+    def points(self) -> list[Array]:
+        return [self.robot.data.oMf[f].translation for f in self.fids]
+
+    def _evaluate(self, q: Array) -> None:
+        robot = self.robot
+        for fid, J in zip(self.fids, self._Jp, strict=True):
+            J[:] = pin.getFrameJacobian(robot.model, robot.data, fid, LWA)
+        s, e, w = self.points()
+        if self.ref is None:
+            self.ref = _reference((w - s) / np.linalg.norm(w - s))
+        psi, grad = _swivel_jacobian(s, e, w, self.ref, self._Jp[0][:3], self._Jp[1][:3],
+                                     self._Jp[2][:3])
+        self.angle = psi
+        if self.target is None:
+            self.target = psi
+        off, vel = self.reference_offset()
+        goal = self.target + (0.0 if off is None else float(off[0]))
+        self._J[0] = grad
+        self._e[0] = np.angle(np.exp(1j * (goal - psi)))
+        if vel is not None:
+            self._ff[0] = vel[0]

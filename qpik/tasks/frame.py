@@ -1,0 +1,156 @@
+"""Frame tasks: pose (6-D), position (3-D) and orientation (3-D) of a named frame.
+
+Two error conventions for the pose, both first-order exact:
+
+``error="split"`` (the chapter's): e = [p_t − p; log3(R_t Rᵀ)], position difference
+    and rotation vector, both in base coordinates, with J the base-frame Jacobian of
+    ``Robot.jacobian`` (rows [v; ω], eqs. 3-16 to 3-18).
+``error="log"`` (pink's and mink's): e = log6(T⁻¹ T_t), the body twist that carries
+    the frame onto the target in unit time, with J = Jlog6(T_t⁻¹ T) · J_body, so that
+    J qdot is the rate of change of −log6(T_t⁻¹ T).
+
+``mask`` selects components; ``mask_axes="local"`` expresses the components in the
+frame's own axes first (the arc-welding case: mask=[0, 1, 2, 3, 4] leaves the rotation
+about the tool's own z axis free).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..checks import Array
+from .base import Task
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+LOCAL = pin.ReferenceFrame.LOCAL
+
+
+def as_se3(target: Any, name: str = "target") -> pin.SE3:
+    """An SE3 from a pin.SE3, a 4x4 matrix, a 3x3 rotation or a 3-vector (position)."""
+    if isinstance(target, pin.SE3):
+        return target.copy()
+    a = np.asarray(target, dtype=float)
+    if a.shape == (4, 4) and np.all(np.isfinite(a)):
+        R = a[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
+            raise ValueError(f"{name}: the 3x3 block is not a rotation matrix")
+        return pin.SE3(R, a[:3, 3])
+    if a.shape == (3, 3) and np.all(np.isfinite(a)):
+        return as_se3(np.block([[a, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]),
+                      name)
+    if a.shape == (3,) and np.all(np.isfinite(a)):
+        return pin.SE3(np.eye(3), a)
+    raise ValueError(f"{name} must be a pinocchio.SE3, a 4x4 matrix or a 3-vector, "
+                     f"got shape {a.shape}")
+
+
+class _FrameTask(Task):
+    rows: slice = slice(0, 6)
+
+    def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
+                 mask: Sequence[int] | None = None, mask_axes: str = "base",
+                 error: str = "split") -> None:
+        super().__init__(gain, mask)
+        if error not in ("split", "log"):
+            raise ValueError(f"error must be 'split' or 'log', got {error!r}")
+        if mask_axes not in ("base", "local"):
+            raise ValueError(f"mask_axes must be 'base' or 'local', got {mask_axes!r}")
+        self.frame = frame
+        self.convention = error
+        self.mask_axes = mask_axes
+        self.target: pin.SE3 | None = None if target is None else as_se3(target)
+        self._Jfull = np.zeros((6, 0))
+        self._efull = np.zeros(6)
+
+    def _setup(self, robot) -> None:
+        self.frame = self.frame or robot.end_effector
+        self.fid = robot.frame_id(self.frame)
+        self._Jfull = np.zeros((6, robot.nv))
+
+    def set_target(self, target: Any) -> None:
+        self.target = as_se3(target)
+
+    def pose(self) -> pin.SE3:
+        """The frame's pose at the last update."""
+        return self.robot.data.oMf[self.fid]
+
+    def current_target(self) -> pin.SE3:
+        """The target including the trajectory offset at the current time."""
+        off, _ = self.reference_offset()
+        if off is None:
+            return self.target
+        full = np.zeros(6)
+        full[self.rows] = off
+        return pin.SE3(pin.exp3(full[3:]) @ self.target.rotation,
+                       self.target.translation + full[:3])
+
+    def _evaluate(self, q: Array) -> None:
+        robot = self.robot
+        T = robot.data.oMf[self.fid]
+        if self.target is None:  # hold the pose found at the first solve
+            self.target = T.copy()
+        Tt = self.current_target()
+        J, e = self._Jfull, self._efull
+        if self.convention == "split":
+            J[:] = pin.getFrameJacobian(robot.model, robot.data, self.fid, LWA)
+            e[:3] = Tt.translation - T.translation
+            e[3:] = pin.log3(Tt.rotation @ T.rotation.T)
+        else:
+            J[:] = pin.getFrameJacobian(robot.model, robot.data, self.fid, LOCAL)
+            e[:] = pin.log6(T.actInv(Tt)).vector
+            J[:] = pin.Jlog6(Tt.actInv(T)) @ J
+        _, vel = self.reference_offset()
+        ff = np.zeros(6)
+        if vel is not None:
+            ff[self.rows] = vel
+            if self.convention == "log":  # base-frame velocity into body coordinates
+                ff[:3] = T.rotation.T @ ff[:3]
+                ff[3:] = T.rotation.T @ ff[3:]
+        if self.mask_axes == "local" and self.convention == "split":
+            Rt = T.rotation.T
+            J[:3] = Rt @ J[:3]
+            J[3:] = Rt @ J[3:]
+            e[:3], e[3:] = Rt @ e[:3], Rt @ e[3:]
+            ff[:3], ff[3:] = Rt @ ff[:3], Rt @ ff[3:]
+        self._J[:] = J[self.rows]
+        self._e[:] = e[self.rows]
+        self._ff[:] = ff[self.rows]
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "frame": self.frame, "error": self.convention}
+
+
+class PoseTask(_FrameTask):
+    """6-D pose of a frame (default: the end effector); ``target=None`` holds the first pose."""
+
+    name = "pose"
+    full_dim = 6
+    rows = slice(0, 6)
+
+
+class PositionTask(_FrameTask):
+    """3-D position of a frame origin, e = p_t − p in base coordinates, J = linear rows."""
+
+    name = "position"
+    full_dim = 3
+    rows = slice(0, 3)
+
+    def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
+                 mask: Sequence[int] | None = None, mask_axes: str = "base") -> None:
+        super().__init__(frame, target, gain, mask, mask_axes, "split")
+
+
+class OrientationTask(_FrameTask):
+    """3-D orientation of a frame, e = log3(R_t Rᵀ) in base coordinates, J = angular rows."""
+
+    name = "orientation"
+    full_dim = 3
+    rows = slice(3, 6)
+
+    def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
+                 mask: Sequence[int] | None = None, mask_axes: str = "base") -> None:
+        super().__init__(frame, target, gain, mask, mask_axes, "split")

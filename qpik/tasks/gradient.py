@@ -1,0 +1,114 @@
+"""Null-space gradient tasks: joint-limit avoidance and manipulability.
+
+Both are n-dimensional tasks with J = I and ṗ = ±K ∇H(q): placed at a lower priority,
+the hierarchy projects them into the null space of the higher levels, which is the
+classic gradient projection qdot = J⁺ṗ + N(K∇H) (Liégeois).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..checks import Array
+from ..jacobian import joint_axis
+from .base import Task
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class JointLimitAvoidance(Task):
+    """Descend H(q) = ½ Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², q̄ the middle of the range."""
+
+    name = "joint_limit_avoidance"
+
+    def _setup(self, robot) -> None:
+        self.full_dim = robot.nv
+        finite = np.isfinite(robot.q_min) & np.isfinite(robot.q_max)
+        self._mid = np.where(finite, 0.5 * (robot.q_min + robot.q_max), 0.0)
+        span = np.where(finite, robot.q_max - robot.q_min, np.inf)
+        self._inv_span2 = 1.0 / span**2
+
+    def bind(self, robot) -> None:
+        super().bind(robot)
+        self._J[:] = np.eye(robot.nv)
+
+    def cost(self, q: Array) -> float:
+        return 0.5 * float(np.sum((q - self._mid) ** 2 * self._inv_span2))
+
+    def gradient(self, q: Array) -> Array:
+        return (q - self._mid) * self._inv_span2
+
+    def _evaluate(self, q: Array) -> None:
+        self._e[:] = -self.gradient(q)
+
+
+def jacobian_derivatives(robot, q: Array, fid: int) -> tuple[Array, Array]:
+    """(J, dJ) with dJ[k] = ∂J/∂q_k for a frame's base-frame Jacobian, from joint axes.
+
+    Uses the axis construction of eqs. 3-26/3-27: a revolute joint k upstream of joint i
+    rotates column i (∂J_i = b_k × J_i); a joint at or downstream of i moves only the
+    frame origin, by J_lin,k, so ∂J_lin,i = b_i × J_lin,k (revolute i) and 0 otherwise.
+    Requires updated kinematics (robot.update(q)).
+    """
+    model, data = robot.model, robot.data
+    J = pin.getFrameJacobian(model, data, fid, LWA)
+    support = list(model.supports[model.frames[fid].parentJoint])[1:]
+    nv = model.nv
+    dJ = np.zeros((nv, 6, nv))
+    info = []
+    for jid in support:
+        kind, axis = joint_axis(model.joints[jid])
+        info.append((model.joints[jid].idx_v, kind == "revolute",
+                     data.oMi[jid].rotation @ axis))
+    for pos_i, (i, rev_i, b_i) in enumerate(info):
+        for pos_k, (k, rev_k, b_k) in enumerate(info):
+            if pos_k < pos_i:
+                if rev_k:  # rotating the whole distal column about b_k
+                    dJ[k, :3, i] = np.cross(b_k, J[:3, i])
+                    dJ[k, 3:, i] = np.cross(b_k, J[3:, i])
+            elif rev_i:  # joint k moves the frame origin by J_lin,k
+                dJ[k, :3, i] = np.cross(b_i, J[:3, k])
+    return J, dJ
+
+
+class Manipulability(Task):
+    """Ascend w(q) = sqrt(det(J Jᵀ)) of a frame's Jacobian (rows: 'all', 'linear' or 'angular').
+
+    ∂w/∂q_k = w · tr((J Jᵀ)⁻¹ J ∂Jᵀ/∂q_k), with ∂J/∂q_k from ``jacobian_derivatives``.
+    """
+
+    name = "manipulability"
+
+    def __init__(self, frame: str | None = None, gain: float = 1.0, rows: str = "all") -> None:
+        super().__init__(gain)
+        sel = {"all": slice(0, 6), "linear": slice(0, 3), "angular": slice(3, 6)}
+        if rows not in sel:
+            raise ValueError(f"rows must be 'all', 'linear' or 'angular', got {rows!r}")
+        self.rows = sel[rows]
+        self.frame = frame
+
+    def _setup(self, robot) -> None:
+        self.full_dim = robot.nv
+        self.frame = self.frame or robot.end_effector
+        self.fid = robot.frame_id(self.frame)
+
+    def bind(self, robot) -> None:
+        super().bind(robot)
+        self._J[:] = np.eye(robot.nv)
+
+    def value_and_gradient(self, q: Array) -> tuple[float, Array]:
+        J, dJ = jacobian_derivatives(self.robot, q, self.fid)
+        J = J[self.rows]
+        dJ = dJ[:, self.rows]
+        M = J @ J.T
+        w = float(np.sqrt(max(np.linalg.det(M), 0.0)))
+        if w == 0.0:
+            return 0.0, np.zeros(len(q))
+        X = np.linalg.solve(M, J)  # (J Jᵀ)⁻¹ J
+        grad = w * np.einsum("ij,kij->k", X, dJ)
+        return w, grad
+
+    def _evaluate(self, q: Array) -> None:
+        self.value, grad = self.value_and_gradient(q)
+        self._e[:] = grad

@@ -1,0 +1,38 @@
+"""A fixed (J, ṗ) pair, for users who bring their own matrices."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .. import checks
+from ..checks import Array
+from .base import Task
+
+
+class LinearTask(Task):
+    """J qdot = ṗ with constant J (m x nv) and ṗ; the gain is unused."""
+
+    name = "linear"
+
+    def __init__(self, J: Any, pdot: Any) -> None:
+        super().__init__(gain=0.0)
+        self.J = checks.matrix(J, "J")
+        self.pdot = checks.vector(pdot, "pdot", self.J.shape[0])
+        self.full_dim = self.J.shape[0]
+
+    def _setup(self, robot) -> None:
+        if self.J.shape[1] != robot.nv:
+            raise ValueError(f"LinearTask: J must have {robot.nv} columns (robot nv), "
+                             f"got shape {self.J.shape}")
+
+    def set(self, J: Any = None, pdot: Any = None) -> None:
+        """Replace J and/or ṗ between steps (same shapes)."""
+        if J is not None:
+            self.J[:] = checks.matrix(J, "J", *self.J.shape)
+        if pdot is not None:
+            self.pdot[:] = checks.vector(pdot, "pdot", self.full_dim)
+
+    def _evaluate(self, q: Array) -> None:
+        self._J[:] = self.J
+        self._ff[:] = self.pdot
+        self._e[:] = 0.0
