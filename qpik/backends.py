@@ -31,7 +31,7 @@ DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
              "polish_refine_iter": 10, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
              "verbose": False},
     "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iter": 10000},
-    "daqp": {},
+    "daqp": {"primal_tol": 1e-10, "dual_tol": 1e-10},
     "quadprog": {},
     "clarabel": {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11,
                  "tol_ktratio": 1e-9, "verbose": False},

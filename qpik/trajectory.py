@@ -20,7 +20,7 @@ from .checks import Array
 class Trajectory:
     """Base: o(t) = 0. ``dim`` is set when the owning task is bound."""
 
-    dim: int = 0
+    dim: int = field(default=0, init=False)
     kind: str = field(default="hold", init=False)
 
     def resize(self, dim: int) -> None:

@@ -13,7 +13,7 @@ def test_bounds_formula():
     lo, up = qpik.joint_velocity_bounds(r, q, 0.01, gain=0.5)
     np.testing.assert_allclose(lo, np.maximum(0.5 * (r.q_min - q) / 0.01, -r.v_max))
     np.testing.assert_allclose(up, np.minimum(0.5 * (r.q_max - q) / 0.01, r.v_max))
-    lo2, up2 = qpik.joint_velocity_bounds(r, q, 0.01, qdot_prev=np.zeros(7), accel_max=10.0)
+    _lo2, up2 = qpik.joint_velocity_bounds(r, q, 0.01, qdot_prev=np.zeros(7), accel_max=10.0)
     np.testing.assert_allclose(up2, np.minimum(up, 0.1))
 
 

@@ -93,7 +93,7 @@ def test_blocked_direction_gives_least_squares():
 
 
 def test_bounds_excluding_zero_motion_give_least_squares(rng):
-    J, W, p = random_problem(rng)
+    J, W, _p = random_problem(rng)
     lo, up = np.full(7, 0.5), np.full(7, 1.0)  # e.g. every joint forced back inside
     res = qpik.solve_velocity_qp(J, np.zeros(6), W, lo, up)
     assert res.status in ("least_squares", "optimal")

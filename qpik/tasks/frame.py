@@ -120,6 +120,19 @@ class _FrameTask(Task):
         self._e[:] = e[self.rows]
         self._ff[:] = ff[self.rows]
 
+    def deviation(self) -> tuple[float, float]:
+        """(position, rotation) distance of the controlled components from the current
+        target, at the robot's last frame placements (m, rad)."""
+        T = self.robot.data.oMf[self.fid]
+        Tt = self.current_target()
+        e = np.concatenate([Tt.translation - T.translation,
+                            pin.log3(Tt.rotation @ T.rotation.T)])
+        if self.mask_axes == "local":
+            e[:3], e[3:] = T.rotation.T @ e[:3], T.rotation.T @ e[3:]
+        full = np.arange(6)[self.rows][self.mask]
+        return (float(np.linalg.norm(e[full[full < 3]])),
+                float(np.linalg.norm(e[full[full >= 3]])))
+
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "frame": self.frame, "error": self.convention}
 

@@ -1,0 +1,167 @@
+"""Running a scenario and measuring what matters: hand drift, elbow travel, limits, timing."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .analysis import analyze
+from .controller import Controller, Solution
+from .taskfile import Scenario
+from .tasks import SwivelTask
+from .tasks.elbow import _reference, swivel_angle
+from .tasks.frame import _FrameTask
+
+
+@dataclass
+class RunLog:
+    """Per-step records for plots (arrays of length steps)."""
+
+    t: list[float] = field(default_factory=list)
+    qdot: list[np.ndarray] = field(default_factory=list)
+    q: list[np.ndarray] = field(default_factory=list)
+    residuals: list[list[float]] = field(default_factory=list)
+    swivel: list[float] = field(default_factory=list)
+    manipulability: list[float] = field(default_factory=list)
+    sigma_min: list[float] = field(default_factory=list)
+    solve_us: list[float] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+    alpha: list[float] = field(default_factory=list)
+
+
+@dataclass
+class RunReport:
+    metrics: dict[str, Any]
+    log: RunLog
+
+
+class Monitor:
+    """Measures a running controller step by step (shared by ``qpik run`` and the demo)."""
+
+    def __init__(self, controller: Controller, record: bool = True) -> None:
+        self.c = controller
+        self.robot = controller.robot
+        self.record = record
+        self.log = RunLog()
+        self.poses = [t for t in controller.levels[0] if isinstance(t, _FrameTask)]
+        self.pos_drift = 0.0
+        self.rot_drift = 0.0
+        self.last_pos_drift = 0.0
+        self.status = Counter()
+        self.violations = 0
+        self.elbow_travel = 0.0
+        self._elbow_prev = None
+        self.steps = 0
+        r = self.robot
+        self._swivel_fids = None
+        if r.shoulder and r.elbow and r.wrist:
+            self._swivel_fids = [r.frame_id(f) for f in (r.shoulder, r.elbow, r.wrist)]
+        self._swivel_task = next((t for lv in controller.levels for t in lv
+                                  if isinstance(t, SwivelTask)), None)
+        self._swivel_ref = None
+        self._q_prev = None
+        self.joint_travel = np.zeros(self.robot.nv)
+
+    def swivel(self) -> float:
+        """The elbow's swivel angle (the swivel task's reference direction if there is one)."""
+        if self._swivel_fids is None:
+            return float("nan")
+        s, e, w = (self.robot.data.oMf[f].translation for f in self._swivel_fids)
+        if self._swivel_task is not None and self._swivel_task.ref is not None:
+            self._swivel_ref = self._swivel_task.ref
+        elif self._swivel_ref is None:
+            self._swivel_ref = _reference((w - s) / np.linalg.norm(w - s))
+        return swivel_angle(s, e, w, self._swivel_ref)
+
+    def after_step(self, q_next: np.ndarray, sol: Solution) -> None:
+        """Record the step that produced q_next with solution sol."""
+        r = self.robot
+        self.steps += 1
+        self.status[sol.status] += 1
+        self.joint_travel += np.abs(sol.qdot) * self.c.dt
+        if np.any(q_next < r.q_min - 1e-12) or np.any(q_next > r.q_max + 1e-12):
+            self.violations += 1
+        J0 = None
+        if self.record:
+            J0 = np.vstack([t._J[t.mask] for t in self.c.levels[0]])
+        pin.forwardKinematics(r.model, r.data, q_next)
+        pin.updateFramePlacements(r.model, r.data)
+        worst = 0.0
+        for task in self.poses:
+            task.set_time(self.c.time)
+            dp, dr = task.deviation()
+            worst = max(worst, dp)
+            self.pos_drift = max(self.pos_drift, dp)
+            self.rot_drift = max(self.rot_drift, dr)
+        self.last_pos_drift = worst
+        if r.elbow:
+            e = r.data.oMf[r.frame_id(r.elbow)].translation.copy()
+            if self._elbow_prev is not None:
+                self.elbow_travel += float(np.linalg.norm(e - self._elbow_prev))
+            self._elbow_prev = e
+        if self.record:
+            lg = self.log
+            lg.t.append(self.c.time)
+            lg.q.append(q_next.copy())
+            lg.qdot.append(sol.qdot.copy())
+            lg.residuals.append(list(sol.residuals))
+            lg.swivel.append(self.swivel())
+            a = analyze(J0)
+            lg.manipulability.append(a.manipulability)
+            lg.sigma_min.append(a.sigma_min)
+            lg.solve_us.append(sol.timing["total"] * 1e6)
+            lg.status.append(sol.status)
+            lg.alpha.append(sol.alpha)
+
+    def metrics(self, solve_us: list[float]) -> dict[str, Any]:
+        c = self.c
+        return {
+            "robot": self.robot.name,
+            "method": c.method,
+            "solver": c.last.solver if c.last else c.solver,
+            "dt": c.dt,
+            "steps": self.steps,
+            "ee_position_drift_max_m": self.pos_drift,
+            "ee_orientation_drift_max_rad": self.rot_drift,
+            "elbow_travel_m": self.elbow_travel,
+            "joint_limit_violations": self.violations,
+            "status_counts": dict(self.status),
+            "joint_travel_rad": [round(float(v), 6) for v in self.joint_travel],
+            "solve_us_median": float(np.median(solve_us)) if solve_us else None,
+            "solve_us_p99": float(np.percentile(solve_us, 99)) if solve_us else None,
+        }
+
+
+def run_scenario(scenario: Scenario, steps: int | None = None, method: str | None = None,
+                 solver: str | None = None, record: bool = True,
+                 on_step: Callable[[int, np.ndarray, Solution, Monitor], None] | None = None,
+                 ) -> RunReport:
+    """Run a scenario for ``steps`` (default: its duration) and measure it."""
+    c = scenario.controller(method, solver)
+    n = scenario.steps if steps is None else int(steps)
+    if n < 1:
+        raise ValueError(f"steps must be >= 1, got {n}")
+    mon = Monitor(c, record)
+    q = scenario.q0.copy()
+    solve_us = []
+    for k in range(n):
+        t0 = time.perf_counter()
+        sol = c.solve(q)
+        solve_us.append((time.perf_counter() - t0) * 1e6)
+        q = c.robot.integrate(q, sol.qdot, c.dt)
+        c.time += c.dt
+        mon.after_step(q, sol)
+        if on_step is not None:
+            on_step(k, q, sol, mon)
+    metrics = mon.metrics(solve_us)
+    metrics["scenario"] = str(scenario.path)
+    if record and mon.log.swivel and np.isfinite(mon.log.swivel[0]):
+        sw = np.degrees(np.unwrap(mon.log.swivel))
+        metrics["swivel_range_deg"] = [float(sw.min()), float(sw.max())]
+    return RunReport(metrics, mon.log)

@@ -1,0 +1,359 @@
+"""Task files (``tasks/*.toml``): a whole scenario — robot, dt, W, limits, solver,
+method, and priority levels with their tasks, targets and trajectories.
+
+Every problem is reported as :class:`qpik.TaskFileError` naming the file, the key path
+(e.g. ``levels[1].tasks[0].frame``) and what was expected. See the README for the
+format and ``tasks/elbow_swing.toml`` for a complete example.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controller import Controller
+from .errors import FrameNotFoundError, QpikError, TaskFileError
+from .hierarchy import METHODS
+from .robot import Robot, load_robot
+from .tasks import (
+    ElbowTask,
+    JointLimitAvoidance,
+    Manipulability,
+    OrientationTask,
+    PoseTask,
+    PositionTask,
+    PostureTask,
+    SwivelTask,
+)
+from .tasks.base import Task
+from .trajectory import Circle, Line, Offset, Sine, Trajectory
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+_NUM = (int, float)
+_TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method": str,
+        "solver": str, "q0": list, "weights": dict, "limits": dict, "levels": list}
+_LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM}
+_WEIGHTS = {"diagonal": list, "full": list}
+_TASK_COMMON = {"type": str, "gain": _NUM, "weight": _NUM, "trajectory": dict}
+_TASK_KEYS: dict[str, dict[str, Any]] = {
+    "pose": {"frame": str, "target": dict, "error": str, "mask": list, "mask_axes": str},
+    "position": {"frame": str, "target": dict, "mask": list, "mask_axes": str},
+    "orientation": {"frame": str, "target": dict, "mask": list, "mask_axes": str},
+    "elbow": {"frame": str, "target": dict, "mask": list},
+    "posture": {"q_ref": list, "mask": list},
+    "swivel": {"target_deg": _NUM},
+    "joint_limit_avoidance": {},
+    "manipulability": {"frame": str, "rows": str},
+}
+_TARGET = {"position": list, "rpy_deg": list}
+_TRAJ = {
+    "hold": {},
+    "offset": {"components": list, "values": list},
+    "line": {"components": list, "delta": list, "duration": _NUM},
+    "circle": {"components": list, "radius": _NUM, "period": _NUM},
+    "sine": {"component": int, "amplitude": _NUM, "amplitude_deg": _NUM, "period": _NUM},
+}
+
+
+def _tname(t: Any) -> str:
+    return "number" if t is _NUM else t.__name__
+
+
+@dataclass
+class Scenario:
+    """A validated task file: build a fresh controller with ``controller()``."""
+
+    path: Path
+    description: str
+    robot: Robot
+    dt: float
+    duration: float
+    method: str
+    solver: str | None
+    q0: np.ndarray
+    W: np.ndarray | None
+    limits: dict[str, Any]
+    levels: list[list[dict[str, Any]]] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return round(self.duration / self.dt)
+
+    def controller(self, method: str | None = None, solver: str | None = None) -> Controller:
+        c = Controller(self.robot, self.dt, self.W, solver or self.solver,
+                       limits=self.limits["enabled"], method=method or self.method,
+                       limit_gain=self.limits["gain"], margin=self.limits["margin"])
+        for priority, level in enumerate(self.levels):
+            for spec in level:
+                c.add_task(_make_task(spec), priority, spec.get("weight", 1.0))
+        return c
+
+
+class _Validator:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, key: str, message: str) -> TaskFileError:
+        return TaskFileError(str(self.path), key, message)
+
+    def table(self, value: Any, schema: dict[str, Any], key: str,
+              required: tuple[str, ...] = ()) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            raise self.fail(key, f"expected a table, got {type(value).__name__}")
+        for k, v in value.items():
+            sub = f"{key}.{k}" if key else k
+            if k not in schema:
+                raise self.fail(sub, f"unknown key; expected one of {sorted(schema)}")
+            want = schema[k]
+            ok = isinstance(v, want) and not (want is _NUM and isinstance(v, bool)) and not (
+                want is int and isinstance(v, bool))
+            if not ok:
+                raise self.fail(sub, f"expected {_tname(want)}, got {type(v).__name__}")
+            if isinstance(v, float) and not math.isfinite(v):
+                raise self.fail(sub, "must be finite")
+        for k in required:
+            if k not in value:
+                raise self.fail(f"{key}.{k}" if key else k, "missing required key")
+        return value
+
+    def numbers(self, value: list, key: str, size: int | None = None) -> np.ndarray:
+        if not all(isinstance(v, _NUM) and not isinstance(v, bool) for v in value):
+            raise self.fail(key, "expected a list of numbers")
+        a = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise self.fail(key, "numbers must be finite")
+        if size is not None and a.size != size:
+            raise self.fail(key, f"expected {size} numbers, got {a.size}")
+        return a
+
+    def positive(self, value: Any, key: str) -> float:
+        if not value > 0:
+            raise self.fail(key, f"must be > 0, got {value}")
+        return float(value)
+
+
+def load_task_file(path: str | Path) -> Scenario:
+    """Read and validate a task file; raises TaskFileError naming file and key."""
+    path = Path(path)
+    v = _Validator(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise TaskFileError(str(path), "", "file does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise TaskFileError(str(path), "", f"not valid TOML: {exc}") from None
+    v.table(raw, _TOP, "", ("robot", "dt", "duration", "levels"))
+    dt = v.positive(raw["dt"], "dt")
+    duration = v.positive(raw["duration"], "duration")
+    method = raw.get("method", "qp")
+    if method not in METHODS:
+        raise v.fail("method", f"expected one of {list(METHODS)}, got {method!r}")
+    solver = raw.get("solver")
+    if solver is not None:
+        from .backends import available_solvers
+
+        if solver not in available_solvers():
+            raise v.fail("solver", f"expected one of {available_solvers()}, got {solver!r}")
+    robot = _load_robot(v, raw["robot"], path)
+    q0 = robot.home.copy() if "q0" not in raw else v.numbers(raw["q0"], "q0", robot.nq)
+    W = _weights(v, raw.get("weights"), robot.nv)
+    lim = v.table(raw.get("limits", {}), _LIMITS, "limits")
+    limits = {"enabled": lim.get("enabled", True), "gain": float(lim.get("gain", 0.5)),
+              "margin": float(lim.get("margin", 0.0))}
+    if not 0 < limits["gain"] <= 1:
+        raise v.fail("limits.gain", f"must be in (0, 1], got {limits['gain']}")
+    if limits["margin"] < 0:
+        raise v.fail("limits.margin", "must be >= 0")
+    levels = _levels(v, raw["levels"], robot)
+    scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
+                        q0, W, limits, levels)
+    for level in levels:  # binding resolves every frame and size against the robot
+        for spec in level:
+            try:
+                _make_task(spec).bind(robot)
+            except FrameNotFoundError as exc:
+                raise v.fail(f"{spec['key']}.frame", str(exc)) from None
+            except (QpikError, ValueError) as exc:
+                raise v.fail(spec["key"], str(exc)) from None
+    return scenario
+
+
+def _load_robot(v: _Validator, name: str, path: Path) -> Robot:
+    candidate = (path.parent / name)
+    target = str(candidate) if candidate.suffix == ".toml" and candidate.exists() else name
+    try:
+        return load_robot(target)
+    except QpikError as exc:
+        raise v.fail("robot", str(exc)) from None
+
+
+def _weights(v: _Validator, value: Any, n: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    w = v.table(value, _WEIGHTS, "weights")
+    if len(w) != 1:
+        raise v.fail("weights", "give exactly one of 'diagonal' or 'full'")
+    if "diagonal" in w:
+        d = v.numbers(w["diagonal"], "weights.diagonal", n)
+        if np.any(d <= 0):
+            raise v.fail("weights.diagonal", "entries must be > 0 (W positive definite)")
+        return d
+    rows = w["full"]
+    if len(rows) != n or not all(isinstance(r, list) for r in rows):
+        raise v.fail("weights.full", f"expected {n} rows of {n} numbers")
+    M = np.vstack([v.numbers(r, f"weights.full[{i}]", n) for i, r in enumerate(rows)])
+    from . import checks
+
+    try:
+        return checks.weight(M, n)
+    except ValueError as exc:
+        raise v.fail("weights.full", str(exc)) from None
+
+
+def _levels(v: _Validator, value: list, robot: Robot) -> list[list[dict[str, Any]]]:
+    if not value:
+        raise v.fail("levels", "expected at least one level")
+    out = []
+    for i, level in enumerate(value):
+        key = f"levels[{i}]"
+        v.table(level, {"tasks": list, "name": str}, key, ("tasks",))
+        if not level["tasks"]:
+            raise v.fail(f"{key}.tasks", "expected at least one task")
+        out.append([_task_spec(v, t, f"{key}.tasks[{j}]", robot)
+                    for j, t in enumerate(level["tasks"])])
+    return out
+
+
+def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
+    if not isinstance(t, dict):
+        raise v.fail(key, "expected a table")
+    kind = t.get("type")
+    if kind not in _TASK_KEYS:
+        raise v.fail(f"{key}.type", f"expected one of {sorted(_TASK_KEYS)}, got {kind!r}")
+    v.table(t, {**_TASK_COMMON, **_TASK_KEYS[kind]}, key, ("type",))
+    spec: dict[str, Any] = {"type": kind, "key": key, "gain": float(t.get("gain", 1.0))}
+    if spec["gain"] < 0:
+        raise v.fail(f"{key}.gain", "must be >= 0")
+    if "weight" in t:
+        spec["weight"] = v.positive(t["weight"], f"{key}.weight")
+    full = {"pose": 6, "position": 3, "orientation": 3, "elbow": 3, "swivel": 1,
+            "posture": robot.nv, "joint_limit_avoidance": robot.nv,
+            "manipulability": robot.nv}[kind]
+    for k in ("frame", "error", "mask_axes", "rows"):
+        if k in t:
+            spec[k] = t[k]
+    if "error" in t and t["error"] not in ("split", "log"):
+        raise v.fail(f"{key}.error", f"expected 'split' or 'log', got {t['error']!r}")
+    if "mask_axes" in t and t["mask_axes"] not in ("base", "local"):
+        raise v.fail(f"{key}.mask_axes", "expected 'base' or 'local'")
+    if "rows" in t and t["rows"] not in ("all", "linear", "angular"):
+        raise v.fail(f"{key}.rows", "expected 'all', 'linear' or 'angular'")
+    if "mask" in t:
+        m = v.numbers(t["mask"], f"{key}.mask")
+        if m.size == 0 or np.any(m != np.round(m)) or np.any(m < 0) or np.any(m >= full) \
+                or len(set(m.tolist())) != m.size:
+            raise v.fail(f"{key}.mask", f"expected distinct integers in 0..{full - 1}")
+        spec["mask"] = [int(c) for c in m]
+    if "target" in t:
+        tgt = v.table(t["target"], _TARGET, f"{key}.target")
+        if "position" in tgt:
+            spec["position"] = v.numbers(tgt["position"], f"{key}.target.position", 3)
+        if "rpy_deg" in tgt:
+            if kind in ("position", "elbow"):
+                raise v.fail(f"{key}.target.rpy_deg", f"a {kind} task has no orientation")
+            spec["rpy"] = np.radians(v.numbers(tgt["rpy_deg"], f"{key}.target.rpy_deg", 3))
+    if "q_ref" in t:
+        spec["q_ref"] = v.numbers(t["q_ref"], f"{key}.q_ref", robot.nq)
+    if "target_deg" in t:
+        spec["target"] = math.radians(t["target_deg"])
+    if "trajectory" in t:
+        spec["trajectory"] = _trajectory(v, t["trajectory"], f"{key}.trajectory", full)
+    return spec
+
+
+def _trajectory(v: _Validator, t: dict, key: str, full: int) -> Trajectory:
+    kind = t.get("type")
+    if kind not in _TRAJ:
+        raise v.fail(f"{key}.type", f"expected one of {sorted(_TRAJ)}, got {kind!r}")
+    v.table(t, {"type": str, **_TRAJ[kind]}, key, ("type",))
+
+    def comps(name: str, n: int | None = None) -> list[int]:
+        if name not in t:
+            raise v.fail(f"{key}.{name}", "missing required key")
+        c = v.numbers(t[name], f"{key}.{name}", n)
+        if np.any(c != np.round(c)) or np.any(c < 0) or np.any(c >= full):
+            raise v.fail(f"{key}.{name}", f"expected integers in 0..{full - 1}")
+        return [int(x) for x in c]
+
+    def need(name: str) -> Any:
+        if name not in t:
+            raise v.fail(f"{key}.{name}", "missing required key")
+        return t[name]
+
+    if kind == "hold":
+        traj: Trajectory = Trajectory()
+    elif kind == "offset":
+        c = comps("components")
+        traj = Offset(values=list(v.numbers(need("values"), f"{key}.values", len(c))), comps=c)
+    elif kind == "line":
+        c = comps("components")
+        traj = Line(delta=list(v.numbers(need("delta"), f"{key}.delta", len(c))), comps=c,
+                    duration=v.positive(need("duration"), f"{key}.duration"))
+    elif kind == "circle":
+        traj = Circle(radius=v.positive(need("radius"), f"{key}.radius"),
+                      comps=tuple(comps("components", 2)),
+                      period=v.positive(need("period"), f"{key}.period"))
+    else:
+        if ("amplitude" in t) == ("amplitude_deg" in t):
+            raise v.fail(f"{key}.amplitude", "give exactly one of amplitude, amplitude_deg")
+        amp = float(t["amplitude"]) if "amplitude" in t else math.radians(t["amplitude_deg"])
+        c = int(need("component"))
+        if not 0 <= c < full:
+            raise v.fail(f"{key}.component", f"expected an integer in 0..{full - 1}")
+        traj = Sine(amplitude=amp, component=c,
+                    period=v.positive(need("period"), f"{key}.period"))
+    traj.resize(full)
+    return traj
+
+
+def _make_task(spec: dict[str, Any]) -> Task:
+    kind, gain = spec["type"], spec["gain"]
+    target = None
+    if "position" in spec or "rpy" in spec:
+        import pinocchio as pin
+
+        R = pin.rpy.rpyToMatrix(*spec.get("rpy", np.zeros(3)))
+        target = pin.SE3(R, np.asarray(spec.get("position", np.zeros(3))))
+    mask = spec.get("mask")
+    if kind == "pose":
+        task: Task = PoseTask(spec.get("frame"), target, gain, mask, spec.get("mask_axes", "base"),
+                              spec.get("error", "split"))
+    elif kind == "position":
+        task = PositionTask(spec.get("frame"), target, gain, mask, spec.get("mask_axes", "base"))
+    elif kind == "orientation":
+        task = OrientationTask(spec.get("frame"), target, gain, mask,
+                               spec.get("mask_axes", "base"))
+    elif kind == "elbow":
+        task = ElbowTask(target, gain, spec.get("frame"), mask)
+    elif kind == "posture":
+        task = PostureTask(spec.get("q_ref"), gain, mask)
+    elif kind == "swivel":
+        task = SwivelTask(spec.get("target"), gain)
+    elif kind == "joint_limit_avoidance":
+        task = JointLimitAvoidance(gain)
+    else:
+        task = Manipulability(spec.get("frame"), gain, spec.get("rows", "all"))
+    if "trajectory" in spec:
+        import copy
+
+        task.follow(copy.deepcopy(spec["trajectory"]))
+    return task

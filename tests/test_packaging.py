@@ -1,0 +1,30 @@
+"""Issue 2: the wheel carries robots/, tasks/ and viz/, so a non-editable install works."""
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_wheel_carries_data_and_works_when_installed(tmp_path):
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
+                    "--no-build-isolation", "-q", "-w", str(tmp_path / "dist")], check=True)
+    (wheel,) = (tmp_path / "dist").glob("qpik-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    for robot in ("planar2r", "planar3r", "polar", "srs7", "panda", "ur5", "baxter"):
+        assert f"qpik/_data/robots/{robot}/robot.toml" in names
+    assert "qpik/_data/robots/srs7/srs7.urdf" in names
+    assert "qpik/_data/tasks/elbow_swing.toml" in names
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    code = ("import qpik, qpik.paths as p; "
+            f"assert qpik.__file__.startswith({str(site)!r}), qpik.__file__; "
+            f"assert str(p.data_dir('robots')).startswith({str(site)!r}); "
+            "print(len(qpik.list_robots()), qpik.load_robot('srs7').nv)")
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["7", "7"]
