@@ -8,12 +8,16 @@ from .analysis import DEFAULT_TOL as DEFAULT_TOL
 from .analysis import JacobianAnalysis as JacobianAnalysis
 from .analysis import analyze as analyze
 from .backends import available_solvers as available_solvers
+from .controller import Controller as Controller
+from .controller import Solution as Solution
 from .errors import FrameNotFoundError as FrameNotFoundError
 from .errors import QpikError as QpikError
 from .errors import RobotLoadError as RobotLoadError
 from .errors import SingularJacobianError as SingularJacobianError
 from .errors import SolverError as SolverError
 from .errors import TaskFileError as TaskFileError
+from .hierarchy import HierarchyResult as HierarchyResult
+from .hierarchy import solve_hierarchy as solve_hierarchy
 from .inverse import damped_least_squares as damped_least_squares
 from .inverse import nullspace_projector as nullspace_projector
 from .inverse import resolved_rate as resolved_rate
@@ -27,5 +31,17 @@ from .qp import solve_velocity_qp as solve_velocity_qp
 from .robot import Robot as Robot
 from .robot import list_robots as list_robots
 from .robot import load_robot as load_robot
+from .taskfile import Scenario as Scenario
+from .taskfile import load_task_file as load_task_file
+from .tasks import ElbowTask as ElbowTask
+from .tasks import JointLimitAvoidance as JointLimitAvoidance
+from .tasks import LinearTask as LinearTask
+from .tasks import Manipulability as Manipulability
+from .tasks import OrientationTask as OrientationTask
+from .tasks import PoseTask as PoseTask
+from .tasks import PositionTask as PositionTask
+from .tasks import PostureTask as PostureTask
+from .tasks import SwivelTask as SwivelTask
+from .tasks import Task as Task
 
 __version__ = "0.1.0"
