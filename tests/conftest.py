@@ -32,3 +32,13 @@ def fd_jacobian(r: qpik.Robot, q: np.ndarray, frame: str | None = None,
         J[:3, i] = (Tp.translation - Tm.translation) / (2 * h)
         J[3:, i] = pin.log3(Tp.rotation @ Tm.rotation.T) / (2 * h)
     return J
+
+
+@pytest.fixture(scope="session")
+def browser():
+    from browser import Browser, require_browser
+
+    require_browser()
+    b = Browser()
+    yield b
+    b.close()

@@ -1,0 +1,150 @@
+"""``qpik demo``: the elbow's null-space motion, live in the browser.
+
+The hand holds its pose (priority 0, a hard equality) while the swivel angle (srs7,
+``tasks/elbow_swing.toml``) or the elbow position (panda, ``tasks/panda_elbow.toml``)
+follows a slow sine (priority 1). The control loop runs at its own rate in real time;
+the display runs in its own thread at <= 60 Hz and never slows the controller.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from .paths import data_dir
+from .runner import Monitor
+from .taskfile import Scenario, load_task_file
+from .tasks.frame import _FrameTask
+
+DEMO_FILES = {"srs7": "elbow_swing.toml", "panda": "panda_elbow.toml"}
+
+
+def demo_scenario(robot: str = "srs7") -> Scenario:
+    """The demo's scenario for ``robot`` (srs7 or panda)."""
+    if robot not in DEMO_FILES:
+        raise ValueError(f"--robot must be one of {sorted(DEMO_FILES)}, got {robot!r}")
+    return load_task_file(data_dir("tasks") / DEMO_FILES[robot])
+
+
+class LiveRun:
+    """Runs a scenario's controller, optionally in real time, feeding a viewer."""
+
+    def __init__(self, scenario: Scenario, viewer: Any = None, realtime: bool = True,
+                 record_log: bool = False) -> None:
+        self.scenario = scenario
+        self.controller = scenario.controller()
+        self.viewer = viewer
+        self.realtime = realtime
+        self.monitor = Monitor(self.controller, record=record_log)
+        self.q = scenario.q0.copy()
+        self.solve_us: list[float] = []
+        self.paused = False
+        self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
+
+    def step(self) -> None:
+        c = self.controller
+        t0 = time.perf_counter()
+        sol = c.solve(self.q)
+        self.solve_us.append((time.perf_counter() - t0) * 1e6)
+        self.q = c.robot.integrate(self.q, sol.qdot, c.dt)
+        c.time += c.dt
+        self.monitor.after_step(self.q, sol)
+        if self.viewer is not None:
+            targets = [t.current_target().homogeneous for t in self._targets
+                       if t.target is not None]
+            self.viewer.push(self.q, {"targets": targets})
+
+    def run(self, steps: int | None, status: bool = False) -> None:
+        """Run ``steps`` steps (None: until interrupted), paced to wall-clock time if realtime."""
+        start = time.perf_counter()
+        sim0 = self.controller.time
+        k = 0
+        last_status = 0.0
+        while steps is None or k < steps:
+            self.step()
+            k += 1
+            now = time.perf_counter()
+            if self.realtime:
+                ahead = (self.controller.time - sim0) - (now - start)
+                if ahead > 2e-3:
+                    time.sleep(ahead)
+            if status and now - last_status > 0.2:
+                last_status = now
+                self.print_status()
+        if status:
+            self.print_status()
+            sys.stdout.write("\n")
+
+    def print_status(self) -> None:
+        m = self.monitor
+        sw = np.degrees(m.swivel()) if m._swivel_fids else float("nan")
+        us = np.median(self.solve_us[-500:]) if self.solve_us else float("nan")
+        sys.stdout.write(f"\rstep {m.steps:7d}  t {self.controller.time:7.2f} s  hand drift "
+                         f"{m.last_pos_drift:.1e} m  elbow angle {sw:6.1f} deg  solve "
+                         f"{us:6.1f} µs  ")
+        sys.stdout.flush()
+
+    def metrics(self) -> dict[str, Any]:
+        m = self.monitor.metrics(self.solve_us)
+        m["scenario"] = str(self.scenario.path)
+        return m
+
+
+def _terminate_on_sigterm() -> None:
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
+             record: str | None = None, plot: str | None = None, json_out: bool = False,
+             realtime: bool | None = None, fps: float = 30.0) -> int:
+    """The body of ``qpik demo`` and ``qpik run FILE --viz``."""
+    viewer = None
+    if viz or record:
+        from .viz import Viewer
+
+        viewer = Viewer(scenario.robot, fps=fps)
+        if record:
+            viewer.start_recording()
+        if viz:
+            viewer.start()
+            print(f"open {viewer.url} in a browser (MeshCat, 127.0.0.1 only)", flush=True)
+    live = LiveRun(scenario, viewer, realtime=viz if realtime is None else realtime,
+                   record_log=bool(plot))
+    _terminate_on_sigterm()
+    interactive = viz and sys.stdout.isatty()
+    try:
+        if viewer is not None:
+            viewer.show(live.q)
+            viewer.mark_ready()
+        live.run(steps, status=interactive or (viz and steps is None))
+    except KeyboardInterrupt:
+        print("\ninterrupted", flush=True)
+    finally:
+        if viewer is not None:
+            if record:
+                n = viewer.save_recording(record)
+                print(f"wrote {record} ({n} frames)", flush=True)
+            viewer.close()
+    if plot:
+        from .plots import plot_run
+
+        plot_run(live.monitor.log, scenario.robot, plot, scenario.description)
+        print(f"wrote {plot}")
+    metrics = live.metrics()
+    if json_out or not viz:
+        print(json.dumps(metrics))
+    return 0
+
+
+def demo_main(robot: str = "srs7", steps: int | None = None, record: str | None = None,
+              viz: bool = True, plot: str | None = None, json_out: bool = False) -> int:
+    return run_live(demo_scenario(robot), steps, viz, record, plot, json_out)
+

@@ -1,0 +1,69 @@
+"""The MeshCat server process as qpik starts it: ``python -m qpik.viz.meshcat_server``.
+
+Differences from ``meshcat-server``: the web server listens on 127.0.0.1 only (the
+stock one listens on every interface), and the process dies with its parent
+(PR_SET_PDEATHSIG on Linux, and a watchdog on the parent's pid everywhere).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+import warnings
+
+LOOPBACK = "127.0.0.1"
+
+
+def _die_with_parent(parent: int) -> None:
+    try:  # Linux: the kernel sends SIGTERM when the parent thread exits
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except OSError:
+        pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(0)
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent:
+                os._exit(0)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="MeshCat server bound to 127.0.0.1")
+    parser.add_argument("--parent", type=int, required=True, help="pid to die with")
+    parser.add_argument("--port", type=int, default=None, help="web port (default: free)")
+    args = parser.parse_args()
+    _die_with_parent(args.parent)
+    signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated")
+        from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class LoopbackBridge(ZMQWebSocketBridge):
+        def make_app(self):  # type: ignore[no-untyped-def]
+            app = super().make_app()
+            listen = app.listen
+            app.listen = lambda port, **kw: listen(port, address=LOOPBACK, **kw)
+            return app
+
+    bridge = LoopbackBridge(host=LOOPBACK, port=args.port)
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+    sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

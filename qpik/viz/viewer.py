@@ -1,0 +1,280 @@
+"""A MeshCat view of a qpik robot with overlays that explain what the controller does.
+
+Overlays: target frames as triads, the hand's and the elbow's trails, the
+shoulder–wrist axis and the swivel circle (arms that name shoulder, elbow and wrist),
+and a sphere per joint that turns red within ``warn_margin`` of a limit.
+
+The control loop never waits for the display: ``push`` only stores the latest state,
+and a display thread sends it at most ``fps`` times a second (one display costs a few
+milliseconds of zmq round trips). ``show`` displays synchronously (tests, recording).
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+import warnings
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..robot import Robot
+from .server import MeshcatServer, reconnect
+
+with warnings.catch_warnings():
+    warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated")
+    import meshcat.geometry as g
+    import meshcat.transformations as tf
+    import zmq
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+
+WARN_COLOR = 0xE02020
+
+
+def load_visuals(robot: Robot) -> tuple[pin.Model, pin.GeometryModel]:
+    """The robot's model with its visual geometry, joints locked as in robot.model."""
+    full = pin.buildModelFromUrdf(str(robot.urdf_path))
+    geom = pin.buildGeomFromUrdf(full, str(robot.urdf_path), pin.GeometryType.VISUAL,
+                                 package_dirs=robot.package_dirs)
+    if robot.locked_joints:
+        q_ref = pin.neutral(full)
+        ids = []
+        for name, value in robot.locked_joints.items():
+            jid = full.getJointId(name)
+            q_ref[full.joints[jid].idx_q] = value
+            ids.append(jid)
+        full, geom = pin.buildReducedModel(full, geom, ids, q_ref)
+    return full, geom
+
+
+class Viewer:
+    """Shows ``robot`` in a MeshCat scene served by ``server`` (started if not given)."""
+
+    def __init__(self, robot: Robot, server: MeshcatServer | None = None, fps: float = 30.0,
+                 overlays: bool = True, warn_margin: float = 0.1, trail: int = 400) -> None:
+        if not 0 < fps <= 60:
+            raise ValueError(f"fps must be in (0, 60], got {fps}")
+        self.robot, self.fps, self.overlays = robot, fps, overlays
+        self.warn_margin = warn_margin
+        self._own_server = server is None
+        self.server = server or MeshcatServer()
+        self.vis = self.server.visualizer()
+        model, geom = load_visuals(robot)
+        self.viz = MeshcatVisualizer(model, geom, geom)
+        self.viz.initViewer(viewer=self.vis)
+        self.viz.loadViewerModel(rootNodeName="robot")
+        self._data = robot.model.createData()
+        self._trails = {"hand": deque(maxlen=trail), "elbow": deque(maxlen=trail)}
+        self._joint_warn: list[bool | None] = [None] * robot.nv
+        self._targets: list[np.ndarray] = []
+        self._latest: tuple[np.ndarray, dict[str, Any]] | None = None
+        self._cond = threading.Condition()
+        self._io = threading.RLock()  # one zmq REQ socket: one exchange at a time
+        self._thread: threading.Thread | None = None
+        self._stop = False
+        self.frames_shown = 0
+        self.errors = 0
+        self._recording: list[np.ndarray] | None = None
+        self._last_record = -1.0
+        if overlays:
+            self._init_overlays()
+
+    @property
+    def url(self) -> str:
+        return self.server.web_url
+
+    # -- scene set-up ------------------------------------------------------------------
+    def _init_overlays(self) -> None:
+        v = self.vis["qpik"]
+        v["markers/hand"].set_object(g.Sphere(0.018), g.MeshLambertMaterial(color=0x1565C0))
+        if self.robot.elbow:
+            v["markers/elbow"].set_object(g.Sphere(0.025),
+                                          g.MeshLambertMaterial(color=0xFF8F00))
+        for j in range(self.robot.nv):  # a red halo, shown only near a limit
+            self.vis["qpik/joints"][str(j)].set_object(
+                g.Sphere(0.095), g.MeshLambertMaterial(color=WARN_COLOR, opacity=0.45,
+                                                       transparent=True))
+            self._set_joint_color(j, False)
+        self.set_camera()
+
+    def set_camera(self, target=(0.0, 0.0, 0.5), position=(1.4, 0.7, 1.1)) -> None:
+        """Look at ``target`` (base coordinates) from ``position`` (relative, three.js y-up)."""
+        with self._io:
+            self.vis["/Cameras/default"].set_transform(tf.translation_matrix(target))
+            self.vis["/Cameras/default/rotated/<object>"].set_property("position",
+                                                                      list(position))
+
+    def _set_joint_color(self, j: int, warn: bool) -> None:
+        if self._joint_warn[j] is warn:
+            return
+        self._joint_warn[j] = warn
+        self.vis["qpik/joints"][str(j)].set_property("visible", warn)
+
+    def set_targets(self, targets: list[np.ndarray]) -> None:
+        """Draw target frames (4x4 homogeneous matrices) as triads."""
+        for k, T in enumerate(targets):
+            node = self.vis["qpik/targets"][str(k)]
+            if k >= len(self._targets):
+                node.set_object(g.triad(0.12))
+            node.set_transform(np.asarray(T, dtype=float))
+        self._targets = [np.asarray(T) for T in targets]
+
+    def mark_ready(self) -> str:
+        """Send a node carrying a fresh token, after everything else: a page that has it
+        has the whole scene (the server replays the scene in order)."""
+        token = secrets.token_hex(6)
+        with self._io:
+            self.vis["qpik/ready"].delete()
+            self.vis["qpik/ready"][token].set_object(
+                g.Box([1e-4] * 3), g.MeshBasicMaterial(opacity=0.0, transparent=True))
+        return token
+
+    # -- display -------------------------------------------------------------------------
+    def show(self, q: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        """Display q now (synchronous) with the overlays."""
+        q = np.asarray(q, dtype=float)
+        with self._io:
+            self.viz.display(q)
+            if self.overlays:
+                self._draw_overlays(q, info or {})
+            self.frames_shown += 1
+
+    def _draw_overlays(self, q: np.ndarray, info: dict[str, Any]) -> None:
+        r, data = self.robot, self._data
+        pin.forwardKinematics(r.model, data, q)
+        pin.updateFramePlacements(r.model, data)
+        v = self.vis["qpik"]
+        hand = data.oMf[r.frame_id()].translation.copy()
+        v["markers/hand"].set_transform(tf.translation_matrix(hand))
+        self._trails["hand"].append(hand)
+        if r.elbow:
+            elbow = data.oMf[r.frame_id(r.elbow)].translation.copy()
+            v["markers/elbow"].set_transform(tf.translation_matrix(elbow))
+            self._trails["elbow"].append(elbow)
+        for name, color in (("hand", 0x1565C0), ("elbow", 0xFF8F00)):
+            pts = self._trails[name]
+            if len(pts) >= 2:
+                v["trail"][name].set_object(g.Line(g.PointsGeometry(np.array(pts).T),
+                                                   g.LineBasicMaterial(color=color)))
+        if r.shoulder and r.elbow and r.wrist:
+            self._draw_swivel(data)
+        dist = np.minimum(q - r.q_min, r.q_max - q)
+        for j in range(r.nv):
+            jid = j + 1
+            self._set_joint_color(j, bool(dist[j] < self.warn_margin))
+            v["joints"][str(j)].set_transform(tf.translation_matrix(data.oMi[jid].translation))
+        if "targets" in info:
+            self.set_targets(info["targets"])
+
+    def _draw_swivel(self, data: pin.Data) -> None:
+        r = self.robot
+        s, e, w = (data.oMf[r.frame_id(f)].translation for f in (r.shoulder, r.elbow, r.wrist))
+        u = (w - s) / np.linalg.norm(w - s)
+        centre = s + ((e - s) @ u) * u
+        d = e - centre
+        radius = np.linalg.norm(d)
+        v = self.vis["qpik"]
+        v["axis"].set_object(g.Line(g.PointsGeometry(np.array([s, w]).T),
+                                    g.LineBasicMaterial(color=0x555555)))
+        if radius > 1e-6:
+            a = d / radius
+            b = np.cross(u, a)
+            t = np.linspace(0, 2 * np.pi, 64)
+            pts = centre[:, None] + radius * (np.outer(a, np.cos(t)) + np.outer(b, np.sin(t)))
+            v["swivel_circle"].set_object(g.Line(g.PointsGeometry(pts),
+                                                 g.LineBasicMaterial(color=0xAA00AA)))
+
+    # -- the display thread ----------------------------------------------------------------
+    def push(self, q: np.ndarray, info: dict[str, Any] | None = None) -> None:
+        """Hand the latest state to the display thread (never blocks on the browser)."""
+        with self._cond:
+            self._latest = (np.array(q, dtype=float), info or {})
+            self._cond.notify()
+        if self._recording is not None:
+            now = time.perf_counter()
+            if now - self._last_record >= 1.0 / self.fps:
+                self._recording.append(np.array(q, dtype=float))
+                self._last_record = now
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._stop = False
+            self._thread = threading.Thread(target=self._loop, name="qpik-display", daemon=True)
+            self._thread.start()
+
+    def _loop(self) -> None:
+        period = 1.0 / self.fps
+        while True:
+            with self._cond:
+                while self._latest is None and not self._stop:
+                    self._cond.wait(0.5)
+                if self._stop:
+                    return
+                q, info = self._latest
+                self._latest = None
+            t0 = time.perf_counter()
+            try:
+                self.show(q, info)
+            except zmq.ZMQError:
+                self.errors += 1
+                reconnect(self.vis)
+            time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+
+    def flush(self, timeout: float = 5.0) -> None:
+        """Wait until the display thread has shown the last pushed state."""
+        end = time.perf_counter() + timeout
+        while time.perf_counter() < end:
+            with self._cond:
+                if self._latest is None:
+                    break
+            time.sleep(0.005)
+        time.sleep(1.5 / self.fps)
+
+    # -- recording ----------------------------------------------------------------------
+    def start_recording(self) -> None:
+        self._recording = []
+
+    def record_frame(self, q: np.ndarray) -> None:
+        if self._recording is None:
+            self._recording = []
+        self._recording.append(np.array(q, dtype=float))
+
+    def save_recording(self, filename: str | Path) -> int:
+        """Write the recorded frames as a standalone HTML animation; returns frame count."""
+        frames = self._recording or []
+        if not frames:
+            raise ValueError("nothing was recorded")
+        self.stop_display()
+        anim = Animation(default_framerate=self.fps)
+        real = self.viz.viewer
+        self._io.acquire()
+        try:
+            for i, q in enumerate(frames):
+                with anim.at_frame(self.vis, i) as frame:
+                    self.viz.viewer = frame
+                    self.viz.display(q)
+            self.vis.set_animation(anim, play=True, repetitions=1000)
+            html = self.vis.static_html()
+        finally:
+            self.viz.viewer = real
+            self._io.release()
+        Path(filename).write_text(html)
+        return len(frames)
+
+    def stop_display(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        if self._thread is not None:
+            self._thread.join(5.0)
+            self._thread = None
+
+    def close(self) -> None:
+        self.stop_display()
+        if self._own_server:
+            self.server.stop()

@@ -1,0 +1,196 @@
+"""Issue 5: the MeshCat server qpik owns, and the live view in a real browser."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from browser import HAS_NODE_JS, PROJECT_JS, region_diff, screenshot
+from conftest import robot
+
+from qpik.demo import LiveRun, demo_scenario
+from qpik.viz import MeshcatServer, Viewer
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses of LISTEN sockets on ``port``, from /proc/net/tcp{,6}."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except FileNotFoundError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, p = local.split(":")
+            if int(p, 16) == port and state == "0A":
+                out.add(addr)
+    return out
+
+
+def test_server_listens_on_loopback_only():
+    with MeshcatServer() as server:
+        web = server.web_port
+        zmq_port = int(server.zmq_url.rsplit(":", 1)[1])
+        for port in (web, zmq_port):
+            assert listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
+            socket.create_connection(("127.0.0.1", port), timeout=2).close()
+            # Another address of this machine (still loopback): refused, as would be
+            # every external interface.
+            with pytest.raises(OSError):
+                socket.create_connection(("127.0.0.2", port), timeout=2).close()
+
+
+def children_of(pid: int) -> list[int]:
+    kids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(d.name))
+    return kids
+
+
+def gone(pid: int, timeout: float = 10.0) -> bool:
+    end = time.time() + timeout
+    while time.time() < end:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            if state == "Z":
+                return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.parametrize("how", ["sigint", "sigterm", "sigkill", "normal"])
+def test_server_dies_with_the_demo(how):
+    steps = "2000" if how == "normal" else "100000000"
+    p = subprocess.Popen([sys.executable, "-m", "qpik.cli", "demo", "--steps", steps],
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = p.stdout.readline()
+        assert "http://127.0.0.1:" in line, line
+        servers = children_of(p.pid)
+        assert servers, "no MeshCat server child"
+        if how == "sigint":
+            p.send_signal(signal.SIGINT)
+        elif how == "sigterm":
+            p.send_signal(signal.SIGTERM)
+        elif how == "sigkill":
+            p.kill()
+        p.wait(30)
+        for pid in servers:
+            assert gone(pid), f"MeshCat server {pid} survived {how}"
+        if how in ("sigint", "sigterm", "normal"):
+            assert p.returncode == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.stdout.close()
+
+
+def test_no_viz_demo_meets_the_targets():
+    out = subprocess.run([sys.executable, "-m", "qpik.cli", "demo", "--no-viz", "--steps",
+                          "5000", "--json"], capture_output=True, text=True, check=True).stdout
+    m = json.loads(out.strip().splitlines()[-1])
+    assert m["steps"] == 5000 and m["ee_position_drift_max_m"] <= 1e-6
+    assert m["elbow_travel_m"] >= 0.15 and m["joint_limit_violations"] == 0
+
+
+def test_display_does_not_slow_the_controller():
+    """push() hands the state over; it must cost microseconds, not a zmq round trip."""
+    r = robot("srs7")
+    viewer = Viewer(r, fps=60)
+    try:
+        viewer.start()
+        t0 = time.perf_counter()
+        for k in range(2000):
+            viewer.push(r.home + 1e-4 * k)
+        per_push = (time.perf_counter() - t0) / 2000
+        viewer.flush()
+        assert viewer.frames_shown >= 1
+        assert viewer.frames_shown < 2000  # displayed at its own rate, not every step
+        assert per_push < 5e-4  # far below one display (~5 ms)
+    finally:
+        viewer.close()
+
+
+def wait_token(page, token: str, timeout_ms: int = 60000) -> None:
+    page.wait_for_function(HAS_NODE_JS, arg=f"meshcat/qpik/ready/{token}", timeout=timeout_ms)
+    page.wait_for_timeout(300)  # let the renderer draw the frame that has it
+
+
+@pytest.mark.browser
+def test_live_view_draws_the_arm_and_the_elbow_moves(browser):
+    scenario = demo_scenario("srs7")
+    r = scenario.robot
+    viewer = Viewer(r)
+    try:
+        live = LiveRun(scenario, None, realtime=False)
+        viewer.show(live.q)
+        page = browser.page()
+        page.goto(viewer.url)
+        wait_token(page, viewer.mark_ready())
+        before = screenshot(page)
+        hand = page.evaluate(PROJECT_JS, "meshcat/qpik/markers/hand")
+        elbow0 = page.evaluate(PROJECT_JS, "meshcat/qpik/markers/elbow")
+        assert hand and elbow0
+        # The arm is drawn: hiding it changes the pixels where it stands.
+        viewer.vis["robot"].set_property("visible", False)
+        viewer.vis["qpik"].set_property("visible", False)
+        wait_token(page, viewer.mark_ready())
+        empty = screenshot(page)
+        assert region_diff(before, empty, elbow0, 12) > 20
+        assert region_diff(before, empty, hand, 6) > 20
+        viewer.vis["robot"].set_property("visible", True)
+        viewer.vis["qpik"].set_property("visible", True)
+        # Advance the demo to the crest of the swivel sine (t = 1.25 s, +60 deg).
+        for _ in range(1250):
+            live.step()
+        viewer.show(live.q)
+        wait_token(page, viewer.mark_ready())
+        after = screenshot(page)
+        elbow1 = page.evaluate(PROJECT_JS, "meshcat/qpik/markers/elbow")
+        assert np.hypot(elbow1[0] - elbow0[0], elbow1[1] - elbow0[1]) > 20
+        assert region_diff(before, after, elbow0, 12) > 20   # the elbow left its old place
+        assert region_diff(before, after, elbow1, 12) > 20   # and is drawn at the new one
+        assert region_diff(before, after, hand, 4) < 3       # the hand did not move
+        assert live.monitor.pos_drift < 1e-6
+    finally:
+        viewer.close()
+
+
+@pytest.mark.browser
+def test_recording_plays_offline(browser, tmp_path):
+    html = tmp_path / "demo.html"
+    subprocess.run([sys.executable, "-m", "qpik.cli", "demo", "--steps", "2500", "--record",
+                    str(html)], check=True, capture_output=True, timeout=300)
+    assert html.stat().st_size > 100_000
+    page = browser.page()
+    requests = []
+    page.on("request", lambda req: requests.append(req.url))
+    page.route("**/*", lambda route: route.continue_() if route.request.url.startswith("file:")
+               else route.abort())
+    page.goto(html.as_uri())
+    page.wait_for_function(HAS_NODE_JS, arg="meshcat/robot", timeout=60000)
+    page.wait_for_function("() => viewer.animator && viewer.animator.playing !== undefined",
+                           timeout=30000)
+    page.wait_for_timeout(500)
+    a = screenshot(page)
+    page.wait_for_timeout(1200)
+    b = screenshot(page)
+    assert np.abs(a - b).mean() > 0.05  # the arm moved between the two moments
+    assert all(u.startswith("file:") or u.startswith("data:") or u.startswith("blob:")
+               for u in requests), [u for u in requests if not u.startswith("file:")]
+    assert os.path.exists(html)
