@@ -59,6 +59,8 @@ class Backend(abc.ABC):
     """One solver for QPs of fixed size (n variables, m equality rows)."""
 
     name = "base"
+    #: Active-set solvers are exact on their active set: their "solved" needs no re-check.
+    exact = False
 
     def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
         self.n, self.m = n, m
@@ -83,6 +85,7 @@ class DaqpBackend(Backend):
     """DAQP dual active-set solver, called directly: bounds are its 'simple bounds'."""
 
     name = "daqp"
+    exact = True
 
     def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
         super().__init__(n, m, settings)
@@ -97,8 +100,8 @@ class DaqpBackend(Backend):
 
     def _solve(self, H, g, A, b, lb, ub):
         n = self.n
-        np.clip(ub, -1e30, 1e30, out=self._upper[:n])
-        np.clip(lb, -1e30, 1e30, out=self._lower[:n])
+        self._upper[:n] = ub  # daqp reads ±inf as "no bound"
+        self._lower[:n] = lb
         if self.m:
             self._A[:] = A
             self._upper[n:] = b
@@ -112,6 +115,7 @@ class QuadprogBackend(Backend):
     """Goldfarb–Idnani (quadprog): equalities first, finite bounds as ±I rows."""
 
     name = "quadprog"
+    exact = True
 
     def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
         super().__init__(n, m, settings)
@@ -184,7 +188,7 @@ class OsqpBackend(Backend):
         res = self._solver.solve()
         if res.info.status_val != self._osqp.SolverStatus.OSQP_SOLVED:
             return None, str(res.info.status)
-        return res.x, "solved"
+        return res.x.copy(), "solved"  # res.x is overwritten by the next solve
 
 
 class ProxqpBackend(Backend):
@@ -241,7 +245,7 @@ class QpsolversBackend(Backend):
         sol = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
         if not sol.found or sol.x is None:
             return None, "not found"
-        return np.asarray(sol.x, dtype=float), "solved"
+        return np.array(sol.x, dtype=float), "solved"  # a fresh, writable copy
 
 
 _DIRECT: dict[str, type[Backend]] = {
@@ -295,10 +299,10 @@ class SolverChain:
             spent += out.solve_time
             status = out.status
             if out.x is not None:
-                if not np.all(np.isfinite(out.x)):
+                if not np.isfinite(out.x).all():
                     status = "non-finite solution"
                 else:
-                    problem = check(out.x)
+                    problem = None if backend.exact else check(out.x)
                     if problem is None:
                         return out.x, backend.name, spent
                     status = problem

@@ -13,6 +13,10 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
+#: The raw clip ufunc: np.clip's Python wrapper costs ~1 µs a call in the control loop.
+fast_clip = np.clip if not isinstance(getattr(np, "_core", None), type(np)) else (
+    np._core.umath.clip)
+
 
 def vector(x: Any, name: str, size: int | None = None) -> Array:
     """Return ``x`` as a finite float vector of the given size, or raise ValueError."""

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import checks
 from .checks import Array
-from .hierarchy import METHODS, Hierarchy
+from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
 from .robot import Robot
 from .tasks.base import Task
@@ -33,14 +33,22 @@ class Solution:
     status: str
     alpha: float
     residuals: list[float]
-    active_lower: Array
-    active_upper: Array
     solve_time: float
     timing: dict[str, float]
     method_used: str
     solver: str
     message: str = ""
     level_status: list[str] = field(default_factory=list)
+    hierarchy: HierarchyResult | None = field(default=None, repr=False)
+
+    @property
+    def active_lower(self) -> Array:
+        """Indices of joints at their lower velocity bound."""
+        return self.hierarchy.active_lower
+
+    @property
+    def active_upper(self) -> Array:
+        return self.hierarchy.active_upper
 
 
 @dataclass
@@ -76,6 +84,8 @@ class Controller:
         self.time = 0.0
         n = robot.nv
         self._lo, self._up = np.empty(n), np.empty(n)
+        self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
+        self._q_shape = (robot.nq,)
         self.last: Solution | None = None
 
     # -- tasks -----------------------------------------------------------------------
@@ -126,16 +136,26 @@ class Controller:
     def solve(self, q: Any) -> Solution:
         """Joint velocity at q for all tasks, their priorities and the limits."""
         t0 = time.perf_counter()
-        q = self.robot.check_q(q)
+        if not (q.__class__ is np.ndarray and q.shape == self._q_shape
+                and q.dtype == np.float64 and np.isfinite(q).all()):
+            q = self.robot.check_q(q)  # the slow path also explains what is wrong
         if self._hierarchy is None:
             self._build()
         self.robot.update(q)
         t1 = time.perf_counter()
         levels = []
+        now = self.time
         for group, J, p, w in self._plan:
+            if len(group) == 1:  # one task: its own buffers are the level's
+                task = group[0].task
+                if task.trajectory is not None:
+                    task.set_time(now)
+                levels.append((*task.compute(q), w))
+                continue
             row = 0
             for e in group:
-                e.task.set_time(self.time)
+                if e.task.trajectory is not None:
+                    e.task.set_time(now)
                 Jt, pt = e.task.compute(q)
                 m = len(pt)
                 J[row:row + m] = Jt
@@ -147,15 +167,14 @@ class Controller:
             lo, up = velocity_bounds(q, r.q_min, r.q_max, r.v_max, self.dt, self.limit_gain,
                                      self.margin, out=(self._lo, self._up))
         else:
-            lo = up = None
+            lo, up = self._no_lo, self._no_up
         t2 = time.perf_counter()
-        res = self._hierarchy.solve(levels, lo, up)
+        res = self._hierarchy.solve_trusted(levels, lo, up)
         t3 = time.perf_counter()
-        sol = Solution(res.qdot, res.status, res.alpha, res.residuals, res.active_lower,
-                       res.active_upper, res.solve_time,
+        sol = Solution(res.qdot, res.status, res.alpha, res.residuals, res.solve_time,
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
                         "total": t3 - t0}, res.method_used, res.solver, res.message,
-                       res.level_status)
+                       res.level_status, res)
         self.last = sol
         return sol
 

@@ -27,13 +27,15 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 
 from . import checks
 from .backends import SolverChain
-from .checks import Array
+from .checks import Array, fast_clip
 from .errors import SolverError
 from .inverse import damping_for
 from .qp import FAILED, LEAST_SQUARES, OPTIMAL, RECOVERY_SOLVERS, VelocityQP, active_bounds
@@ -49,13 +51,25 @@ class HierarchyResult:
     status: str
     alpha: float
     residuals: list[float]
-    active_lower: Array
-    active_upper: Array
     solver: str
     solve_time: float
     method_used: str
     message: str = ""
     level_status: list[str] = field(default_factory=list)
+    _lo: Array = field(default=None, repr=False)
+    _up: Array = field(default=None, repr=False)
+
+    @cached_property
+    def _active(self) -> tuple[Array, Array]:
+        return active_bounds(self.qdot, self._lo, self._up)
+
+    @property
+    def active_lower(self) -> Array:
+        return self._active[0]
+
+    @property
+    def active_upper(self) -> Array:
+        return self._active[1]
 
 
 Level = tuple[Array, Array] | tuple[Array, Array, Array]
@@ -68,7 +82,7 @@ class Hierarchy:
                  solver: str | None = None, fallback: Sequence[str] = (),
                  damping: float = 1e-2, threshold: float = 1e-3,
                  regularization: float = 1e-10, rank_tol: float = 1e-9,
-                 **options: Any) -> None:
+                 tikhonov: float = 0.0, **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not dims or any(d < 1 for d in dims):
@@ -92,6 +106,16 @@ class Hierarchy:
             self._L = np.linalg.cholesky(self.W)
             self._whiten = None
         self._inf = np.full(n, np.inf)
+        if not (np.isfinite(tikhonov) and tikhonov >= 0):
+            raise ValueError(f"tikhonov must be a number >= 0, got {tikhonov}")
+        self.tikhonov = float(tikhonov)
+        self._wdiag = np.ones(n) if self.W is None else (self.W if self.W.ndim == 1 else None)
+        self._H = [np.empty((n, n)) for _ in dims]
+        self._g = [np.empty(n) for _ in dims]
+        self._bounds_were_active = False
+        self._tie_break_needed = sum(dims) < n and not (len(dims) == 1 and self._hard0)
+        if self._vqp is not None:
+            self._vqp.set_weight(self.W)
 
     # -- helpers ---------------------------------------------------------------------
     def _chain(self, m: int) -> SolverChain:
@@ -127,30 +151,58 @@ class Hierarchy:
     # -- solve -------------------------------------------------------------------------
     def solve(self, levels: Sequence[Level], lower: Any = None,
               upper: Any = None) -> HierarchyResult:
+        """Resolve ``levels`` = [(J_k, ṗ_k[, row_weights_k]), ...] within the bounds."""
         lv = self._check_levels(levels)
         lo, up = checks.bounds(lower, upper, self.n)
-        lo = -self._inf if lo is None else lo
-        up = self._inf if up is None else up
+        return self.solve_trusted(lv, -self._inf if lo is None else lo,
+                                  self._inf if up is None else up)
+
+    def solve_trusted(self, lv, lo: Array, up: Array) -> HierarchyResult:
+        """``solve`` without validation (hot path): lv = [(J, p, weights or None), ...]."""
         t0 = time.perf_counter()
+        lo, up = lo.copy(), up.copy()  # callers reuse their buffers; results keep these
         if self.method == "nullspace":
             x = self._nullspace(lv)
-            tol = 1e-12 * np.maximum(1.0, np.abs(np.concatenate([lo, up])))
-            if np.all(x >= lo - tol[: self.n]) and np.all(x <= up + tol[self.n:]):
-                x = np.clip(x, lo, up)
+            if (x >= lo - self._slack(lo)).all() and (x <= up + self._slack(up)).all():
+                fast_clip(x, lo, up, out=x)
                 res = self._residuals(lv, x)
-                al, au = active_bounds(x, lo, up)
                 status = OPTIMAL if res[0] <= 1e-9 * max(1.0, np.abs(lv[0][1]).max()) \
                     else LEAST_SQUARES
-                return HierarchyResult(x, status, 1.0, res, al, au, "closed form",
-                                       time.perf_counter() - t0, "nullspace")
+                return HierarchyResult(x, status, 1.0, res, "closed form",
+                                       time.perf_counter() - t0, "nullspace", _lo=lo, _up=up)
             out = self._cascade(lv, lo, up, t0)
             out.method_used = "qp (the nullspace solution left the bounds)"
             return out
-        return self._cascade(lv, lo, up, t0)
+        if not self._bounds_were_active:
+            # Optimality certificate: the undamped lexicographic optimum without bounds,
+            # if it lies inside them, is the QP cascade's optimum too (every bound
+            # multiplier zero). Skipped while bounds keep being active.
+            x = self._nullspace(lv, damped=False)
+            if (x >= lo).all() and (x <= up).all():
+                res = self._residuals(lv, x)
+                status = OPTIMAL if not self._hard0 or res[0] <= 1e-9 * max(
+                    1.0, np.abs(lv[0][1]).max()) else None
+                if status is not None:
+                    return HierarchyResult(x, status, 1.0, res, "closed form",
+                                           time.perf_counter() - t0,
+                                           "qp (no bound active: closed-form optimum)",
+                                           _lo=lo, _up=up)
+        out = self._cascade(lv, lo, up, t0)
+        al, au = out.active_lower, out.active_upper
+        self._bounds_were_active = bool(al.size or au.size)
+        return out
+
+    @staticmethod
+    def _slack(b: Array) -> Array:
+        return 1e-12 * np.maximum(1.0, np.abs(np.where(np.isfinite(b), b, 0.0)))
 
     @staticmethod
     def _residuals(lv, x: Array) -> list[float]:
-        return [float(np.linalg.norm(J @ x - p)) for J, p, _ in lv]
+        out = []
+        for J, p, _ in lv:
+            r = J @ x - p
+            out.append(float(np.sqrt(r @ r)))
+        return out
 
     def _to_y(self, J: Array) -> Array:
         """J L⁻ᵀ: the Jacobian in whitened coordinates y = Lᵀ qdot."""
@@ -167,64 +219,80 @@ class Hierarchy:
 
         return scipy.linalg.solve_triangular(self._L.T, y, lower=False)
 
-    def _nullspace(self, lv) -> Array:
-        n = self.n
-        y = np.zeros(n)
-        N = np.eye(n)
-        for J, p, w in lv:
+    def _nullspace(self, lv, damped: bool = True) -> Array:
+        """The recursive closed form in whitened coordinates (all projectors orthogonal).
+
+        Z holds an orthonormal basis of what the higher levels leave free (y = Lᵀ qdot
+        coordinates; None: everything). Level k solves min ‖J̃_k Z u − r_k‖ by an SVD of
+        the small matrix J̃_k Z (rank, and damping of σ below ``threshold``), moves
+        y by Z u, and keeps the part of Z that J̃_k does not see: this is
+        qdot = J₁⁺ṗ₁ + N₁(J₂N₁)⁺(ṗ₂ − J₂J₁⁺ṗ₁) with N_k = Z Zᵀ.
+        """
+        y = np.zeros(self.n)
+        Z: Array | None = None
+        last = len(lv) - 1
+        for k, (J, p, w) in enumerate(lv):
             Jy = self._to_y(J)
             r = p - Jy @ y
             if w is not None:
                 sw = np.sqrt(w)
                 Jy, r = Jy * sw[:, None], r * sw
-            B = Jy @ N
-            U, s, Vt = np.linalg.svd(B, full_matrices=False)
-            keep = s > self.rank_tol * max(1.0, s[0] if s.size else 0.0)
-            if not keep.any():
-                continue
-            s_min = s[keep][-1]
-            lam2 = damping_for(s_min, self.damping, True, self.threshold)
-            sk = s[keep]
-            y = y + Vt[keep].T @ ((sk / (sk * sk + lam2)) * (U[:, keep].T @ r))
-            N = N - Vt[keep].T @ Vt[keep]
+            C = Jy if Z is None else Jy @ Z
+            keep_null = k < last
+            U, s, Vt, info = lapack.dgesdd(C, full_matrices=int(keep_null))
+            if info != 0:
+                U, s, Vt = np.linalg.svd(C, full_matrices=keep_null)
+            rank = int(np.count_nonzero(s > self.rank_tol * max(1.0, s[0]))) if s.size else 0
+            if rank:
+                sk = s[:rank]
+                lam2 = self.tikhonov + (
+                    damping_for(sk[-1], self.damping, True, self.threshold) if damped else 0.0)
+                u = Vt[:rank].T @ ((sk / (sk * sk + lam2)) * (U[:, :rank].T @ r))
+                y += u if Z is None else Z @ u
+            if keep_null:
+                null = Vt[rank:].T
+                Z = null if Z is None else Z @ null
+                if Z.shape[1] == 0:  # nothing left for the lower levels
+                    break
         return self._from_y(y)
 
     def _cascade(self, lv, lo: Array, up: Array, t0: float) -> HierarchyResult:
         n = self.n
-        x = np.clip(np.zeros(n), lo, up)
+        x = fast_clip(np.zeros(n), lo, up)
         C: Array | None = None
         status, alpha, message, solver = OPTIMAL, 1.0, "", self.solver or ""
         level_status: list[str] = []
+        last = len(lv) - 1
         for k, (J, p, w) in enumerate(lv):
             try:
                 if k == 0 and self._hard0:
-                    r = self._vqp.solve(J, p, self.W, lo, up)
+                    r = self._vqp.solve_trusted(J, p, lo, up)
                     x, status, alpha, message, solver = (r.qdot, r.status, r.alpha,
                                                          r.message, r.solver)
+                    level_status.append(r.status)
                 else:
-                    x, solver = self._least_squares_level(J, p, w, C, x, lo, up)
-                    r = None
-                level_status.append(r.status if r is not None else OPTIMAL)
+                    x, solver = self._least_squares_level(k, J, p, w, C, x, lo, up)
+                    level_status.append(OPTIMAL)
             except SolverError as exc:
                 level_status.append(FAILED)
                 status, message = FAILED, f"level {k}: {exc}"
                 break
-            C = J if C is None else np.vstack([C, J])
-            if C.shape[0] > n or (k > 0 and k < len(lv) - 1):
-                C = self._row_basis(C)
+            if k < last or self._tie_break_needed:
+                C = J if C is None else np.vstack([C, J])
+                if k < last and (C.shape[0] > n or k > 0):
+                    C = self._row_basis(C)
         # Freedom left after all levels (fewer stacked rows than joints): take the
         # W-smallest qdot among the lexicographic optima. A single hard level has had
         # it already (VelocityQP minimises the W-norm); with >= n rows C is taken to
         # have full rank (an exactly singular stack keeps the proximal solution).
-        if status != FAILED and C is not None and C.shape[0] < n and not (
-                len(lv) == 1 and self._hard0):
+        if status != FAILED and self._tie_break_needed and C is not None:
             try:
                 x = self._tie_break(C, x, lo, up)
             except SolverError as exc:
                 message = f"tie-break: {exc}"
-        al, au = active_bounds(x, lo, up)
-        return HierarchyResult(x, status, alpha, self._residuals(lv, x), al, au, solver,
-                               time.perf_counter() - t0, "qp", message, level_status)
+        return HierarchyResult(x, status, alpha, self._residuals(lv, x), solver,
+                               time.perf_counter() - t0, "qp", message, level_status,
+                               _lo=lo, _up=up)
 
     def _row_basis(self, C: Array) -> Array:
         """Orthonormal rows spanning the rows of C (drops dependent ones)."""
@@ -232,35 +300,50 @@ class Hierarchy:
         keep = s > self.rank_tol * max(1.0, s[0])
         return Vt[keep]
 
-    def _least_squares_level(self, J, p, w, C, x_prev, lo, up) -> tuple[Array, str]:
+    def _least_squares_level(self, k, J, p, w, C, x_prev, lo, up) -> tuple[Array, str]:
         """min ‖J x − p‖² (+ μ‖x − x_c‖²_W) s.t. C x = C x_prev and the bounds.
 
-        The proximal term keeps H definite. One proximal refinement (x_c = the first
-        solution) removes its O(μ) bias; the tie-break between minimisers is left to
-        the final W-norm pass of the cascade.
+        With ``tikhonov`` > 0 the level minimises ‖J x − p‖² + tikhonov·xᵀWx (one
+        solve). Otherwise a tiny proximal term μ keeps H definite and one proximal
+        refinement (x_c = the first solution) removes its O(μ) bias; the tie-break
+        between minimisers is the final W-norm pass of the cascade.
         """
-        Jw, pw = (J, p) if w is None else (J * np.sqrt(w)[:, None], p * np.sqrt(w))
-        H = Jw.T @ Jw
-        mu = self.regularization * max(1.0, float(np.trace(H)) / self.n)
-        H += mu * self._Wm
-        g0 = -(Jw.T @ pw)
+        H, g = self._H[k], self._g[k]
+        if w is not None:
+            sw = np.sqrt(w)
+            J, p = J * sw[:, None], p * sw
+        np.dot(J.T, J, out=H)
+        np.dot(J.T, p, out=g)
+        np.negative(g, out=g)
         A, d = None, None
         if C is not None:
             if C.shape[0] >= self.n:  # higher levels fix everything: nothing left to do
                 return x_prev, "none"
             A, d = C, C @ x_prev
-        x, name = self._solve_refined(H, g0, mu, A, d, lo, up, x_prev)
-        return x, name
+        if self.tikhonov > 0:
+            self._add_weight(H, self.tikhonov)
+            return self._solve_level(H, g, A, d, lo, up, x_prev, refine=0.0)
+        mu = self.regularization * max(1.0, float(np.trace(H)) / self.n)
+        self._add_weight(H, mu)
+        return self._solve_level(H, g, A, d, lo, up, x_prev, refine=mu)
 
-    def _solve_refined(self, H, g0, mu, A, d, lo, up, x_prev) -> tuple[Array, str]:
+    def _add_weight(self, H: Array, c: float) -> None:
+        if self._wdiag is not None:
+            H.flat[:: self.n + 1] += c * self._wdiag
+        else:
+            H += c * self._Wm
+
+    def _solve_level(self, H, g, A, d, lo, up, x_prev, refine: float) -> tuple[Array, str]:
         for attempt in range(2):
             try:
                 m = 0 if A is None else A.shape[0]
                 chain = self._chain(m)
                 check = _box_check(lo, up, A, d)
-                x, name, _ = chain.solve(H, g0, A, d, lo, up, check)
-                x, name, _ = chain.solve(H, g0 - mu * (self._Wm @ x), A, d, lo, up, check)
-                return np.clip(x, lo, up), name
+                x, name, _ = chain.solve(H, g, A, d, lo, up, check)
+                if refine:
+                    x, name, _ = chain.solve(H, g - refine * (self._Wm @ x), A, d, lo, up,
+                                             check)
+                return fast_clip(x, lo, up, out=x), name
             except SolverError:
                 if attempt or A is None:
                     raise
@@ -279,7 +362,7 @@ class Hierarchy:
         chain = self._chain(C.shape[0])
         xt, _, _ = chain.solve(self._Wm, np.zeros(self.n), C, d, lo, up,
                                _box_check(lo, up, C, d))
-        return np.clip(xt, lo, up)
+        return fast_clip(xt, lo, up)
 
 
 def _box_check(lo: Array, up: Array, C: Array | None = None, d: Array | None = None):

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from . import checks
-from .checks import Array
+from .checks import Array, fast_clip
 from .robot import Robot
 
 DEFAULT_GAIN = 0.5
@@ -40,15 +40,15 @@ def velocity_bounds(q: Array, q_min: Array, q_max: Array, v_max: Array, dt: floa
     np.multiply(k, q_max - margin - q, out=up)
     # Clip both to ±v_max: outside a limit the bound that points back inside is then
     # capped at v_max too, so the interval stays non-empty and the return speed bounded.
-    np.clip(lo, -v_max, v_max, out=lo)
-    np.clip(up, -v_max, v_max, out=up)
+    fast_clip(lo, -v_max, v_max, out=lo)
+    fast_clip(up, -v_max, v_max, out=up)
     if accel_max is not None and qdot_prev is not None:
         np.maximum(lo, qdot_prev - accel_max * dt, out=lo)
         np.minimum(up, qdot_prev + accel_max * dt, out=up)
         # Acceleration may not trap a joint: keep the interval non-empty.
         bad = lo > up
         if bad.any():
-            mid = np.clip(qdot_prev, -v_max, v_max)[bad]
+            mid = fast_clip(qdot_prev, -v_max, v_max)[bad]
             lo[bad] = np.minimum(lo[bad], mid)
             up[bad] = np.maximum(up[bad], mid)
     return lo, up

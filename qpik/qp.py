@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -29,7 +30,7 @@ import scipy.optimize
 
 from . import checks
 from .backends import SolverChain, available_solvers
-from .checks import Array
+from .checks import Array, fast_clip
 from .errors import SolverError
 
 OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "failed"
@@ -40,22 +41,44 @@ ALPHA_MIN = 1e-6
 
 @dataclass
 class VelocityResult:
-    """Outcome of one velocity QP. ``residual`` is ‖J qdot − alpha·ṗ‖."""
+    """Outcome of one velocity QP. ``residual`` is ‖J qdot − alpha·ṗ‖.
+
+    Active bounds and the residual are computed on first access, so the control loop
+    pays for them only when someone looks.
+    """
 
     qdot: Array
     status: str
     alpha: float
-    active_lower: Array
-    active_upper: Array
     solver: str
     solve_time: float
-    residual: float
     message: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
+    _J: Array = field(default=None, repr=False)
+    _pdot: Array = field(default=None, repr=False)
+    _lo: Array = field(default=None, repr=False)
+    _up: Array = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
         return self.status == OPTIMAL
+
+    @cached_property
+    def _active(self) -> tuple[Array, Array]:
+        return active_bounds(self.qdot, self._lo, self._up)
+
+    @property
+    def active_lower(self) -> Array:
+        """Indices of joints at their lower bound."""
+        return self._active[0]
+
+    @property
+    def active_upper(self) -> Array:
+        """Indices of joints at their upper bound."""
+        return self._active[1]
+
+    @cached_property
+    def residual(self) -> float:
+        return float(np.linalg.norm(self._J @ self.qdot - self.alpha * self._pdot))
 
 
 def active_bounds(x: Array, lo: Array, up: Array, tol: float = 1e-9) -> tuple[Array, Array]:
@@ -88,17 +111,20 @@ class VelocityQP:
         self._H = np.empty((n, n))
         self._g = np.zeros(n)
         self._inf = np.full(n, np.inf)
+        self._W: Array | None = None
+        self.set_weight(None)
 
     @property
     def solver(self) -> str:
         return self._chain.name
 
-    def _weight_into_H(self, W: Array | None) -> None:
+    def set_weight(self, W: Array | None) -> None:
+        """Set the (validated) W of eq. 3-43 used by ``solve_trusted``."""
+        self._W = W
+        self._H[:] = 0.0
         if W is None:
-            self._H[:] = 0.0
             self._H.flat[:: self.n + 1] = 1.0
         elif W.ndim == 1:
-            self._H[:] = 0.0
             self._H.flat[:: self.n + 1] = W
         else:
             self._H[:] = W
@@ -108,8 +134,8 @@ class VelocityQP:
 
         def check(x: Array) -> str | None:
             viol = max(float(np.max(lo - x, initial=0.0)), float(np.max(x - up, initial=0.0)))
-            scale = max(1.0, float(np.max(np.abs(np.concatenate([lo, up])[
-                np.isfinite(np.concatenate([lo, up]))]), initial=1.0)))
+            finite = np.concatenate([lo, up])
+            scale = max(1.0, float(np.max(np.abs(finite[np.isfinite(finite)]), initial=1.0)))
             if viol > bt * scale:
                 return f"bound violation {viol:.3g}"
             if J.shape[0] and np.max(np.abs(J @ x - b)) > et * max(1.0, float(np.abs(b).max())):
@@ -120,20 +146,23 @@ class VelocityQP:
 
     def solve(self, J: Any, pdot: Any, W: Any = None, lower: Any = None,
               upper: Any = None) -> VelocityResult:
+        """Solve eq. 3-43 with bounds for this J, ṗ, W (validated)."""
         n, m = self.n, self.m
         J = checks.matrix(J, "J", m, n)
         pdot = checks.vector(pdot, "pdot", m)
-        W = checks.weight(W, n)
+        self.set_weight(checks.weight(W, n))
         lo, up = checks.bounds(lower, upper, n)
-        lo = -self._inf if lo is None else lo
-        up = self._inf if up is None else up
-        self._weight_into_H(W)
+        return self.solve_trusted(J, pdot, -self._inf if lo is None else lo,
+                                  self._inf if up is None else up)
+
+    def solve_trusted(self, J: Array, pdot: Array, lo: Array, up: Array) -> VelocityResult:
+        """``solve`` without validation, with the W of the last ``set_weight`` (hot path)."""
         try:
             x, name, t = self._chain.solve(self._H, self._g, J, pdot, lo, up,
                                            self._checker(J, pdot, lo, up))
             return self._result(x, OPTIMAL, 1.0, J, pdot, lo, up, name, t)
         except SolverError as first_failure:
-            return self._infeasible(J, pdot, W, lo, up, first_failure)
+            return self._infeasible(J, pdot, self._W, lo, up, first_failure)
 
     # -- infeasible targets --------------------------------------------------------
     def _infeasible(self, J: Array, pdot: Array, W: Array | None, lo: Array, up: Array,
@@ -184,18 +213,16 @@ class VelocityQP:
         g = -(J.T @ pdot)
         x, name, t = self._ls_chain.solve(H, g, None, None, lo, up,
                                           self._checker(J[:0], pdot[:0], lo, up))
-        achieved = J @ np.clip(x, lo, up)
+        achieved = J @ fast_clip(x, lo, up)
         norm2 = float(pdot @ pdot)
-        alpha = float(np.clip(achieved @ pdot / norm2, 0.0, 1.0)) if norm2 > 0 else 0.0
+        alpha = float(fast_clip(achieved @ pdot / norm2, 0.0, 1.0)) if norm2 > 0 else 0.0
         return self._result(x, LEAST_SQUARES, alpha, J, pdot, lo, up, name, t,
                             "ṗ is not achievable inside the bounds: bounded least squares")
 
     def _result(self, x: Array, status: str, alpha: float, J: Array, pdot: Array,
                 lo: Array, up: Array, name: str, t: float, message: str = "") -> VelocityResult:
-        x = np.clip(x, lo, up)  # documented projection of tiny violations
-        al, au = active_bounds(x, lo, up)
-        res = float(np.linalg.norm(J @ x - alpha * pdot))
-        return VelocityResult(x, status, alpha, al, au, name, t, res, message)
+        fast_clip(x, lo, up, out=x)  # documented projection of tiny violations
+        return VelocityResult(x, status, alpha, name, t, message, J, pdot, lo, up)
 
 
 LS_REGULARIZATION = 1e-10

@@ -101,7 +101,9 @@ def test_failing_solver_is_a_status_not_a_crash(monkeypatch):
     monkeypatch.setattr("qpik.hierarchy.RECOVERY_SOLVERS", ())
     r = robot("srs7")
     c = Controller(r, 1e-3, solver="daqp")
-    c.add_task(PoseTask(gain=10.0), 0)
+    far = r.frame_pose(r.home)
+    far.translation += np.array([0.3, 0.0, 0.0])  # too fast for the bounds: the QP must run
+    c.add_task(PoseTask(target=far, gain=20.0), 0)
     sol = c.solve(r.home)
     assert sol.status == "failed" and "boom" in sol.message
     lo, up = qpik.joint_velocity_bounds(r, r.home, c.dt)

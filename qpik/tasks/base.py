@@ -80,17 +80,21 @@ class Task(abc.ABC):
     # -- per step ----------------------------------------------------------------------
     @abc.abstractmethod
     def _evaluate(self, q: Array) -> None:
-        """Fill self._J and self._e at q (kinematics already updated) and self._ff."""
+        """Fill self._J and self._e at q (kinematics already updated), and self._ff
+        (the trajectory's feedforward) when the task follows a trajectory."""
 
     def compute(self, q: Array) -> tuple[Array, Array]:
         """(J, ṗ) at q, masked. Requires robot.update(q) to have been called."""
-        self._ff[:] = 0.0
         self._evaluate(q)
-        full = self._ff + self.gain * self._e
         if self._masked:
+            full = self.gain * self._e
+            if self.trajectory is not None:
+                full += self._ff
             np.take(full, self.mask, out=self._pdot)
             return self._J[self.mask], self._pdot
-        self._pdot[:] = full
+        np.multiply(self._e, self.gain, out=self._pdot)
+        if self.trajectory is not None:
+            self._pdot += self._ff
         return self._J, self._pdot
 
     def error(self, q: Array) -> Array:

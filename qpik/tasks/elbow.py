@@ -46,6 +46,12 @@ class ElbowTask(PositionTask):
         super()._setup(robot)
 
 
+def _cross(a: Array, b: Array) -> Array:
+    """a × b for 3-vectors (np.cross costs ~10 µs a call in the control loop)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def _reference(u: Array) -> Array:
     """World z, or world x when the axis is nearly vertical."""
     z = np.array([0.0, 0.0, 1.0])
@@ -59,7 +65,7 @@ def swivel_angle(s: Array, e: Array, w: Array, ref: Array) -> float:
     b = e - s
     d = b - (b @ u) * u
     r = ref - (ref @ u) * u
-    return float(np.arctan2(u @ np.cross(r, d), r @ d))
+    return float(np.arctan2(u @ _cross(r, d), r @ d))
 
 
 def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Array,
@@ -72,17 +78,17 @@ def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Ar
     ub = u @ b
     d = b - ub * u
     r = ref - (ref @ u) * u
-    P = np.eye(3) - np.outer(u, u)
     da = Jw - Js
     db = Je - Js
-    du = (P / L) @ da  # du = P da / L
-    dd = P @ db - ub * du - np.outer(u, b @ du)  # d(Pb) = P db − (u·b) du − u (b·du)
+    du = (da - np.outer(u, u @ da)) / L  # du = (I − uuᵀ) da / L
+    # d(Pb) = P db − (u·b) du − u (b·du), with P db = db − u (u·db)
+    dd = db - np.outer(u, u @ db + b @ du) - ub * du
     dr = -(ref @ u) * du - np.outer(u, ref @ du)
-    rxd = np.cross(r, d)
+    rxd = _cross(r, d)
     x = r @ d
     y = u @ rxd
     dx = d @ dr + r @ dd
-    dy = rxd @ du + np.cross(d, u) @ dr + np.cross(u, r) @ dd
+    dy = rxd @ du + _cross(d, u) @ dr + _cross(u, r) @ dd
     return float(np.arctan2(y, x)), (x * dy - y * dx) / (x * x + y * y)
 
 

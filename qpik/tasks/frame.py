@@ -93,32 +93,34 @@ class _FrameTask(Task):
         T = robot.data.oMf[self.fid]
         if self.target is None:  # hold the pose found at the first solve
             self.target = T.copy()
-        Tt = self.current_target()
+        Tt = self.target if self.trajectory is None else self.current_target()
         J, e = self._Jfull, self._efull
         if self.convention == "split":
             J[:] = pin.getFrameJacobian(robot.model, robot.data, self.fid, LWA)
             e[:3] = Tt.translation - T.translation
             e[3:] = pin.log3(Tt.rotation @ T.rotation.T)
         else:
-            J[:] = pin.getFrameJacobian(robot.model, robot.data, self.fid, LOCAL)
+            np.dot(pin.Jlog6(Tt.actInv(T)),
+                   pin.getFrameJacobian(robot.model, robot.data, self.fid, LOCAL), out=J)
             e[:] = pin.log6(T.actInv(Tt)).vector
-            J[:] = pin.Jlog6(Tt.actInv(T)) @ J
-        _, vel = self.reference_offset()
-        ff = np.zeros(6)
-        if vel is not None:
-            ff[self.rows] = vel
-            if self.convention == "log":  # base-frame velocity into body coordinates
-                ff[:3] = T.rotation.T @ ff[:3]
-                ff[3:] = T.rotation.T @ ff[3:]
-        if self.mask_axes == "local" and self.convention == "split":
+        local = self.mask_axes == "local" and self.convention == "split"
+        if local:
             Rt = T.rotation.T
             J[:3] = Rt @ J[:3]
             J[3:] = Rt @ J[3:]
             e[:3], e[3:] = Rt @ e[:3], Rt @ e[3:]
-            ff[:3], ff[3:] = Rt @ ff[:3], Rt @ ff[3:]
-        self._J[:] = J[self.rows]
-        self._e[:] = e[self.rows]
-        self._ff[:] = ff[self.rows]
+        if self.trajectory is not None:
+            _, vel = self.reference_offset()
+            ff = np.zeros(6)
+            ff[self.rows] = vel
+            if self.convention == "log" or local:  # base-frame velocity into frame axes
+                ff[:3], ff[3:] = T.rotation.T @ ff[:3], T.rotation.T @ ff[3:]
+            self._ff[:] = ff[self.rows]
+        if self.full_dim == 6:
+            self._J, self._e = J, e  # no copy: the buffers are the task's own
+        else:
+            self._J[:] = J[self.rows]
+            self._e[:] = e[self.rows]
 
     def deviation(self) -> tuple[float, float]:
         """(position, rotation) distance of the controlled components from the current

@@ -10,12 +10,12 @@ from .base import Task
 
 
 class LinearTask(Task):
-    """J qdot = ṗ with constant J (m x nv) and ṗ; the gain is unused."""
+    """J qdot = ṗ with constant J (m x nv) and ṗ (its "error" is ṗ itself, gain 1)."""
 
     name = "linear"
 
     def __init__(self, J: Any, pdot: Any) -> None:
-        super().__init__(gain=0.0)
+        super().__init__(gain=1.0)
         self.J = checks.matrix(J, "J")
         self.pdot = checks.vector(pdot, "pdot", self.J.shape[0])
         self.full_dim = self.J.shape[0]
@@ -34,5 +34,4 @@ class LinearTask(Task):
 
     def _evaluate(self, q: Array) -> None:
         self._J[:] = self.J
-        self._ff[:] = self.pdot
-        self._e[:] = 0.0
+        self._e[:] = self.pdot
