@@ -290,11 +290,35 @@ class SolverChain:
         return self.backends[0].name
 
     def solve(self, H: Array, g: Array, A: Array | None, b: Array | None, lb: Array,
-              ub: Array, check: Callable[[Array], str | None]) -> tuple[Array, str, float]:
-        """(x, backend name, total solve time) or SolverError."""
-        spent = 0.0
-        status, last = "no backend", self.name
-        for backend in self.backends:
+              ub: Array, check: Callable[[Array], str | None] | tuple
+              ) -> tuple[Array, str, float]:
+        """(x, backend name, total solve time) or SolverError.
+
+        ``check`` is a callable, or a tuple of arguments for ``make_check`` (so that the
+        hot path builds no closure for the exact backends, which need no check).
+        """
+        first = self.backends[0]
+        if first.exact:  # the common case, kept lean: one direct call
+            t0 = time.perf_counter()
+            try:
+                x, status = first._solve(H, g, A, b, lb, ub)
+            except Exception as exc:
+                x, status = None, f"raised {type(exc).__name__}: {exc}"
+            spent = time.perf_counter() - t0
+            if x is not None and np.isfinite(x).all():
+                return x, first.name, spent
+            if x is not None:
+                status = "non-finite solution"
+            if len(self.backends) == 1:
+                raise SolverError(first.name, status)
+            return self._solve_from(1, H, g, A, b, lb, ub, check, spent, status)
+        return self._solve_from(0, H, g, A, b, lb, ub, check, 0.0, "no backend")
+
+    def _solve_from(self, start, H, g, A, b, lb, ub, check, spent, status):
+        if isinstance(check, tuple):
+            check = check[0](*check[1:])
+        last = self.backends[start - 1].name if start else self.name
+        for backend in self.backends[start:]:
             out = backend.solve(H, g, A, b, lb, ub)
             spent += out.solve_time
             status = out.status

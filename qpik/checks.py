@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 Array = NDArray[np.float64]
 
@@ -93,10 +94,10 @@ def weight(W: Any, n: int) -> Array | None:
         raise ValueError(f"W has wrong shape: expected ({n}, {n}) or ({n},), got {w.shape}")
     if not np.all(np.isfinite(w)):
         raise ValueError("W contains NaN or inf")
-    if not np.allclose(w, w.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(w).max())):
+    scale = float(np.abs(w).max())
+    if float(np.abs(w - w.T).max()) > 1e-10 * max(1.0, scale):
         raise ValueError("W is not symmetric")
-    try:
-        np.linalg.cholesky(w)
-    except np.linalg.LinAlgError:
-        raise ValueError("W is not positive definite (Cholesky factorisation failed)") from None
+    _, info = lapack.dpotrf(w, lower=0, clean=0)
+    if info != 0:
+        raise ValueError("W is not positive definite (Cholesky factorisation failed)")
     return w

@@ -28,3 +28,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--plot", metavar="OUT.png", help="plot the run")
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=_demo)
+
+    from .bench.cli import add_command
+
+    add_command(sub)

@@ -113,6 +113,9 @@ class Hierarchy:
         self._H = [np.empty((n, n)) for _ in dims]
         self._g = [np.empty(n) for _ in dims]
         self._bounds_were_active = False
+        self._single_ls = len(dims) == 1 and not self._hard0
+        self._w_seen: Array | None = None
+        self._w_sqrt: Array | None = None
         self._tie_break_needed = sum(dims) < n and not (len(dims) == 1 and self._hard0)
         if self._vqp is not None:
             self._vqp.set_weight(self.W)
@@ -161,6 +164,8 @@ class Hierarchy:
         """``solve`` without validation (hot path): lv = [(J, p, weights or None), ...]."""
         t0 = time.perf_counter()
         lo, up = lo.copy(), up.copy()  # callers reuse their buffers; results keep these
+        if self._single_ls:
+            return self._one_least_squares_level(lv, lo, up, t0)
         if self.method == "nullspace":
             x = self._nullspace(lv)
             if (x >= lo - self._slack(lo)).all() and (x <= up + self._slack(up)).all():
@@ -191,6 +196,42 @@ class Hierarchy:
         al, au = out.active_lower, out.active_upper
         self._bounds_were_active = bool(al.size or au.size)
         return out
+
+    def _one_least_squares_level(self, lv, lo: Array, up: Array, t0: float) -> HierarchyResult:
+        """A single level of weighted tasks (e.g. pose + posture costs): one normal-equation
+        matrix H serves both the unconstrained solution (Cholesky) and, when that leaves
+        the bounds, the bounded QP."""
+        J, p, w = lv[0]
+        H, g = self._H[0], self._g[0]
+        if w is not None:
+            sw = self._sqrt_weights(w)
+            J, p = J * sw[:, None], p * sw
+        np.dot(J.T, J, out=H)
+        np.dot(J.T, p, out=g)
+        np.negative(g, out=g)
+        mu = self.tikhonov or self.regularization * max(1.0, float(np.trace(H)) / self.n)
+        self._add_weight(H, mu)
+        method, info = "closed form", 1
+        if not self._bounds_were_active:  # while bounds keep being active, go to the QP
+            c, info = lapack.dpotrf(H, lower=0, clean=0)
+            if info == 0:
+                x = lapack.dpotrs(c, -g, lower=0)[0]
+                if not self.tikhonov:  # one proximal refinement removes the μ bias
+                    x = lapack.dpotrs(c, mu * (self._Wm @ x) - g, lower=0)[0]
+        if info != 0 or not ((x >= lo).all() and (x <= up).all()):
+            x, method = self._solve_level(H, g, None, None, lo, up, None,
+                                          refine=0.0 if self.tikhonov else mu)
+            self._bounds_were_active = bool(((x <= lo) | (x >= up)).any())
+        else:
+            self._bounds_were_active = False
+        return HierarchyResult(x, OPTIMAL, 1.0, self._residuals(lv, x), method,
+                               time.perf_counter() - t0, self.method, _lo=lo, _up=up)
+
+    def _sqrt_weights(self, w: Array) -> Array:
+        """√w, cached for the weight array the controller passes every step."""
+        if w is not self._w_seen:
+            self._w_seen, self._w_sqrt = w, np.sqrt(w)
+        return self._w_sqrt
 
     @staticmethod
     def _slack(b: Array) -> Array:
@@ -338,7 +379,7 @@ class Hierarchy:
             try:
                 m = 0 if A is None else A.shape[0]
                 chain = self._chain(m)
-                check = _box_check(lo, up, A, d)
+                check = (_box_check, lo, up, A, d)
                 x, name, _ = chain.solve(H, g, A, d, lo, up, check)
                 if refine:
                     x, name, _ = chain.solve(H, g - refine * (self._Wm @ x), A, d, lo, up,
@@ -361,7 +402,7 @@ class Hierarchy:
         d = C @ x
         chain = self._chain(C.shape[0])
         xt, _, _ = chain.solve(self._Wm, np.zeros(self.n), C, d, lo, up,
-                               _box_check(lo, up, C, d))
+                               (_box_check, lo, up, C, d))
         return fast_clip(xt, lo, up)
 
 
