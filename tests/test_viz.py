@@ -6,6 +6,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -109,20 +110,32 @@ def test_no_viz_demo_meets_the_targets():
 
 
 def test_display_does_not_slow_the_controller():
-    """push() hands the state over; it must cost microseconds, not a zmq round trip."""
+    """push() only hands the state over: with the display blocked (a stalled browser or
+    server), the control loop's pushes still all return, and frames are dropped."""
     r = robot("srs7")
     viewer = Viewer(r, fps=60)
+    release = threading.Event()
+    entered = threading.Event()
+    real_show = viewer.show
+
+    def stalled_show(q, info=None):
+        entered.set()
+        release.wait(30)
+        real_show(q, info)
+
+    viewer.show = stalled_show
     try:
         viewer.start()
-        t0 = time.perf_counter()
-        for k in range(2000):
+        viewer.push(r.home)
+        assert entered.wait(10)  # the display thread is now stuck inside show()
+        for k in range(2000):  # the controller keeps stepping and pushing
             viewer.push(r.home + 1e-4 * k)
-        per_push = (time.perf_counter() - t0) / 2000
-        viewer.flush()
-        assert viewer.frames_shown >= 1
-        assert viewer.frames_shown < 2000  # displayed at its own rate, not every step
-        assert per_push < 5e-4  # far below one display (~5 ms)
+        assert not release.is_set() and viewer.frames_shown == 0
+        release.set()
+        assert viewer.flush()
+        assert 1 <= viewer.frames_shown < 10  # only the latest state was shown after the stall
     finally:
+        release.set()
         viewer.close()
 
 

@@ -78,6 +78,8 @@ class Viewer:
         self._thread: threading.Thread | None = None
         self._stop = False
         self.frames_shown = 0
+        self._pushed = 0
+        self._shown_seq = 0
         self.errors = 0
         self._recording: list[np.ndarray] | None = None
         self._last_record = -1.0
@@ -194,6 +196,7 @@ class Viewer:
         """Hand the latest state to the display thread (never blocks on the browser)."""
         with self._cond:
             self._latest = (np.array(q, dtype=float), info or {})
+            self._pushed += 1
             self._cond.notify()
         if self._recording is not None:
             now = time.perf_counter()
@@ -217,23 +220,24 @@ class Viewer:
                     return
                 q, info = self._latest
                 self._latest = None
+                seq = self._pushed
             t0 = time.perf_counter()
             try:
                 self.show(q, info)
             except zmq.ZMQError:
                 self.errors += 1
                 reconnect(self.vis)
+            self._shown_seq = seq
             time.sleep(max(0.0, period - (time.perf_counter() - t0)))
 
-    def flush(self, timeout: float = 5.0) -> None:
+    def flush(self, timeout: float = 10.0) -> bool:
         """Wait until the display thread has shown the last pushed state."""
         end = time.perf_counter() + timeout
         while time.perf_counter() < end:
-            with self._cond:
-                if self._latest is None:
-                    break
+            if self._shown_seq >= self._pushed:
+                return True
             time.sleep(0.005)
-        time.sleep(1.5 / self.fps)
+        return False
 
     # -- recording ----------------------------------------------------------------------
     def start_recording(self) -> None:
