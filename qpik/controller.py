@@ -187,3 +187,19 @@ class Controller:
 
     def reset(self, t: float = 0.0) -> None:
         self.time = float(t)
+
+    def set_method(self, method: str) -> None:
+        """Switch between "qp" and "nullspace" (takes effect at the next solve)."""
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        self.method = method
+        self._hierarchy = None
+
+    def set_solver(self, solver: str) -> None:
+        """Switch the QP backend (takes effect at the next solve)."""
+        from .backends import available_solvers
+
+        if solver not in available_solvers():
+            raise ValueError(f"solver must be one of {available_solvers()}, got {solver!r}")
+        self.solver = solver
+        self._hierarchy = None

@@ -44,7 +44,28 @@ class LiveRun:
         self.q = scenario.q0.copy()
         self.solve_us: list[float] = []
         self.paused = False
+        self.session: Any = None  # a dashboard session, when the page is served
+        self._record_log = record_log
         self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
+        self._repace = False
+
+    def set_paused(self, paused: bool) -> None:
+        if self.paused and not paused:
+            self._repace = True  # do not race to catch up with the paused wall time
+        self.paused = paused
+
+    def reset(self) -> None:
+        """Back to the start: q0, t = 0, the scenario's own targets and trajectories."""
+        method, solver = self.controller.method, self.controller.solver
+        self.controller = self.scenario.controller(method, solver)
+        self.monitor = Monitor(self.controller, record=self._record_log)
+        self.q = self.scenario.q0.copy()
+        self.solve_us.clear()
+        self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
+        self._repace = True
+        # One solve (no step) primes the held targets and leaves the kinematics at q0,
+        # so a paused page shows the reset state and can retarget it at once.
+        self.controller.solve(self.q)
 
     def step(self) -> None:
         c = self.controller
@@ -66,8 +87,19 @@ class LiveRun:
         k = 0
         last_status = 0.0
         while steps is None or k < steps:
+            if self.session is not None:
+                self.session.apply_pending()
+            if self._repace:
+                start, sim0, self._repace = time.perf_counter(), self.controller.time, False
+            if self.paused:
+                if self.session is not None:
+                    self.session.snapshot()
+                time.sleep(0.002)
+                continue
             self.step()
             k += 1
+            if self.session is not None:
+                self.session.snapshot()
             now = time.perf_counter()
             if self.realtime:
                 ahead = (self.controller.time - sim0) - (now - start)
@@ -102,6 +134,45 @@ def _terminate_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+def start_dashboard(live: LiveRun, viewer: Any) -> tuple[Any, Any]:
+    """Serve the dashboard (``viz/``) for ``live``; returns (session, server)."""
+    from .dashboard.server import DashboardServer
+    from .dashboard.session import DashboardSession
+    from .hierarchy import METHODS
+    from .viz.viewer import WARN_MARGIN
+
+    session = DashboardSession(live)
+    live.session = session
+    r, sc = live.controller.robot, live.scenario
+    port = viewer.server.web_port
+    config = {
+        "robot": r.name, "description": sc.description, "joint_names": r.joint_names,
+        "v_max": r.v_max.tolist(), "q_min": r.q_min.tolist(), "q_max": r.q_max.tolist(),
+        "warn_margin": WARN_MARGIN,
+        "levels": [", ".join(t.name for t in level) for level in live.controller.levels],
+        "secondary": session.secondary,
+        "secondary_limits": list(protocol_limits(session.secondary)),
+        "offset_limit": protocol_offset(), "solvers": session.solvers, "methods": list(METHODS),
+        "meshcat_url": viewer.url, "meshcat_ws": f"ws://127.0.0.1:{port}/",
+        "meshcat_js": f"http://127.0.0.1:{port}/static/main.min.js",
+    }
+    server = DashboardServer(session, config)
+    session.start(server)
+    return session, server
+
+
+def protocol_limits(secondary: str) -> tuple[float, float]:
+    from .dashboard.protocol import SECONDARY_LIMITS
+
+    return SECONDARY_LIMITS[secondary]
+
+
+def protocol_offset() -> float:
+    from .dashboard.protocol import OFFSET_LIMIT_M
+
+    return OFFSET_LIMIT_M
+
+
 def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
              record: str | None = None, plot: str | None = None, json_out: bool = False,
              realtime: bool | None = None, fps: float = 30.0) -> int:
@@ -113,11 +184,14 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
         viewer = Viewer(scenario.robot, fps=fps)
         if record:
             viewer.start_recording()
-        if viz:
-            viewer.start()
-            print(f"open {viewer.url} in a browser (MeshCat, 127.0.0.1 only)", flush=True)
     live = LiveRun(scenario, viewer, realtime=viz if realtime is None else realtime,
                    record_log=bool(plot))
+    session = server = None
+    if viz:
+        viewer.start()
+        session, server = start_dashboard(live, viewer)
+        print(f"open {server.url} in a browser (qpik dashboard; bare MeshCat view: "
+              f"{viewer.url}; 127.0.0.1 only)", flush=True)
     _terminate_on_sigterm()
     interactive = viz and sys.stdout.isatty()
     try:
@@ -128,6 +202,9 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     except KeyboardInterrupt:
         print("\ninterrupted", flush=True)
     finally:
+        if session is not None:
+            session.stop()
+            server.stop()
         if viewer is not None:
             if record:
                 n = viewer.save_recording(record)

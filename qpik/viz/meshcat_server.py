@@ -1,7 +1,8 @@
 """The MeshCat server process as qpik starts it: ``python -m qpik.viz.meshcat_server``.
 
 Differences from ``meshcat-server``: the web server listens on 127.0.0.1 only (the
-stock one listens on every interface), and the process dies with its parent
+stock one listens on every interface), its WebSocket accepts pages from loopback
+origins (qpik's dashboard embeds the viewer), and the process dies with its parent
 (PR_SET_PDEATHSIG on Linux, and a watchdog on the parent's pid everywhere).
 """
 
@@ -46,7 +47,17 @@ def main() -> None:
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated")
+        from meshcat.servers import zmqserver
         from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    # qpik's dashboard (another port on 127.0.0.1) embeds this viewer: accept WebSocket
+    # connections from pages served on the loopback interface, and only from those.
+    def loopback_origin(self, origin: str) -> bool:
+        from urllib.parse import urlparse
+
+        return urlparse(origin).hostname in ("127.0.0.1", "localhost")
+
+    zmqserver.WebSocketHandler.check_origin = loopback_origin
 
     class LoopbackBridge(ZMQWebSocketBridge):
         def make_app(self):  # type: ignore[no-untyped-def]

@@ -34,6 +34,8 @@ with warnings.catch_warnings():
     from pinocchio.visualize import MeshcatVisualizer
 
 WARN_COLOR = 0xE02020
+#: Joints closer than this to a limit [rad or m] are drawn in the warning colour.
+WARN_MARGIN = 0.1
 
 
 def load_visuals(robot: Robot) -> tuple[pin.Model, pin.GeometryModel]:
@@ -56,7 +58,7 @@ class Viewer:
     """Shows ``robot`` in a MeshCat scene served by ``server`` (started if not given)."""
 
     def __init__(self, robot: Robot, server: MeshcatServer | None = None, fps: float = 30.0,
-                 overlays: bool = True, warn_margin: float = 0.1, trail: int = 400) -> None:
+                 overlays: bool = True, warn_margin: float = WARN_MARGIN, trail: int = 400) -> None:
         if not 0 < fps <= 60:
             raise ValueError(f"fps must be in (0, 60], got {fps}")
         self.robot, self.fps, self.overlays = robot, fps, overlays

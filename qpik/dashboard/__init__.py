@@ -1,0 +1,1 @@
+"""The browser dashboard: live plots and controls beside the 3-D view (``viz/``)."""

@@ -1,0 +1,125 @@
+"""qpik's dashboard server: the page of ``viz/`` and a WebSocket, on 127.0.0.1 only.
+
+It runs tornado (already a dependency through meshcat) on its own thread and event
+loop. ``broadcast`` may be called from any thread; a page that has not taken the
+previous telemetry message gets no new one (frames are dropped, nothing queues up),
+so a slow or closed page never slows the controller.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import threading
+from typing import Any
+from urllib.parse import urlparse
+
+import tornado.web
+import tornado.websocket
+
+from ..paths import data_dir
+
+LOOPBACK = "127.0.0.1"
+
+
+def _loopback_origin(origin: str) -> bool:
+    return urlparse(origin).hostname in (LOOPBACK, "localhost")
+
+
+class _Socket(tornado.websocket.WebSocketHandler):
+    def initialize(self, server: DashboardServer) -> None:
+        self.server = server
+        self.pending: Any = None
+
+    def check_origin(self, origin: str) -> bool:
+        return _loopback_origin(origin)
+
+    def open(self) -> None:
+        self.server.clients.add(self)
+
+    def on_message(self, message: str | bytes) -> None:
+        reply = self.server.session.handle_message(message)
+        try:
+            self.write_message(json.dumps(reply))
+        except tornado.websocket.WebSocketClosedError:
+            pass
+
+    def on_close(self) -> None:
+        self.server.clients.discard(self)
+
+
+class _Config(tornado.web.RequestHandler):
+    def initialize(self, server: DashboardServer) -> None:
+        self.server = server
+
+    def get(self) -> None:
+        self.set_header("Content-Type", "application/javascript")
+        self.set_header("Cache-Control", "no-store")
+        self.write("window.QPIK = " + json.dumps(self.server.config) + ";\n")
+
+
+class _Static(tornado.web.StaticFileHandler):
+    def set_extra_headers(self, path: str) -> None:
+        self.set_header("Cache-Control", "no-store")
+
+
+class DashboardServer:
+    """Serves ``viz/`` at http://127.0.0.1:PORT/ for a :class:`DashboardSession`."""
+
+    def __init__(self, session: Any, config: dict[str, Any], port: int = 0) -> None:
+        self.session = session
+        self.config = config
+        self.clients: set[_Socket] = set()
+        sock = socket.socket()
+        sock.bind((LOOPBACK, port))
+        self.port = sock.getsockname()[1]
+        sock.close()
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name="qpik-dashboard",
+                                        daemon=True)
+        self._thread.start()
+        if not self._ready.wait(10):
+            raise RuntimeError("the dashboard server did not start")
+
+    @property
+    def url(self) -> str:
+        return f"http://{LOOPBACK}:{self.port}/"
+
+    def _serve(self) -> None:
+        self.loop = asyncio.new_event_loop()
+        asyncio.set_event_loop(self.loop)
+        viz = str(data_dir("viz"))
+        app = tornado.web.Application([
+            (r"/ws", _Socket, {"server": self}),
+            (r"/config.js", _Config, {"server": self}),
+            (r"/()", _Static, {"path": viz, "default_filename": "index.html"}),
+            (r"/(.*)", _Static, {"path": viz}),
+        ])
+        self.http = app.listen(self.port, address=LOOPBACK)
+        self._ready.set()
+        self.loop.run_forever()
+
+    def broadcast(self, text: str) -> None:
+        """Send to every page that has taken the previous message (any thread)."""
+        self.loop.call_soon_threadsafe(self._send_all, text)
+
+    def _send_all(self, text: str) -> None:
+        for client in list(self.clients):
+            if client.pending is not None and not client.pending.done():
+                continue  # this page is behind: drop the frame
+            try:
+                client.pending = client.write_message(text)
+            except tornado.websocket.WebSocketClosedError:
+                self.clients.discard(client)
+
+    def stop(self) -> None:
+        def shutdown() -> None:
+            self.http.stop()
+            for client in list(self.clients):
+                client.close()
+            self.loop.stop()
+
+        if self._thread.is_alive():
+            self.loop.call_soon_threadsafe(shutdown)
+            self._thread.join(5)

@@ -1,0 +1,142 @@
+"""A dashboard session: applies the page's commands to a running demo and snapshots it.
+
+Threads: the control loop (``LiveRun.run``) calls ``apply_pending`` and ``snapshot``
+every step — both cost nothing unless a command is queued or 1/50 s has passed; the
+telemetry thread serialises the latest snapshot at ``rate`` Hz and hands it to the
+server, which drops frames for a page that has not taken the previous one.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from ..analysis import analyze
+from ..backends import available_solvers
+from ..tasks import ElbowTask, PoseTask, SwivelTask
+from ..trajectory import Offset
+from . import protocol
+
+
+class DashboardSession:
+    def __init__(self, live: Any, rate: float = 25.0) -> None:
+        self.live = live
+        self.rate = rate
+        self.commands: queue.Queue[protocol.Command] = queue.Queue()
+        self.solvers = available_solvers()
+        self.offset = np.zeros(3)
+        self._snap: dict[str, Any] | None = None
+        self._snap_lock = threading.Lock()
+        self._last_snap = 0.0
+        self._bind_tasks()
+        self.server: Any = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.sent = 0
+
+    def _bind_tasks(self) -> None:
+        tasks = [t for level in self.live.controller.levels for t in level]
+        self.hand = next((t for t in tasks if isinstance(t, PoseTask)), None)
+        self.swivel = next((t for t in tasks if isinstance(t, SwivelTask)), None)
+        self.elbow = next((t for t in tasks if isinstance(t, ElbowTask)), None)
+        self.secondary = "swivel" if self.swivel is not None else "elbow"
+        self._swivel0: float | None = None
+
+    # -- from the page (server thread) ---------------------------------------------
+    def handle_message(self, text: str | bytes) -> dict[str, Any]:
+        try:
+            cmd = protocol.parse_command(text, self.secondary, self.solvers)
+        except protocol.CommandError as exc:
+            return {"type": "error", "message": str(exc)}
+        self.commands.put(cmd)
+        return {"type": "ack", "message": f"{cmd.name} accepted"}
+
+    # -- in the control loop -----------------------------------------------------------
+    def apply_pending(self) -> None:
+        while True:
+            try:
+                cmd = self.commands.get_nowait()
+            except queue.Empty:
+                return
+            self._apply(cmd)
+
+    def _apply(self, cmd: protocol.Command) -> None:
+        live, c = self.live, self.live.controller
+        if cmd.name == "pause":
+            live.set_paused(True)
+        elif cmd.name == "resume":
+            live.set_paused(False)
+        elif cmd.name == "reset":
+            live.reset()
+            self.offset[:] = 0.0
+            self._bind_tasks()
+        elif cmd.name == "set_secondary":
+            if self.swivel is not None and self.swivel.target is not None:
+                if self._swivel0 is None:  # the angle the demo's sine swings about
+                    self._swivel0 = self.swivel.target
+                self.swivel.follow(None)  # the slider replaces the sine
+                self.swivel.set_target(self._swivel0 + math.radians(cmd.value))
+            elif self.elbow is not None:
+                self.elbow.follow(Offset(values=[cmd.value], comps=[1]))
+        elif cmd.name == "set_offset" and self.hand is not None:
+            self.offset["xyz".index(cmd.axis)] = cmd.value
+            self.hand.follow(Offset(values=list(self.offset), comps=[0, 1, 2]))
+        elif cmd.name == "set_solver":
+            c.set_solver(cmd.value)
+        elif cmd.name == "set_method":
+            c.set_method(cmd.value)
+
+    def snapshot(self, force: bool = False) -> None:
+        now = time.perf_counter()
+        if not force and now - self._last_snap < 0.02:
+            return
+        self._last_snap = now
+        live, c, mon = self.live, self.live.controller, self.live.monitor
+        sol = c.last
+        r = c.robot
+        elbow = r.data.oMf[r.frame_id(r.elbow)].translation.tolist() if r.elbow else None
+        J0 = np.vstack([t._J[t.mask] for t in c.levels[0]]) if sol is not None else None
+        snap = {
+            "t": c.time, "step": mon.steps, "paused": live.paused,
+            "status": sol.status if sol else "-", "alpha": sol.alpha if sol else 1.0,
+            "solve_us": float(np.median(live.solve_us[-50:])) if live.solve_us else None,
+            "method": c.method, "solver": c.solver or (sol.solver if sol else ""),
+            "qdot": sol.qdot.tolist() if sol else [0.0] * r.nv, "q": live.q.tolist(),
+            "residuals": list(sol.residuals) if sol else [],
+            "hand_drift_m": mon.last_pos_drift, "hand_drift_max_m": mon.pos_drift,
+            "elbow": elbow, "swivel_deg": math.degrees(mon.swivel()) if mon._swivel_fids
+            else None, "offset": self.offset.tolist(), "_J0": J0,
+        }
+        with self._snap_lock:
+            self._snap = snap
+
+    # -- telemetry thread ------------------------------------------------------------------
+    def start(self, server: Any) -> None:
+        self.server = server
+        self._thread = threading.Thread(target=self._telemetry, name="qpik-telemetry",
+                                        daemon=True)
+        self._thread.start()
+
+    def _telemetry(self) -> None:
+        period = 1.0 / self.rate
+        while not self._stop.wait(period):
+            with self._snap_lock:
+                snap, self._snap = self._snap, None
+            if snap is None:
+                continue
+            J0 = snap.pop("_J0")
+            if J0 is not None:
+                a = analyze(J0)
+                snap["manipulability"], snap["sigma_min"] = a.manipulability, a.sigma_min
+            self.server.broadcast(protocol.telemetry(snap))
+            self.sent += 1
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)

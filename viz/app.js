@@ -1,0 +1,159 @@
+// qpik dashboard: telemetry in (WebSocket, >= 20 Hz), commands out. No build step.
+"use strict";
+
+(function () {
+  const cfg = window.QPIK;
+  const N = 250;  // points kept per plot: 10 s at 25 Hz
+  const $ = (id) => document.getElementById(id);
+  const state = { received: 0, last: null, errors: [], acks: 0, ws: null, viewer: null };
+  window.qpikDashboard = state;
+
+  $("title").textContent = cfg.description || cfg.robot;
+  $("meshcat-link").href = cfg.meshcat_url;
+
+  // --- the 3-D view: MeshCat's own viewer, fed by qpik's MeshCat server -------------
+  const mc = document.createElement("script");
+  mc.src = cfg.meshcat_js;
+  mc.onload = () => {
+    state.viewer = new MeshCat.Viewer($("meshcat-pane"));
+    window.viewer = state.viewer;
+    state.viewer.connect(cfg.meshcat_ws);
+  };
+  document.head.appendChild(mc);
+
+  // --- plots ---------------------------------------------------------------------------
+  const colors = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04",
+                  "#db2777", "#4b5563", "#65a30d"];
+  const width = () => Math.max(280, $("side").clientWidth - 36);
+  const t = [];
+  const qdot = cfg.joint_names.map(() => []);
+  const err = cfg.levels.map(() => []);
+  const manip = [], sigma = [];
+  const limitSeries = [];
+  const qdotSeries = [{}];
+  cfg.joint_names.forEach((name, j) => {
+    qdotSeries.push({ label: name, stroke: colors[j % colors.length], width: 1.2 });
+  });
+  cfg.joint_names.forEach((name, j) => {
+    const c = colors[j % colors.length];
+    qdotSeries.push({ label: `+limit ${j + 1}`, stroke: c, dash: [4, 4], width: 0.8 });
+    qdotSeries.push({ label: `-limit ${j + 1}`, stroke: c, dash: [4, 4], width: 0.8 });
+    limitSeries.push([], []);
+  });
+  const opts = (series, extra) => Object.assign({
+    width: width(), height: 150, series: series, legend: { show: false },
+    scales: { x: { time: false } }, axes: [{ size: 28 }, { size: 48 }],
+  }, extra || {});
+  const plotQdot = new uPlot(opts(qdotSeries), [t, ...qdot, ...limitSeries], $("plot-qdot"));
+  const errSeries = [{}, ...cfg.levels.map((name, k) => (
+    { label: `level ${k}: ${name}`, stroke: colors[k], width: 1.5 }))];
+  const expo = (u, vals) => vals.map((v) => (v === null ? "" : Number(v).toExponential(0)));
+  const plotErr = new uPlot(opts(errSeries, {
+    scales: { x: { time: false }, y: { distr: 3, log: 10 } },
+    axes: [{ size: 28 }, { size: 48, values: expo }],
+    legend: { show: true, live: false } }), [t, ...err], $("plot-err"));
+  const plotManip = new uPlot(opts([{}, { label: "manipulability √det(JJᵀ)", stroke: colors[2] },
+    { label: "σ_min(J)", stroke: colors[0] }], { legend: { show: true, live: false } }),
+    [t, manip, sigma], $("plot-manip"));
+
+  // --- joint bars ------------------------------------------------------------------------
+  const bars = cfg.joint_names.map((name) => {
+    const row = document.createElement("div");
+    row.className = "bar";
+    row.innerHTML = `<span title="${name}">${name}</span><div class="track"><div class="dot"></div></div>`;
+    $("bars").appendChild(row);
+    return row;
+  });
+
+  // --- controls --------------------------------------------------------------------------
+  const send = (obj) => {
+    if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify(obj));
+  };
+  state.send = send;
+  $("pause").onclick = () => send({ cmd: "pause" });
+  $("resume").onclick = () => send({ cmd: "resume" });
+  $("reset").onclick = () => send({ cmd: "reset" });
+  const sec = $("secondary");
+  const [slo, shi] = cfg.secondary_limits;
+  Object.assign(sec, { min: slo, max: shi, step: (shi - slo) / 360, value: 0 });
+  $("secondary-label").textContent = cfg.secondary === "swivel" ? "swivel [deg]" : "elbow y [m]";
+  sec.oninput = () => {
+    $("secondary-value").textContent = Number(sec.value).toFixed(cfg.secondary === "swivel" ? 1 : 3);
+    send({ cmd: "set_secondary", value: Number(sec.value) });
+  };
+  ["x", "y", "z"].forEach((axis) => {
+    const el = $(`off-${axis}`);
+    Object.assign(el, { min: -cfg.offset_limit, max: cfg.offset_limit, step: 0.001, value: 0 });
+    el.oninput = () => {
+      el.nextElementSibling.textContent = Number(el.value).toFixed(3);
+      send({ cmd: "set_offset", axis: axis, value: Number(el.value) });
+    };
+  });
+  for (const [id, values] of [["solver", cfg.solvers], ["method", cfg.methods]]) {
+    const sel = $(id);
+    values.forEach((v) => sel.add(new Option(v, v)));
+    sel.onchange = () => send({ cmd: `set_${id}`, value: sel.value });
+  }
+
+  // --- telemetry ----------------------------------------------------------------------------
+  const fmt = (x, d) => (x === null || x === undefined ? "–" : Number(x).toFixed(d));
+  const sci = (x) => (x === null || x === undefined ? "–" : Number(x).toExponential(1));
+  const push = (arr, v) => { arr.push(v); if (arr.length > N) arr.shift(); };
+
+  function onTelemetry(m) {
+    state.received += 1;
+    state.last = m;
+    push(t, m.t);
+    m.qdot.forEach((v, j) => push(qdot[j], v));
+    cfg.v_max.forEach((v, j) => { push(limitSeries[2 * j], v); push(limitSeries[2 * j + 1], -v); });
+    cfg.levels.forEach((_, k) => push(err[k], Math.max(m.residuals[k] ?? 1e-16, 1e-16)));
+    push(manip, m.manipulability);
+    push(sigma, m.sigma_min);
+    plotQdot.setData([t, ...qdot, ...limitSeries]);
+    plotErr.setData([t, ...err]);
+    plotManip.setData([t, manip, sigma]);
+    $("step").textContent = m.step + (m.paused ? " (paused)" : "");
+    $("time").textContent = `${fmt(m.t, 2)} s`;
+    $("status").textContent = m.status;
+    $("alpha").textContent = fmt(m.alpha, 3);
+    $("solve-us").textContent = `${fmt(m.solve_us, 1)} µs`;
+    $("drift").textContent = `${sci(m.hand_drift_m)} m`;
+    $("elbow").textContent = m.elbow ? m.elbow.map((v) => v.toFixed(3)).join(", ") : "–";
+    $("swivel").textContent = m.swivel_deg === null ? "–" : `${fmt(m.swivel_deg, 1)}°`;
+    if ($("solver").value !== m.solver && document.activeElement !== $("solver")) $("solver").value = m.solver;
+    if ($("method").value !== m.method && document.activeElement !== $("method")) $("method").value = m.method;
+    m.q.forEach((q, j) => {
+      const lo = cfg.q_min[j], hi = cfg.q_max[j];
+      const frac = Math.min(1, Math.max(0, (q - lo) / (hi - lo)));
+      bars[j].querySelector(".dot").style.left = `${100 * frac}%`;
+      bars[j].classList.toggle("warn", Math.min(q - lo, hi - q) < cfg.warn_margin);
+    });
+  }
+
+  function show(kind, text) {
+    const el = $("message");
+    el.className = `message ${kind}`;
+    el.textContent = text;
+  }
+
+  function connect() {
+    const ws = new WebSocket(`ws://${location.host}/ws`);
+    state.ws = ws;
+    ws.onopen = () => { $("connection").textContent = "live"; $("connection").className = "badge ok"; };
+    ws.onclose = () => {
+      $("connection").textContent = "reconnecting…";
+      $("connection").className = "badge bad";
+      setTimeout(connect, 1000);
+    };
+    ws.onmessage = (ev) => {
+      const m = JSON.parse(ev.data);
+      if (m.type === "telemetry") onTelemetry(m);
+      else if (m.type === "error") { state.errors.push(m.message); show("error", m.message); }
+      else if (m.type === "ack") { state.acks += 1; show("ack", m.message); }
+    };
+  }
+  connect();
+  window.addEventListener("resize", () => {
+    for (const p of [plotQdot, plotErr, plotManip]) p.setSize({ width: width(), height: 150 });
+  });
+})();
