@@ -41,7 +41,7 @@
     limitSeries.push([], []);
   });
   const opts = (series, extra) => Object.assign({
-    width: width(), height: 150, series: series, legend: { show: false },
+    width: width(), height: 118, series: series, legend: { show: false },
     scales: { x: { time: false } }, axes: [{ size: 28 }, { size: 48 }],
   }, extra || {});
   const plotQdot = new uPlot(opts(qdotSeries), [t, ...qdot, ...limitSeries], $("plot-qdot"));
@@ -154,6 +154,6 @@
   }
   connect();
   window.addEventListener("resize", () => {
-    for (const p of [plotQdot, plotErr, plotManip]) p.setSize({ width: width(), height: 150 });
+    for (const p of [plotQdot, plotErr, plotManip]) p.setSize({ width: width(), height: 118 });
   });
 })();
