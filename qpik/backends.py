@@ -108,6 +108,7 @@ class DaqpBackend(Backend):
             self._lower[n:] = b
         x, _, flag, _ = self._daqp.solve(H, g, self._A, self._upper, self._lower,
                                          self._sense, **self.settings)
+        self.last_flag = flag  # -1: primal infeasible
         return (x, "solved") if flag > 0 else (None, f"exitflag {flag}")
 
 

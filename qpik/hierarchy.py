@@ -27,7 +27,6 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -38,13 +37,13 @@ from .backends import SolverChain
 from .checks import Array, fast_clip
 from .errors import SolverError
 from .inverse import damping_for
-from .qp import FAILED, LEAST_SQUARES, OPTIMAL, RECOVERY_SOLVERS, VelocityQP, active_bounds
+from .qp import FAILED, LEAST_SQUARES, OPTIMAL, RECOVERY_SOLVERS, ActiveBounds, VelocityQP
 
 METHODS = ("qp", "nullspace")
 
 
 @dataclass
-class HierarchyResult:
+class HierarchyResult(ActiveBounds):
     """qdot for all levels; ``residuals[k]`` = ‖J_k qdot − ṗ_k‖ (unweighted)."""
 
     qdot: Array
@@ -58,18 +57,6 @@ class HierarchyResult:
     level_status: list[str] = field(default_factory=list)
     _lo: Array = field(default=None, repr=False)
     _up: Array = field(default=None, repr=False)
-
-    @cached_property
-    def _active(self) -> tuple[Array, Array]:
-        return active_bounds(self.qdot, self._lo, self._up)
-
-    @property
-    def active_lower(self) -> Array:
-        return self._active[0]
-
-    @property
-    def active_upper(self) -> Array:
-        return self._active[1]
 
 
 Level = tuple[Array, Array] | tuple[Array, Array, Array]
@@ -201,14 +188,7 @@ class Hierarchy:
         """A single level of weighted tasks (e.g. pose + posture costs): one normal-equation
         matrix H serves both the unconstrained solution (Cholesky) and, when that leaves
         the bounds, the bounded QP."""
-        J, p, w = lv[0]
-        H, g = self._H[0], self._g[0]
-        if w is not None:
-            sw = self._sqrt_weights(w)
-            J, p = J * sw[:, None], p * sw
-        np.dot(J.T, J, out=H)
-        np.dot(J.T, p, out=g)
-        np.negative(g, out=g)
+        H, g = self._normal_equations(0, *lv[0])
         mu = self.tikhonov or self.regularization * max(1.0, float(np.trace(H)) / self.n)
         self._add_weight(H, mu)
         method, info = "closed form", 1
@@ -226,6 +206,18 @@ class Hierarchy:
             self._bounds_were_active = False
         return HierarchyResult(x, OPTIMAL, 1.0, self._residuals(lv, x), method,
                                time.perf_counter() - t0, self.method, _lo=lo, _up=up)
+
+    def _normal_equations(self, k: int, J: Array, p: Array, w: Array | None
+                          ) -> tuple[Array, Array]:
+        """H = JᵀΛJ and g = −JᵀΛṗ of level k (Λ = row weights) in the level's buffers."""
+        H, g = self._H[k], self._g[k]
+        if w is not None:
+            sw = self._sqrt_weights(w)
+            J, p = J * sw[:, None], p * sw
+        np.dot(J.T, J, out=H)
+        np.dot(J.T, p, out=g)
+        np.negative(g, out=g)
+        return H, g
 
     def _sqrt_weights(self, w: Array) -> Array:
         """√w, cached for the weight array the controller passes every step."""
@@ -349,13 +341,7 @@ class Hierarchy:
         refinement (x_c = the first solution) removes its O(μ) bias; the tie-break
         between minimisers is the final W-norm pass of the cascade.
         """
-        H, g = self._H[k], self._g[k]
-        if w is not None:
-            sw = np.sqrt(w)
-            J, p = J * sw[:, None], p * sw
-        np.dot(J.T, J, out=H)
-        np.dot(J.T, p, out=g)
-        np.negative(g, out=g)
+        H, g = self._normal_equations(k, J, p, w)
         A, d = None, None
         if C is not None:
             if C.shape[0] >= self.n:  # higher levels fix everything: nothing left to do

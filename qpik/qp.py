@@ -4,9 +4,10 @@
 
 With no bound active its solution is eq. 3-49. When ṗ cannot be met inside the
 bounds, the direction of ṗ is kept and its speed scaled: the largest α in [0, 1]
-with J qdot = α ṗ feasible (a linear programme), then the minimum-W-norm qdot at
-that α. When α would be ~0 (ṗ points along a blocked direction, or the bounds
-exclude every multiple of ṗ) the bounded least-squares solution is returned.
+with J qdot = α ṗ feasible (a linear programme, solved as a slightly regularised QP
+by DAQP), then the minimum-W-norm qdot at that α. When α would be ~0 (ṗ points
+along a blocked direction, or the bounds exclude every multiple of ṗ) the bounded
+least-squares solution is returned.
 Whatever happens, the returned qdot is finite and inside the bounds.
 
 Recovery: the scaled and least-squares solves fall back on an exact active-set backend
@@ -39,13 +40,33 @@ OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "
 ALPHA_MIN = 1e-6
 
 
-@dataclass
-class VelocityResult:
-    """Outcome of one velocity QP. ``residual`` is ‖J qdot − alpha·ṗ‖.
+class ActiveBounds:
+    """Active bound indices of a result's ``qdot`` against its ``_lo``/``_up``, computed on
+    first access (the control loop pays for them only when someone looks)."""
 
-    Active bounds and the residual are computed on first access, so the control loop
-    pays for them only when someone looks.
-    """
+    qdot: Array
+    _lo: Array
+    _up: Array
+
+    @cached_property
+    def _active(self) -> tuple[Array, Array]:
+        return active_bounds(self.qdot, self._lo, self._up)
+
+    @property
+    def active_lower(self) -> Array:
+        """Indices of joints at their lower bound."""
+        return self._active[0]
+
+    @property
+    def active_upper(self) -> Array:
+        """Indices of joints at their upper bound."""
+        return self._active[1]
+
+
+@dataclass
+class VelocityResult(ActiveBounds):
+    """Outcome of one velocity QP. ``residual`` is ‖J qdot − alpha·ṗ‖ (computed on first
+    access, like the active bounds)."""
 
     qdot: Array
     status: str
@@ -61,20 +82,6 @@ class VelocityResult:
     @property
     def ok(self) -> bool:
         return self.status == OPTIMAL
-
-    @cached_property
-    def _active(self) -> tuple[Array, Array]:
-        return active_bounds(self.qdot, self._lo, self._up)
-
-    @property
-    def active_lower(self) -> Array:
-        """Indices of joints at their lower bound."""
-        return self._active[0]
-
-    @property
-    def active_upper(self) -> Array:
-        """Indices of joints at their upper bound."""
-        return self._active[1]
 
     @cached_property
     def residual(self) -> float:
@@ -108,6 +115,7 @@ class VelocityQP:
         self._ls_args = (solver, fallback, n, options, direct)
         self._ls_chain: SolverChain | None = None
         self._recovery_chain: SolverChain | None = None
+        self._alpha_qp = None
         self._H = np.empty((n, n))
         self._g = np.zeros(n)
         self._inf = np.full(n, np.inf)
@@ -165,9 +173,42 @@ class VelocityQP:
             return self._infeasible(J, pdot, self._W, lo, up, first_failure)
 
     # -- infeasible targets --------------------------------------------------------
+    def _max_alpha(self, J: Array, pdot: Array, lo: Array, up: Array) -> float | None:
+        """max α in [0, 1] with J qdot = α ṗ inside the bounds; None if even α = 0 is not.
+
+        Solved as the QP  min −α + ½ε(qdotᵀWqdot + α²)  over (qdot, α) with DAQP (tens of
+        µs; the bias of the tiny ε is ~1e-9 of α); HiGHS' LP where DAQP is missing or
+        fails otherwise.
+        """
+        n, m = self.n, self.m
+        if "daqp" not in available_solvers():
+            return max_feasible_alpha(J, pdot, lo, up)
+        if self._alpha_qp is None:
+            from .backends import DaqpBackend
+
+            self._alpha_qp = DaqpBackend(n + 1, m, {})
+            self._alpha_H = np.zeros((n + 1, n + 1))
+            self._alpha_g = np.zeros(n + 1)
+            self._alpha_g[n] = -1.0
+            self._alpha_A = np.zeros((m, n + 1))
+            self._alpha_lo, self._alpha_up = np.zeros(n + 1), np.ones(n + 1)
+        eps = 1e-9
+        self._alpha_H[:n, :n] = eps * self._H
+        self._alpha_H[n, n] = eps
+        self._alpha_A[:, :n] = J
+        self._alpha_A[:, n] = -pdot
+        self._alpha_lo[:n], self._alpha_up[:n] = lo, up
+        x, _ = self._alpha_qp._solve(self._alpha_H, self._alpha_g, self._alpha_A,
+                                     np.zeros(m), self._alpha_lo, self._alpha_up)
+        if x is not None:
+            return float(min(max(x[n], 0.0), 1.0))
+        if self._alpha_qp.last_flag == -1:
+            return None
+        return max_feasible_alpha(J, pdot, lo, up)
+
     def _infeasible(self, J: Array, pdot: Array, W: Array | None, lo: Array, up: Array,
                     failure: SolverError) -> VelocityResult:
-        alpha = max_feasible_alpha(J, pdot, lo, up)
+        alpha = self._max_alpha(J, pdot, lo, up)
         if alpha is not None and alpha >= 1.0 - 1e-9:
             # The target was feasible: the backend itself failed.
             raise failure

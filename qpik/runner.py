@@ -65,7 +65,6 @@ class Monitor:
         self._swivel_task = next((t for lv in controller.levels for t in lv
                                   if isinstance(t, SwivelTask)), None)
         self._swivel_ref = None
-        self._q_prev = None
         self.joint_travel = np.zeros(self.robot.nv)
 
     def swivel(self) -> float:
