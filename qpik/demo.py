@@ -218,6 +218,11 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     metrics = live.metrics()
     if json_out or not viz:
         print(json.dumps(metrics))
+    else:
+        print(f"{metrics['steps']} steps: hand drift max {metrics['ee_position_drift_max_m']:.2g}"
+              f" m, elbow travel {metrics['elbow_travel_m']:.3f} m, joint-limit violations "
+              f"{metrics['joint_limit_violations']}, statuses {metrics['status_counts']}",
+              flush=True)
     return 0
 
 
