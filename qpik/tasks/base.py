@@ -36,6 +36,7 @@ class Task(abc.ABC):
         self.trajectory: Trajectory | None = None
         self.robot: Robot | None = None
         self._time = 0.0
+        self._ref_cache: tuple[float, Any, Any] = (float("nan"), None, None)
 
     # -- set-up ----------------------------------------------------------------------
     def bind(self, robot: Robot) -> None:
@@ -105,7 +106,9 @@ class Task(abc.ABC):
         """Trajectory offset and its velocity at the current time (None if no trajectory)."""
         if self.trajectory is None:
             return None, None
-        return self.trajectory(self._time)
+        if self._ref_cache[0] != self._time or self._ref_cache[1] is not self.trajectory:
+            self._ref_cache = (self._time, self.trajectory, self.trajectory(self._time))
+        return self._ref_cache[2]
 
     def describe(self) -> dict[str, Any]:
         return {"type": self.name, "dim": self.dim, "gain": self.gain}

@@ -85,8 +85,10 @@ class _FrameTask(Task):
             return self.target
         full = np.zeros(6)
         full[self.rows] = off
-        return pin.SE3(pin.exp3(full[3:]) @ self.target.rotation,
-                       self.target.translation + full[:3])
+        R = self.target.rotation
+        if self.full_dim != 3 or self.rows.start != 0:  # the offset has a rotation part
+            R = pin.exp3(full[3:]) @ R
+        return pin.SE3(R, self.target.translation + full[:3])
 
     def _evaluate(self, q: Array) -> None:
         robot = self.robot
