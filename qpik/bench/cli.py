@@ -28,6 +28,15 @@ def machine() -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    import warnings
+
+    with warnings.catch_warnings():
+        # qpsolvers warns at every step that the peers hand dense matrices to OSQP.
+        warnings.filterwarnings("ignore", message="Converted matrix")
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from . import peers, scenarios
 
     chosen = args.scenario or ["peer", "seed", "scale"]

@@ -106,7 +106,6 @@ class MinkPeer:
 #: Δq = qdot·dt with dense limit rows, which needs ~1e-12 where qpik's box QP in qdot
 #: needs 1e-10.
 PEER_OPTIONS = {
-    "osqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "polishing": True, "max_iter": 100000,
-             "verbose": False},
+    "osqp": {"eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100000, "verbose": False},
     "proxqp": {"eps_abs": 1e-13, "eps_rel": 0.0, "max_iter": 100000},
 }
