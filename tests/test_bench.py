@@ -16,8 +16,8 @@ def require_peers():
     missing = peers.missing()
     if missing:
         msg = f"peers not installed ({', '.join(missing)}): pip install -e '.[bench]'"
-        if os.environ.get("QPIK_REQUIRE_BROWSER") == "1":  # CI installs everything
-            pytest.fail(msg)
+        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":  # set by .ci/run, which installs them
+            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
         pytest.skip(msg)
 
 
