@@ -186,7 +186,7 @@ class OsqpBackend(Backend):
             self._solver.setup(self._P, g, self._A, self._l, self._u, **self.settings)
         else:
             self._solver.update(q=g, l=self._l, u=self._u, Px=Px, Ax=self._Ax)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)  # a failure is a status here
         if res.info.status_val != self._osqp.SolverStatus.OSQP_SOLVED:
             return None, str(res.info.status)
         return res.x.copy(), "solved"  # res.x is overwritten by the next solve

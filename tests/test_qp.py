@@ -35,9 +35,11 @@ def reference_qp(J, p, W, lo, up):
     """An independent solve of the same QP: SciPy's trust-constr is too loose, so use
     clarabel through qpsolvers with its generic (not qpik's) interface."""
     import qpsolvers
+    import scipy.sparse as sp
 
-    return qpsolvers.solve_qp(W, np.zeros(len(lo)), A=J, b=p, lb=lo, ub=up, solver="clarabel",
-                              tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    return qpsolvers.solve_qp(sp.csc_matrix(W), np.zeros(len(lo)), A=sp.csc_matrix(J), b=p,
+                              lb=lo, ub=up, solver="clarabel", tol_gap_abs=1e-12,
+                              tol_gap_rel=1e-12, tol_feas=1e-12)
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
