@@ -193,7 +193,12 @@ class OsqpBackend(Backend):
 
 
 class ProxqpBackend(Backend):
-    """A persistent dense ProxQP with native box constraints, warm-started from its last result."""
+    """A persistent dense ProxQP with native box constraints, updated in place.
+
+    Its initial guess is the equality-constrained one: warm starting from the previous
+    result (stale bound multipliers) made ProxQP 0.8 report "solved" at the old point
+    after the bounds moved.
+    """
 
     name = "proxqp"
 
@@ -204,8 +209,10 @@ class ProxqpBackend(Backend):
         self._proxqp = proxqp
         self._qp = proxqp.dense.QP(n, m, 0, True)
         for key, value in self.settings.items():
+            if not hasattr(self._qp.settings, key):
+                raise ValueError(f"proxqp has no setting {key!r}")
             setattr(self._qp.settings, key, value)
-        self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         self._ready = False
         self._A0 = np.zeros((0, n))
         self._b0 = np.zeros(0)
@@ -282,6 +289,8 @@ class SolverChain:
 
     def __init__(self, solver: str | None, fallback: Sequence[str], n: int, m: int,
                  settings: dict[str, Any] | None = None, direct: bool = True) -> None:
+        if isinstance(fallback, str):
+            fallback = (fallback,)
         names = [solver or default_solver(), *fallback]
         self.backends = [make_backend(s, n, m, settings if i == 0 else None, direct)
                          for i, s in enumerate(names)]

@@ -19,6 +19,18 @@ fast_clip = np.clip if not isinstance(getattr(np, "_core", None), type(np)) else
     np._core.umath.clip)
 
 
+def number(x: Any, name: str, positive: bool = False) -> float:
+    """A finite float (> 0 if ``positive``), or a ValueError naming the argument."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {x!r}") from None
+    if not np.isfinite(v) or (positive and v <= 0):
+        raise ValueError(f"{name} must be a finite number{' > 0' if positive else ''}, "
+                         f"got {x!r}")
+    return v
+
+
 def vector(x: Any, name: str, size: int | None = None) -> Array:
     """Return ``x`` as a finite float vector of the given size, or raise ValueError."""
     try:
@@ -58,13 +70,20 @@ def bounds(
         if value is None:
             out.append(None)
             continue
-        v = np.asarray(value, dtype=float)
+        try:
+            v = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a number or a numeric vector, got "
+                             f"{value!r}") from None
         if v.ndim == 0:
             v = np.full(n, float(v))
         if v.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},), got shape {v.shape}")
         if np.any(np.isnan(v)):
             raise ValueError(f"{name} contains NaN")
+        if np.any(v == (np.inf if name == "lower" else -np.inf)):
+            raise ValueError(f"{name} contains {'+' if name == 'lower' else '-'}inf: "
+                             "no velocity satisfies it")
         out.append(v)
     lo, up = out
     if lo is not None and up is not None and np.any(lo > up):

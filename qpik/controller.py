@@ -70,8 +70,19 @@ class Controller:
     def __init__(self, robot: Robot, dt: float, W: Any = None, solver: str | None = None,
                  limits: bool = True, method: str = "qp", *, limit_gain: float = DEFAULT_GAIN,
                  margin: float = 0.0, fallback: Sequence[str] = (), **options: Any) -> None:
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        if not isinstance(robot, Robot):
+            raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
+                            f"{type(robot).__name__}")
+        dt = checks.number(dt, "dt", positive=True)
+        limit_gain = checks.number(limit_gain, "limit_gain", positive=True)
+        if limit_gain > 1.0:
+            raise ValueError(f"limit_gain must be in (0, 1], got {limit_gain}")
+        margin = checks.number(margin, "margin")
+        if margin < 0 or np.any(2 * margin >= robot.q_max - robot.q_min):
+            raise ValueError(f"margin must be >= 0 and below half of every joint range, "
+                             f"got {margin}")
+        if isinstance(fallback, str):
+            fallback = (fallback,)
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.robot, self.dt = robot, float(dt)
@@ -93,8 +104,7 @@ class Controller:
         """Add a task at ``priority`` (lower number = strictly higher priority)."""
         if not isinstance(task, Task):
             raise TypeError(f"task must be a qpik task, got {type(task).__name__}")
-        if not (np.isfinite(weight) and weight > 0):
-            raise ValueError(f"weight must be a positive number, got {weight}")
+        weight = checks.number(weight, "weight", positive=True)
         if int(priority) != priority:
             raise ValueError(f"priority must be an integer, got {priority}")
         task.bind(self.robot)
@@ -169,7 +179,10 @@ class Controller:
         else:
             lo, up = self._no_lo, self._no_up
         t2 = time.perf_counter()
-        res = self._hierarchy.solve_trusted(levels, lo, up)
+        if not all(np.isfinite(p).all() for _, p, _ in levels):
+            res = self._nonfinite(levels, lo, up)
+        else:
+            res = self._hierarchy.solve_trusted(levels, lo, up)
         t3 = time.perf_counter()
         sol = Solution(res.qdot, res.status, res.alpha, res.residuals, res.solve_time,
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
@@ -177,6 +190,14 @@ class Controller:
                        res.level_status, res)
         self.last = sol
         return sol
+
+    def _nonfinite(self, levels, lo: Array, up: Array) -> HierarchyResult:
+        """A task produced NaN/inf (e.g. a singular task Jacobian): report, do not move."""
+        bad = [k for k, (_, p, _) in enumerate(levels) if not np.isfinite(p).all()]
+        x = np.minimum(np.maximum(np.zeros(self.robot.nv), lo), up)
+        return HierarchyResult(x, "failed", 0.0, [float("nan")] * len(levels), "", 0.0,
+                               self.method, f"non-finite task velocity at level(s) {bad}",
+                               ["failed"] * len(levels), _lo=lo.copy(), _up=up.copy())
 
     def step(self, q: Any) -> Array:
         """Solve at q, integrate qdot over dt on the configuration manifold, advance time."""

@@ -177,6 +177,8 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
              record: str | None = None, plot: str | None = None, json_out: bool = False,
              realtime: bool | None = None, fps: float = 30.0) -> int:
     """The body of ``qpik demo`` and ``qpik run FILE --viz``."""
+    if steps is not None and steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {steps}")
     viewer = None
     if viz or record:
         from .viz import Viewer
@@ -206,10 +208,12 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
             session.stop()
             server.stop()
         if viewer is not None:
-            if record:
-                n = viewer.save_recording(record)
-                print(f"wrote {record} ({n} frames)", flush=True)
-            viewer.close()
+            try:
+                if record:
+                    n = viewer.save_recording(record)
+                    print(f"wrote {record} ({n} frames)", flush=True)
+            finally:
+                viewer.close()
     if plot:
         from .plots import plot_run
 

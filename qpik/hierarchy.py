@@ -72,10 +72,20 @@ class Hierarchy:
                  tikhonov: float = 0.0, **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        for name, value in (("damping", damping), ("threshold", threshold),
+                            ("regularization", regularization), ("rank_tol", rank_tol)):
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if isinstance(fallback, str):
+            fallback = (fallback,)
         if not dims or any(d < 1 for d in dims):
             raise ValueError(f"every level needs at least one row, got dims={list(dims)}")
         self.n, self.dims, self.method = n, list(dims), method
-        self.W = checks.weight(W, n)
+        W = checks.weight(W, n)
+        # Only W's shape matters (eq. 3-49 is invariant to its scale): normalise it to a
+        # unit mean diagonal so that damping thresholds and tolerances mean the same for
+        # any scale.
+        self.W = None if W is None else W * (n / (W.sum() if W.ndim == 1 else np.trace(W)))
         self.damping, self.threshold = damping, threshold
         self.regularization, self.rank_tol = regularization, rank_tol
         self._solver_args = (solver, tuple(fallback), options)
@@ -299,7 +309,11 @@ class Hierarchy:
         for k, (J, p, w) in enumerate(lv):
             try:
                 if k == 0 and self._hard0:
-                    r = self._vqp.solve_trusted(J, p, lo, up)
+                    if w is not None:  # row weights matter only where the rows conflict
+                        sw = self._sqrt_weights(w)
+                        r = self._vqp.solve_trusted(J * sw[:, None], p * sw, lo, up)
+                    else:
+                        r = self._vqp.solve_trusted(J, p, lo, up)
                     x, status, alpha, message, solver = (r.qdot, r.status, r.alpha,
                                                          r.message, r.solver)
                     level_status.append(r.status)
@@ -409,8 +423,9 @@ def solve_hierarchy(levels: Sequence[Level], W: Any = None, lower: Any = None,
                     upper: Any = None, method: str = "qp", solver: str | None = None,
                     **options: Any) -> HierarchyResult:
     """Strict-priority resolution of ``levels`` = [(J_0, ṗ_0), (J_1, ṗ_1), ...]; see module doc."""
-    if not levels:
-        raise ValueError("levels must contain at least one (J, pdot) pair")
+    if not isinstance(levels, (list, tuple)) or not levels or not all(
+            isinstance(level, (list, tuple)) for level in levels):
+        raise ValueError("levels must be a non-empty list of (J, pdot) pairs")
     J0 = checks.matrix(levels[0][0], "levels[0] J")
     dims = [np.asarray(level[0]).shape[0] if np.ndim(level[0]) == 2 else 0 for level in levels]
     return Hierarchy(J0.shape[1], dims, W, method, solver, **options).solve(levels, lower, upper)

@@ -59,6 +59,8 @@ def _whitened(J: Array, W: Array | None) -> tuple[Array, Any]:
 
 def _prepare(J: Any, pdot: Any, W: Any) -> tuple[Array, Array, Array | None]:
     J = checks.matrix(J, "J")
+    if J.shape[0] == 0 or J.shape[1] == 0:
+        raise ValueError(f"J must have at least one row and one column, got shape {J.shape}")
     pdot = checks.vector(pdot, "pdot", J.shape[0])
     return J, pdot, checks.weight(W, J.shape[1])
 
@@ -124,10 +126,11 @@ def damped_least_squares(
     configurations get the exact solution of eq. 3-49.
     """
     J, pdot, W = _prepare(J, pdot, W)
-    if not np.isfinite(damping) or damping < 0:
-        raise ValueError(f"damping must be a finite number >= 0, got {damping}")
-    if adaptive and (not np.isfinite(threshold) or threshold <= 0):
-        raise ValueError(f"threshold must be a finite number > 0, got {threshold}")
+    damping = checks.number(damping, "damping")
+    if damping < 0:
+        raise ValueError(f"damping must be >= 0, got {damping}")
+    if adaptive:
+        threshold = checks.number(threshold, "threshold", positive=True)
     B, back = _whitened(J, W)
     U, s, Vt = np.linalg.svd(B, full_matrices=False)
     lam2 = damping_for(s[-1] if J.shape[0] <= J.shape[1] else 0.0, damping, adaptive, threshold)

@@ -10,6 +10,11 @@ discontinuity; with gain < 1 the remaining distance shrinks geometrically (by a
 factor 1 − gain per step), so the joint approaches its limit smoothly and never
 crosses it.
 
+With ``accel_max`` the bounds are also intersected with qdot_prev ± accel_max·dt; where
+that would empty the interval, the position and velocity limits win (the velocity
+inside them closest to qdot_prev is taken), so braking never pushes a joint through
+its limit.
+
 A configuration already outside its limits never yields an empty interval: both
 bounds then point back inside and both are capped at v_max, so the joint returns at
 a bounded speed (between gain·distance/dt and v_max) instead of the QP becoming
@@ -59,8 +64,9 @@ def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT
                           accel_max: Any = None) -> tuple[Array, Array]:
     """(lower, upper) bounds on qdot that keep q inside [q_min, q_max] after a step dt."""
     q = robot.check_q(q)
-    if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+    dt = checks.number(dt, "dt", positive=True)
+    gain = checks.number(gain, "gain")
+    margin = checks.number(margin, "margin")
     if not (0.0 < gain <= 1.0):
         raise ValueError(f"gain must be in (0, 1], got {gain}")
     if margin < 0 or np.any(2 * margin >= robot.q_max - robot.q_min):

@@ -89,10 +89,12 @@ class VelocityResult(ActiveBounds):
 
 
 def active_bounds(x: Array, lo: Array, up: Array, tol: float = 1e-9) -> tuple[Array, Array]:
-    """Indices of x at its lower and at its upper bound (relative tolerance)."""
-    scale_lo = tol * np.maximum(1.0, np.abs(lo))
-    scale_up = tol * np.maximum(1.0, np.abs(up))
-    return np.flatnonzero(x <= lo + scale_lo), np.flatnonzero(x >= up - scale_up)
+    """Indices of x at its lower and at its upper bound (relative tolerance; an infinite
+    bound is never active)."""
+    with np.errstate(invalid="ignore"):  # inf - inf where a bound is absent
+        at_lo = x <= lo + tol * np.maximum(1.0, np.abs(lo))
+        at_up = x >= up - tol * np.maximum(1.0, np.abs(up))
+    return np.flatnonzero(at_lo & np.isfinite(lo)), np.flatnonzero(at_up & np.isfinite(up))
 
 
 class VelocityQP:
@@ -127,15 +129,19 @@ class VelocityQP:
         return self._chain.name
 
     def set_weight(self, W: Array | None) -> None:
-        """Set the (validated) W of eq. 3-43 used by ``solve_trusted``."""
+        """Set the (validated) W of eq. 3-43 used by ``solve_trusted``.
+
+        The QP's Hessian is W / (tr W / n): the minimiser does not depend on W's overall
+        scale, and the solvers' tolerances then do not either.
+        """
         self._W = W
         self._H[:] = 0.0
         if W is None:
             self._H.flat[:: self.n + 1] = 1.0
         elif W.ndim == 1:
-            self._H.flat[:: self.n + 1] = W
+            self._H.flat[:: self.n + 1] = W * (self.n / W.sum())
         else:
-            self._H[:] = W
+            self._H[:] = W * (self.n / np.trace(W))
 
     def _checker(self, J: Array, b: Array, lo: Array, up: Array):
         bt, et = self.bound_tol, self.eq_tol
@@ -192,9 +198,9 @@ class VelocityQP:
             self._alpha_g[n] = -1.0
             self._alpha_A = np.zeros((m, n + 1))
             self._alpha_lo, self._alpha_up = np.zeros(n + 1), np.ones(n + 1)
-        eps = 1e-9
+        eps = 1e-9  # self._H is W normalised to unit mean diagonal
         self._alpha_H[:n, :n] = eps * self._H
-        self._alpha_H[n, n] = eps
+        self._alpha_H[n, n] = 1e-9
         self._alpha_A[:, :n] = J
         self._alpha_A[:, n] = -pdot
         self._alpha_lo[:n], self._alpha_up[:n] = lo, up
@@ -249,8 +255,9 @@ class VelocityQP:
                      and s in available_solvers()]
             self._ls_chain = SolverChain(solver, [*fallback, *extra], n, 0, options, direct)
         H = J.T @ J
-        # A tiny W-regularisation keeps H definite; it selects the W-smallest solution.
-        H += LS_REGULARIZATION * max(1.0, float(np.trace(H)) / self.n) * self._H
+        # A tiny W-regularisation keeps H definite and selects the W-smallest solution
+        # (self._H is W normalised to unit mean diagonal).
+        H += LS_REGULARIZATION * max(float(np.trace(H)) / self.n, 1e-12) * self._H
         g = -(J.T @ pdot)
         x, name, t = self._ls_chain.solve(H, g, None, None, lo, up,
                                           self._checker(J[:0], pdot[:0], lo, up))

@@ -163,8 +163,10 @@ def read_manifest(path: Path) -> dict[str, Any]:
     try:
         with open(path, "rb") as f:
             man = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise RobotLoadError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise RobotLoadError(f"{path}: cannot be read as a robot.toml: {exc.strerror}") from None
     for key, value in man.items():
         if key not in _MANIFEST_KEYS:
             raise RobotLoadError(f"{path}: unknown key {key!r}; known: {sorted(_MANIFEST_KEYS)}")

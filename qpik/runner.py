@@ -12,6 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from .analysis import analyze
+from .backends import default_solver
 from .controller import Controller, Solution
 from .taskfile import Scenario
 from .tasks import SwivelTask
@@ -123,7 +124,7 @@ class Monitor:
         return {
             "robot": self.robot.name,
             "method": c.method,
-            "solver": c.last.solver if c.last else c.solver,
+            "solver": c.solver or default_solver(),
             "dt": c.dt,
             "steps": self.steps,
             "ee_position_drift_max_m": self.pos_drift,

@@ -146,9 +146,15 @@ def load_task_file(path: str | Path) -> Scenario:
     path = Path(path)
     v = _Validator(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise TaskFileError(str(path), "", "file does not exist") from None
+    except IsADirectoryError:
+        raise TaskFileError(str(path), "", "is a directory, not a task file") from None
+    except UnicodeDecodeError:
+        raise TaskFileError(str(path), "", "is not a UTF-8 text (TOML) file") from None
+    except OSError as exc:
+        raise TaskFileError(str(path), "", f"cannot be read: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise TaskFileError(str(path), "", f"not valid TOML: {exc}") from None
     v.table(raw, _TOP, "", ("robot", "dt", "duration", "levels"))
@@ -237,7 +243,7 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
     if not isinstance(t, dict):
         raise v.fail(key, "expected a table")
     kind = t.get("type")
-    if kind not in _TASK_KEYS:
+    if not isinstance(kind, str) or kind not in _TASK_KEYS:
         raise v.fail(f"{key}.type", f"expected one of {sorted(_TASK_KEYS)}, got {kind!r}")
     v.table(t, {**_TASK_COMMON, **_TASK_KEYS[kind]}, key, ("type",))
     spec: dict[str, Any] = {"type": kind, "key": key, "gain": float(t.get("gain", 1.0))}
@@ -281,8 +287,10 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
 
 
 def _trajectory(v: _Validator, t: dict, key: str, full: int) -> Trajectory:
+    if not isinstance(t, dict):
+        raise v.fail(key, "expected a table")
     kind = t.get("type")
-    if kind not in _TRAJ:
+    if not isinstance(kind, str) or kind not in _TRAJ:
         raise v.fail(f"{key}.type", f"expected one of {sorted(_TRAJ)}, got {kind!r}")
     v.table(t, {"type": str, **_TRAJ[kind]}, key, ("type",))
 

@@ -24,6 +24,10 @@ class Trajectory:
     kind: str = field(default="hold", init=False)
 
     def resize(self, dim: int) -> None:
+        for attr in ("values", "delta"):
+            if hasattr(self, attr) and len(getattr(self, attr)) != len(self.components()):
+                raise ValueError(f"{self.kind} trajectory: {attr} has {len(getattr(self, attr))}"
+                                 f" entries for {len(self.components())} components")
         self.dim = dim
         for c in self.components():
             if not 0 <= c < dim:

@@ -79,3 +79,55 @@ def test_missing_example_robot_data_says_what_to_install(monkeypatch):
     monkeypatch.setattr(importlib.metadata, "distribution", fake)
     with pytest.raises(qpik.RobotLoadError, match="pip install example-robot-data"):
         qpik.load_robot("panda")
+
+
+def test_controller_and_solver_arguments_are_checked():
+    from qpik.tasks import PoseTask
+
+    r = robot("srs7")
+    for kwargs, match in (({"limit_gain": float("nan")}, "limit_gain"),
+                          ({"limit_gain": 5.0}, "limit_gain"), ({"margin": 3.0}, "margin"),
+                          ({"dt": "fast"}, "dt")):
+        args = {"dt": 1e-3, **kwargs}
+        with pytest.raises(ValueError, match=match):
+            qpik.Controller(r, args.pop("dt"), **args)
+    with pytest.raises(TypeError, match="robot"):
+        qpik.Controller("srs7", 1e-3)
+    with pytest.raises(ValueError, match="gain"):
+        PoseTask(gain="a")
+    with pytest.raises(ValueError, match="damping"):
+        qpik.damped_least_squares(np.eye(2), [1, 1], "a")
+    with pytest.raises(ValueError, match="lower"):
+        qpik.solve_velocity_qp(np.eye(2), [1, 1], lower=np.inf)
+    with pytest.raises(ValueError, match="upper"):
+        qpik.solve_velocity_qp(np.eye(2), [1, 1], upper=[-np.inf, 1.0])
+    with pytest.raises(ValueError, match="lower"):
+        qpik.solve_velocity_qp(np.eye(2), [1, 1], lower="a")
+    with pytest.raises(ValueError, match="at least one row"):
+        qpik.weighted_min_norm(np.zeros((0, 3)), [])
+
+
+def test_straight_arm_is_a_status_not_a_crash():
+    from qpik.tasks import PoseTask, SwivelTask
+
+    r = robot("srs7")
+    c = qpik.Controller(r, 1e-3, solver="daqp")
+    c.add_task(PoseTask(gain=100.0), 0)
+    c.add_task(SwivelTask(gain=10.0), 1)  # the swivel angle is undefined when straight
+    sol = c.solve(np.zeros(7))
+    assert np.all(np.isfinite(sol.qdot)) and sol.status in ("optimal", "failed")
+
+
+def test_task_file_that_is_a_directory_or_has_bad_types(tmp_path):
+    from qpik.taskfile import load_task_file
+
+    with pytest.raises(qpik.TaskFileError, match="directory"):
+        load_task_file(tmp_path)
+    f = tmp_path / "t.toml"
+    f.write_text('robot = "srs7"\ndt = 0.001\nduration = 1.0\n'
+                 '[[levels]]\n[[levels.tasks]]\ntype = ["pose"]\n')
+    with pytest.raises(qpik.TaskFileError, match=r"levels\[0\]\.tasks\[0\]\.type"):
+        load_task_file(f)
+    f.write_bytes(b"\xff\xfe\x00robot")
+    with pytest.raises(qpik.TaskFileError, match="UTF-8"):
+        load_task_file(f)

@@ -67,3 +67,11 @@ def test_bad_dt_gain_margin():
         qpik.joint_velocity_bounds(r, r.home, 0.01, margin=10.0)
     with pytest.raises(ValueError, match="qdot_prev"):
         qpik.joint_velocity_bounds(r, r.home, 0.01, accel_max=1.0)
+
+
+def test_acceleration_bound_never_pushes_through_a_position_limit():
+    r = robot("planar2r")
+    q = r.q_max - 1e-3
+    lo, up = qpik.joint_velocity_bounds(r, q, 1e-3, qdot_prev=np.ones(2), accel_max=1.0)
+    assert np.all(q + 1e-3 * up <= r.q_max)  # the joint stops at its limit
+    assert np.all(lo <= up)

@@ -153,3 +153,30 @@ def test_persistent_backends_are_set_up_once(solver, rng, monkeypatch):
         r = qp.solve(J, p, W, -10 * np.ones(7), 10 * np.ones(7))
         np.testing.assert_allclose(r.qdot, qpik.weighted_min_norm(J, p, W), atol=1e-7)
     assert (backend._solver if solver == "osqp" else backend._qp) is inner
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_reused_solver_follows_changing_bounds(solver, rng):
+    """A persistent backend must not return its previous answer after the bounds move."""
+    qp = qpik.VelocityQP(7, 3, solver=solver)
+    for _ in range(60):
+        J = rng.standard_normal((3, 7))
+        W = np.diag(rng.uniform(0.5, 2.0, 7))
+        width = rng.uniform(0.05, 3.0)
+        lo, up = -width * rng.uniform(0.2, 1.0, 7), width * rng.uniform(0.2, 1.0, 7)
+        p = J @ rng.uniform(lo, up)
+        r = qp.solve(J, p, W, lo, up)
+        ref = reference_qp(J, p, W, lo, up)
+        assert r.status == "optimal"
+        np.testing.assert_allclose(r.qdot, ref, atol=ACCURACY.get(solver, 1e-7) * 100)
+
+
+def test_scale_of_W_does_not_matter(rng):
+    J, W, p = random_problem(rng)
+    lo, up = -0.5 * np.ones(7), 0.5 * np.ones(7)
+    for target in (J @ rng.uniform(-0.4, 0.4, 7), 20 * p):  # feasible, then too fast
+        base = qpik.solve_velocity_qp(J, target, W, lo, up)
+        for c in (1e-6, 1e6, 1e12):
+            r = qpik.solve_velocity_qp(J, target, c * W, lo, up)
+            assert r.status == base.status
+            np.testing.assert_allclose(r.qdot, base.qdot, atol=1e-8)

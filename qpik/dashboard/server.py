@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 import threading
 from typing import Any
 from urllib.parse import urlparse
 
+import tornado.httpserver
+import tornado.netutil
 import tornado.web
 import tornado.websocket
 
@@ -71,16 +72,16 @@ class DashboardServer:
         self.session = session
         self.config = config
         self.clients: set[_Socket] = set()
-        sock = socket.socket()
-        sock.bind((LOOPBACK, port))
-        self.port = sock.getsockname()[1]
-        sock.close()
+        # Bound here, before the thread starts: the port is ours, no race.
+        self._sockets = tornado.netutil.bind_sockets(port, address=LOOPBACK)
+        self.port = self._sockets[0].getsockname()[1]
         self._ready = threading.Event()
+        self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._serve, name="qpik-dashboard",
                                         daemon=True)
         self._thread.start()
-        if not self._ready.wait(10):
-            raise RuntimeError("the dashboard server did not start")
+        if not self._ready.wait(10) or self._error is not None:
+            raise RuntimeError(f"the dashboard server did not start: {self._error}")
 
     @property
     def url(self) -> str:
@@ -89,16 +90,24 @@ class DashboardServer:
     def _serve(self) -> None:
         self.loop = asyncio.new_event_loop()
         asyncio.set_event_loop(self.loop)
-        viz = str(data_dir("viz"))
-        app = tornado.web.Application([
-            (r"/ws", _Socket, {"server": self}),
-            (r"/config.js", _Config, {"server": self}),
-            (r"/()", _Static, {"path": viz, "default_filename": "index.html"}),
-            (r"/(.*)", _Static, {"path": viz}),
-        ])
-        self.http = app.listen(self.port, address=LOOPBACK)
+        try:
+            viz = str(data_dir("viz"))
+            app = tornado.web.Application([
+                (r"/ws", _Socket, {"server": self}),
+                (r"/config.js", _Config, {"server": self}),
+                (r"/()", _Static, {"path": viz, "default_filename": "index.html"}),
+                (r"/(.*)", _Static, {"path": viz}),
+            ])
+            self.http = tornado.httpserver.HTTPServer(app)
+            self.http.add_sockets(self._sockets)
+        except Exception as exc:
+            self._error = exc
+            self._ready.set()
+            self.loop.close()
+            return
         self._ready.set()
         self.loop.run_forever()
+        self.loop.close()
 
     def broadcast(self, text: str) -> None:
         """Send to every page that has taken the previous message (any thread)."""

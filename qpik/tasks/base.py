@@ -29,9 +29,12 @@ class Task(abc.ABC):
     name: str = "task"
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
-        if not np.isfinite(gain) or gain < 0:
-            raise ValueError(f"gain must be a finite number >= 0, got {gain}")
-        self.gain = float(gain)
+        from ..checks import number
+
+        gain = number(gain, "gain")
+        if gain < 0:
+            raise ValueError(f"gain must be >= 0, got {gain}")
+        self.gain = gain
         self._mask_arg = None if mask is None else [int(i) for i in mask]
         self.trajectory: Trajectory | None = None
         self.robot: Robot | None = None

@@ -87,9 +87,14 @@ def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Ar
     rxd = _cross(r, d)
     x = r @ d
     y = u @ rxd
+    rho2 = x * x + y * y
+    if rho2 < 1e-18 or L < 1e-9:
+        # Elbow on the shoulder–wrist axis (arm straight): the swivel angle is undefined
+        # and so is its gradient. Report no motion rather than NaN.
+        return float(np.arctan2(y, x)), np.zeros(Js.shape[1])
     dx = d @ dr + r @ dd
     dy = rxd @ du + _cross(d, u) @ dr + _cross(u, r) @ dd
-    return float(np.arctan2(y, x)), (x * dy - y * dx) / (x * x + y * y)
+    return float(np.arctan2(y, x)), (x * dy - y * dx) / rho2
 
 
 class SwivelTask(Task):
@@ -106,7 +111,9 @@ class SwivelTask(Task):
                  shoulder: str | None = None, elbow: str | None = None,
                  wrist: str | None = None) -> None:
         super().__init__(gain)
-        self.target = None if target is None else float(target)
+        self.target = None
+        if target is not None:
+            self.set_target(target)
         self._names = (shoulder, elbow, wrist)
         self.ref: Array | None = None
         self.angle = float("nan")
@@ -122,9 +129,9 @@ class SwivelTask(Task):
         self._Jp = [np.zeros((6, robot.nv)) for _ in range(3)]
 
     def set_target(self, angle: float) -> None:
-        if not np.isfinite(angle):
-            raise ValueError(f"swivel target must be a finite angle in rad, got {angle}")
-        self.target = float(angle)
+        from ..checks import number
+
+        self.target = number(angle, "swivel target [rad]")
 
     def points(self) -> list[Array]:
         return [self.robot.data.oMf[f].translation for f in self.fids]

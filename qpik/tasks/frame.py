@@ -6,8 +6,8 @@ Two error conventions for the pose, both first-order exact:
     and rotation vector, both in base coordinates, with J the base-frame Jacobian of
     ``Robot.jacobian`` (rows [v; ω], eqs. 3-16 to 3-18).
 ``error="log"`` (pink's and mink's): e = log6(T⁻¹ T_t), the body twist that carries
-    the frame onto the target in unit time, with J = Jlog6(T_t⁻¹ T) · J_body, so that
-    J qdot is the rate of change of −log6(T_t⁻¹ T).
+    the frame onto the target in unit time, with J = Jlog6(T_t⁻¹ T) · J_body, the
+    Jacobian of r = log6(T_t⁻¹ T) = −e: asking J qdot = K·e makes r decay as ṙ = −K r.
 
 ``mask`` selects components; ``mask_axes="local"`` expresses the components in the
 frame's own axes first (the arc-welding case: mask=[0, 1, 2, 3, 4] leaves the rotation

@@ -226,9 +226,11 @@ class Viewer:
             t0 = time.perf_counter()
             try:
                 self.show(q, info)
-            except zmq.ZMQError:
+            except zmq.ZMQError:  # a timeout leaves the REQ socket mid-exchange
                 self.errors += 1
                 reconnect(self.vis)
+            except Exception:  # the display must never take the control loop down
+                self.errors += 1
             self._shown_seq = seq
             time.sleep(max(0.0, period - (time.perf_counter() - t0)))
 
