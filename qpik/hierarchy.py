@@ -168,8 +168,11 @@ class Hierarchy:
             if (x >= lo - self._slack(lo)).all() and (x <= up + self._slack(up)).all():
                 fast_clip(x, lo, up, out=x)
                 res = self._residuals(lv, x)
-                status = OPTIMAL if res[0] <= 1e-9 * max(1.0, np.abs(lv[0][1]).max()) \
-                    else LEAST_SQUARES
+                # A hard level 0 that is not met was only met in the least-squares
+                # sense; a weighted level 0 (more rows than joints) is least squares by
+                # definition, as in the cascade.
+                status = OPTIMAL if not self._hard0 or res[0] <= 1e-9 * max(
+                    1.0, np.abs(lv[0][1]).max()) else LEAST_SQUARES
                 return HierarchyResult(x, status, 1.0, res, "closed form",
                                        time.perf_counter() - t0, "nullspace", _lo=lo, _up=up)
             out = self._cascade(lv, lo, up, t0)
