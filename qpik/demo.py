@@ -136,6 +136,7 @@ def _terminate_on_sigterm() -> None:
 
 def start_dashboard(live: LiveRun, viewer: Any) -> tuple[Any, Any]:
     """Serve the dashboard (``viz/``) for ``live``; returns (session, server)."""
+    from .dashboard.protocol import OFFSET_LIMIT_M, SECONDARY_LIMITS
     from .dashboard.server import DashboardServer
     from .dashboard.session import DashboardSession
     from .hierarchy import METHODS
@@ -151,26 +152,14 @@ def start_dashboard(live: LiveRun, viewer: Any) -> tuple[Any, Any]:
         "warn_margin": WARN_MARGIN,
         "levels": [", ".join(t.name for t in level) for level in live.controller.levels],
         "secondary": session.secondary,
-        "secondary_limits": list(protocol_limits(session.secondary)),
-        "offset_limit": protocol_offset(), "solvers": session.solvers, "methods": list(METHODS),
+        "secondary_limits": list(SECONDARY_LIMITS[session.secondary]),
+        "offset_limit": OFFSET_LIMIT_M, "solvers": session.solvers, "methods": list(METHODS),
         "meshcat_url": viewer.url, "meshcat_ws": f"ws://127.0.0.1:{port}/",
         "meshcat_js": f"http://127.0.0.1:{port}/static/main.min.js",
     }
     server = DashboardServer(session, config)
     session.start(server)
     return session, server
-
-
-def protocol_limits(secondary: str) -> tuple[float, float]:
-    from .dashboard.protocol import SECONDARY_LIMITS
-
-    return SECONDARY_LIMITS[secondary]
-
-
-def protocol_offset() -> float:
-    from .dashboard.protocol import OFFSET_LIMIT_M
-
-    return OFFSET_LIMIT_M
 
 
 def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,

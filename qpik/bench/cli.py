@@ -40,6 +40,11 @@ def _run(args: argparse.Namespace) -> int:
     from . import peers, scenarios
 
     chosen = args.scenario or ["peer", "seed", "scale"]
+    unknown = [c for c in chosen if c not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"unknown scenario(s) {unknown}; choose from {list(SCENARIOS)}")
+    if args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
     solvers = [s for s in (args.solvers or PEER_SOLVERS) if s in available_solvers()]
     results: dict[str, Any] = {"machine": machine()}
     if "peer" in chosen:
@@ -103,8 +108,8 @@ def add_command(sub: argparse._SubParsersAction) -> None:
                        "methods (seed), growing chains (scale) and the velocity QP (qp). "
                        "Checks first that qpik's joint velocities equal the peers' to 1e-6 "
                        "at every step; no speed ratio is printed otherwise.")
-    s.add_argument("scenario", nargs="*", choices=[*SCENARIOS, []],
-                   help="scenarios to run (default: peer seed scale)")
+    s.add_argument("scenario", nargs="*", metavar="SCENARIO",
+                   help=f"scenarios to run, of {', '.join(SCENARIOS)} (default: peer seed scale)")
     s.add_argument("--steps", type=int, default=2000, help="timed steps (after warm-up)")
     s.add_argument("--solvers", nargs="+", help=f"peer solvers (default: {PEER_SOLVERS})")
     s.add_argument("--json", action="store_true", help="print one JSON object")
