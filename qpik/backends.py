@@ -2,7 +2,7 @@
 
 Bounds always reach the solver as box bounds (never as dense inequality rows) where
 the solver has them. daqp, quadprog, osqp and proxqp are called directly and keep
-their buffers (osqp and proxqp keep a persistent, warm-started solver that is only
+their buffers (osqp and proxqp keep a persistent solver, OSQP warm-started, that is only
 updated between calls); any other solver qpsolvers knows goes through qpsolvers.
 
 Tolerances are set deliberately (defaults miss the closed form by up to 1e-2 for the

@@ -100,7 +100,7 @@ def active_bounds(x: Array, lo: Array, up: Array, tol: float = 1e-9) -> tuple[Ar
 class VelocityQP:
     """A reusable solver for the velocity QP of fixed size n joints, m task rows.
 
-    Buffers and the backend (a persistent, warm-started OSQP or ProxQP where chosen)
+    Buffers and the backend (a persistent OSQP, warm-started, or ProxQP where chosen)
     are kept between calls, so repeated solves pay no fresh setup.
     ``fallback`` lists backends tried in order when the first raises, fails or
     returns a non-finite vector; without it such a failure raises SolverError.
