@@ -94,3 +94,14 @@ def test_bad_levels():
         solve_hierarchy([(np.eye(3), np.ones(3)), (np.eye(3), np.ones(2))])
     with pytest.raises(ValueError, match="method"):
         solve_hierarchy([(np.eye(3), np.ones(3))], method="magic")
+
+
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_row_weights_decide_between_conflicting_tasks_of_one_level(method):
+    # Two tasks at the same priority ask x0 = 1 and x0 = 2 with weights 1 and 100:
+    # the weighted least-squares answer is (1 + 200) / 101.
+    J = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    p = np.array([1.0, 2.0])
+    r = solve_hierarchy([(J, p, np.array([1.0, 100.0]))], None, -10.0, 10.0, method=method,
+                        solver="daqp")
+    assert r.qdot[0] == pytest.approx(201.0 / 101.0, abs=1e-7)
