@@ -86,7 +86,7 @@ class _FrameTask(Task):
         full = np.zeros(6)
         full[self.rows] = off
         R = self.target.rotation
-        if self.full_dim != 3 or self.rows.start != 0:  # the offset has a rotation part
+        if self.rows.stop > 3:  # the offset has a rotation part
             R = pin.exp3(full[3:]) @ R
         return pin.SE3(R, self.target.translation + full[:3])
 
@@ -149,25 +149,25 @@ class PoseTask(_FrameTask):
     rows = slice(0, 6)
 
 
-class PositionTask(_FrameTask):
+class _SplitFrameTask(_FrameTask):
+    """A 3-D part of the pose (rows of the base-frame Jacobian), split error only."""
+
+    full_dim = 3
+
+    def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
+                 mask: Sequence[int] | None = None, mask_axes: str = "base") -> None:
+        super().__init__(frame, target, gain, mask, mask_axes, "split")
+
+
+class PositionTask(_SplitFrameTask):
     """3-D position of a frame origin, e = p_t − p in base coordinates, J = linear rows."""
 
     name = "position"
-    full_dim = 3
     rows = slice(0, 3)
 
-    def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
-                 mask: Sequence[int] | None = None, mask_axes: str = "base") -> None:
-        super().__init__(frame, target, gain, mask, mask_axes, "split")
 
-
-class OrientationTask(_FrameTask):
+class OrientationTask(_SplitFrameTask):
     """3-D orientation of a frame, e = log3(R_t Rᵀ) in base coordinates, J = angular rows."""
 
     name = "orientation"
-    full_dim = 3
     rows = slice(3, 6)
-
-    def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
-                 mask: Sequence[int] | None = None, mask_axes: str = "base") -> None:
-        super().__init__(frame, target, gain, mask, mask_axes, "split")
