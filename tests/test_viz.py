@@ -199,11 +199,14 @@ def test_recording_plays_offline(browser, tmp_path):
     page.wait_for_function(HAS_NODE_JS, arg="meshcat/robot", timeout=60000)
     page.wait_for_function("() => viewer.animator && viewer.animator.playing !== undefined",
                            timeout=30000)
-    page.wait_for_timeout(500)
-    a = screenshot(page)
-    page.wait_for_timeout(1200)
-    b = screenshot(page)
-    assert np.abs(a - b).mean() > 0.05  # the arm moved between the two moments
+    # Several moments, not two: the recorded swing is symmetric about its crest, so two
+    # fixed moments can show the same pose.
+    shots = []
+    for _ in range(5):
+        page.wait_for_timeout(300)
+        shots.append(screenshot(page))
+    moved = max(np.abs(a - b).mean() for i, a in enumerate(shots) for b in shots[i + 1:])
+    assert moved > 0.05  # the arm moved between the moments
     assert all(u.startswith("file:") or u.startswith("data:") or u.startswith("blob:")
                for u in requests), [u for u in requests if not u.startswith("file:")]
     assert os.path.exists(html)
