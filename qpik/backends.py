@@ -1,19 +1,22 @@
-"""QP backends for  min ½xᵀHx + gᵀx  s.t.  A x = b,  lb <= x <= ub.
+"""QP backends for  min ½xᵀHx + gᵀx  s.t.  l <= C x <= u,  lb <= x <= ub.
 
-Bounds always reach the solver as box bounds (never as dense inequality rows) where
-the solver has them. daqp, quadprog, osqp and proxqp are called directly and keep
-their buffers (osqp and proxqp keep a persistent solver, OSQP warm-started, that is only
-updated between calls); any other solver qpsolvers knows goes through qpsolvers.
+qpik states every QP with inequalities only: the higher priority levels are eliminated
+by working in their null space (:mod:`qpik.subspace`), so no backend ever sees an
+equality that is consistent in exact arithmetic and inconsistent in floating point.
+Rows C are dense; the box lb <= x <= ub is optional and reaches the solver as its own
+simple bounds where it has them.
 
-Tolerances are set deliberately (defaults miss the closed form by up to 1e-2 for the
-first-order solvers): see ``DEFAULT_SETTINGS``.
+daqp, quadprog, osqp and proxqp are called directly and keep their buffers (osqp and
+proxqp keep a persistent solver that is only updated between calls); any other solver
+qpsolvers knows goes through qpsolvers. Tolerances and iteration limits are set
+deliberately (see ``DEFAULT_SETTINGS``): every backend call is bounded.
 """
 
 from __future__ import annotations
 
 import abc
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from ctypes import c_int
 from dataclasses import dataclass
 from typing import Any
@@ -25,18 +28,23 @@ import scipy.sparse
 from .checks import Array
 from .errors import SolverError
 
-#: Settings passed to each backend unless overridden by the caller's options.
+#: Settings passed to each backend unless overridden by the caller's options. Iteration
+#: limits bound every call (ProxQP's inner loop included).
 DEFAULT_SETTINGS: dict[str, dict[str, Any]] = {
     "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 40000,
              "polish_refine_iter": 10, "eps_prim_inf": 1e-12, "eps_dual_inf": 1e-12,
-             "verbose": False},
-    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iter": 10000},
-    "daqp": {"primal_tol": 1e-10, "dual_tol": 1e-10},
+             "verbose": False, "time_limit": 1.0},
+    "proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0, "max_iter": 300, "max_iter_in": 100},
+    "daqp": {"primal_tol": 1e-10, "dual_tol": 1e-10, "iter_limit": 2000},
     "quadprog": {},
     "clarabel": {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11,
-                 "tol_ktratio": 1e-9, "verbose": False},
-    "piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12, "verbose": False},
+                 "tol_ktratio": 1e-9, "verbose": False, "max_iter": 200, "time_limit": 1.0},
+    "piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12, "verbose": False, "max_iter": 250},
 }
+
+#: Relative feasibility tolerance for the answers of inexact (first-order, interior-point)
+#: backends; a larger violation counts as a failure of that backend.
+FEASIBILITY_TOL = 1e-6
 
 _BIG = 1e20  # stands for infinity where a solver wants finite numbers
 
@@ -48,6 +56,11 @@ def available_solvers() -> list[str]:
     return [s for s in order if s in have] + sorted(have - set(order))
 
 
+def backend_options(name: str) -> list[str]:
+    """The option names a backend accepts (for the error on a misspelt option)."""
+    return sorted(DEFAULT_SETTINGS.get(name, {}))
+
+
 @dataclass
 class BackendOutput:
     x: Array | None
@@ -56,56 +69,58 @@ class BackendOutput:
 
 
 class Backend(abc.ABC):
-    """One solver for QPs of fixed size (n variables, m equality rows)."""
+    """One solver for QPs of fixed size: n variables, k rows, with or without a box."""
 
     name = "base"
     #: Active-set solvers are exact on their active set: their "solved" needs no re-check.
     exact = False
 
-    def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
-        self.n, self.m = n, m
+    def __init__(self, n: int, k: int, box: bool, settings: dict[str, Any]) -> None:
+        self.n, self.k, self.box = n, k, box
         self.settings = {**DEFAULT_SETTINGS.get(self.name, {}), **settings}
 
-    def solve(self, H: Array, g: Array, A: Array | None, b: Array | None,
-              lb: Array, ub: Array) -> BackendOutput:
+    def solve(self, H: Array, g: Array, C: Array | None, l: Array | None, u: Array | None,
+              lb: Array | None, ub: Array | None) -> BackendOutput:
         t0 = time.perf_counter()
         try:
-            x, status = self._solve(H, g, A, b, lb, ub)
+            x, status = self._solve(H, g, C, l, u, lb, ub)
         except Exception as exc:  # a backend's own exception becomes a status
             x, status = None, f"raised {type(exc).__name__}: {exc}"
         return BackendOutput(x, status, time.perf_counter() - t0)
 
     @abc.abstractmethod
-    def _solve(self, H: Array, g: Array, A: Array | None, b: Array | None,
-               lb: Array, ub: Array) -> tuple[Array | None, str]:
+    def _solve(self, H: Array, g: Array, C: Array | None, l: Array | None,
+               u: Array | None, lb: Array | None, ub: Array | None
+               ) -> tuple[Array | None, str]:
         """(x or None, status) from the solver; may raise, which becomes a status."""
 
 
 class DaqpBackend(Backend):
-    """DAQP dual active-set solver, called directly: bounds are its 'simple bounds'."""
+    """DAQP dual active-set solver, called directly: the box is its 'simple bounds'."""
 
     name = "daqp"
     exact = True
 
-    def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
-        super().__init__(n, m, settings)
+    def __init__(self, n: int, k: int, box: bool, settings: dict[str, Any]) -> None:
+        super().__init__(n, k, box, settings)
         import daqp
 
         self._daqp = daqp
-        self._upper = np.empty(n + m)
-        self._lower = np.empty(n + m)
-        self._sense = np.zeros(n + m, dtype=c_int)
-        self._sense[n:] = 5  # equality rows
-        self._A = np.zeros((m, n))
+        self._upper = np.full(n + k, np.inf)  # daqp reads ±inf as "no bound"
+        self._lower = np.full(n + k, -np.inf)
+        self._sense = np.zeros(n + k, dtype=c_int)
+        self._A = np.zeros((k, n))
+        self.last_flag = 0
 
-    def _solve(self, H, g, A, b, lb, ub):
+    def _solve(self, H, g, C, l, u, lb, ub):
         n = self.n
-        self._upper[:n] = ub  # daqp reads ±inf as "no bound"
-        self._lower[:n] = lb
-        if self.m:
-            self._A[:] = A
-            self._upper[n:] = b
-            self._lower[n:] = b
+        if self.box:
+            self._upper[:n] = ub
+            self._lower[:n] = lb
+        if self.k:
+            self._A[:] = C
+            self._upper[n:] = u
+            self._lower[n:] = l
         x, _, flag, _ = self._daqp.solve(H, g, self._A, self._upper, self._lower,
                                          self._sense, **self.settings)
         self.last_flag = flag  # -1: primal infeasible
@@ -113,32 +128,36 @@ class DaqpBackend(Backend):
 
 
 class QuadprogBackend(Backend):
-    """Goldfarb–Idnani (quadprog): equalities first, finite bounds as ±I rows."""
+    """Goldfarb–Idnani (quadprog): every finite row and bound as a one-sided row."""
 
     name = "quadprog"
     exact = True
 
-    def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
-        super().__init__(n, m, settings)
+    def __init__(self, n: int, k: int, box: bool, settings: dict[str, Any]) -> None:
+        super().__init__(n, k, box, settings)
         import quadprog
 
         self._qp = quadprog
         eye = np.eye(n)
-        self._C = np.zeros((n, m + 2 * n))
-        self._C[:, m:m + n] = eye
-        self._C[:, m + n:] = -eye
-        self._rhs = np.zeros(m + 2 * n)
+        blocks = [np.zeros((n, k)), np.zeros((n, k))]
+        if box:
+            blocks += [eye, -eye]
+        self._Ct = np.hstack(blocks)
+        self._rhs = np.zeros(self._Ct.shape[1])
 
-    def _solve(self, H, g, A, b, lb, ub):
-        n, m = self.n, self.m
-        if m:
-            self._C[:, :m] = A.T
-            self._rhs[:m] = b
-        self._rhs[m:m + n] = lb
-        self._rhs[m + n:] = -ub
+    def _solve(self, H, g, C, l, u, lb, ub):
+        n, k = self.n, self.k
+        if k:
+            self._Ct[:, :k] = C.T
+            self._Ct[:, k:2 * k] = -C.T
+            self._rhs[:k] = l
+            self._rhs[k:2 * k] = -u
+        if self.box:
+            self._rhs[2 * k:2 * k + n] = lb
+            self._rhs[2 * k + n:] = -ub
         keep = np.isfinite(self._rhs)
-        C, rhs = (self._C, self._rhs) if keep.all() else (self._C[:, keep], self._rhs[keep])
-        x = self._qp.solve_qp(H, -g, C, rhs, m)[0]
+        Ct, rhs = (self._Ct, self._rhs) if keep.all() else (self._Ct[:, keep], self._rhs[keep])
+        x = self._qp.solve_qp(H, -g, Ct, rhs, 0)[0]
         return x, "solved"
 
 
@@ -147,8 +166,8 @@ class OsqpBackend(Backend):
 
     name = "osqp"
 
-    def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
-        super().__init__(n, m, settings)
+    def __init__(self, n: int, k: int, box: bool, settings: dict[str, Any]) -> None:
+        super().__init__(n, k, box, settings)
         import osqp
         import scipy.sparse as sp
 
@@ -159,26 +178,29 @@ class OsqpBackend(Backend):
         order = np.lexsort((iu[0], iu[1]))
         self._P_rows, self._P_cols = iu[0][order], iu[1][order]
         self._P = sp.csc_matrix((np.ones(len(order)), (self._P_rows, self._P_cols)), (n, n))
-        pattern = np.vstack([np.ones((m, n)), np.eye(n)])
+        pattern = np.vstack([np.ones((k, n))] + ([np.eye(n)] if box else []))
         self._A = sp.csc_matrix(pattern)
         self._A.sort_indices()
         rows = self._A.indices
         cols = np.repeat(np.arange(n), np.diff(self._A.indptr))
-        self._eq_mask = rows < m
-        self._eq_rows, self._eq_cols = rows[self._eq_mask], cols[self._eq_mask]
+        self._row_mask = rows < k
+        self._C_rows, self._C_cols = rows[self._row_mask], cols[self._row_mask]
         self._Ax = self._A.data.copy()
-        self._l = np.empty(m + n)
-        self._u = np.empty(m + n)
+        self._l = np.empty(pattern.shape[0])
+        self._u = np.empty(pattern.shape[0])
 
-    def _solve(self, H, g, A, b, lb, ub):
-        m = self.m
+    def _solve(self, H, g, C, l, u, lb, ub):
+        k = self.k
         Px = H[self._P_rows, self._P_cols]
-        if m:
-            self._Ax[self._eq_mask] = A[self._eq_rows, self._eq_cols]
-            self._l[:m] = b
-            self._u[:m] = b
-        self._l[m:] = lb
-        self._u[m:] = ub
+        if k:
+            self._Ax[self._row_mask] = C[self._C_rows, self._C_cols]
+            self._l[:k] = l
+            self._u[:k] = u
+        if self.box:
+            self._l[k:] = lb
+            self._u[k:] = ub
+        np.clip(self._l, -_BIG, _BIG, out=self._l)
+        np.clip(self._u, -_BIG, _BIG, out=self._u)
         if self._solver is None:
             self._P.data[:] = Px
             self._A.data[:] = self._Ax
@@ -202,29 +224,30 @@ class ProxqpBackend(Backend):
 
     name = "proxqp"
 
-    def __init__(self, n: int, m: int, settings: dict[str, Any]) -> None:
-        super().__init__(n, m, settings)
+    def __init__(self, n: int, k: int, box: bool, settings: dict[str, Any]) -> None:
+        super().__init__(n, k, box, settings)
         from proxsuite import proxqp
 
         self._proxqp = proxqp
-        self._qp = proxqp.dense.QP(n, m, 0, True)
+        self._qp = proxqp.dense.QP(n, 0, k, box)
         for key, value in self.settings.items():
             if not hasattr(self._qp.settings, key):
                 raise ValueError(f"proxqp has no setting {key!r}")
             setattr(self._qp.settings, key, value)
         self._qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         self._ready = False
-        self._A0 = np.zeros((0, n))
-        self._b0 = np.zeros(0)
+        self._C0 = np.zeros((0, n))
+        self._e0 = np.zeros(0)
 
-    def _solve(self, H, g, A, b, lb, ub):
-        A = A if self.m else self._A0
-        b = b if self.m else self._b0
-        lo, up = np.clip(lb, -_BIG, _BIG), np.clip(ub, -_BIG, _BIG)
+    def _solve(self, H, g, C, l, u, lb, ub):
+        C = C if self.k else self._C0
+        l = np.clip(l, -_BIG, _BIG) if self.k else self._e0
+        u = np.clip(u, -_BIG, _BIG) if self.k else self._e0
+        box = (np.clip(lb, -_BIG, _BIG), np.clip(ub, -_BIG, _BIG)) if self.box else (None, None)
         if self._ready:
-            self._qp.update(H, g, A, b, None, None, None, lo, up)
+            self._qp.update(H, g, None, None, C, l, u, *box)
         else:
-            self._qp.init(H, g, A, b, None, None, None, lo, up)
+            self._qp.init(H, g, None, None, C, l, u, *box)
             self._ready = True
         self._qp.solve()
         status = self._qp.results.info.status
@@ -236,19 +259,26 @@ class ProxqpBackend(Backend):
 class QpsolversBackend(Backend):
     """Any solver known to qpsolvers (clarabel, piqp, ...), through its generic API."""
 
-    def __init__(self, n: int, m: int, settings: dict[str, Any], name: str = "") -> None:
+    def __init__(self, n: int, k: int, box: bool, settings: dict[str, Any],
+                 name: str = "") -> None:
         self.name = name
-        super().__init__(n, m, settings)
+        super().__init__(n, k, box, settings)
 
-    def _solve(self, H, g, A, b, lb, ub):
-        fin_lo, fin_up = np.isfinite(lb), np.isfinite(ub)
+    def _solve(self, H, g, C, l, u, lb, ub):
+        G = h = None
+        if self.k:
+            up, lo = np.isfinite(u), np.isfinite(l)
+            G = np.vstack([C[up], -C[lo]])
+            h = np.concatenate([u[up], -l[lo]])
+            if not G.shape[0]:
+                G = h = None
         if self.name in qpsolvers.sparse_solvers and self.name not in qpsolvers.dense_solvers:
             H = scipy.sparse.csc_matrix(H)
-            A = scipy.sparse.csc_matrix(A) if self.m else None
+            G = scipy.sparse.csc_matrix(G) if G is not None else None
         problem = qpsolvers.Problem(
-            H, g, A=A if self.m else None, b=b if self.m else None,
-            lb=np.where(fin_lo, lb, -_BIG) if fin_lo.any() else None,
-            ub=np.where(fin_up, ub, _BIG) if fin_up.any() else None,
+            H, g, G=G, h=h,
+            lb=np.clip(lb, -_BIG, _BIG) if self.box else None,
+            ub=np.clip(ub, -_BIG, _BIG) if self.box else None,
         )
         sol = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
         if not sol.found or sol.x is None:
@@ -262,83 +292,83 @@ _DIRECT: dict[str, type[Backend]] = {
 }
 
 
-def make_backend(name: str, n: int, m: int, settings: dict[str, Any] | None = None,
+def make_backend(name: str, n: int, k: int, box: bool, settings: dict[str, Any] | None = None,
                  direct: bool = True) -> Backend:
-    """A backend for QPs with n variables and m equality rows."""
+    """A backend for QPs with n variables, k rows and (if ``box``) simple bounds."""
     if name not in qpsolvers.available_solvers:
         raise ValueError(
             f"solver {name!r} is not available here; available: {available_solvers()}"
         )
     settings = settings or {}
     if direct and name in _DIRECT:
-        return _DIRECT[name](n, m, settings)
-    return QpsolversBackend(n, m, settings, name=name)
+        return _DIRECT[name](n, k, box, settings)
+    return QpsolversBackend(n, k, box, settings, name=name)
 
 
 def default_solver() -> str:
     return available_solvers()[0]
 
 
-class SolverChain:
-    """A backend and its fallbacks: the first that returns a finite, solved x wins.
+def violation(x: Array, C: Array | None, l: Array | None, u: Array | None,
+              lb: Array | None, ub: Array | None) -> float:
+    """The largest violation of the rows and the box by x, relative to their scale."""
+    worst = 0.0
+    parts = []
+    if C is not None and C.shape[0]:
+        parts.append((C @ x, l, u))
+    if lb is not None:
+        parts.append((x, lb, ub))
+    for v, lo, up in parts:
+        with np.errstate(invalid="ignore"):
+            scale = np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
+            worst = max(worst, float(np.max((lo - v) / scale, initial=0.0)))
+            scale = np.maximum(1.0, np.abs(np.where(np.isfinite(up), up, 0.0)))
+            worst = max(worst, float(np.max((v - up) / scale, initial=0.0)))
+    return worst
 
-    ``check`` decides whether an output is acceptable (finite, within tolerance); a
-    rejected or failed output moves on to the next backend, and when all fail a
-    :class:`SolverError` names the last backend and its status.
+
+class SolverChain:
+    """A backend and its fallbacks: the first that returns a finite, feasible x wins.
+
+    An inexact backend's answer is checked against the rows and the box (relative
+    ``FEASIBILITY_TOL``); a rejected or failed answer moves on to the next backend, and
+    when all fail a :class:`SolverError` names the last backend and its status.
+    ``recovered_from`` says what the first backend reported when a later one took over.
     """
 
-    def __init__(self, solver: str | None, fallback: Sequence[str], n: int, m: int,
-                 settings: dict[str, Any] | None = None, direct: bool = True) -> None:
+    def __init__(self, solver: str | None, fallback: Sequence[str], n: int, k: int,
+                 box: bool, settings: dict[str, Any] | None = None,
+                 direct: bool = True) -> None:
         if isinstance(fallback, str):
             fallback = (fallback,)
         names = [solver or default_solver(), *fallback]
-        self.backends = [make_backend(s, n, m, settings if i == 0 else None, direct)
+        self.backends = [make_backend(s, n, k, box, settings if i == 0 else None, direct)
                          for i, s in enumerate(names)]
+        self.recovered_from = ""
 
     @property
     def name(self) -> str:
         return self.backends[0].name
 
-    def solve(self, H: Array, g: Array, A: Array | None, b: Array | None, lb: Array,
-              ub: Array, check: Callable[[Array], str | None] | tuple
+    def solve(self, H: Array, g: Array, C: Array | None = None, l: Array | None = None,
+              u: Array | None = None, lb: Array | None = None, ub: Array | None = None
               ) -> tuple[Array, str, float]:
-        """(x, backend name, total solve time) or SolverError.
-
-        ``check`` is a callable, or a tuple of arguments for ``make_check`` (so that the
-        hot path builds no closure for the exact backends, which need no check).
-        """
-        first = self.backends[0]
-        if first.exact:  # the common case, kept lean: one direct call
-            t0 = time.perf_counter()
-            try:
-                x, status = first._solve(H, g, A, b, lb, ub)
-            except Exception as exc:
-                x, status = None, f"raised {type(exc).__name__}: {exc}"
-            spent = time.perf_counter() - t0
-            if x is not None and np.isfinite(x).all():
-                return x, first.name, spent
-            if x is not None:
-                status = "non-finite solution"
-            if len(self.backends) == 1:
-                raise SolverError(first.name, status)
-            return self._solve_from(1, H, g, A, b, lb, ub, check, spent, status)
-        return self._solve_from(0, H, g, A, b, lb, ub, check, 0.0, "no backend")
-
-    def _solve_from(self, start, H, g, A, b, lb, ub, check, spent, status):
-        if isinstance(check, tuple):
-            check = check[0](*check[1:])
-        last = self.backends[start - 1].name if start else self.name
-        for backend in self.backends[start:]:
-            out = backend.solve(H, g, A, b, lb, ub)
+        """(x, backend name, total solve time) or SolverError."""
+        spent, status, last = 0.0, "no backend", self.name
+        self.recovered_from = ""
+        for i, backend in enumerate(self.backends):
+            out = backend.solve(H, g, C, l, u, lb, ub)
             spent += out.solve_time
             status = out.status
             if out.x is not None:
+                worst = 0.0 if backend.exact else violation(out.x, C, l, u, lb, ub)
                 if not np.isfinite(out.x).all():
                     status = "non-finite solution"
+                elif worst > FEASIBILITY_TOL:
+                    status = f"infeasible answer (violation {worst:.3g})"
                 else:
-                    problem = None if backend.exact else check(out.x)
-                    if problem is None:
-                        return out.x, backend.name, spent
-                    status = problem
+                    return out.x, backend.name, spent
+            if i == 0:
+                self.recovered_from = f"{backend.name}: {status}"
             last = backend.name
         raise SolverError(last, status)

@@ -2,21 +2,27 @@
 
     min ½ qdotᵀ W qdot   s.t.   J qdot = ṗ,   lower <= qdot <= upper
 
-With no bound active its solution is eq. 3-49. When ṗ cannot be met inside the
-bounds, the direction of ṗ is kept and its speed scaled: the largest α in [0, 1]
-with J qdot = α ṗ feasible (a linear programme, solved as a slightly regularised QP
-by DAQP), then the minimum-W-norm qdot at that α. When α would be ~0 (ṗ points
-along a blocked direction, or the bounds exclude every multiple of ṗ) the bounded
-least-squares solution is returned.
-Whatever happens, the returned qdot is finite and inside the bounds.
+The equality is eliminated rather than handed to a solver: with the W-weighted
+particular solution x_p = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ṗ (eq. 3-49) and a W-orthonormal basis Z of
+the null space of J (eq. 3-42), every qdot with J qdot = α ṗ is α x_p + Z u and its cost
+is α²‖x_p‖²_W + ‖u‖². So:
 
-Recovery: the scaled and least-squares solves fall back on an exact active-set backend
-(daqp, then quadprog) when the chosen backend fails on them; ``solver`` on the result
-says which one solved it.
+1. x_p inside the bounds: it is the answer (``optimal``), the closed form.
+2. Else one QP in (u, α),
+       min −α + ½ε(‖u‖² + ‖x_p‖²_W α²)  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1,
+   whose ε-regularised LP solution is the largest feasible α with the W-smallest qdot
+   at that α: α = 1 is the bounded optimum (``optimal``), α < 1 keeps the direction of
+   ṗ and scales its speed (``scaled``). It is feasible whenever any α in [0, 1] is, so
+   no backend is asked to prove a problem infeasible on the common path.
+3. When α would be ~0 (ṗ points along a blocked direction, eq. 3-38, or outside the
+   range of J, or the bounds exclude every multiple of ṗ): bounded least squares in two
+   exact stages, the smallest ‖J qdot − ṗ‖ and then the W-smallest qdot among its
+   minimisers (``least_squares``).
 
-Projection: a backend's tiny bound violation (at most ``bound_tol``, default 1e-6
-relative) is clipped back into the box before returning; larger violations count
-as a backend failure.
+No QP here has an equality row, so none can be inconsistent in floating point. A
+backend that fails on a QP is replaced by the exact active-set backends (daqp, then
+quadprog); ``recovered_from`` says what failed. Whatever happens, the returned qdot
+is finite and inside the bounds.
 """
 
 from __future__ import annotations
@@ -30,14 +36,20 @@ import numpy as np
 import scipy.optimize
 
 from . import checks
-from .backends import SolverChain, available_solvers
 from .checks import Array, fast_clip
 from .errors import SolverError
+from .subspace import LevelSolver, Step, SubspaceQP, decompose, full_space, inside
 
 OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "failed"
 
 #: α below this counts as "no progress possible along ṗ" (least-squares fallback).
 ALPHA_MIN = 1e-6
+#: α above 1 − ALPHA_TOL counts as the full speed (status optimal).
+ALPHA_TOL = 1e-9
+#: ε·‖x_p‖²_W of the α-QP: small enough that the regularised LP keeps α* exactly.
+ALPHA_EPS = 1e-9
+#: ṗ counts as inside the range of J when ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞).
+RANGE_TOL = 1e-9
 
 
 class ActiveBounds:
@@ -78,6 +90,7 @@ class VelocityResult(ActiveBounds):
     _pdot: Array = field(default=None, repr=False)
     _lo: Array = field(default=None, repr=False)
     _up: Array = field(default=None, repr=False)
+    recovered_from: str = ""
 
     @property
     def ok(self) -> bool:
@@ -97,66 +110,61 @@ def active_bounds(x: Array, lo: Array, up: Array, tol: float = 1e-9) -> tuple[Ar
     return np.flatnonzero(at_lo & np.isfinite(lo)), np.flatnonzero(at_up & np.isfinite(up))
 
 
+@dataclass
+class Level0:
+    """The hard level's outcome inside a hierarchy: the point, the directions left for
+    the levels below (the null space of J, or of what least squares fixed), status, α."""
+
+    x: Array
+    Z: Array
+    status: str
+    alpha: float
+    solver: str
+    message: str = ""
+    recovered_from: str = ""
+
+
 class VelocityQP:
     """A reusable solver for the velocity QP of fixed size n joints, m task rows.
 
-    Buffers and the backend (a persistent OSQP, warm-started, or ProxQP where chosen)
-    are kept between calls, so repeated solves pay no fresh setup.
-    ``fallback`` lists backends tried in order when the first raises, fails or
-    returns a non-finite vector; without it such a failure raises SolverError.
+    ``solver`` is the backend of its QPs (default: the fastest available); ``fallback``
+    lists backends tried before the exact active-set recovery. ``rank_tol`` decides the
+    rank of J (σ > rank_tol·‖J‖_F after whitening), ``regularization`` the floor of the
+    least-squares stage (see :mod:`qpik.subspace`).
     """
 
     def __init__(self, n: int, m: int, solver: str | None = None,
-                 fallback: Sequence[str] = (), *, bound_tol: float = 1e-6,
-                 eq_tol: float = 1e-6, direct: bool = True, **options: Any) -> None:
+                 fallback: Sequence[str] = (), *, rank_tol: float = 1e-9,
+                 regularization: float = 1e-10, direct: bool = True,
+                 **options: Any) -> None:
         if n < 1 or m < 0:
             raise ValueError(f"VelocityQP needs n >= 1 and m >= 0, got n={n}, m={m}")
+        if isinstance(fallback, str):
+            fallback = (fallback,)
         self.n, self.m = n, m
-        self.bound_tol, self.eq_tol = bound_tol, eq_tol
-        self._chain = SolverChain(solver, fallback, n, m, options, direct)
-        self._ls_args = (solver, fallback, n, options, direct)
-        self._ls_chain: SolverChain | None = None
-        self._recovery_chain: SolverChain | None = None
-        self._alpha_qp = None
-        self._H = np.empty((n, n))
-        self._g = np.zeros(n)
+        self.rank_tol, self.regularization = rank_tol, regularization
+        self._qp = SubspaceQP(n, solver, fallback, options, direct)
         self._inf = np.full(n, np.inf)
-        self._W: Array | None = None
         self.set_weight(None)
 
     @property
     def solver(self) -> str:
-        return self._chain.name
+        from .backends import default_solver
+
+        return self._qp.solver or default_solver()
 
     def set_weight(self, W: Array | None) -> None:
         """Set the (validated) W of eq. 3-43 used by ``solve_trusted``.
 
-        The QP's Hessian is W / (tr W / n): the minimiser does not depend on W's overall
-        scale, and the solvers' tolerances then do not either.
+        Only W's shape matters (eq. 3-49 is invariant to its scale): it is normalised to
+        a unit mean diagonal, so that tolerances mean the same for any scale.
         """
-        self._W = W
-        self._H[:] = 0.0
-        if W is None:
-            self._H.flat[:: self.n + 1] = 1.0
-        elif W.ndim == 1:
-            self._H.flat[:: self.n + 1] = W * (self.n / W.sum())
-        else:
-            self._H[:] = W * (self.n / np.trace(W))
-
-    def _checker(self, J: Array, b: Array, lo: Array, up: Array):
-        bt, et = self.bound_tol, self.eq_tol
-
-        def check(x: Array) -> str | None:
-            viol = max(float(np.max(lo - x, initial=0.0)), float(np.max(x - up, initial=0.0)))
-            finite = np.concatenate([lo, up])
-            scale = max(1.0, float(np.max(np.abs(finite[np.isfinite(finite)]), initial=1.0)))
-            if viol > bt * scale:
-                return f"bound violation {viol:.3g}"
-            if J.shape[0] and np.max(np.abs(J @ x - b)) > et * max(1.0, float(np.abs(b).max())):
-                return f"equality residual {np.max(np.abs(J @ x - b)):.3g}"
-            return None
-
-        return check
+        n = self.n
+        if W is not None:
+            W = W * (n / (W.sum() if W.ndim == 1 else np.trace(W)))
+        self.W = W
+        self.Z0 = full_space(W, n)
+        self._levels = LevelSolver(n, W, self._qp, self.regularization, self.rank_tol, 0.0)
 
     def solve(self, J: Any, pdot: Any, W: Any = None, lower: Any = None,
               upper: Any = None) -> VelocityResult:
@@ -171,118 +179,93 @@ class VelocityQP:
 
     def solve_trusted(self, J: Array, pdot: Array, lo: Array, up: Array) -> VelocityResult:
         """``solve`` without validation, with the W of the last ``set_weight`` (hot path)."""
+        import time
+
+        t0 = time.perf_counter()
+        out = self.solve_level(J, pdot, lo, up)
+        x, message = out.x, out.message
+        if out.status == LEAST_SQUARES and out.Z.shape[1]:
+            tie = self._levels.w_min(x, out.Z, lo, up)  # the W-smallest of the minimisers
+            x = tie.x
+            message = "; ".join(s for s in (message, tie.message) if s)
+        return VelocityResult(x, out.status, out.alpha, out.solver, time.perf_counter() - t0,
+                              message, J, pdot, lo, up, out.recovered_from)
+
+    # -- the level itself ----------------------------------------------------------------
+    def solve_level(self, J: Array, p: Array, lo: Array, up: Array) -> Level0:
+        """Steps 1-3 of the module doc; the tie-break of step 3 is left to the caller."""
+        Z0 = self.Z0
+        dec = decompose(J @ Z0, self.rank_tol)
+        r = dec.rank
+        coef = dec.Vt[:r].T @ ((dec.U[:, :r].T @ p) / dec.s[:r])
+        x_p = Z0 @ coef
+        Z = Z0 @ dec.Vt[r:].T
+        in_range = float(np.linalg.norm(J @ x_p - p)) <= RANGE_TOL * max(
+            1.0, float(np.abs(p).max(initial=0.0)))
+        if in_range:
+            if inside(x_p, lo, up):
+                return Level0(x_p, Z, OPTIMAL, 1.0, "closed form")
+            y2 = float(coef @ coef)  # ‖x_p‖²_W
+            if y2 > 0:
+                out = self._scaled(x_p, Z, y2, lo, up)
+                if out is not None:
+                    return out
+        return self._least_squares(J, p, lo, up)
+
+    def _scaled(self, x_p: Array, Z: Array, y2: float, lo: Array, up: Array
+                ) -> Level0 | None:
+        """Steps 2 and 3 in one QP: the largest feasible α <= 1 and the W-smallest qdot at
+        it (α = 1: the optimum of step 2); None if no α > ALPHA_MIN is feasible."""
+        d = Z.shape[1]
+        H = np.diag(np.concatenate([np.full(d, ALPHA_EPS / y2), [ALPHA_EPS]]))
+        g = np.zeros(d + 1)
+        g[d] = -1.0
+        C = np.hstack([Z, x_p[:, None]])
+        lb = np.concatenate([np.full(d, -np.inf), [0.0]])
+        ub = np.concatenate([np.full(d, np.inf), [1.0]])
         try:
-            x, name, t = self._chain.solve(self._H, self._g, J, pdot, lo, up,
-                                           self._checker(J, pdot, lo, up))
-            return self._result(x, OPTIMAL, 1.0, J, pdot, lo, up, name, t)
-        except SolverError as first_failure:
-            return self._infeasible(J, pdot, self._W, lo, up, first_failure)
-
-    # -- infeasible targets --------------------------------------------------------
-    def _max_alpha(self, J: Array, pdot: Array, lo: Array, up: Array) -> float | None:
-        """max α in [0, 1] with J qdot = α ṗ inside the bounds; None if even α = 0 is not.
-
-        Solved as the QP  min −α + ½ε(qdotᵀWqdot + α²)  over (qdot, α) with DAQP (tens of
-        µs; the bias of the tiny ε is ~1e-9 of α); HiGHS' LP where DAQP is missing or
-        fails otherwise.
-        """
-        n, m = self.n, self.m
-        if "daqp" not in available_solvers():
-            return max_feasible_alpha(J, pdot, lo, up)
-        if self._alpha_qp is None:
-            from .backends import DaqpBackend
-
-            self._alpha_qp = DaqpBackend(n + 1, m, {})
-            self._alpha_H = np.zeros((n + 1, n + 1))
-            self._alpha_g = np.zeros(n + 1)
-            self._alpha_g[n] = -1.0
-            self._alpha_A = np.zeros((m, n + 1))
-            self._alpha_lo, self._alpha_up = np.zeros(n + 1), np.ones(n + 1)
-        eps = 1e-9  # self._H is W normalised to unit mean diagonal
-        self._alpha_H[:n, :n] = eps * self._H
-        self._alpha_H[n, n] = 1e-9
-        self._alpha_A[:, :n] = J
-        self._alpha_A[:, n] = -pdot
-        self._alpha_lo[:n], self._alpha_up[:n] = lo, up
-        x, _ = self._alpha_qp._solve(self._alpha_H, self._alpha_g, self._alpha_A,
-                                     np.zeros(m), self._alpha_lo, self._alpha_up)
-        if x is not None:
-            return float(min(max(x[n], 0.0), 1.0))
-        if self._alpha_qp.last_flag == -1:
+            z, name = self._qp.solve(H, g, C, np.zeros(self.n), lo, up, lb, ub)
+        except SolverError:
             return None
-        return max_feasible_alpha(J, pdot, lo, up)
+        alpha = float(z[d])
+        status = OPTIMAL if alpha >= 1.0 - ALPHA_TOL else SCALED
+        if status == OPTIMAL:
+            alpha = 1.0
+        elif alpha <= ALPHA_MIN:
+            return None
+        recovered = self._qp.recovered_from
+        u = z[:d]
+        if not self._qp.exact(name) and d:
+            # A first-order or interior-point answer resolves α well but not the tiny
+            # ε-weighted W-norm: minimise ‖u‖² at that α on its own.
+            try:
+                u, name = self._qp.solve(np.eye(d), np.zeros(d), Z, alpha * x_p, lo, up)
+            except SolverError:
+                pass  # keep the α-QP's feasible answer
+        message = "" if status == OPTIMAL else (
+            f"ṗ scaled to {alpha:.6g} of its speed to fit the bounds")
+        return Level0(fast_clip(alpha * x_p + Z @ u, lo, up), Z, status, alpha, name,
+                      message, recovered)
 
-    def _infeasible(self, J: Array, pdot: Array, W: Array | None, lo: Array, up: Array,
-                    failure: SolverError) -> VelocityResult:
-        alpha = self._max_alpha(J, pdot, lo, up)
-        if alpha is not None and alpha >= 1.0 - 1e-9:
-            # The target was feasible: the backend itself failed.
-            raise failure
-        if alpha is not None and alpha > ALPHA_MIN:
-            # At α* the feasible set can shrink to a point; first-order solvers then call
-            # it infeasible. Back off α slightly, and let an active-set backend (exact on
-            # such problems) take over where the chosen one still fails.
-            failure = None
-            for shrink in SCALE_MARGINS:
-                a = alpha * (1.0 - shrink)
-                b = a * pdot
-                try:
-                    x, name, t = self._recovery().solve(self._H, self._g, J, b, lo, up,
-                                                        self._checker(J, b, lo, up))
-                except SolverError as exc:
-                    failure = exc
-                    continue
-                return self._result(x, SCALED, a, J, pdot, lo, up, name, t,
-                                    f"ṗ scaled to {a:.6g} of its speed to fit the bounds")
-            assert failure is not None
-            raise failure
-        return self._least_squares(J, pdot, W, lo, up)
-
-    def _recovery(self) -> SolverChain:
-        if self._recovery_chain is None:
-            solver, fallback, n, options, direct = self._ls_args
-            extra = [s for s in RECOVERY_SOLVERS if s != self.solver and s not in fallback
-                     and s in available_solvers()]
-            self._recovery_chain = SolverChain(solver, [*fallback, *extra], n, self.m,
-                                               options, direct)
-        return self._recovery_chain
-
-    def _least_squares(self, J: Array, pdot: Array, W: Array | None, lo: Array,
-                       up: Array) -> VelocityResult:
-        if self._ls_chain is None:
-            solver, fallback, n, options, direct = self._ls_args
-            extra = [s for s in RECOVERY_SOLVERS if s != self.solver and s not in fallback
-                     and s in available_solvers()]
-            self._ls_chain = SolverChain(solver, [*fallback, *extra], n, 0, options, direct)
-        H = J.T @ J
-        # A tiny W-regularisation keeps H definite and selects the W-smallest solution
-        # (self._H is W normalised to unit mean diagonal).
-        H += LS_REGULARIZATION * max(float(np.trace(H)) / self.n, 1e-12) * self._H
-        g = -(J.T @ pdot)
-        x, name, t = self._ls_chain.solve(H, g, None, None, lo, up,
-                                          self._checker(J[:0], pdot[:0], lo, up))
-        achieved = J @ fast_clip(x, lo, up)
-        norm2 = float(pdot @ pdot)
-        alpha = float(fast_clip(achieved @ pdot / norm2, 0.0, 1.0)) if norm2 > 0 else 0.0
-        return self._result(x, LEAST_SQUARES, alpha, J, pdot, lo, up, name, t,
-                            "ṗ is not achievable inside the bounds: bounded least squares")
-
-    def _result(self, x: Array, status: str, alpha: float, J: Array, pdot: Array,
-                lo: Array, up: Array, name: str, t: float, message: str = "") -> VelocityResult:
-        fast_clip(x, lo, up, out=x)  # documented projection of tiny violations
-        return VelocityResult(x, status, alpha, name, t, message, J, pdot, lo, up)
-
-
-LS_REGULARIZATION = 1e-10
-#: Relative reductions of α* tried in turn for the scaled solve (see _infeasible).
-SCALE_MARGINS = (1e-9, 1e-6)
-#: Exact active-set backends that take over the scaled and least-squares solves when the
-#: chosen backend fails on them (the feasible set at α* may be a single point).
-RECOVERY_SOLVERS = ("daqp", "quadprog")
+    def _least_squares(self, J: Array, p: Array, lo: Array, up: Array) -> Level0:
+        """Step 3, first stage: the smallest residual from x̄ = clip(0) over the whole space."""
+        start = fast_clip(np.zeros(self.n), lo, up)
+        step: Step = self._levels.least_squares(J, p, start, self.Z0, lo, up)
+        if step.status == FAILED:
+            return Level0(start, step.Z, FAILED, 0.0, step.solver, step.message)
+        achieved = J @ step.x
+        norm2 = float(p @ p)
+        alpha = float(min(max(achieved @ p / norm2, 0.0), 1.0)) if norm2 > 0 else 0.0
+        return Level0(step.x, step.Z, LEAST_SQUARES, alpha, step.solver,
+                      "ṗ is not achievable inside the bounds: bounded least squares",
+                      self._qp.recovered_from)
 
 
 def max_feasible_alpha(J: Array, pdot: Array, lo: Array, up: Array) -> float | None:
-    """max α in [0, 1] s.t. J qdot = α ṗ, lo <= qdot <= up (LP, HiGHS); None if infeasible."""
+    """max α in [0, 1] s.t. J qdot = α ṗ, lo <= qdot <= up (LP, HiGHS); None if infeasible.
+
+    An independent check of the α-QP (tests), not used by the solver.
+    """
     m, n = J.shape
     c = np.zeros(n + 1)
     c[-1] = -1.0

@@ -93,12 +93,11 @@ def test_failing_solver_is_a_status_not_a_crash(monkeypatch):
     class Broken(backends.Backend):
         name = "daqp"
 
-        def _solve(self, H, g, A, b, lb, ub):
+        def _solve(self, H, g, C, l, u, lb, ub):
             raise RuntimeError("boom")
 
     monkeypatch.setitem(backends._DIRECT, "daqp", Broken)
-    monkeypatch.setattr("qpik.qp.RECOVERY_SOLVERS", ())
-    monkeypatch.setattr("qpik.hierarchy.RECOVERY_SOLVERS", ())
+    monkeypatch.setattr("qpik.subspace.RECOVERY_SOLVERS", ())
     r = robot("srs7")
     c = Controller(r, 1e-3, solver="daqp")
     far = r.frame_pose(r.home)

@@ -18,9 +18,19 @@ def test_wheel_carries_data_and_works_when_installed(tmp_path):
         assert f"qpik/_data/robots/{robot}/robot.toml" in names
     assert "qpik/_data/robots/srs7/srs7.urdf" in names
     assert "qpik/_data/tasks/elbow_swing.toml" in names
+    assert any(n.startswith("qpik/_compiled.") for n in names)
+    assert not any(n.startswith("qpik/_core/") for n in names)  # sources stay out
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
-    code = ("import qpik, qpik.paths as p; "
+    # The extension finds Pinocchio in the cmeel prefix beside it, as in site-packages.
+    prefix = Path(subprocess.run([sys.executable, "-m", "cmeel", "cmake"], capture_output=True,
+                                 text=True, check=True).stdout.strip())
+    (site / "cmeel.prefix").symlink_to(prefix)
+    # This environment's editable install would shadow the unpacked wheel: drop its finder.
+    code = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path "
+            "if 'ScikitBuild' not in type(f).__name__]; "
+            "import qpik, qpik.paths as p, qpik._compiled as c; "
+            f"assert c.__file__.startswith({str(site)!r}), c.__file__; "
             f"assert qpik.__file__.startswith({str(site)!r}), qpik.__file__; "
             f"assert str(p.data_dir('robots')).startswith({str(site)!r}); "
             "print(len(qpik.list_robots()), qpik.load_robot('srs7').nv)")

@@ -73,12 +73,12 @@ def test_too_fast_target_is_scaled(solver, rng, record_property):
         assert np.all(r.qdot >= lo) and np.all(r.qdot <= up)
         np.testing.assert_allclose(J @ r.qdot, r.alpha * p, atol=1e-6)
         assert r.residual < 1e-6
-        # Maximal up to the documented back-off (qpik.qp.SCALE_MARGINS).
+        # The largest feasible α, as an independent LP (HiGHS) finds it.
         alpha_max = qpik.qp.max_feasible_alpha(J, p, lo, up)
-        assert alpha_max * (1 - qpik.qp.SCALE_MARGINS[-1]) <= r.alpha <= alpha_max
-        margins[solver] = max(margins.get(solver, 0), 1 - r.alpha / alpha_max)
+        assert abs(r.alpha - alpha_max) <= 1e-7 * alpha_max
+        margins[solver] = max(margins.get(solver, 0), abs(1 - r.alpha / alpha_max))
     record_property("alpha_backoff", margins)
-    print(solver, "largest alpha back-off", margins)
+    print(solver, "largest relative alpha difference to HiGHS", margins)
 
 
 def test_blocked_direction_gives_least_squares():
@@ -105,54 +105,76 @@ def test_bounds_excluding_zero_motion_give_least_squares(rng):
 class _Broken(backends.Backend):
     name = "daqp"
 
-    def _solve(self, H, g, A, b, lb, ub):
+    def _solve(self, H, g, C, l, u, lb, ub):
         raise RuntimeError("deliberate failure")
 
 
-def test_failing_backend_raises_solver_error_or_falls_back(monkeypatch, rng):
-    J, W, p = random_problem(rng)
-    monkeypatch.setitem(backends._DIRECT, "daqp", _Broken)
-    with pytest.raises(qpik.SolverError) as err:
-        qpik.solve_velocity_qp(J, p, W, -10 * np.ones(7), 10 * np.ones(7), solver="daqp")
-    assert err.value.solver == "daqp" and "deliberate failure" in err.value.status
-    r = qpik.solve_velocity_qp(J, p, W, -10 * np.ones(7), 10 * np.ones(7), solver="daqp",
-                               fallback=["quadprog"])
-    assert r.solver == "quadprog" and r.status == "optimal"
-    np.testing.assert_allclose(r.qdot, qpik.weighted_min_norm(J, p, W), atol=1e-9)
+class _NaNs(backends.Backend):
+    name = "daqp"
+
+    def _solve(self, H, g, C, l, u, lb, ub):
+        return np.full(self.n, np.nan), "solved"
 
 
-def test_non_finite_solution_is_a_failure(monkeypatch, rng):
-    class NaNs(backends.Backend):
-        name = "daqp"
+def _binding(rng):
+    """A problem whose closed form leaves the box, so that a QP must run."""
+    while True:
+        J, W, _ = random_problem(rng)
+        lo, up = -rng.uniform(0.2, 1.0, 7), rng.uniform(0.2, 1.0, 7)
+        x = np.where(rng.random(7) < 0.5, lo, up)  # a corner: feasible, often binding
+        p = J @ x
+        closed = qpik.weighted_min_norm(J, p, W)
+        if np.any(closed < lo) or np.any(closed > up):
+            return J, W, p, lo, up
 
-        def _solve(self, H, g, A, b, lb, ub):
-            return np.full(self.n, np.nan), "solved"
 
-    monkeypatch.setitem(backends._DIRECT, "daqp", NaNs)
-    J, W, p = random_problem(rng)
-    with pytest.raises(qpik.SolverError, match="non-finite"):
-        qpik.solve_velocity_qp(J, p, W, -10 * np.ones(7), 10 * np.ones(7), solver="daqp")
+@pytest.mark.parametrize("bad", [_Broken, _NaNs])
+def test_failing_backend_is_recovered_by_an_exact_one(monkeypatch, rng, bad):
+    monkeypatch.setitem(backends._DIRECT, "daqp", bad)
+    for _ in range(20):
+        J, W, p, lo, up = _binding(rng)
+        r = qpik.solve_velocity_qp(J, p, W, lo, up, solver="daqp")
+        assert r.status == "optimal" and r.solver == "quadprog"
+        why = "deliberate failure" if bad is _Broken else "non-finite"
+        assert r.recovered_from.startswith("daqp:") and why in r.recovered_from
+        np.testing.assert_allclose(r.qdot, reference_qp(J, p, W, lo, up), atol=1e-7)
+        # A fallback named by the caller comes first.
+        r = qpik.solve_velocity_qp(J, p, W, lo, up, solver="daqp", fallback=["clarabel"])
+        assert r.solver == "clarabel" and r.status == "optimal"
+
+
+@pytest.mark.parametrize("bad", [_Broken, _NaNs])
+def test_every_backend_failing_is_a_status_not_a_raise(monkeypatch, rng, bad):
+    monkeypatch.setitem(backends._DIRECT, "daqp", bad)
+    monkeypatch.setattr("qpik.subspace.RECOVERY_SOLVERS", ())
+    J, W, p, lo, up = _binding(rng)
+    r = qpik.solve_velocity_qp(J, p, W, lo, up, solver="daqp")
+    assert r.status == "failed"
+    assert np.all(np.isfinite(r.qdot)) and np.all(r.qdot >= lo) and np.all(r.qdot <= up)
 
 
 def test_unknown_solver_and_empty_box():
     with pytest.raises(ValueError, match="not available"):
         qpik.solve_velocity_qp(np.eye(2), [1, 1], solver="nope")
+    with pytest.raises(ValueError, match="not available"):
+        qpik.solve_velocity_qp(np.eye(2), [1, 1], fallback=["nope"])
     with pytest.raises(ValueError, match="lower > upper"):
         qpik.solve_velocity_qp(np.eye(2), [1, 1], lower=[1, 1], upper=[0, 0])
 
 
 @pytest.mark.parametrize("solver", ["osqp", "proxqp"])
-def test_persistent_backends_are_set_up_once(solver, rng, monkeypatch):
+def test_persistent_backends_are_set_up_once(solver, rng):
     qp = qpik.VelocityQP(7, 6, solver=solver)
-    backend = qp._chain.backends[0]
-    J, W, p = random_problem(rng)
-    qp.solve(J, p, W, -10 * np.ones(7), 10 * np.ones(7))
-    inner = backend._solver if solver == "osqp" else backend._qp
+    seen = None
     for _ in range(20):
-        J, W, p = random_problem(rng)
-        r = qp.solve(J, p, W, -10 * np.ones(7), 10 * np.ones(7))
-        np.testing.assert_allclose(r.qdot, qpik.weighted_min_norm(J, p, W), atol=1e-7)
-    assert (backend._solver if solver == "osqp" else backend._qp) is inner
+        J, W, p, lo, up = _binding(rng)
+        r = qp.solve(J, p, W, lo, up)
+        assert r.status == "optimal" and r.solver == solver
+        np.testing.assert_allclose(r.qdot, reference_qp(J, p, W, lo, up), atol=1e-6)
+        backend = qp._qp.chain(2, box=True).backends[0]  # the (u, α) QP: 1 + 1 variables
+        inner = backend._solver if solver == "osqp" else backend._qp
+        assert seen is None or inner is seen
+        seen = inner
 
 
 @pytest.mark.parametrize("solver", SOLVERS)

@@ -1,0 +1,47 @@
+# qpik's compiled control step (qpik/_core/*.cpp) as the extension module qpik._compiled.
+# Built by scikit-build-core (pyproject.toml); Pinocchio, Eigen, urdfdom and eiquadprog come
+# from the cmeel wheels of the build environment, nanobind from its wheel.
+cmake_minimum_required(VERSION 3.18...3.30)
+project(qpik LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
+
+# The cmeel prefix (<site-packages>/cmeel.prefix) holds the CMake configs of Pinocchio and
+# its dependencies; `python -m cmeel cmake` prints it, also inside pip's isolated build.
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
+  OUTPUT_VARIABLE CMEEL_PREFIX OUTPUT_STRIP_TRAILING_WHITESPACE
+  ERROR_QUIET RESULT_VARIABLE _cmeel_rc)
+if(NOT _cmeel_rc EQUAL 0 OR NOT IS_DIRECTORY "${CMEEL_PREFIX}")
+  message(FATAL_ERROR "qpik: `python -m cmeel cmake` failed; the build needs the cmeel "
+                      "wheels listed in pyproject.toml's [build-system] requires")
+endif()
+list(PREPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}")
+
+find_package(pinocchio 4.1.0 EXACT REQUIRED)
+find_package(eiquadprog REQUIRED)
+find_package(nanobind CONFIG REQUIRED)
+
+nanobind_add_module(_compiled NB_STATIC
+  qpik/_core/bindings.cpp
+  qpik/_core/robot.cpp
+)
+target_compile_options(_compiled PRIVATE -Wall -Wextra)
+target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers eiquadprog::eiquadprog)
+# Find libpinocchio and friends in the installed environment's cmeel prefix, beside
+# site-packages/qpik, without LD_LIBRARY_PATH.
+set_target_properties(_compiled PROPERTIES
+  INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib"
+  BUILD_WITH_INSTALL_RPATH ON)
+target_compile_definitions(_compiled PRIVATE QPIK_PINOCCHIO_VERSION="${pinocchio_VERSION}")
+
+install(TARGETS _compiled LIBRARY DESTINATION qpik)
+install(DIRECTORY robots/ DESTINATION qpik/_data/robots)
+install(DIRECTORY tasks/ DESTINATION qpik/_data/tasks)
+install(DIRECTORY viz/ DESTINATION qpik/_data/viz)

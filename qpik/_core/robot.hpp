@@ -1,0 +1,66 @@
+// The compiled twin of qpik/robot.py: a Pinocchio model built from the same URDF with the
+// same locked joints, its kinematics at q, frame placements and frame Jacobians.
+//
+// Only this header's users pay for Pinocchio's spatial types; the model and its data
+// stay behind the Impl pointer so that the hierarchy never includes Pinocchio.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace qpik {
+
+using Vec = Eigen::VectorXd;
+using Mat = Eigen::MatrixXd;
+using Mat6X = Eigen::Matrix<double, 6, Eigen::Dynamic>;
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+
+// Axes of a frame Jacobian: the chapter's base-aligned axes at the frame origin (eqs.
+// 3-16..3-18, Pinocchio's LOCAL_WORLD_ALIGNED) or the frame's own axes (LOCAL).
+enum class Axes { base, local };
+
+class Robot {
+ public:
+  // Build from URDF text and lock `locked_names` at `locked_values` (as qpik.robot._lock).
+  Robot(const std::string& urdf_xml, const std::vector<std::string>& locked_names,
+        const std::vector<double>& locked_values);
+  ~Robot();
+  Robot(const Robot&) = delete;
+  Robot& operator=(const Robot&) = delete;
+
+  int nq() const;
+  int nv() const;
+  std::vector<std::string> joint_names() const;
+  std::vector<std::string> frame_names() const;
+  // Index of a frame, or -1.
+  int find_frame(const std::string& name) const;
+  Vec lower_position_limit() const;
+  Vec upper_position_limit() const;
+  Vec velocity_limit() const;
+  // Joints that move frame `fid` (its parent joint and ancestors), as velocity indices,
+  // and whether each joint of the model is revolute (else prismatic).
+  std::vector<int> support(int fid) const;
+  const std::vector<bool>& revolute() const { return revolute_; }
+
+  // Joint Jacobians and frame placements at q (the step's one kinematics pass).
+  void update(const Eigen::Ref<const Vec>& q);
+  // After update(): placement of a frame in the base frame.
+  const Mat3& rotation(int fid) const;
+  const Vec3& translation(int fid) const;
+  // After update(): the 6 x nv Jacobian of a frame, rows [v; ω].
+  void frame_jacobian(int fid, Axes axes, Eigen::Ref<Mat6X> J) const;
+  // q ⊕ v·dt on the configuration manifold.
+  void integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v, double dt,
+                 Eigen::Ref<Vec> out) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  std::vector<bool> revolute_;
+};
+
+}  // namespace qpik

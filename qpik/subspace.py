@@ -1,0 +1,197 @@
+"""One priority level at a time, in the null space of the levels above it.
+
+Every step of the hierarchy works on x = x̄ + Z c, where x̄ satisfies each higher level
+at the value it achieved and the columns of Z span the directions that leave those
+levels unchanged. Holding the higher levels is therefore exact by construction: no
+equality constraint is left for a solver to find inconsistent in floating point, only
+the bounds lo <= x̄ + Z c <= up, for which c = 0 is feasible (x̄ lies in the box).
+
+Z is W-orthonormal (Zᵀ W Z = I): the whitened coordinates of eq. 3-49, in which
+‖x‖²_W = ‖c‖² along Z and every projector is orthogonal. The full space is Z₀ = L⁻ᵀ with
+W = L Lᵀ.
+
+A least-squares level min ‖J x − ṗ‖² is solved from the SVD A = J Z = U S Vᵀ: in the
+rotated coordinates c = Vᵀ u its Hessian is diagonal, s_i² + μ on the range of A and μ
+on its null space (a floor μ relative to ‖A‖²_F that makes the QP strictly convex and
+lets the null-space part be decided by the levels below), and its gradient is exactly
+zero on the null space. Without active bounds the step is c_i = s_i (Uᵀr)_i / (s_i² + μ);
+with bounds it is a QP with 2n rows and no equality. The next level works in Z V₀, the
+part of Z that A does not see (eqs. 3-41, 3-42).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from .backends import SolverChain, available_solvers
+from .checks import Array, fast_clip
+from .errors import SolverError
+
+#: Exact active-set backends that take over a QP when the chosen backend fails on it.
+RECOVERY_SOLVERS = ("daqp", "quadprog")
+
+
+def full_space(W: Array | None, n: int) -> Array:
+    """Z₀ = L⁻ᵀ (W = L Lᵀ): a W-orthonormal basis of the whole joint space."""
+    if W is None:
+        return np.eye(n)
+    if W.ndim == 1:
+        return np.diag(1.0 / np.sqrt(W))
+    L = np.linalg.cholesky(W)
+    return scipy.linalg.solve_triangular(L.T, np.eye(n), lower=False)
+
+
+@dataclass
+class Decomposition:
+    """The SVD of A = J Z with its numerical rank (σ > rank_tol·‖A‖_F)."""
+
+    U: Array
+    s: Array
+    Vt: Array
+    rank: int
+    fro2: float
+
+
+def decompose(A: Array, rank_tol: float) -> Decomposition:
+    U, s, Vt = np.linalg.svd(A, full_matrices=True)
+    fro2 = float(s @ s)
+    rank = int(np.count_nonzero(s > rank_tol * np.sqrt(fro2))) if fro2 > 0 else 0
+    return Decomposition(U, s, Vt, rank, fro2)
+
+
+def inside(x: Array, lo: Array, up: Array) -> bool:
+    return bool((x >= lo).all() and (x <= up).all())
+
+
+@dataclass
+class Step:
+    """A level's outcome: the new point, the directions left for the levels below, and
+    whether its QP was solved ("optimal") or the level kept x̄ ("failed": its backends
+    all failed; the higher levels' answer stands)."""
+
+    x: Array
+    Z: Array
+    status: str
+    solver: str
+    message: str = ""
+
+
+class SubspaceQP:
+    """min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (n rows, d variables).
+
+    One solver chain per number of variables d, created on first use: the chosen
+    backend, the caller's fallbacks, then the exact active-set backends.
+    """
+
+    def __init__(self, n: int, solver: str | None = None, fallback: Sequence[str] = (),
+                 options: dict[str, Any] | None = None, direct: bool = True) -> None:
+        self.n = n
+        self.solver, self.fallback = solver, tuple(fallback)
+        self.options = options or {}
+        self.direct = direct
+        from .backends import available_solvers as have
+
+        for name in (solver, *self.fallback):
+            if name is not None and name not in have():
+                raise ValueError(f"solver {name!r} is not available here; available: {have()}")
+        self._chains: dict[tuple[int, bool], SolverChain] = {}
+        self.recovered_from = ""
+
+    def chain(self, d: int, box: bool = False) -> SolverChain:
+        key = (d, box)
+        chain = self._chains.get(key)
+        if chain is None:
+            name = self.solver
+            extra = [s for s in RECOVERY_SOLVERS if s != name and s not in self.fallback
+                     and s in available_solvers()]
+            chain = self._chains[key] = SolverChain(self.solver, [*self.fallback, *extra],
+                                                    d, self.n, box, self.options,
+                                                    self.direct)
+        return chain
+
+    def exact(self, name: str) -> bool:
+        """Whether the backend called ``name`` is an exact (active-set) one."""
+        return any(b.exact for c in self._chains.values() for b in c.backends
+                   if b.name == name)
+
+    def solve(self, H: Array, g: Array, B: Array, x: Array, lo: Array, up: Array,
+              lb: Array | None = None, ub: Array | None = None) -> tuple[Array, str]:
+        """(c, backend name), or SolverError when every backend failed."""
+        chain = self.chain(B.shape[1], lb is not None)
+        c, name, _ = chain.solve(H, g, B, lo - x, up - x, lb, ub)
+        self.recovered_from = chain.recovered_from
+        return c, name
+
+
+class LevelSolver:
+    """The two kinds of step the cascade takes: a least-squares level and the final
+    W-norm tie-break. ``regularization`` is μ/‖A‖²_F; ``tikhonov`` > 0 replaces the
+    floor by a damping toward qdot = 0, min ‖J x − ṗ‖² + tikhonov·‖x‖²_W (pink's and
+    mink's damping)."""
+
+    def __init__(self, n: int, W: Array | None, qp: SubspaceQP, regularization: float,
+                 rank_tol: float, tikhonov: float) -> None:
+        self.n = n
+        self.Wm = np.eye(n) if W is None else (np.diag(W) if W.ndim == 1 else W)
+        self.qp = qp
+        self.regularization, self.rank_tol, self.tikhonov = regularization, rank_tol, tikhonov
+
+    def unconstrained(self, J: Array, p: Array, x: Array, Z: Array
+                      ) -> tuple[Array, Array, tuple[Array, Array, Array] | None]:
+        """The level's step without bounds: (x̄ + B c, the directions left below, and
+        the QP data (B, diag H, g) for when that step leaves the bounds)."""
+        dec = decompose(J @ Z, self.rank_tol)
+        rank = dec.rank
+        if rank == 0:  # A = 0: this level cannot move anything
+            return x, Z, None
+        d = Z.shape[1]
+        B = Z @ dec.Vt.T
+        mu = self.tikhonov if self.tikhonov > 0 else self.regularization * dec.fro2
+        h = np.full(d, mu)
+        h[:rank] += dec.s[:rank] ** 2
+        g = np.zeros(d)
+        g[:rank] = -dec.s[:rank] * (dec.U[:, :rank].T @ (p - J @ x))
+        if self.tikhonov > 0:  # BᵀWB = I: the damping pulls x̄ + B c toward 0
+            g += self.tikhonov * (B.T @ (self.Wm @ x))
+        return x - B @ (g / h), B[:, rank:], (B, h, g)
+
+    def least_squares(self, J: Array, p: Array, x: Array, Z: Array, lo: Array,
+                      up: Array) -> Step:
+        """min ‖J x − ṗ‖² over x̄ + Z c within the bounds (J, ṗ row-weighted)."""
+        x_new, null, qp = self.unconstrained(J, p, x, Z)
+        if qp is None:
+            return Step(x, Z, "optimal", "none")
+        if inside(x_new, lo, up):
+            return Step(x_new, null, "optimal", "closed form")
+        B, h, g = qp
+        try:
+            c, name = self.qp.solve(np.diag(h), g, B, x, lo, up)
+        except SolverError as exc:
+            return Step(x, null, "failed", exc.solver, f"level kept the higher levels' "
+                        f"answer: {exc}")
+        return Step(fast_clip(x + B @ c, lo, up), null, "optimal", name,
+                    _recovered(self.qp))
+
+    def w_min(self, x: Array, Z: Array, lo: Array, up: Array) -> Step:
+        """The W-smallest point of x̄ + Z c within the bounds: eq. 3-49's choice among
+        the lexicographic optima (Hessian I: Z is W-orthonormal)."""
+        d = Z.shape[1]
+        g = Z.T @ (self.Wm @ x)
+        x_new = x - Z @ g
+        if inside(x_new, lo, up):
+            return Step(x_new, Z[:, :0], "optimal", "closed form")
+        try:
+            c, name = self.qp.solve(np.eye(d), g, Z, x, lo, up)
+        except SolverError as exc:
+            return Step(x, Z[:, :0], "failed", exc.solver, f"tie-break: {exc}")
+        return Step(fast_clip(x + Z @ c, lo, up), Z[:, :0], "optimal", name,
+                    _recovered(self.qp))
+
+
+def _recovered(qp: SubspaceQP) -> str:
+    return f"recovered from {qp.recovered_from}" if qp.recovered_from else ""
