@@ -31,6 +31,11 @@ find_package(nanobind CONFIG REQUIRED)
 nanobind_add_module(_compiled NB_STATIC
   qpik/_core/bindings.cpp
   qpik/_core/robot.cpp
+  qpik/_core/subspace.cpp
+  qpik/_core/velocity_qp.cpp
+  qpik/_core/nullspace.cpp
+  qpik/_core/cascade.cpp
+  qpik/_core/hierarchy.cpp
 )
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
 target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers eiquadprog::eiquadprog)

@@ -23,7 +23,7 @@ import numpy as np
 
 from .checks import Array, fast_clip
 from .nullspace import WeightedLevel, ls_tie_break_needed
-from .qp import FAILED, OPTIMAL, VelocityQP
+from .qp import FAILED, LEAST_SQUARES, OPTIMAL, VelocityQP
 from .subspace import LevelSolver, SubspaceQP, full_space
 
 
@@ -82,7 +82,10 @@ class Cascade:
             if step.solver not in ("closed form", "none"):
                 out.solver = step.solver
             notes.append(f"level {k}: {step.message}" if step.message else "")
-        if out.status != FAILED and self.tie_break and Z.shape[1]:
+        # The W-norm decides what the levels left free, and what a least-squares level 0
+        # left free when it is alone.
+        tie_break = self.tie_break or out.status == LEAST_SQUARES
+        if out.status != FAILED and tie_break and Z.shape[1]:
             step = self.levels.w_min(x, Z, lo, up)
             x = step.x
             notes.append(step.message)

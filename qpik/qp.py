@@ -9,11 +9,14 @@ is α²‖x_p‖²_W + ‖u‖². So:
 
 1. x_p inside the bounds: it is the answer (``optimal``), the closed form.
 2. Else one QP in (u, α),
-       min −α + ½ε(‖u‖² + ‖x_p‖²_W α²)  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1,
-   whose ε-regularised LP solution is the largest feasible α with the W-smallest qdot
-   at that α: α = 1 is the bounded optimum (``optimal``), α < 1 keeps the direction of
-   ṗ and scales its speed (``scaled``). It is feasible whenever any α in [0, 1] is, so
-   no backend is asked to prove a problem infeasible on the common path.
+       min ½(α − 2)² + ½ε‖u‖²  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1,
+   with ε = 1e-6/‖x_p‖²_W: a regularised LP (the pull toward α = 2 is at least 1 at
+   every feasible α, the ε-term is far smaller), whose solution is the largest feasible
+   α and, at that α, the smallest ‖u‖, i.e. the W-smallest qdot. α = 1 is the bounded
+   optimum (``optimal``), α < 1 keeps the direction of ṗ and scales its speed
+   (``scaled``). The unconstrained minimiser (u, α) = (0, 2) is of the problem's own
+   scale, so active-set updates lose no digits; and the QP is feasible whenever any α in
+   [0, 1] is, so no backend is asked to prove a problem infeasible on the common path.
 3. When α would be ~0 (ṗ points along a blocked direction, eq. 3-38, or outside the
    range of J, or the bounds exclude every multiple of ṗ): bounded least squares in two
    exact stages, the smallest ‖J qdot − ṗ‖ and then the W-smallest qdot among its
@@ -46,8 +49,10 @@ OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "
 ALPHA_MIN = 1e-6
 #: α above 1 − ALPHA_TOL counts as the full speed (status optimal).
 ALPHA_TOL = 1e-9
+#: An inexact backend's α above 1 − INEXACT_ALPHA_TOL is re-checked at full speed.
+INEXACT_ALPHA_TOL = 1e-6
 #: ε·‖x_p‖²_W of the α-QP: small enough that the regularised LP keeps α* exactly.
-ALPHA_EPS = 1e-9
+ALPHA_EPS = 1e-6
 #: ṗ counts as inside the range of J when ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞).
 RANGE_TOL = 1e-9
 
@@ -217,9 +222,9 @@ class VelocityQP:
         """Steps 2 and 3 in one QP: the largest feasible α <= 1 and the W-smallest qdot at
         it (α = 1: the optimum of step 2); None if no α > ALPHA_MIN is feasible."""
         d = Z.shape[1]
-        H = np.diag(np.concatenate([np.full(d, ALPHA_EPS / y2), [ALPHA_EPS]]))
+        H = np.diag(np.concatenate([np.full(d, ALPHA_EPS / y2), [1.0]]))
         g = np.zeros(d + 1)
-        g[d] = -1.0
+        g[d] = -2.0
         C = np.hstack([Z, x_p[:, None]])
         lb = np.concatenate([np.full(d, -np.inf), [0.0]])
         ub = np.concatenate([np.full(d, np.inf), [1.0]])
@@ -228,20 +233,24 @@ class VelocityQP:
         except SolverError:
             return None
         alpha = float(z[d])
-        status = OPTIMAL if alpha >= 1.0 - ALPHA_TOL else SCALED
-        if status == OPTIMAL:
-            alpha = 1.0
-        elif alpha <= ALPHA_MIN:
+        if alpha <= ALPHA_MIN:
             return None
         recovered = self._qp.recovered_from
         u = z[:d]
+        if alpha >= 1.0 - ALPHA_TOL:
+            alpha = 1.0
         if not self._qp.exact(name) and d:
-            # A first-order or interior-point answer resolves α well but not the tiny
-            # ε-weighted W-norm: minimise ‖u‖² at that α on its own.
-            try:
-                u, name = self._qp.solve(np.eye(d), np.zeros(d), Z, alpha * x_p, lo, up)
-            except SolverError:
-                pass  # keep the α-QP's feasible answer
+            # A first-order or interior-point answer resolves α only to its tolerance and
+            # the ε-weighted W-norm hardly at all: an α within INEXACT_ALPHA_TOL of 1 is
+            # tried at full speed, and ‖u‖² is minimised at the α kept, on its own.
+            for a in ((1.0, alpha) if alpha >= 1.0 - INEXACT_ALPHA_TOL else (alpha,)):
+                try:
+                    u, name = self._qp.solve(np.eye(d), np.zeros(d), Z, a * x_p, lo, up)
+                    alpha = a
+                    break
+                except SolverError:
+                    continue  # keep the α-QP's feasible answer
+        status = OPTIMAL if alpha == 1.0 else SCALED
         message = "" if status == OPTIMAL else (
             f"ṗ scaled to {alpha:.6g} of its speed to fit the bounds")
         return Level0(fast_clip(alpha * x_p + Z @ u, lo, up), Z, status, alpha, name,

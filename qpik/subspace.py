@@ -34,6 +34,17 @@ from .errors import SolverError
 
 #: Exact active-set backends that take over a QP when the chosen backend fails on it.
 RECOVERY_SOLVERS = ("daqp", "quadprog")
+#: The rows lo − x̄ <= B c <= up − x̄ are relaxed by RELAX·max(1, |bound|) and the answer
+#: clipped back: x̄ often sits on several bounds at once, more of them than the level has
+#: directions (a degenerate vertex), on which active-set solvers report "inconsistent
+#: constraints" for a problem that c = 0 satisfies.
+RELAX = 1e-12
+#: Weight of the null-space block of a least-squares level's QP, relative to ‖A‖²_F. The
+#: level's objective does not depend on those directions (the levels below decide them);
+#: the weight only makes the QP strictly convex where bounds couple them with the range.
+#: Much smaller and the QP is so ill-conditioned that a 1e-14 change of J moves qdot by
+#: 1e-9; at 1e-6 the level's residual is optimal to ~1e-6 relative where bounds couple.
+NULL_WEIGHT = 1e-6
 
 
 def full_space(W: Array | None, n: int) -> Array:
@@ -123,7 +134,10 @@ class SubspaceQP:
               lb: Array | None = None, ub: Array | None = None) -> tuple[Array, str]:
         """(c, backend name), or SolverError when every backend failed."""
         chain = self.chain(B.shape[1], lb is not None)
-        c, name, _ = chain.solve(H, g, B, lo - x, up - x, lb, ub)
+        with np.errstate(invalid="ignore"):  # ±inf bounds stay infinite
+            slack_lo = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
+            slack_up = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(up), up, 0.0)))
+        c, name, _ = chain.solve(H, g, B, lo - slack_lo - x, up + slack_up - x, lb, ub)
         self.recovered_from = chain.recovered_from
         return c, name
 
@@ -152,8 +166,8 @@ class LevelSolver:
         d = Z.shape[1]
         B = Z @ dec.Vt.T
         mu = self.tikhonov if self.tikhonov > 0 else self.regularization * dec.fro2
-        h = np.full(d, mu)
-        h[:rank] += dec.s[:rank] ** 2
+        h = np.full(d, self.tikhonov if self.tikhonov > 0 else NULL_WEIGHT * dec.fro2)
+        h[:rank] = dec.s[:rank] ** 2 + mu
         g = np.zeros(d)
         g[:rank] = -dec.s[:rank] * (dec.U[:, :rank].T @ (p - J @ x))
         if self.tikhonov > 0:  # BᵀWB = I: the damping pulls x̄ + B c toward 0

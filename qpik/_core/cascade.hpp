@@ -1,0 +1,39 @@
+// The compiled twin of qpik/cascade.py: the QP cascade of strict priorities, the joint
+// bounds at every level, each level in the null space of the levels above it.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "nullspace.hpp"
+#include "velocity_qp.hpp"
+
+namespace qpik {
+
+struct CascadeResult {
+  Vec x;
+  Status status = Status::optimal;
+  double alpha = 1.0;
+  const char* solver = "closed form";
+  std::string message;
+  std::vector<Status> level_status;
+};
+
+class Cascade {
+ public:
+  Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& Z0,
+          double rank_tol, double regularization, double tikhonov);
+  void solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
+             CascadeResult& out);
+  LevelSolver& levels() { return levels_; }
+
+ private:
+  int n_;
+  bool hard0_, tie_break_;
+  Mat Z0_, Z_;
+  LevelSolver levels_;
+  std::unique_ptr<VelocityQP> vqp_;
+};
+
+}  // namespace qpik

@@ -1,0 +1,113 @@
+// The compiled twin of qpik/hierarchy.py; see hierarchy.hpp.
+#include "hierarchy.hpp"
+
+#include <cmath>
+
+namespace qpik {
+
+Mat normalised(const Mat& W) { return W * (static_cast<double>(W.rows()) / W.trace()); }
+
+Mat full_space(const Mat& W) {
+  const auto n = W.rows();
+  if (W.isDiagonal(0.0)) {
+    Mat Z = Mat::Zero(n, n);
+    Z.diagonal() = W.diagonal().cwiseSqrt().cwiseInverse();
+    return Z;
+  }
+  Eigen::LLT<Mat> llt(W);
+  // Z₀ = L⁻ᵀ: solve Lᵀ Z = I.
+  return llt.matrixU().solve(Mat::Identity(n, n));
+}
+
+Hierarchy::Hierarchy(int n, const std::vector<int>& dims, const Mat& W,
+                     const HierarchyParams& p)
+    : n_(n), dims_(dims), p_(p), hard0_(dims[0] <= n), Wm_(normalised(W)),
+      Z0_(full_space(Wm_)),
+      cascade_(n, dims, Wm_, Z0_, p.rank_tol, p.regularization, p.tikhonov),
+      closed_(n, Z0_, p.rank_tol, p.damping, p.threshold, p.tikhonov),
+      ls_(n, Wm_, p.regularization, p.rank_tol, p.tikhonov) {
+  weighted_.resize(dims.size());
+}
+
+bool Hierarchy::met_(double residual, const Vec& p) const {
+  return residual <= RANGE_TOL * std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
+}
+
+void Hierarchy::finish_(const std::vector<WeightedLevel>& lv, HierarchyResult& out) {
+  out.residuals.resize(lv.size());
+  for (std::size_t k = 0; k < lv.size(); ++k)
+    out.residuals[k] = (lv[k].J * out.qdot - lv[k].p).norm();
+}
+
+void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Vec>& w,
+                      const Vec& lo, const Vec& up, HierarchyResult& out) {
+  for (std::size_t k = 0; k < lv.size(); ++k) {
+    if (k < w.size() && w[k].size()) {
+      const Vec sw = w[k].cwiseSqrt();
+      weighted_[k].J = sw.asDiagonal() * lv[k].J;
+      weighted_[k].p = sw.cwiseProduct(lv[k].p);
+    } else {
+      weighted_[k].J = lv[k].J;
+      weighted_[k].p = lv[k].p;
+    }
+  }
+  out.message.clear();
+  if (p_.nullspace) {
+    closed_.damped(weighted_, x_);
+    bool ok = true;
+    for (int i = 0; i < n_ && ok; ++i) {
+      const double sl = 1e-12 * std::max(1.0, std::isfinite(lo[i]) ? std::abs(lo[i]) : 0.0);
+      const double su = 1e-12 * std::max(1.0, std::isfinite(up[i]) ? std::abs(up[i]) : 0.0);
+      ok = x_[i] >= lo[i] - sl && x_[i] <= up[i] + su;
+    }
+    if (ok) {
+      out.qdot = x_;
+      clip(out.qdot, lo, up);
+      finish_(lv, out);
+      out.status = hard0_ && !met_(out.residuals[0], lv[0].p) ? Status::least_squares
+                                                                 : Status::optimal;
+      out.alpha = 1.0;
+      out.solver = "closed form";
+      out.method_used = "nullspace";
+      out.level_status.assign(lv.size(), out.status);
+      return;
+    }
+    out.method_used = "qp (the nullspace solution left the bounds)";
+  } else {
+    out.method_used = "qp";
+    if (!bounds_were_active_) {
+      closed_.exact(weighted_, hard0_, ls_, x_);
+      if (inside(x_, lo, up)) {
+        out.qdot = x_;
+        finish_(lv, out);
+        if (!hard0_ || met_(out.residuals[0], lv[0].p)) {
+          out.status = Status::optimal;
+          out.alpha = 1.0;
+          out.solver = "closed form";
+          out.method_used = "qp (no bound active: closed-form optimum)";
+          out.level_status.assign(lv.size(), Status::optimal);
+          return;
+        }
+      }
+    }
+  }
+  cascade_.solve(weighted_, lo, up, cres_);
+  out.qdot = cres_.x;
+  out.status = cres_.status;
+  out.alpha = cres_.alpha;
+  out.solver = cres_.solver;
+  out.message = cres_.message;
+  out.level_status = cres_.level_status;
+  finish_(lv, out);
+  if (!p_.nullspace) {
+    bool active = false;
+    for (int i = 0; i < n_ && !active; ++i) {
+      const double x = out.qdot[i];
+      active = (std::isfinite(lo[i]) && x <= lo[i] + 1e-9 * std::max(1.0, std::abs(lo[i]))) ||
+               (std::isfinite(up[i]) && x >= up[i] - 1e-9 * std::max(1.0, std::abs(up[i])));
+    }
+    bounds_were_active_ = active;
+  }
+}
+
+}  // namespace qpik

@@ -1,0 +1,59 @@
+// The compiled twin of qpik/hierarchy.py: strict priorities by the QP cascade (with its
+// closed-form optimality certificate) or by the damped null-space closed form.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "cascade.hpp"
+
+namespace qpik {
+
+struct HierarchyParams {
+  bool nullspace = false;  // method: "nullspace" (else "qp")
+  double damping = 1e-2, threshold = 1e-3, regularization = 1e-10, rank_tol = 1e-9,
+         tikhonov = 0.0;
+};
+
+struct HierarchyResult {
+  Vec qdot;
+  Status status = Status::optimal;
+  double alpha = 1.0;
+  std::vector<double> residuals;
+  std::string solver, method_used, message;
+  std::vector<Status> level_status;
+};
+
+class Hierarchy {
+ public:
+  // W: n x n (already validated); it is normalised here as in the reference.
+  Hierarchy(int n, const std::vector<int>& dims, const Mat& W, const HierarchyParams& p);
+  // lv: (J, ṗ) per level; w: row weights per level (empty: none). Residuals unweighted.
+  void solve(const std::vector<WeightedLevel>& lv, const std::vector<Vec>& w, const Vec& lo,
+             const Vec& up, HierarchyResult& out);
+  bool bounds_were_active() const { return bounds_were_active_; }
+  const Mat& W() const { return Wm_; }
+
+ private:
+  void finish_(const std::vector<WeightedLevel>& lv, HierarchyResult& out);
+  bool met_(double residual, const Vec& p) const;
+  int n_;
+  std::vector<int> dims_;
+  HierarchyParams p_;
+  bool hard0_;
+  Mat Wm_, Z0_;
+  Cascade cascade_;
+  ClosedForms closed_;
+  LevelSolver ls_;
+  std::vector<WeightedLevel> weighted_;
+  CascadeResult cres_;
+  bool bounds_were_active_ = false;
+  Vec x_;
+};
+
+// Z₀ = L⁻ᵀ with W = L Lᵀ (twin of subspace.full_space).
+Mat full_space(const Mat& W);
+// W / (tr W / n): only W's shape matters.
+Mat normalised(const Mat& W);
+
+}  // namespace qpik

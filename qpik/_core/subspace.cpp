@@ -1,0 +1,362 @@
+// The compiled twin of qpik/subspace.py; see subspace.hpp.
+#include "subspace.hpp"
+
+#include <cmath>
+#include <limits>
+
+namespace qpik {
+
+const char* status_name(Status s) {
+  switch (s) {
+    case Status::optimal: return "optimal";
+    case Status::scaled: return "scaled";
+    case Status::least_squares: return "least_squares";
+    case Status::failed: return "failed";
+  }
+  return "failed";
+}
+
+bool inside(const Vec& x, const Vec& lo, const Vec& up) {
+  return (x.array() >= lo.array()).all() && (x.array() <= up.array()).all();
+}
+
+void clip(Vec& x, const Vec& lo, const Vec& up) {
+  x = x.cwiseMax(lo).cwiseMin(up);
+}
+
+void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
+                           double sigma_floor) {
+  m_ = static_cast<int>(A.rows());
+  d_ = static_cast<int>(A.cols());
+  A_ = A;
+  fro2_ = A_.squaredNorm();
+  have_svd_ = false;
+  if (!(fro2_ > 0.0)) {
+    rank_ = 0;
+    fast_ = true;
+    sigma_min_ = 0.0;
+    return;
+  }
+  const double tau = std::max(rank_tol * std::sqrt(fro2_), sigma_floor);
+  row_form_ = m_ <= d_;
+  if (row_form_)
+    qr_.compute(A_.transpose());  // Aᵀ = Q R, A = Rᵀ Qᵀ: σ(A) = σ(R)
+  else
+    qr_.compute(A_);  // A = Q R
+  const int k = std::min(m_, d_);
+  R_ = qr_.matrixQR().topRows(k).triangularView<Eigen::Upper>();
+  bool ok = R_.diagonal().cwiseAbs().minCoeff() > 0.0;
+  if (ok) {
+    Rinv_ = R_.triangularView<Eigen::Upper>().solve(Mat::Identity(k, k));
+    ok = Rinv_.allFinite() && 1.0 / Rinv_.norm() > tau * (1.0 + 1e-12);
+  }
+  if (ok) {
+    fast_ = true;
+    rank_ = k;
+    sigma_min_ = std::numeric_limits<double>::quiet_NaN();
+    return;
+  }
+  fast_ = false;
+  svd_(rank_tol);
+}
+
+void LevelAlgebra::svd_(double rank_tol) {
+  svd_solver_.compute(A_, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  have_svd_ = true;
+  const Vec& s = svd_solver_.singularValues();
+  const double tau = rank_tol * std::sqrt(fro2_);
+  rank_ = 0;
+  for (Eigen::Index i = 0; i < s.size(); ++i)
+    if (s[i] > tau) ++rank_;
+  sigma_min_ = rank_ ? s[rank_ - 1] : 0.0;
+}
+
+const Eigen::JacobiSVD<Mat>& LevelAlgebra::svd() {
+  if (!have_svd_) {
+    svd_solver_.compute(A_, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    have_svd_ = true;
+  }
+  return svd_solver_;
+}
+
+const Mat& LevelAlgebra::damped_factor_(double lam2) {
+  const int k = static_cast<int>(R_.rows());
+  S_.resize(2 * k, k);
+  S_.topRows(k) = R_;
+  S_.bottomRows(k).setZero();
+  S_.bottomRows(k).diagonal().setConstant(std::sqrt(lam2));
+  qr2_.compute(S_);
+  Rt_ = qr2_.matrixQR().topRows(k).triangularView<Eigen::Upper>();
+  return Rt_;
+}
+
+void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
+                              Eigen::Ref<Vec> c) {
+  if (rank_ == 0) {
+    c.setZero();
+    return;
+  }
+  if (fast_) {
+    const int k = static_cast<int>(R_.rows());
+    if (row_form_) {
+      // c = Aᵀ(AAᵀ + λ²I)⁻¹y = Q R (RᵀR + λ²I)⁻¹ y, and Q R⁻ᵀ y when λ = 0.
+      if (lam2 > 0) {
+        const Mat& Rt = damped_factor_(lam2);
+        t_ = Rt.triangularView<Eigen::Upper>().transpose().solve(y);
+        Rt.triangularView<Eigen::Upper>().solveInPlace(t_);
+        t_ = R_.triangularView<Eigen::Upper>() * t_;
+      } else {
+        t_ = R_.triangularView<Eigen::Upper>().transpose().solve(y);
+      }
+      u_ = Vec::Zero(d_);
+      u_.head(k) = t_;
+      c = qr_.householderQ() * u_;
+    } else {
+      // c = (AᵀA + λ²I)⁻¹Aᵀy = (RᵀR + λ²I)⁻¹ Rᵀ (Qᵀy)_k, and R⁻¹(Qᵀy)_k when λ = 0.
+      u_ = qr_.householderQ().transpose() * y;
+      t_ = u_.head(k);
+      if (lam2 > 0) {
+        t_ = R_.triangularView<Eigen::Upper>().transpose() * t_;
+        const Mat& Rt = damped_factor_(lam2);
+        Rt.triangularView<Eigen::Upper>().transpose().solveInPlace(t_);
+        Rt.triangularView<Eigen::Upper>().solveInPlace(t_);
+      } else {
+        R_.triangularView<Eigen::Upper>().solveInPlace(t_);
+      }
+      c = t_;
+    }
+    return;
+  }
+  const auto& U = svd_solver_.matrixU();
+  const auto& V = svd_solver_.matrixV();
+  const auto s = svd_solver_.singularValues().head(rank_).array();
+  t_.noalias() = U.leftCols(rank_).transpose() * y;
+  if (lam2 > 0)
+    t_.array() *= s / (s * s + lam2);
+  else
+    t_.array() /= s;
+  c.noalias() = V.leftCols(rank_) * t_;
+}
+
+void LevelAlgebra::truncated_apply(const Eigen::Ref<const Vec>& w, Eigen::Ref<Vec> out) {
+  if (fast_ || rank_ == 0) {
+    if (rank_ == 0)
+      out.setZero();
+    else
+      out.noalias() = A_ * w;
+    return;
+  }
+  const auto& U = svd_solver_.matrixU();
+  const auto& V = svd_solver_.matrixV();
+  t_.noalias() = V.leftCols(rank_).transpose() * w;
+  t_.array() *= svd_solver_.singularValues().head(rank_).array();
+  out.noalias() = U.leftCols(rank_) * t_;
+}
+
+void LevelAlgebra::null_basis(Mat& Q) {
+  const int k = d_ - rank_;
+  if (k == 0) {
+    Q.resize(d_, 0);
+    return;
+  }
+  if (rank_ == 0) {
+    Q = Mat::Identity(d_, d_);
+    return;
+  }
+  if (fast_) {  // row form, rank = m < d: the last d − m columns of Q span null(A)
+    E_ = Mat::Zero(d_, k);
+    E_.bottomRows(k).setIdentity();
+    Q = qr_.householderQ() * E_;
+    return;
+  }
+  Q = svd_solver_.matrixV().rightCols(k);
+}
+
+// -- SubspaceQP ---------------------------------------------------------------------
+SubspaceQP::Work& SubspaceQP::work_(int d, int rows) {
+  auto& slot = work_map_[{d, rows}];
+  if (!slot) {
+    slot = std::make_unique<Work>();
+    slot->qp.reset(static_cast<size_t>(d), 0, static_cast<size_t>(rows));
+    slot->CE.resize(0, d);
+    slot->ce0.resize(0);
+    slot->CI.resize(rows, d);
+    slot->ci0.resize(rows);
+    slot->x.resize(d);
+  }
+  return *slot;
+}
+
+bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar,
+                       const Vec& lo, const Vec& up, Vec& c, const Vec* lb,
+                       const Vec* ub) {
+  const int d = static_cast<int>(B.cols());
+  int rows = 0;
+  for (int i = 0; i < n_; ++i) rows += std::isfinite(lo[i]) + std::isfinite(up[i]);
+  if (lb)
+    for (int j = 0; j < d; ++j) rows += std::isfinite((*lb)[j]) + std::isfinite((*ub)[j]);
+  Work& w = work_(d, rows);
+  int r = 0;
+  // eiquadprog's rows read CI c + ci0 >= 0; each bound relaxed by RELAX·max(1, |b|)
+  // against degenerate vertices (see subspace.RELAX).
+  for (int i = 0; i < n_; ++i) {
+    if (std::isfinite(lo[i])) {
+      w.CI.row(r) = B.row(i);
+      w.ci0[r++] = xbar[i] - (lo[i] - RELAX * std::max(1.0, std::abs(lo[i])));
+    }
+    if (std::isfinite(up[i])) {
+      w.CI.row(r) = -B.row(i);
+      w.ci0[r++] = up[i] + RELAX * std::max(1.0, std::abs(up[i])) - xbar[i];
+    }
+  }
+  if (lb) {
+    for (int j = 0; j < d; ++j) {
+      if (std::isfinite((*lb)[j])) {
+        w.CI.row(r).setZero();
+        w.CI(r, j) = 1.0;
+        w.ci0[r++] = -(*lb)[j];
+      }
+      if (std::isfinite((*ub)[j])) {
+        w.CI.row(r).setZero();
+        w.CI(r, j) = -1.0;
+        w.ci0[r++] = (*ub)[j];
+      }
+    }
+  }
+  const auto st = w.qp.solve_quadprog(H, g, w.CE, w.ce0, w.CI, w.ci0, w.x);
+  using eiquadprog::solvers::EiquadprogFast_status;
+  switch (st) {
+    case EiquadprogFast_status::EIQUADPROG_FAST_OPTIMAL:
+      if (!w.x.allFinite()) {
+        status_ = "non-finite solution";
+        return false;
+      }
+      c = w.x;
+      status_.clear();
+      return true;
+    case EiquadprogFast_status::EIQUADPROG_FAST_INFEASIBLE: status_ = "infeasible"; break;
+    case EiquadprogFast_status::EIQUADPROG_FAST_UNBOUNDED: status_ = "unbounded"; break;
+    case EiquadprogFast_status::EIQUADPROG_FAST_MAX_ITER_REACHED:
+      status_ = "max iterations";
+      break;
+    default: status_ = "redundant equalities"; break;
+  }
+  return false;
+}
+
+// -- LevelSolver --------------------------------------------------------------------
+LevelSolver::LevelSolver(int n, const Mat& Wm, double regularization, double rank_tol,
+                         double tikhonov)
+    : n_(n), Wm_(Wm), regularization_(regularization), rank_tol_(rank_tol),
+      tikhonov_(tikhonov), qp_(n) {}
+
+bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z,
+                                Vec& x_new, Mat& Znext) {
+  A_.noalias() = J * Z;
+  alg_.compute(A_, rank_tol_);
+  if (alg_.rank() == 0) {
+    x_new = x;
+    Znext = Z;
+    return false;
+  }
+  const int d = static_cast<int>(Z.cols());
+  r_ = p;
+  r_.noalias() -= J * x;
+  c_.resize(d);
+  if (tikhonov_ > 0) {
+    // c = V_r s/(s² + t) U_rᵀ (r + A_r w) − w with w = ZᵀWx: the damping pulls x̄ + Zc
+    // toward 0 (see subspace.LevelSolver.unconstrained).
+    w_.noalias() = Z.transpose() * (Wm_ * x);
+    y_.resize(r_.size());
+    alg_.truncated_apply(w_, y_);
+    y_ += r_;
+    alg_.pinv_apply(y_, tikhonov_, c_);
+    c_ -= w_;
+  } else {
+    alg_.pinv_apply(r_, regularization_ * alg_.fro2(), c_);
+  }
+  x_new = x;
+  x_new.noalias() += Z * c_;
+  Mat Q;
+  alg_.null_basis(Q);
+  Znext.noalias() = Z * Q;
+  return true;
+}
+
+Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, Mat& Z, const Vec& lo,
+                                const Vec& up) {
+  Step out;
+  if (!unconstrained(J, p, x, Z, xn_, Znext_)) {
+    out.solver = "none";
+    return out;
+  }
+  if (inside(xn_, lo, up)) {
+    x = xn_;
+    Z = Znext_;
+    return out;
+  }
+  const int d = static_cast<int>(Z.cols());
+  const int rank = alg_.rank();
+  const double mu = tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2();
+  if (rank < d) {
+    // The reference's rotated coordinates: the Hessian is diagonal and the gradient is
+    // exactly zero on the null space of A (no round-off amplified by 1/μ).
+    const auto& svd = alg_.svd();
+    const auto& V = svd.matrixV();
+    const auto s = svd.singularValues().head(rank);
+    H_ = Mat::Zero(d, d);
+    H_.diagonal().setConstant(tikhonov_ > 0 ? tikhonov_ : NULL_WEIGHT * alg_.fro2());
+    H_.diagonal().head(rank) = s.array().square() + mu;
+    g_ = Vec::Zero(d);
+    g_.head(rank) = -(s.array() * (svd.matrixU().leftCols(rank).transpose() * r_).array())
+                         .matrix();
+    if (tikhonov_ > 0) g_.noalias() += tikhonov_ * (V.transpose() * w_);
+    B_.noalias() = Z * V;
+  } else {
+    H_.noalias() = A_.transpose() * A_;
+    H_.diagonal().array() += mu;
+    g_.noalias() = -A_.transpose() * r_;
+    if (tikhonov_ > 0) g_ += tikhonov_ * w_;
+    B_ = Z;
+  }
+  Vec c(d);
+  if (!qp_.solve(H_, g_, B_, x, lo, up, c)) {
+    out.status = Status::failed;
+    out.solver = "eiquadprog";
+    out.message = "level kept the higher levels' answer: QP backend 'eiquadprog' failed: " +
+                  qp_.status();
+    Z = Znext_;
+    return out;
+  }
+  x.noalias() += B_ * c;
+  clip(x, lo, up);
+  Z = Znext_;
+  out.solver = "eiquadprog";
+  return out;
+}
+
+Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up) {
+  Step out;
+  g_.noalias() = Z.transpose() * (Wm_ * x);
+  xn_ = x;
+  xn_.noalias() -= Z * g_;
+  if (inside(xn_, lo, up)) {
+    x = xn_;
+    return out;
+  }
+  const int d = static_cast<int>(Z.cols());
+  H_ = Mat::Identity(d, d);
+  Vec c(d);
+  if (!qp_.solve(H_, g_, Z, x, lo, up, c)) {
+    out.status = Status::failed;
+    out.solver = "eiquadprog";
+    out.message = "tie-break: QP backend 'eiquadprog' failed: " + qp_.status();
+    return out;
+  }
+  x.noalias() += Z * c;
+  clip(x, lo, up);
+  out.solver = "eiquadprog";
+  return out;
+}
+
+}  // namespace qpik

@@ -1,0 +1,134 @@
+// The compiled twin of qpik/subspace.py: one priority level at a time, in the null
+// space of the levels above it (x = x̄ + Z c, Z W-orthonormal).
+//
+// The reference reads everything off the SVD A = J Z = U S Vᵀ. An SVD of a 6 x 7 matrix
+// costs ~8 µs here, so LevelAlgebra first takes a Householder QR of A (or of Aᵀ when A
+// is wide), as backward stable as the SVD: σ_min(A) = σ_min(R) >= 1/‖R⁻¹‖_F, so when that
+// bound exceeds τ = rank_tol·‖A‖_F the reference's rank is min(m, d) and everything
+// follows from R and Q. Only where the bound fails (a level at or near a singularity) is
+// the SVD computed, with the reference's rank rule. (A Gram matrix AAᵀ would square the
+// condition number and cannot resolve σ below √ε·‖A‖.) Results do not depend on the
+// basis chosen for a subspace.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <string>
+#include <utility>
+
+#include <Eigen/Dense>
+#include <eiquadprog/eiquadprog-fast.hpp>
+
+namespace qpik {
+
+using Vec = Eigen::VectorXd;
+using Mat = Eigen::MatrixXd;
+
+class LevelAlgebra {
+ public:
+  // Analyse A (m x d). sigma_floor > 0 additionally requires every σ > sigma_floor for
+  // the fast path (the damping threshold of the null-space method).
+  void compute(const Eigen::Ref<const Mat>& A, double rank_tol, double sigma_floor = 0.0);
+
+  int rank() const { return rank_; }
+  double fro2() const { return fro2_; }
+  // Smallest kept singular value; only meaningful when !fast().
+  double sigma_min_kept() const { return sigma_min_; }
+  bool fast() const { return fast_; }
+
+  // c = V_r diag(s/(s² + λ²)) U_rᵀ y (the regularised pseudo-inverse; λ² = 0: A⁺y).
+  void pinv_apply(const Eigen::Ref<const Vec>& y, double lam2, Eigen::Ref<Vec> c);
+  // Orthonormal basis of the null space of A (the reference's V₀), d x (d − rank).
+  void null_basis(Mat& Q);
+  // A_r w for the rank-truncated A (= A on the fast path).
+  void truncated_apply(const Eigen::Ref<const Vec>& w, Eigen::Ref<Vec> out);
+  // The SVD (computed on demand: the bounded path of a rank-deficient level needs the
+  // reference's rotated coordinates, in which the null-space gradient is exactly zero).
+  const Eigen::JacobiSVD<Mat>& svd();
+
+ private:
+  void svd_(double rank_tol);
+  // R̃ with R̃ᵀR̃ = RᵀR + λ²I, from a QR of [R; λI] (backward stable, no Gram matrix).
+  const Mat& damped_factor_(double lam2);
+
+  int m_ = 0, d_ = 0, rank_ = 0;
+  double fro2_ = 0.0, sigma_min_ = 0.0;
+  bool fast_ = false, row_form_ = false, have_svd_ = false;
+  Mat A_, R_, Rinv_, S_, Rt_, E_;
+  Eigen::HouseholderQR<Mat> qr_, qr2_;
+  Eigen::JacobiSVD<Mat> svd_solver_;
+  Vec t_, u_;
+};
+
+// Relaxation of the bound rows against degenerate vertices (twin of subspace.RELAX).
+constexpr double RELAX = 1e-12;
+// Weight of a least-squares level's null-space block (twin of subspace.NULL_WEIGHT).
+constexpr double NULL_WEIGHT = 1e-6;
+
+// min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (2n one-sided rows for eiquadprog),
+// plus optional variable bounds; one solver per size, created on first use.
+class SubspaceQP {
+ public:
+  explicit SubspaceQP(int n) : n_(n) {}
+  // Returns false when eiquadprog finds no solution; status() says why.
+  bool solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar, const Vec& lo,
+             const Vec& up, Vec& c, const Vec* lb = nullptr, const Vec* ub = nullptr);
+  const std::string& status() const { return status_; }
+
+ private:
+  struct Work {
+    eiquadprog::solvers::EiquadprogFast qp;
+    Mat CE, CI;
+    Vec ce0, ci0, x;
+  };
+  Work& work_(int d, int rows);
+  int n_;
+  std::map<std::pair<int, int>, std::unique_ptr<Work>> work_map_;
+  std::string status_;
+};
+
+enum class Status { optimal, scaled, least_squares, failed };
+const char* status_name(Status s);
+
+// A level's outcome: the new point, the directions left for the levels below, and
+// whether its QP was solved (optimal) or the level kept x̄ (failed).
+struct Step {
+  Status status = Status::optimal;
+  const char* solver = "closed form";
+  std::string message;
+};
+
+// The two kinds of step the cascade takes (twin of subspace.LevelSolver).
+class LevelSolver {
+ public:
+  LevelSolver(int n, const Mat& Wm, double regularization, double rank_tol, double tikhonov);
+  double rank_tol() const { return rank_tol_; }
+  const Mat& Wm() const { return Wm_; }
+
+  // The step without bounds: x_new = x̄ + B c, Znext = what is left below. Returns false
+  // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z).
+  bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
+                     Mat& Znext);
+  // min ‖J x − ṗ‖² over x̄ + Z c within the bounds; x and Z are updated in place.
+  Step least_squares(const Mat& J, const Vec& p, Vec& x, Mat& Z, const Vec& lo,
+                     const Vec& up);
+  // The W-smallest point of x̄ + Z c within the bounds; x updated in place.
+  Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up);
+
+  SubspaceQP& qp() { return qp_; }
+
+ private:
+  int n_;
+  Mat Wm_;
+  double regularization_, rank_tol_, tikhonov_;
+  SubspaceQP qp_;
+  LevelAlgebra alg_;
+  Vec r_, w_, y_, c_, xn_;
+  Mat A_, Znext_, R_, H_, B_;
+  Vec s2_, g_;
+};
+
+bool inside(const Vec& x, const Vec& lo, const Vec& up);
+void clip(Vec& x, const Vec& lo, const Vec& up);
+
+}  // namespace qpik

@@ -1,0 +1,44 @@
+// The compiled twin of qpik/qp.py (VelocityQP.solve_level): the chapter's problem
+// min ½qdotᵀWqdot s.t. J qdot = ṗ within the bounds, in null-space form (eqs. 3-43..3-50).
+#pragma once
+
+#include <string>
+
+#include "subspace.hpp"
+
+namespace qpik {
+
+constexpr double ALPHA_MIN = 1e-6;  // α below: no progress along ṗ (least squares)
+constexpr double ALPHA_TOL = 1e-9;  // α above 1 − ALPHA_TOL: full speed (optimal)
+constexpr double ALPHA_EPS = 1e-6;  // ε·‖x_p‖²_W of the α-QP
+constexpr double RANGE_TOL = 1e-9;  // ṗ in range(J): ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞)
+
+// The hard level's outcome: point, directions left below, status and α.
+struct Level0 {
+  Status status = Status::optimal;
+  double alpha = 1.0;
+  const char* solver = "closed form";
+  std::string message;
+};
+
+class VelocityQP {
+ public:
+  // W already normalised (unit mean diagonal); Z0 = L⁻ᵀ, W = L Lᵀ.
+  VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol, double regularization);
+  // Steps 1-3 of qp.py's module doc; x and Z receive the point and the null basis.
+  Level0 solve_level(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Vec& x,
+                     Mat& Z);
+
+ private:
+  bool scaled_(const Vec& lo, const Vec& up, double y2, Level0& out, Vec& x, Mat& Z);
+  int n_;
+  Mat Z0_;
+  double rank_tol_;
+  LevelSolver levels_;
+  LevelAlgebra alg_;
+  SubspaceQP qp_;
+  Mat B_, Q_, H_, C_;
+  Vec coef_, xp_, res_, g_, z_, lb_, ub_, zero_;
+};
+
+}  // namespace qpik
