@@ -28,7 +28,7 @@ find_package(pinocchio 4.1.0 EXACT REQUIRED)
 find_package(eiquadprog REQUIRED)
 find_package(nanobind CONFIG REQUIRED)
 
-nanobind_add_module(_compiled NB_STATIC
+nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/bindings.cpp
   qpik/_core/robot.cpp
   qpik/_core/subspace.cpp
@@ -36,6 +36,8 @@ nanobind_add_module(_compiled NB_STATIC
   qpik/_core/nullspace.cpp
   qpik/_core/cascade.cpp
   qpik/_core/hierarchy.cpp
+  qpik/_core/tasks.cpp
+  qpik/_core/controller.cpp
 )
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
 target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers eiquadprog::eiquadprog)

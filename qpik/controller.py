@@ -6,6 +6,12 @@ so tasks of one level are combined by weighted least squares), compute the joint
 velocity bounds of :func:`qpik.joint_velocity_bounds`, and hand the levels to a
 reusable :class:`qpik.hierarchy.Hierarchy`. Infeasible targets and solver failures
 are statuses on the :class:`Solution`, never exceptions.
+
+Two engines run that step: the compiled one (``qpik/_core``, C++, see
+:mod:`qpik.engine`) and this module's Python reference, which computes the same
+mathematics readably. ``engine="auto"`` runs the compiled step whenever every task is
+built in; ``controller.engine`` says which one runs and ``controller.engine_reason``
+why.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ from typing import Any
 import numpy as np
 
 from . import checks
+from . import engine as engine_mod
 from .checks import Array
+from .engine import ENGINES, CompiledStep
 from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
 from .robot import Robot
@@ -40,6 +48,7 @@ class Solution:
     message: str = ""
     level_status: list[str] = field(default_factory=list)
     hierarchy: HierarchyResult | None = field(default=None, repr=False)
+    engine: str = "reference"
 
     @property
     def active_lower(self) -> Array:
@@ -63,13 +72,19 @@ class Controller:
 
     ``W`` weighs joint velocities (eq. 3-43; 1-D for a diagonal). ``limits`` applies
     the position and velocity limits as bounds at every level (``limit_gain`` and
-    ``margin`` as in :func:`qpik.joint_velocity_bounds`). ``method`` is "qp" (cascade
-    of QPs, bounds at every level) or "nullspace" (recursive closed form).
+    ``margin`` as in :func:`qpik.joint_velocity_bounds`; ``accel_max``, rad/s² per joint
+    or one number, bounds the change of qdot between steps too). ``method`` is "qp"
+    (cascade of QPs, bounds at every level) or "nullspace" (recursive closed form).
+    ``engine`` is "auto", "compiled" or "reference" (see the module doc); ``solver``,
+    ``fallback`` and backend settings in ``options`` choose the reference engine's QP
+    backend, while ``damping``, ``threshold``, ``regularization``, ``rank_tol`` and
+    ``tikhonov`` (see :class:`qpik.hierarchy.Hierarchy`) apply to both engines.
     """
 
     def __init__(self, robot: Robot, dt: float, W: Any = None, solver: str | None = None,
                  limits: bool = True, method: str = "qp", *, limit_gain: float = DEFAULT_GAIN,
-                 margin: float = 0.0, fallback: Sequence[str] = (), **options: Any) -> None:
+                 margin: float = 0.0, fallback: Sequence[str] = (), engine: str = "auto",
+                 accel_max: Any = None, **options: Any) -> None:
         if not isinstance(robot, Robot):
             raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
                             f"{type(robot).__name__}")
@@ -85,6 +100,14 @@ class Controller:
             fallback = (fallback,)
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        if accel_max is not None:
+            accel_max = checks.vector(np.broadcast_to(np.asarray(accel_max, dtype=float),
+                                                      (robot.nv,)).copy(), "accel_max")
+            if np.any(accel_max <= 0):
+                raise ValueError(f"accel_max must be positive, got {accel_max.tolist()}")
+        self.accel_max = accel_max
         self.robot, self.dt = robot, float(dt)
         self.W = checks.weight(W, robot.nv)
         self.solver, self.method, self.limits = solver, method, bool(limits)
@@ -93,11 +116,67 @@ class Controller:
         self._entries: list[_Entry] = []
         self._hierarchy: Hierarchy | None = None
         self.time = 0.0
+        self._fast_step = None
         n = robot.nv
         self._lo, self._up = np.empty(n), np.empty(n)
         self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
         self._q_shape = (robot.nq,)
-        self.last: Solution | None = None
+        self._last: Solution | None = None
+        self.engine_request = engine
+        self._compiled: CompiledStep | None = None
+        self._engine: tuple[str, str] | None = None  # (engine, reason) once chosen
+
+    # -- engine ------------------------------------------------------------------------
+    @property
+    def engine(self) -> str:
+        """The engine that runs this controller's step: "compiled" or "reference"."""
+        return self._choose()[0]
+
+    @property
+    def engine_reason(self) -> str:
+        """Why that engine runs."""
+        return self._choose()[1]
+
+    def _choose(self) -> tuple[str, str]:
+        if self._engine is not None:
+            return self._engine
+        if self._compiled is not None:
+            self._compiled.release()
+            self._compiled = None
+        self._fast_step = None
+        if self.engine_request == "reference":
+            self._engine = ("reference", "engine='reference' was asked for")
+            return self._engine
+        if not self._entries:
+            return ("compiled" if self.engine_request == "compiled" else "reference",
+                    "no task yet")
+        reason = engine_mod.why_not(self)
+        if reason is None:
+            self._compiled = CompiledStep(self)
+            self._fast_step = self._compiled.fast_step()
+            backend = [k for k in self.options if k not in engine_mod.HIERARCHY_OPTIONS]
+            note = (f"; solver={self.solver!r}, fallbacks and backend settings "
+                    f"{backend or ''} apply to the reference engine only"
+                    if self.solver or self.fallback or backend else "")
+            self._engine = ("compiled", "every task is built in: the compiled step runs, "
+                            f"its QPs solved by {engine_mod.COMPILED_SOLVER}{note}")
+        elif self.engine_request == "compiled":
+            raise engine_mod.EngineError(f"engine='compiled' cannot run this controller: "
+                                         f"{reason}")
+        else:
+            self._engine = ("reference", f"the reference engine runs: {reason}")
+        return self._engine
+
+    def _invalidate(self) -> None:
+        self._hierarchy = None
+        self._engine = None
+
+    @property
+    def last(self) -> Solution | None:
+        """The outcome of the last step (or solve), or None before the first."""
+        if self._compiled is not None and self._engine is not None:
+            return self._compiled.solution()
+        return self._last
 
     # -- tasks -----------------------------------------------------------------------
     def add_task(self, task: Task, priority: int = 0, weight: float = 1.0) -> Task:
@@ -107,9 +186,14 @@ class Controller:
         weight = checks.number(weight, "weight", positive=True)
         if int(priority) != priority:
             raise ValueError(f"priority must be an integer, got {priority}")
+        if self.engine_request == "compiled":
+            reason = engine_mod.task_reason(task)
+            if reason:
+                raise engine_mod.EngineError(f"engine='compiled' cannot run this "
+                                             f"controller: {reason}")
         task.bind(self.robot)
         self._entries.append(_Entry(task, int(priority), float(weight)))
-        self._hierarchy = None
+        self._invalidate()
         return task
 
     def remove_task(self, task: Task) -> None:
@@ -117,7 +201,7 @@ class Controller:
         self._entries = [e for e in self._entries if e.task is not task]
         if len(self._entries) == before:
             raise ValueError("remove_task: that task is not in this controller")
-        self._hierarchy = None
+        self._invalidate()
 
     @property
     def levels(self) -> list[list[Task]]:
@@ -145,6 +229,20 @@ class Controller:
     # -- control -------------------------------------------------------------------------
     def solve(self, q: Any) -> Solution:
         """Joint velocity at q for all tasks, their priorities and the limits."""
+        if self._engine is None:
+            self._choose()
+        if self._compiled is not None:
+            self._compiled.solve(self._q(q), self.time)
+            return self._compiled.solution()
+        return self._solve_reference(q)
+
+    def _q(self, q: Any) -> np.ndarray:
+        if q.__class__ is np.ndarray and q.shape == self._q_shape and q.dtype == np.float64 \
+                and q.flags.c_contiguous:
+            return q  # the compiled step checks finiteness itself
+        return self.robot.check_q(q).copy()  # the slow path also explains what is wrong
+
+    def _solve_reference(self, q: Any) -> Solution:
         t0 = time.perf_counter()
         if not (q.__class__ is np.ndarray and q.shape == self._q_shape
                 and q.dtype == np.float64 and np.isfinite(q).all()):
@@ -174,8 +272,12 @@ class Controller:
             levels.append((J, p, w))
         if self.limits:
             r = self.robot
+            prev = None
+            if self.accel_max is not None:
+                prev = self._last.qdot if self._last is not None else np.zeros(r.nv)
             lo, up = velocity_bounds(q, r.q_min, r.q_max, r.v_max, self.dt, self.limit_gain,
-                                     self.margin, out=(self._lo, self._up))
+                                     self.margin, prev, self.accel_max,
+                                     out=(self._lo, self._up))
         else:
             lo, up = self._no_lo, self._no_up
         t2 = time.perf_counter()
@@ -188,7 +290,7 @@ class Controller:
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
                         "total": t3 - t0}, res.method_used, res.solver, res.message,
                        res.level_status, res)
-        self.last = sol
+        self._last = sol
         return sol
 
     def _nonfinite(self, levels, lo: Array, up: Array) -> HierarchyResult:
@@ -200,11 +302,32 @@ class Controller:
                                ["failed"] * len(levels), _lo=lo.copy(), _up=up.copy())
 
     def step(self, q: Any) -> Array:
-        """Solve at q, integrate qdot over dt on the configuration manifold, advance time."""
-        sol = self.solve(q)
+        """Solve at q, integrate qdot over dt on the configuration manifold, advance time;
+        the step's :class:`Solution` is ``last``."""
+        fast = self._fast_step
+        if fast is not None:
+            try:
+                q_next = fast(q)
+            except TypeError:  # not a contiguous float64 array: the checked path below
+                q_next = None
+            if q_next is not None:
+                return q_next
+        if self._engine is None:
+            self._choose()
+        if self._compiled is not None:
+            q_next = self._compiled.step(self._q(q), self.time)
+            self.time += self.dt
+            return q_next
+        sol = self._solve_reference(q)
         q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
         self.time += self.dt
         return q_next
+
+    def level_jacobian(self, k: int = 0) -> Array:
+        """The stacked Jacobian of priority level k at the last step (unweighted rows)."""
+        if self._compiled is not None and self._engine is not None:
+            return self._compiled.core.level_jacobian(k)
+        return np.vstack([t._J[t.mask] for t in self.levels[k]])
 
     def reset(self, t: float = 0.0) -> None:
         self.time = float(t)
@@ -214,7 +337,7 @@ class Controller:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         self.method = method
-        self._hierarchy = None
+        self._invalidate()
 
     def set_solver(self, solver: str) -> None:
         """Switch the QP backend (takes effect at the next solve)."""
@@ -223,4 +346,11 @@ class Controller:
         if solver not in available_solvers():
             raise ValueError(f"solver must be one of {available_solvers()}, got {solver!r}")
         self.solver = solver
-        self._hierarchy = None
+        self._invalidate()
+
+    def set_engine(self, engine: str) -> None:
+        """Ask for "auto", "compiled" or "reference" (takes effect at the next solve)."""
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        self.engine_request = engine
+        self._invalidate()

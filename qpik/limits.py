@@ -12,8 +12,8 @@ crosses it.
 
 With ``accel_max`` the bounds are also intersected with qdot_prev ± accel_max·dt; where
 that would empty the interval, the position and velocity limits win (the velocity
-inside them closest to qdot_prev is taken), so braking never pushes a joint through
-its limit.
+inside them closest to qdot_prev is the whole interval), so braking never pushes a joint
+through its limit.
 
 A configuration already outside its limits never yields an empty interval: both
 bounds then point back inside and both are capped at v_max, so the joint returns at
@@ -48,14 +48,14 @@ def velocity_bounds(q: Array, q_min: Array, q_max: Array, v_max: Array, dt: floa
     fast_clip(lo, -v_max, v_max, out=lo)
     fast_clip(up, -v_max, v_max, out=up)
     if accel_max is not None and qdot_prev is not None:
+        # The velocity inside the position and velocity limits closest to qdot_prev: where
+        # the acceleration limit cannot be met, that one velocity is the interval.
+        closest = fast_clip(qdot_prev, lo, up)
         np.maximum(lo, qdot_prev - accel_max * dt, out=lo)
         np.minimum(up, qdot_prev + accel_max * dt, out=up)
-        # Acceleration may not trap a joint: keep the interval non-empty.
         bad = lo > up
         if bad.any():
-            mid = fast_clip(qdot_prev, -v_max, v_max)[bad]
-            lo[bad] = np.minimum(lo[bad], mid)
-            up[bad] = np.maximum(up[bad], mid)
+            lo[bad] = up[bad] = closest[bad]
     return lo, up
 
 

@@ -59,6 +59,9 @@ class Robot:
     parameters: dict[str, Any] = field(default_factory=dict)
     notes: str = ""
     v_max_override: Array | None = None
+    #: The URDF text the model was built from (None for a model built in Python): the one
+    #: model definition the compiled engine builds its twin from.
+    urdf_xml: str | None = None
 
     def __post_init__(self) -> None:
         self.data = self.model.createData()
@@ -230,7 +233,10 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
     if not urdf.is_file():
         raise RobotLoadError(f"{where}: urdf file {urdf} does not exist")
     try:
-        model = pin.buildModelFromUrdf(str(urdf))
+        xml = urdf.read_text(encoding="utf-8")
+        model = pin.buildModelFromXML(xml)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotLoadError(f"{urdf}: cannot be read as a URDF: {exc}") from None
     except (RuntimeError, ValueError) as exc:
         raise RobotLoadError(f"{urdf}: Pinocchio could not parse the URDF: {exc}") from None
     locked = {str(k): float(v) for k, v in man.get("locked_joints", {}).items()}
@@ -252,4 +258,5 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         parameters=dict(man.get("parameters", {})),
         notes=man.get("notes", ""),
         v_max_override=None if "v_max" not in man else np.asarray(man["v_max"], dtype=float),
+        urdf_xml=xml,
     )

@@ -25,6 +25,7 @@ def test_priority_zero_is_the_chapters_problem(rng):
     target.translation += np.array([0.01, -0.02, 0.01])
     task = c.add_task(PoseTask(target=target, gain=5.0), priority=0)
     sol = c.solve(r.home)
+    r.update(r.home)  # the task's own (J, ṗ) from the Python kinematics
     J, pdot = task.compute(r.home)
     np.testing.assert_allclose(sol.qdot, qpik.weighted_min_norm(J, pdot, W), atol=1e-9)
     assert sol.status == "optimal" and sol.residuals[0] < 1e-9
@@ -99,7 +100,7 @@ def test_failing_solver_is_a_status_not_a_crash(monkeypatch):
     monkeypatch.setitem(backends._DIRECT, "daqp", Broken)
     monkeypatch.setattr("qpik.subspace.RECOVERY_SOLVERS", ())
     r = robot("srs7")
-    c = Controller(r, 1e-3, solver="daqp")
+    c = Controller(r, 1e-3, solver="daqp", engine="reference")  # the Python backends
     far = r.frame_pose(r.home)
     far.translation += np.array([0.3, 0.0, 0.0])  # too fast for the bounds: the QP must run
     c.add_task(PoseTask(target=far, gain=20.0), 0)

@@ -75,3 +75,14 @@ def test_acceleration_bound_never_pushes_through_a_position_limit():
     lo, up = qpik.joint_velocity_bounds(r, q, 1e-3, qdot_prev=np.ones(2), accel_max=1.0)
     assert np.all(q + 1e-3 * up <= r.q_max)  # the joint stops at its limit
     assert np.all(lo <= up)
+
+
+def test_braking_at_a_limit_never_crosses_it():
+    """A joint on its upper limit still moving up: the acceleration limit cannot stop it
+    in one step, and the position limit wins (the bound is exactly the limit's 0)."""
+    from qpik.limits import velocity_bounds
+
+    lo, up = velocity_bounds(np.array([0.0]), np.array([-10.0]), np.array([0.0]),
+                             np.array([2.0]), 1e-3, 0.5, 0.0, np.array([0.5]),
+                             np.array([100.0]))
+    assert up[0] <= 0.0 and lo[0] <= up[0]

@@ -1,9 +1,14 @@
 // nanobind module qpik._compiled: the compiled control step, seen from Python.
 #include <nanobind/nanobind.h>
 #include <nanobind/eigen/dense.h>
+#include <nanobind/stl/array.h>
+#include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <stdexcept>
+
+#include "controller.hpp"
 #include "hierarchy.hpp"
 #include "robot.hpp"
 
@@ -18,12 +23,43 @@ std::vector<std::string> status_names(const std::vector<qpik::Status>& s) {
   return out;
 }
 
+// The configuration vector of a compiled step: float64, C-contiguous (no copy), size nq,
+// finite; the same messages as qpik.checks.vector.
+void check_q(const qpik::Robot& r, const Eigen::Ref<const qpik::Vec>& q) {
+  if (q.size() != r.nq())
+    throw std::invalid_argument("q must have shape (" + std::to_string(r.nq()) +
+                                ",), got shape (" + std::to_string(q.size()) + ",)");
+  if (!q.allFinite()) throw std::invalid_argument("q contains NaN or inf");
+}
+
+qpik::Trajectory trajectory(const std::string& kind, const std::vector<int>& comps,
+                            const std::vector<double>& values, double duration,
+                            double radius, double period, double amplitude, int component) {
+  using K = qpik::Trajectory::Kind;
+  qpik::Trajectory t;
+  if (kind == "hold") t.kind = K::hold;
+  else if (kind == "offset") t.kind = K::offset;
+  else if (kind == "line") t.kind = K::line;
+  else if (kind == "circle") t.kind = K::circle;
+  else if (kind == "sine") t.kind = K::sine;
+  else if (kind == "none") t.kind = K::none;
+  else throw std::invalid_argument("unknown trajectory kind '" + kind + "'");
+  t.comps = comps;
+  t.values = values;
+  t.duration = duration;
+  t.radius = radius;
+  t.period = period;
+  t.amplitude = amplitude;
+  t.component = component;
+  return t;
+}
+
 }  // namespace
 
 NB_MODULE(_compiled, m) {
   m.attr("pinocchio_version") = QPIK_PINOCCHIO_VERSION;
 
-  nb::class_<qpik::Robot>(m, "Robot")
+  nb::class_<qpik::Robot>(m, "Robot")  // held by std::shared_ptr (controllers share it)
       .def(nb::init<const std::string&, const std::vector<std::string>&,
                     const std::vector<double>&>(),
            "urdf_xml"_a, "locked_names"_a, "locked_values"_a)
@@ -71,10 +107,131 @@ NB_MODULE(_compiled, m) {
         out["status"] = std::string(qpik::status_name(r.status));
         out["alpha"] = r.alpha;
         out["residuals"] = r.residuals;
-        out["solver"] = r.solver;
-        out["method_used"] = r.method_used;
+        out["solver"] = std::string(r.solver);
+        out["method_used"] = std::string(r.method_used);
         out["message"] = r.message;
         out["level_status"] = status_names(r.level_status);
         return out;
       }, "J"_a, "pdot"_a, "row_weights"_a, "lower"_a, "upper"_a);
+
+  using qpik::Controller;
+  nb::class_<qpik::Timing>(m, "Timing")
+      .def_ro("kinematics", &qpik::Timing::kinematics)
+      .def_ro("tasks", &qpik::Timing::tasks)
+      .def_ro("solve", &qpik::Timing::solve)
+      .def_ro("total", &qpik::Timing::total);
+
+  nb::class_<Controller>(m, "Controller")
+      .def("__init__", [](Controller* self, std::shared_ptr<qpik::Robot> robot, double dt,
+                          const qpik::Mat& W, const qpik::HierarchyParams& p, bool limits,
+                          const qpik::Vec& q_min, const qpik::Vec& q_max,
+                          const qpik::Vec& v_max, double gain, double margin,
+                          const qpik::Vec& accel_max) {
+             qpik::ControllerLimits lim{limits, q_min, q_max, v_max, accel_max, gain, margin};
+             new (self) Controller(std::move(robot), dt, W, p, lim);
+           },
+           "robot"_a, "dt"_a, "W"_a, "params"_a, "limits"_a, "q_min"_a, "q_max"_a,
+           "v_max"_a, "gain"_a, "margin"_a, "accel_max"_a)
+      .def("add_frame", [](Controller& c, int level, double weight, double gain,
+                           std::vector<int> mask, int fid, int first, int full_dim, bool log,
+                           bool local, const qpik::Mat3& R, const qpik::Vec3& p) {
+             auto t = std::make_unique<qpik::FrameTask>(c.robot().nv(), gain, std::move(mask),
+                                                        fid, first, full_dim, log, local);
+             t->set_target(R, p);
+             return c.add(std::move(t), level, weight);
+           })
+      .def("add_posture", [](Controller& c, int level, double weight, double gain,
+                             std::vector<int> mask, const qpik::Vec& q_ref) {
+             return c.add(std::make_unique<qpik::PostureTask>(c.robot().nv(), gain,
+                                                              std::move(mask), q_ref),
+                          level, weight);
+           })
+      .def("add_swivel", [](Controller& c, int level, double weight, double gain,
+                            std::array<int, 3> fids, const qpik::Vec3& ref, double target) {
+             return c.add(std::make_unique<qpik::SwivelTask>(c.robot().nv(), gain, fids, ref,
+                                                             target),
+                          level, weight);
+           })
+      .def("add_joint_limit", [](Controller& c, int level, double weight, double gain,
+                                 const qpik::Vec& mid, const qpik::Vec& inv_span2) {
+             return c.add(std::make_unique<qpik::JointLimitTask>(c.robot().nv(), gain, mid,
+                                                                 inv_span2),
+                          level, weight);
+           })
+      .def("add_manipulability", [](Controller& c, int level, double weight, double gain,
+                                    int fid, int first, int rows) {
+             return c.add(std::make_unique<qpik::ManipulabilityTask>(c.robot(), gain, fid,
+                                                                     first, rows),
+                          level, weight);
+           })
+      .def("add_linear", [](Controller& c, int level, double weight, const qpik::Mat& J,
+                            const qpik::Vec& pdot) {
+             return c.add(std::make_unique<qpik::LinearTask>(c.robot().nv(), J, pdot), level,
+                          weight);
+           })
+      .def("set_gain", [](Controller& c, int i, double g) { c.task(i).gain = g; })
+      .def("set_frame_target", [](Controller& c, int i, const qpik::Mat3& R,
+                                  const qpik::Vec3& p) {
+        dynamic_cast<qpik::FrameTask&>(c.task(i)).set_target(R, p);
+      })
+      .def("set_posture_target", [](Controller& c, int i, const qpik::Vec& q) {
+        dynamic_cast<qpik::PostureTask&>(c.task(i)).set_target(q);
+      })
+      .def("set_swivel", [](Controller& c, int i, double target, const qpik::Vec3& ref) {
+        dynamic_cast<qpik::SwivelTask&>(c.task(i)).set_target(target, ref);
+      })
+      .def("set_linear", [](Controller& c, int i, const qpik::Mat& J, const qpik::Vec& p) {
+        dynamic_cast<qpik::LinearTask&>(c.task(i)).set(J, p);
+      })
+      .def("set_trajectory", [](Controller& c, int i, const std::string& kind,
+                                const std::vector<int>& comps,
+                                const std::vector<double>& values, double duration,
+                                double radius, double period, double amplitude,
+                                int component) {
+        c.task(i).trajectory =
+            trajectory(kind, comps, values, duration, radius, period, amplitude, component);
+      })
+      .def("value", [](Controller& c, int i) { return c.task(i).value(); })
+      .def("finalize", &Controller::finalize)
+      .def("solve", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t) {
+             check_q(c.robot(), q);
+             return qpik::Vec(c.solve(q, t));
+           }, "q"_a.noconvert(), "t"_a)
+      // The hot path from Python: q_next written into an array the caller allocated
+      // (numpy allocates a small array faster than a returned Eigen vector converts).
+      .def("step_into", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t,
+                           Eigen::Ref<qpik::Vec> out) {
+             check_q(c.robot(), q);
+             if (out.size() != q.size()) throw std::invalid_argument("out must have q's size");
+             c.step(q, t, out);
+           }, "q"_a.noconvert(), "t"_a, "out"_a.noconvert())
+      .def("step", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t) {
+             check_q(c.robot(), q);
+             qpik::Vec out(q.size());
+             c.step(q, t, out);
+             return out;
+           }, "q"_a.noconvert(), "t"_a)
+      .def_prop_ro("qdot", [](const Controller& c) { return qpik::Vec(c.result().qdot); })
+      .def_prop_ro("status", [](const Controller& c) {
+        return std::string(qpik::status_name(c.result().status));
+      })
+      .def_prop_ro("alpha", [](const Controller& c) { return c.result().alpha; })
+      .def_prop_ro("residuals", [](const Controller& c) { return c.result().residuals; })
+      .def_prop_ro("level_status", [](const Controller& c) {
+        return status_names(c.result().level_status);
+      })
+      .def_prop_ro("solver", [](const Controller& c) { return std::string(c.result().solver); })
+      .def_prop_ro("method_used", [](const Controller& c) {
+        return std::string(c.result().method_used);
+      })
+      .def_prop_ro("message", [](const Controller& c) { return c.result().message; })
+      .def_prop_ro("lower", [](const Controller& c) { return qpik::Vec(c.lower()); })
+      .def_prop_ro("upper", [](const Controller& c) { return qpik::Vec(c.upper()); })
+      .def_prop_ro("timing", [](const Controller& c) { return c.timing(); })
+      .def_prop_ro("n_levels", &Controller::n_levels)
+      .def_prop_ro("solves", &Controller::solves)
+      .def("level_jacobian", [](const Controller& c, int k) {
+        return qpik::Mat(c.level_jacobian(k));
+      })
+      .def("level_pdot", [](const Controller& c, int k) { return qpik::Vec(c.level_pdot(k)); });
 }

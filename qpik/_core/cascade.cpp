@@ -1,58 +1,65 @@
 // The compiled twin of qpik/cascade.py; see cascade.hpp.
 #include "cascade.hpp"
 
+#include <cstring>
+
 namespace qpik {
 
 Cascade::Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& Z0,
                  double rank_tol, double regularization, double tikhonov)
     : n_(n), hard0_(dims[0] <= n), tie_break_(ls_tie_break_needed(dims.size(), dims[0] <= n)),
-      Z0_(Z0), levels_(n, Wm, regularization, rank_tol, tikhonov) {
+      Z_(dims.size() + 1) {
+  Z_[0] = Z0;
+  for (std::size_t k = 0; k <= dims.size(); ++k)
+    levels_.push_back(std::make_unique<LevelSolver>(n, Wm, regularization, rank_tol, tikhonov));
   if (hard0_) vqp_ = std::make_unique<VelocityQP>(n, Wm, Z0, rank_tol, regularization);
 }
 
 void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
                     CascadeResult& out) {
-  out.x = Vec::Zero(n_);
+  out.x.setZero(n_);
   clip(out.x, lo, up);
-  Z_ = Z0_;
   out.status = Status::optimal;
   out.alpha = 1.0;
   out.solver = "closed form";
   out.message.clear();
   out.level_status.clear();
-  auto note = [&out](const std::string& m) {
-    if (m.empty()) return;
+  auto note = [&out](const char* m, std::size_t level, bool numbered) {
+    if (!*m) return;
     if (!out.message.empty()) out.message += "; ";
+    if (numbered) out.message += "level " + std::to_string(level) + ": ";
     out.message += m;
   };
+  const Mat* Z = &Z_[0];  // what the levels so far leave free
   for (std::size_t k = 0; k < lv.size(); ++k) {
-    if (Z_.cols() == 0) {  // the higher levels fixed every joint velocity
+    if (Z->cols() == 0) {  // the higher levels fixed every joint velocity
       out.level_status.push_back(Status::optimal);
       continue;
     }
     if (k == 0 && hard0_) {
-      Level0 r = vqp_->solve_level(lv[0].J, lv[0].p, lo, up, out.x, Z_);
+      Level0 r = vqp_->solve_level(lv[0].J, lv[0].p, lo, up, out.x, Z_[1]);
       out.status = r.status;
       out.alpha = r.alpha;
       out.solver = r.solver;
       out.level_status.push_back(r.status);
-      note(r.message);
+      note(r.message, 0, false);
       if (r.status == Status::failed) {
         out.level_status.resize(lv.size(), Status::failed);
-        break;
+        return;
       }
+      Z = &Z_[1];
       continue;
     }
-    Step step = levels_.least_squares(lv[k].J, lv[k].p, out.x, Z_, lo, up);
+    Step step = levels_[k]->least_squares(lv[k].J, lv[k].p, out.x, *Z, Z_[k + 1], lo, up);
+    Z = &Z_[k + 1];
     out.level_status.push_back(step.status);
-    if (std::string(step.solver) != "closed form" && std::string(step.solver) != "none")
-      out.solver = step.solver;
-    if (!step.message.empty()) note("level " + std::to_string(k) + ": " + step.message);
+    if (std::strcmp(step.solver, "eiquadprog") == 0) out.solver = step.solver;
+    note(step.message, k, true);
   }
   const bool tie_break = tie_break_ || out.status == Status::least_squares;
-  if (out.status != Status::failed && tie_break && Z_.cols()) {
-    Step step = levels_.w_min(out.x, Z_, lo, up);
-    note(step.message);
+  if (tie_break && Z->cols()) {
+    Step step = levels_[lv.size()]->w_min(out.x, *Z, lo, up);
+    note(step.message, 0, false);
   }
 }
 

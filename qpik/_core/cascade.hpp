@@ -26,13 +26,15 @@ class Cascade {
           double rank_tol, double regularization, double tikhonov);
   void solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
              CascadeResult& out);
-  LevelSolver& levels() { return levels_; }
+  // One least-squares solver per level (and one more for the tie-break); the closed-form
+  // certificate uses them too.
+  std::vector<std::unique_ptr<LevelSolver>>& levels() { return levels_; }
 
  private:
   int n_;
   bool hard0_, tie_break_;
-  Mat Z0_, Z_;
-  LevelSolver levels_;
+  std::vector<Mat> Z_;  // Z_[k]: what the levels above k leave free
+  std::vector<std::unique_ptr<LevelSolver>> levels_;
   std::unique_ptr<VelocityQP> vqp_;
 };
 

@@ -24,9 +24,10 @@ Hierarchy::Hierarchy(int n, const std::vector<int>& dims, const Mat& W,
     : n_(n), dims_(dims), p_(p), hard0_(dims[0] <= n), Wm_(normalised(W)),
       Z0_(full_space(Wm_)),
       cascade_(n, dims, Wm_, Z0_, p.rank_tol, p.regularization, p.tikhonov),
-      closed_(n, Z0_, p.rank_tol, p.damping, p.threshold, p.tikhonov),
-      ls_(n, Wm_, p.regularization, p.rank_tol, p.tikhonov) {
+      closed_(n, dims.size(), Z0_, p.rank_tol, p.damping, p.threshold, p.tikhonov) {
   weighted_.resize(dims.size());
+  sqrt_w_.resize(dims.size());
+  res_.resize(dims.size());
 }
 
 bool Hierarchy::met_(double residual, const Vec& p) const {
@@ -35,17 +36,20 @@ bool Hierarchy::met_(double residual, const Vec& p) const {
 
 void Hierarchy::finish_(const std::vector<WeightedLevel>& lv, HierarchyResult& out) {
   out.residuals.resize(lv.size());
-  for (std::size_t k = 0; k < lv.size(); ++k)
-    out.residuals[k] = (lv[k].J * out.qdot - lv[k].p).norm();
+  for (std::size_t k = 0; k < lv.size(); ++k) {
+    res_[k] = lv[k].p;
+    res_[k].noalias() -= lv[k].J * out.qdot;
+    out.residuals[k] = res_[k].norm();
+  }
 }
 
 void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Vec>& w,
                       const Vec& lo, const Vec& up, HierarchyResult& out) {
   for (std::size_t k = 0; k < lv.size(); ++k) {
     if (k < w.size() && w[k].size()) {
-      const Vec sw = w[k].cwiseSqrt();
-      weighted_[k].J = sw.asDiagonal() * lv[k].J;
-      weighted_[k].p = sw.cwiseProduct(lv[k].p);
+      sqrt_w_[k] = w[k].cwiseSqrt();
+      weighted_[k].J.noalias() = sqrt_w_[k].asDiagonal() * lv[k].J;
+      weighted_[k].p = sqrt_w_[k].cwiseProduct(lv[k].p);
     } else {
       weighted_[k].J = lv[k].J;
       weighted_[k].p = lv[k].p;
@@ -76,7 +80,7 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
   } else {
     out.method_used = "qp";
     if (!bounds_were_active_) {
-      closed_.exact(weighted_, hard0_, ls_, x_);
+      closed_.exact(weighted_, hard0_, cascade_.levels(), x_);
       if (inside(x_, lo, up)) {
         out.qdot = x_;
         finish_(lv, out);

@@ -20,7 +20,9 @@ struct HierarchyResult {
   Status status = Status::optimal;
   double alpha = 1.0;
   std::vector<double> residuals;
-  std::string solver, method_used, message;
+  const char* solver = "closed form";
+  const char* method_used = "qp";
+  std::string message;
   std::vector<Status> level_status;
 };
 
@@ -44,8 +46,8 @@ class Hierarchy {
   Mat Wm_, Z0_;
   Cascade cascade_;
   ClosedForms closed_;
-  LevelSolver ls_;
   std::vector<WeightedLevel> weighted_;
+  std::vector<Vec> sqrt_w_, res_;
   CascadeResult cres_;
   bool bounds_were_active_ = false;
   Vec x_;

@@ -9,59 +9,68 @@ double damping_for(double sigma_min, double damping, double threshold) {
   return damping * damping * (1.0 - ratio * ratio);
 }
 
+ClosedForms::ClosedForms(int n, std::size_t n_levels, const Mat& Z0, double rank_tol,
+                         double damping, double threshold, double tikhonov)
+    : n_(n), rank_tol_(rank_tol), damping_(damping), threshold_(threshold),
+      tikhonov_(tikhonov), work_(n_levels), Z_(n_levels + 1) {
+  Z_[0] = Z0;
+}
+
 void ClosedForms::damped(const std::vector<WeightedLevel>& levels, Vec& x) {
-  x = Vec::Zero(n_);
-  Z_ = Z0_;
+  x.setZero(n_);
   const std::size_t last = levels.size() - 1;
   for (std::size_t k = 0; k < levels.size(); ++k) {
     const auto& L = levels[k];
-    A_.noalias() = L.J * Z_;
+    auto& w = work_[k];
+    const Mat& Z = Z_[k];
+    w.A.noalias() = L.J * Z;
     // The fast path also proves σ_min >= threshold, where the damping is zero.
-    alg_.compute(A_, rank_tol_, threshold_);
-    if (alg_.rank()) {
+    w.alg.compute(w.A, rank_tol_, threshold_);
+    if (w.alg.rank()) {
       const double lam2 =
-          tikhonov_ + (alg_.fast() ? 0.0 : damping_for(alg_.sigma_min_kept(), damping_,
-                                                       threshold_));
-      r_ = L.p;
-      r_.noalias() -= L.J * x;
-      c_.resize(Z_.cols());
-      alg_.pinv_apply(r_, lam2, c_);
-      x.noalias() += Z_ * c_;
+          tikhonov_ +
+          (w.alg.fast() ? 0.0 : damping_for(w.alg.sigma_min_kept(), damping_, threshold_));
+      w.r = L.p;
+      w.r.noalias() -= L.J * x;
+      w.c.resize(Z.cols());
+      w.alg.pinv_apply(w.r, lam2, w.c);
+      x.noalias() += Z * w.c;
     }
     if (k < last) {
-      alg_.null_basis(Q_);
-      Zn_.noalias() = Z_ * Q_;
-      Z_.swap(Zn_);
-      if (Z_.cols() == 0) break;  // nothing left for the lower levels
+      w.alg.null_basis(w.Q);
+      Z_[k + 1].noalias() = Z * w.Q;
+      if (Z_[k + 1].cols() == 0) break;  // nothing left for the lower levels
     }
   }
 }
 
 void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
-                        LevelSolver& ls, Vec& x) {
-  x = Vec::Zero(n_);
-  Z_ = Z0_;
-  for (std::size_t k = 0; k < levels.size(); ++k) {
+                        std::vector<std::unique_ptr<LevelSolver>>& ls, Vec& x) {
+  x.setZero(n_);
+  std::size_t k = 0;
+  for (; k < levels.size(); ++k) {
     const auto& L = levels[k];
+    const Mat& Z = Z_[k];
     if (k == 0 && hard0) {
-      A_.noalias() = L.J * Z_;
-      alg_.compute(A_, rank_tol_);
-      c_.resize(Z_.cols());
-      alg_.pinv_apply(L.p, 0.0, c_);
-      x.noalias() = Z_ * c_;
-      alg_.null_basis(Q_);
-      Zn_.noalias() = Z_ * Q_;
-      Z_.swap(Zn_);
+      auto& w = work_[0];
+      w.A.noalias() = L.J * Z;
+      w.alg.compute(w.A, rank_tol_);
+      w.c.resize(Z.cols());
+      w.alg.pinv_apply(L.p, 0.0, w.c);
+      x.noalias() = Z * w.c;
+      w.alg.null_basis(w.Q);
+      Z_[1].noalias() = Z * w.Q;
     } else {
-      ls.unconstrained(L.J, L.p, x, Z_, xn_, Zn_);
+      ls[k]->unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1]);
       x.swap(xn_);
-      Z_.swap(Zn_);
     }
-    if (Z_.cols() == 0) break;
+    if (Z_[k + 1].cols() == 0) break;
   }
-  if (Z_.cols() && ls_tie_break_needed(levels.size(), hard0)) {
-    c_.noalias() = Z_.transpose() * (ls.Wm() * x);
-    x.noalias() -= Z_ * c_;
+  const Mat& Zlast = Z_[std::min(k + 1, levels.size())];
+  if (Zlast.cols() && ls_tie_break_needed(levels.size(), hard0)) {
+    Wx_.noalias() = ls[0]->Wm() * x;
+    g_.noalias() = Zlast.transpose() * Wx_;
+    x.noalias() -= Zlast * g_;
   }
 }
 

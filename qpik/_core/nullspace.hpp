@@ -2,6 +2,7 @@
 // priorities, qdot = J₁⁺ṗ₁ + N₁(J₂N₁)⁺(ṗ₂ − J₂J₁⁺ṗ₁) + ... (eqs. 3-39..3-50), no bounds.
 #pragma once
 
+#include <memory>
 #include <vector>
 
 #include "subspace.hpp"
@@ -17,30 +18,34 @@ struct WeightedLevel {
 // λ² of the damped inverse (twin of qpik.inverse.damping_for with adaptive=True).
 double damping_for(double sigma_min, double damping, double threshold);
 
-class ClosedForms {
- public:
-  ClosedForms(int n, const Mat& Z0, double rank_tol, double damping, double threshold,
-              double tikhonov)
-      : n_(n), Z0_(Z0), rank_tol_(rank_tol), damping_(damping), threshold_(threshold),
-        tikhonov_(tikhonov) {}
-  // The null-space method: adaptive damping of every level's smallest σ.
-  void damped(const std::vector<WeightedLevel>& levels, Vec& x);
-  // The cascade's answer when no bound is active (its optimality certificate).
-  void exact(const std::vector<WeightedLevel>& levels, bool hard0, LevelSolver& ls, Vec& x);
-
- private:
-  int n_;
-  Mat Z0_;
-  double rank_tol_, damping_, threshold_, tikhonov_;
-  LevelAlgebra alg_;
-  Mat A_, Z_, Q_, Zn_;
-  Vec r_, c_, xn_;
-};
-
 // A least-squares level leaves its null part to the levels below; after the last one
 // the W-norm decides it (a single hard level has minimised the W-norm itself).
 inline bool ls_tie_break_needed(std::size_t n_levels, bool hard0) {
   return !(n_levels == 1 && hard0);
 }
+
+class ClosedForms {
+ public:
+  ClosedForms(int n, std::size_t n_levels, const Mat& Z0, double rank_tol, double damping,
+              double threshold, double tikhonov);
+  // The null-space method: adaptive damping of every level's smallest σ.
+  void damped(const std::vector<WeightedLevel>& levels, Vec& x);
+  // The cascade's answer when no bound is active (its optimality certificate), with the
+  // cascade's own per-level solvers.
+  void exact(const std::vector<WeightedLevel>& levels, bool hard0,
+             std::vector<std::unique_ptr<LevelSolver>>& ls, Vec& x);
+
+ private:
+  struct Work {
+    LevelAlgebra alg;
+    Mat A, Q;
+    Vec r, c;
+  };
+  int n_;
+  double rank_tol_, damping_, threshold_, tikhonov_;
+  std::vector<Work> work_;
+  std::vector<Mat> Z_;  // Z_[k]: what the levels above k leave free (Z_[0] = Z₀)
+  Vec xn_, Wx_, g_;
+};
 
 }  // namespace qpik

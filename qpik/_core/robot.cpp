@@ -3,13 +3,12 @@
 
 #include <stdexcept>
 
+#include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/model.hpp>
-#include <pinocchio/multibody/data.hpp>
-#include <pinocchio/multibody/model.hpp>
 #include <pinocchio/parsers/urdf.hpp>
 
 namespace qpik {
@@ -117,9 +116,9 @@ void Robot::frame_jacobian(int fid, Axes axes, Eigen::Ref<Mat6X> J) const {
       axes == Axes::base ? pinocchio::LOCAL_WORLD_ALIGNED : pinocchio::LOCAL, J);
 }
 
-void Robot::integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
-                      double dt, Eigen::Ref<Vec> out) const {
-  pinocchio::integrate(impl_->model, q, v * dt, out);
+void Robot::integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& dq,
+                      Eigen::Ref<Vec> out) const {
+  pinocchio::integrate(impl_->model, q, dq, out);
 }
 
 }  // namespace qpik

@@ -53,8 +53,8 @@ class Robot {
   const Vec3& translation(int fid) const;
   // After update(): the 6 x nv Jacobian of a frame, rows [v; ω].
   void frame_jacobian(int fid, Axes axes, Eigen::Ref<Mat6X> J) const;
-  // q ⊕ v·dt on the configuration manifold.
-  void integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v, double dt,
+  // q ⊕ dq on the configuration manifold (dq = qdot·dt, computed by the caller).
+  void integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& dq,
                  Eigen::Ref<Vec> out) const;
 
  private:

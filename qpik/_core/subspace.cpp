@@ -24,6 +24,30 @@ void clip(Vec& x, const Vec& lo, const Vec& up) {
   x = x.cwiseMax(lo).cwiseMin(up);
 }
 
+// Orthonormal basis (columns of Q) of the range of the orthogonal projector P of rank k:
+// pivoted Gram–Schmidt on P's columns (each column of P lies in its range).
+void projector_basis(const Mat& P, int k, Mat& Q) {
+  const Eigen::Index d = P.rows();
+  Q.resize(d, k);
+  for (int j = 0; j < k; ++j) {
+    Eigen::Index best = 0;
+    double best2 = -1.0;
+    for (Eigen::Index i = 0; i < d; ++i) {  // the column with the largest residual
+      double r2 = P(i, i);
+      for (int l = 0; l < j; ++l) r2 -= Q(i, l) * Q(i, l);
+      if (r2 > best2) {
+        best2 = r2;
+        best = i;
+      }
+    }
+    auto q = Q.col(j);
+    q = P.col(best);
+    for (int pass = 0; pass < 2; ++pass)  // classical Gram–Schmidt, twice
+      for (int l = 0; l < j; ++l) q -= Q.col(l).dot(q) * Q.col(l);
+    q.normalize();
+  }
+}
+
 void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
                            double sigma_floor) {
   m_ = static_cast<int>(A.rows());
@@ -31,33 +55,52 @@ void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
   A_ = A;
   fro2_ = A_.squaredNorm();
   have_svd_ = false;
+  lam2_ = -1.0;
+  sigma_min_ = std::numeric_limits<double>::quiet_NaN();
   if (!(fro2_ > 0.0)) {
     rank_ = 0;
-    fast_ = true;
+    mode_ = Mode::cholesky;
     sigma_min_ = 0.0;
     return;
   }
-  const double tau = std::max(rank_tol * std::sqrt(fro2_), sigma_floor);
   row_form_ = m_ <= d_;
-  if (row_form_)
-    qr_.compute(A_.transpose());  // Aᵀ = Q R, A = Rᵀ Qᵀ: σ(A) = σ(R)
-  else
-    qr_.compute(A_);  // A = Q R
-  const int k = std::min(m_, d_);
-  R_ = qr_.matrixQR().topRows(k).triangularView<Eigen::Upper>();
-  bool ok = R_.diagonal().cwiseAbs().minCoeff() > 0.0;
-  if (ok) {
-    Rinv_ = R_.triangularView<Eigen::Upper>().solve(Mat::Identity(k, k));
-    ok = Rinv_.allFinite() && 1.0 / Rinv_.norm() > tau * (1.0 + 1e-12);
-  }
-  if (ok) {
-    fast_ = true;
-    rank_ = k;
-    sigma_min_ = std::numeric_limits<double>::quiet_NaN();
+  rank_ = std::min(m_, d_);
+  const double tau = std::max(rank_tol * std::sqrt(fro2_), sigma_floor);
+  if (cholesky_(tau)) {
+    mode_ = Mode::cholesky;
     return;
   }
-  fast_ = false;
+  if (qr_(tau)) {
+    mode_ = Mode::qr;
+    return;
+  }
+  mode_ = Mode::svd;
   svd_(rank_tol);
+}
+
+bool LevelAlgebra::cholesky_(double tau) {
+  if (row_form_)
+    G_.noalias() = A_ * A_.transpose();
+  else
+    G_.noalias() = A_.transpose() * A_;
+  llt_.compute(G_);
+  if (llt_.info() != Eigen::Success) return false;
+  const int k = rank_;
+  Linv_ = llt_.matrixL().solve(Mat::Identity(k, k));
+  const double bound = 1.0 / Linv_.squaredNorm();  // <= λ_min(G) = σ_min²
+  return std::isfinite(bound) && bound >= GRAM_MIN * fro2_ && bound > tau * tau * 4.0;
+}
+
+bool LevelAlgebra::qr_(double tau) {
+  if (row_form_)
+    qr_solver_.compute(A_.transpose());  // Aᵀ = Q R, A = Rᵀ Qᵀ: σ(A) = σ(R)
+  else
+    qr_solver_.compute(A_);  // A = Q R
+  const int k = rank_;
+  R_ = qr_solver_.matrixQR().topRows(k).triangularView<Eigen::Upper>();
+  if (!(R_.diagonal().cwiseAbs().minCoeff() > 0.0)) return false;
+  Rinv_ = R_.triangularView<Eigen::Upper>().solve(Mat::Identity(k, k));
+  return Rinv_.allFinite() && 1.0 / Rinv_.norm() > tau * (1.0 + 1e-12);
 }
 
 void LevelAlgebra::svd_(double rank_tol) {
@@ -96,7 +139,28 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
     c.setZero();
     return;
   }
-  if (fast_) {
+  if (mode_ == Mode::cholesky) {
+    // Row form: c = Aᵀ(AAᵀ + λ²I)⁻¹y; column form: c = (AᵀA + λ²I)⁻¹Aᵀy.
+    const Eigen::LLT<Mat>* f = &llt_;
+    if (lam2 > 0) {
+      if (lam2 != lam2_) {
+        Gl_ = G_;
+        Gl_.diagonal().array() += lam2;
+        llt_damped_.compute(Gl_);
+        lam2_ = lam2;
+      }
+      f = &llt_damped_;
+    }
+    if (row_form_) {
+      t_ = f->solve(y);
+      c.noalias() = A_.transpose() * t_;
+    } else {
+      t_.noalias() = A_.transpose() * y;
+      c = f->solve(t_);
+    }
+    return;
+  }
+  if (mode_ == Mode::qr) {
     const int k = static_cast<int>(R_.rows());
     if (row_form_) {
       // c = Aᵀ(AAᵀ + λ²I)⁻¹y = Q R (RᵀR + λ²I)⁻¹ y, and Q R⁻ᵀ y when λ = 0.
@@ -110,10 +174,10 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
       }
       u_ = Vec::Zero(d_);
       u_.head(k) = t_;
-      c = qr_.householderQ() * u_;
+      c = qr_solver_.householderQ() * u_;
     } else {
       // c = (AᵀA + λ²I)⁻¹Aᵀy = (RᵀR + λ²I)⁻¹ Rᵀ (Qᵀy)_k, and R⁻¹(Qᵀy)_k when λ = 0.
-      u_ = qr_.householderQ().transpose() * y;
+      u_ = qr_solver_.householderQ().transpose() * y;
       t_ = u_.head(k);
       if (lam2 > 0) {
         t_ = R_.triangularView<Eigen::Upper>().transpose() * t_;
@@ -139,7 +203,7 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
 }
 
 void LevelAlgebra::truncated_apply(const Eigen::Ref<const Vec>& w, Eigen::Ref<Vec> out) {
-  if (fast_ || rank_ == 0) {
+  if (mode_ != Mode::svd || rank_ == 0) {
     if (rank_ == 0)
       out.setZero();
     else
@@ -163,10 +227,20 @@ void LevelAlgebra::null_basis(Mat& Q) {
     Q = Mat::Identity(d_, d_);
     return;
   }
-  if (fast_) {  // row form, rank = m < d: the last d − m columns of Q span null(A)
-    E_ = Mat::Zero(d_, k);
-    E_.bottomRows(k).setIdentity();
-    Q = qr_.householderQ() * E_;
+  if (mode_ == Mode::cholesky) {  // row form, rank = m < d: P = I − Aᵀ(AAᵀ)⁻¹A = I − XᵀX
+    Gl_.noalias() = Linv_ * A_;   // X = L⁻¹A (m x d)
+    P_.noalias() = -Gl_.transpose() * Gl_;
+    P_.diagonal().array() += 1.0;
+    projector_basis(P_, k, Q);
+    return;
+  }
+  if (mode_ == Mode::qr) {  // row form: the last d − m columns of Q span null(A)
+    Q.resize(d_, k);
+    for (int j = 0; j < k; ++j) {  // column by column: no workspace allocation
+      e_ = Vec::Zero(d_);
+      e_[rank_ + j] = 1.0;
+      Q.col(j).noalias() = qr_solver_.householderQ() * e_;
+    }
     return;
   }
   Q = svd_solver_.matrixV().rightCols(k);
@@ -232,7 +306,7 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
         return false;
       }
       c = w.x;
-      status_.clear();
+      status_ = "";
       return true;
     case EiquadprogFast_status::EIQUADPROG_FAST_INFEASIBLE: status_ = "infeasible"; break;
     case EiquadprogFast_status::EIQUADPROG_FAST_UNBOUNDED: status_ = "unbounded"; break;
@@ -266,7 +340,8 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   if (tikhonov_ > 0) {
     // c = V_r s/(s² + t) U_rᵀ (r + A_r w) − w with w = ZᵀWx: the damping pulls x̄ + Zc
     // toward 0 (see subspace.LevelSolver.unconstrained).
-    w_.noalias() = Z.transpose() * (Wm_ * x);
+    Wx_.noalias() = Wm_ * x;
+    w_.noalias() = Z.transpose() * Wx_;
     y_.resize(r_.size());
     alg_.truncated_apply(w_, y_);
     y_ += r_;
@@ -277,22 +352,20 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   }
   x_new = x;
   x_new.noalias() += Z * c_;
-  Mat Q;
-  alg_.null_basis(Q);
-  Znext.noalias() = Z * Q;
+  alg_.null_basis(Q_);
+  Znext.noalias() = Z * Q_;
   return true;
 }
 
-Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, Mat& Z, const Vec& lo,
-                                const Vec& up) {
+Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z,
+                                Mat& Znext, const Vec& lo, const Vec& up) {
   Step out;
-  if (!unconstrained(J, p, x, Z, xn_, Znext_)) {
+  if (!unconstrained(J, p, x, Z, xn_, Znext)) {
     out.solver = "none";
     return out;
   }
   if (inside(xn_, lo, up)) {
     x = xn_;
-    Z = Znext_;
     return out;
   }
   const int d = static_cast<int>(Z.cols());
@@ -300,7 +373,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, Mat& Z, cons
   const double mu = tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2();
   if (rank < d) {
     // The reference's rotated coordinates: the Hessian is diagonal and the gradient is
-    // exactly zero on the null space of A (no round-off amplified by 1/μ).
+    // exactly zero on the null space of A (no round-off amplified by the small weight).
     const auto& svd = alg_.svd();
     const auto& V = svd.matrixV();
     const auto s = svd.singularValues().head(rank);
@@ -319,25 +392,23 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, Mat& Z, cons
     if (tikhonov_ > 0) g_ += tikhonov_ * w_;
     B_ = Z;
   }
-  Vec c(d);
-  if (!qp_.solve(H_, g_, B_, x, lo, up, c)) {
+  c_.resize(d);
+  if (!qp_.solve(H_, g_, B_, x, lo, up, c_)) {
     out.status = Status::failed;
     out.solver = "eiquadprog";
-    out.message = "level kept the higher levels' answer: QP backend 'eiquadprog' failed: " +
-                  qp_.status();
-    Z = Znext_;
+    out.message = "level kept the higher levels' answer: QP backend 'eiquadprog' failed";
     return out;
   }
-  x.noalias() += B_ * c;
+  x.noalias() += B_ * c_;
   clip(x, lo, up);
-  Z = Znext_;
   out.solver = "eiquadprog";
   return out;
 }
 
 Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up) {
   Step out;
-  g_.noalias() = Z.transpose() * (Wm_ * x);
+  Wx_.noalias() = Wm_ * x;
+  g_.noalias() = Z.transpose() * Wx_;
   xn_ = x;
   xn_.noalias() -= Z * g_;
   if (inside(xn_, lo, up)) {
@@ -346,14 +417,14 @@ Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up) {
   }
   const int d = static_cast<int>(Z.cols());
   H_ = Mat::Identity(d, d);
-  Vec c(d);
-  if (!qp_.solve(H_, g_, Z, x, lo, up, c)) {
+  c_.resize(d);
+  if (!qp_.solve(H_, g_, Z, x, lo, up, c_)) {
     out.status = Status::failed;
     out.solver = "eiquadprog";
-    out.message = "tie-break: QP backend 'eiquadprog' failed: " + qp_.status();
+    out.message = "tie-break: QP backend 'eiquadprog' failed";
     return out;
   }
-  x.noalias() += Z * c;
+  x.noalias() += Z * c_;
   clip(x, lo, up);
   out.solver = "eiquadprog";
   return out;

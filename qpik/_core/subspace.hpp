@@ -2,13 +2,17 @@
 // space of the levels above it (x = x̄ + Z c, Z W-orthonormal).
 //
 // The reference reads everything off the SVD A = J Z = U S Vᵀ. An SVD of a 6 x 7 matrix
-// costs ~8 µs here, so LevelAlgebra first takes a Householder QR of A (or of Aᵀ when A
-// is wide), as backward stable as the SVD: σ_min(A) = σ_min(R) >= 1/‖R⁻¹‖_F, so when that
-// bound exceeds τ = rank_tol·‖A‖_F the reference's rank is min(m, d) and everything
-// follows from R and Q. Only where the bound fails (a level at or near a singularity) is
-// the SVD computed, with the reference's rank rule. (A Gram matrix AAᵀ would square the
-// condition number and cannot resolve σ below √ε·‖A‖.) Results do not depend on the
-// basis chosen for a subspace.
+// costs ~8 µs here, so LevelAlgebra proves the rank another way and takes the cheapest
+// factorisation that is accurate for the level at hand:
+//  - Cholesky of the smaller Gram matrix G (AAᵀ or AᵀA) when σ_min² >= 1/‖L⁻¹‖²_F proves
+//    σ_min² >= GRAM_MIN·‖A‖²_F: the condition number is then below ~1/√GRAM_MIN, the
+//    normal equations lose less than 1e-10, and σ_min is far above the rank threshold
+//    τ = rank_tol·‖A‖_F (the rounding of G cannot flip that proof);
+//  - else a Householder QR of A (or Aᵀ), as backward stable as the SVD, when
+//    σ_min(A) = σ_min(R) >= 1/‖R⁻¹‖_F > τ;
+//  - else (a level at or near a singularity) the SVD, with the reference's rank rule.
+// On the first two paths the reference's rank is min(m, d). Results do not depend on
+// the basis chosen for a subspace.
 #pragma once
 
 #include <map>
@@ -34,7 +38,7 @@ class LevelAlgebra {
   double fro2() const { return fro2_; }
   // Smallest kept singular value; only meaningful when !fast().
   double sigma_min_kept() const { return sigma_min_; }
-  bool fast() const { return fast_; }
+  bool fast() const { return mode_ != Mode::svd; }
 
   // c = V_r diag(s/(s² + λ²)) U_rᵀ y (the regularised pseudo-inverse; λ² = 0: A⁺y).
   void pinv_apply(const Eigen::Ref<const Vec>& y, double lam2, Eigen::Ref<Vec> c);
@@ -47,23 +51,30 @@ class LevelAlgebra {
   const Eigen::JacobiSVD<Mat>& svd();
 
  private:
+  enum class Mode { cholesky, qr, svd };
+  bool cholesky_(double tau);
+  bool qr_(double tau);
   void svd_(double rank_tol);
   // R̃ with R̃ᵀR̃ = RᵀR + λ²I, from a QR of [R; λI] (backward stable, no Gram matrix).
   const Mat& damped_factor_(double lam2);
 
   int m_ = 0, d_ = 0, rank_ = 0;
-  double fro2_ = 0.0, sigma_min_ = 0.0;
-  bool fast_ = false, row_form_ = false, have_svd_ = false;
-  Mat A_, R_, Rinv_, S_, Rt_, E_;
-  Eigen::HouseholderQR<Mat> qr_, qr2_;
+  double fro2_ = 0.0, sigma_min_ = 0.0, lam2_ = -1.0;
+  Mode mode_ = Mode::svd;
+  bool row_form_ = false, have_svd_ = false;
+  Mat A_, G_, Gl_, Linv_, P_, R_, Rinv_, S_, Rt_;
+  Eigen::LLT<Mat> llt_, llt_damped_;
+  Eigen::HouseholderQR<Mat> qr_solver_, qr2_;
   Eigen::JacobiSVD<Mat> svd_solver_;
-  Vec t_, u_;
+  Vec t_, u_, e_;
 };
 
 // Relaxation of the bound rows against degenerate vertices (twin of subspace.RELAX).
 constexpr double RELAX = 1e-12;
 // Weight of a least-squares level's null-space block (twin of subspace.NULL_WEIGHT).
 constexpr double NULL_WEIGHT = 1e-6;
+// σ_min² / ‖A‖²_F above which a level is solved from its Gram matrix (see LevelAlgebra).
+constexpr double GRAM_MIN = 1e-5;
 
 // min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (2n one-sided rows for eiquadprog),
 // plus optional variable bounds; one solver per size, created on first use.
@@ -73,7 +84,7 @@ class SubspaceQP {
   // Returns false when eiquadprog finds no solution; status() says why.
   bool solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar, const Vec& lo,
              const Vec& up, Vec& c, const Vec* lb = nullptr, const Vec* ub = nullptr);
-  const std::string& status() const { return status_; }
+  const char* status() const { return status_; }
 
  private:
   struct Work {
@@ -84,7 +95,7 @@ class SubspaceQP {
   Work& work_(int d, int rows);
   int n_;
   std::map<std::pair<int, int>, std::unique_ptr<Work>> work_map_;
-  std::string status_;
+  const char* status_ = "";
 };
 
 enum class Status { optimal, scaled, least_squares, failed };
@@ -95,10 +106,11 @@ const char* status_name(Status s);
 struct Step {
   Status status = Status::optimal;
   const char* solver = "closed form";
-  std::string message;
+  const char* message = "";
 };
 
-// The two kinds of step the cascade takes (twin of subspace.LevelSolver).
+// The two kinds of step the cascade takes (twin of subspace.LevelSolver). One instance
+// per level, so that every buffer keeps its size from step to step.
 class LevelSolver {
  public:
   LevelSolver(int n, const Mat& Wm, double regularization, double rank_tol, double tikhonov);
@@ -109,13 +121,12 @@ class LevelSolver {
   // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z).
   bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
                      Mat& Znext);
-  // min ‖J x − ṗ‖² over x̄ + Z c within the bounds; x and Z are updated in place.
-  Step least_squares(const Mat& J, const Vec& p, Vec& x, Mat& Z, const Vec& lo,
-                     const Vec& up);
+  // min ‖J x − ṗ‖² over x̄ + Z c within the bounds; x is updated in place, Znext receives
+  // the directions left for the levels below.
+  Step least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z, Mat& Znext,
+                     const Vec& lo, const Vec& up);
   // The W-smallest point of x̄ + Z c within the bounds; x updated in place.
   Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up);
-
-  SubspaceQP& qp() { return qp_; }
 
  private:
   int n_;
@@ -123,9 +134,8 @@ class LevelSolver {
   double regularization_, rank_tol_, tikhonov_;
   SubspaceQP qp_;
   LevelAlgebra alg_;
-  Vec r_, w_, y_, c_, xn_;
-  Mat A_, Znext_, R_, H_, B_;
-  Vec s2_, g_;
+  Vec r_, w_, y_, c_, xn_, g_, Wx_;
+  Mat A_, Q_, H_, B_;
 };
 
 bool inside(const Vec& x, const Vec& lo, const Vec& up);

@@ -35,19 +35,19 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
   // Bounded least squares from x̄ = clip(0) over the whole space.
   x = zero_;
   clip(x, lo, up);
-  const Vec start = x;
-  Z = Z0_;
-  Step step = levels_.least_squares(J, p, x, Z, lo, up);
+  start_ = x;
+  Step step = levels_.least_squares(J, p, x, Z0_, Z, lo, up);
   out.solver = step.solver;
   if (step.status == Status::failed) {
-    x = start;
+    x = start_;
     out.status = Status::failed;
     out.alpha = 0.0;
     out.message = step.message;
     return out;
   }
   const double norm2 = p.squaredNorm();
-  const double alpha = norm2 > 0 ? (J * x).dot(p) / norm2 : 0.0;
+  Jx_.noalias() = J * x;
+  const double alpha = norm2 > 0 ? Jx_.dot(p) / norm2 : 0.0;
   out.status = Status::least_squares;
   out.alpha = std::min(std::max(alpha, 0.0), 1.0);
   out.message = "ṗ is not achievable inside the bounds: bounded least squares";
@@ -79,7 +79,7 @@ bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double y2, Level0& out, V
     return false;
   } else {
     out.status = Status::scaled;
-    out.message = "ṗ scaled to " + std::to_string(alpha) + " of its speed to fit the bounds";
+    out.message = "ṗ scaled to fit the bounds";
   }
   out.alpha = alpha;
   out.solver = "eiquadprog";

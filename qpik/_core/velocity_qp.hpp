@@ -18,7 +18,7 @@ struct Level0 {
   Status status = Status::optimal;
   double alpha = 1.0;
   const char* solver = "closed form";
-  std::string message;
+  const char* message = "";
 };
 
 class VelocityQP {
@@ -38,7 +38,7 @@ class VelocityQP {
   LevelAlgebra alg_;
   SubspaceQP qp_;
   Mat B_, Q_, H_, C_;
-  Vec coef_, xp_, res_, g_, z_, lb_, ub_, zero_;
+  Vec coef_, xp_, res_, g_, z_, lb_, ub_, zero_, start_, Jx_;
 };
 
 }  // namespace qpik

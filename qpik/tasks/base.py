@@ -29,17 +29,48 @@ class Task(abc.ABC):
     name: str = "task"
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
-        from ..checks import number
-
-        gain = number(gain, "gain")
-        if gain < 0:
-            raise ValueError(f"gain must be >= 0, got {gain}")
+        #: Flags of the controllers whose compiled twin of this task must be refreshed
+        #: when a parameter changes (see :mod:`qpik.engine`); set by ``_changed``.
+        self._watchers: list[list[bool]] = []
+        #: (compiled controller, task index) while a compiled step runs this task.
+        self._twin: tuple[Any, int] | None = None
         self.gain = gain
         self._mask_arg = None if mask is None else [int(i) for i in mask]
-        self.trajectory: Trajectory | None = None
+        self._trajectory: Trajectory | None = None
         self.robot: Robot | None = None
         self._time = 0.0
         self._ref_cache: tuple[float, Any, Any] = (float("nan"), None, None)
+
+    def _changed(self) -> None:
+        for flag in self._watchers:
+            flag[0] = True
+
+    @property
+    def gain(self) -> float:
+        """K of ṗ = ṗ_ff + K·e (1/s)."""
+        return self._gain
+
+    @gain.setter
+    def gain(self, value: float) -> None:
+        from ..checks import number
+
+        value = number(value, "gain")
+        if value < 0:
+            raise ValueError(f"gain must be >= 0, got {value}")
+        self._gain = value
+        self._changed()
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """The reference's trajectory (offsets in the task's coordinates), or None."""
+        return self._trajectory
+
+    @trajectory.setter
+    def trajectory(self, trajectory: Trajectory | None) -> None:
+        if trajectory is not None and self.robot is not None:
+            trajectory.resize(self.full_dim)
+        self._trajectory = trajectory
+        self._changed()
 
     # -- set-up ----------------------------------------------------------------------
     def bind(self, robot: Robot) -> None:
@@ -64,9 +95,15 @@ class Task(abc.ABC):
     def follow(self, trajectory: Trajectory | None) -> Task:
         """Move the reference along ``trajectory`` (offsets in the task's coordinates)."""
         self.trajectory = trajectory
-        if trajectory is not None and self.robot is not None:
-            trajectory.resize(self.full_dim)
         return self
+
+    def hold_pending(self) -> bool:
+        """Whether the task still has to take its target from the first configuration."""
+        return False
+
+    def resolve_hold(self) -> None:  # noqa: B027 (most tasks hold nothing)
+        """Take the held target from the robot's current kinematics (what the first
+        ``compute`` does); the compiled engine calls it before its first step."""
 
     def _setup(self, robot: Robot) -> None:
         """Resolve frames for ``robot``; default: nothing to resolve."""

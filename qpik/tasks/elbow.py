@@ -111,12 +111,12 @@ class SwivelTask(Task):
                  shoulder: str | None = None, elbow: str | None = None,
                  wrist: str | None = None) -> None:
         super().__init__(gain)
-        self.target = None
+        self._target: float | None = None
         if target is not None:
             self.set_target(target)
         self._names = (shoulder, elbow, wrist)
-        self.ref: Array | None = None
-        self.angle = float("nan")
+        self._ref: Array | None = None
+        self._angle = float("nan")
 
     def _setup(self, robot) -> None:
         names = [n or getattr(robot, k) for n, k in
@@ -128,10 +128,50 @@ class SwivelTask(Task):
         self.fids = [robot.frame_id(n) for n in names]
         self._Jp = [np.zeros((6, robot.nv)) for _ in range(3)]
 
-    def set_target(self, angle: float) -> None:
+    @property
+    def target(self) -> float | None:
+        """The swivel angle asked for [rad]; None until the first solve when it holds."""
+        return self._target
+
+    @target.setter
+    def target(self, angle: float | None) -> None:
         from ..checks import number
 
-        self.target = number(angle, "swivel target [rad]")
+        self._target = None if angle is None else number(angle, "swivel target [rad]")
+        self._changed()
+
+    def set_target(self, angle: float) -> None:
+        self.target = angle
+
+    @property
+    def ref(self) -> Array | None:
+        """The reference direction the angle is measured from (fixed at the first solve)."""
+        return None if self._ref is None else self._ref.copy()
+
+    @ref.setter
+    def ref(self, direction: Any) -> None:
+        from ..checks import vector
+
+        self._ref = None if direction is None else vector(direction, "swivel ref", 3).copy()
+        self._changed()
+
+    @property
+    def angle(self) -> float:
+        """ψ at the last solve [rad]."""
+        if self._twin is not None:
+            core, index = self._twin
+            return core.value(index)
+        return self._angle
+
+    def hold_pending(self) -> bool:
+        return self._target is None or self._ref is None
+
+    def resolve_hold(self) -> None:
+        s, e, w = self.points()
+        if self._ref is None:
+            self._ref = _reference((w - s) / np.linalg.norm(w - s))
+        if self._target is None:
+            self._target = swivel_angle(s, e, w, self._ref)
 
     def points(self) -> list[Array]:
         return [self.robot.data.oMf[f].translation for f in self.fids]
@@ -141,15 +181,15 @@ class SwivelTask(Task):
         for fid, J in zip(self.fids, self._Jp, strict=True):
             J[:] = pin.getFrameJacobian(robot.model, robot.data, fid, LWA)
         s, e, w = self.points()
-        if self.ref is None:
-            self.ref = _reference((w - s) / np.linalg.norm(w - s))
-        psi, grad = _swivel_jacobian(s, e, w, self.ref, self._Jp[0][:3], self._Jp[1][:3],
+        if self._ref is None:
+            self._ref = _reference((w - s) / np.linalg.norm(w - s))
+        psi, grad = _swivel_jacobian(s, e, w, self._ref, self._Jp[0][:3], self._Jp[1][:3],
                                      self._Jp[2][:3])
-        self.angle = psi
-        if self.target is None:
-            self.target = psi
+        self._angle = psi
+        if self._target is None:
+            self._target = psi
         off, vel = self.reference_offset()
-        goal = self.target + (0.0 if off is None else float(off[0]))
+        goal = self._target + (0.0 if off is None else float(off[0]))
         self._J[0] = grad
         self._e[0] = np.angle(np.exp(1j * (goal - psi)))
         if vel is not None:

@@ -62,7 +62,7 @@ class _FrameTask(Task):
         self.frame = frame
         self.convention = error
         self.mask_axes = mask_axes
-        self.target: pin.SE3 | None = None if target is None else as_se3(target)
+        self._target: pin.SE3 | None = None if target is None else as_se3(target)
         self._Jfull = np.zeros((6, 0))
         self._efull = np.zeros(6)
 
@@ -71,8 +71,26 @@ class _FrameTask(Task):
         self.fid = robot.frame_id(self.frame)
         self._Jfull = np.zeros((6, robot.nv))
 
+    @property
+    def target(self) -> pin.SE3 | None:
+        """The target pose (a copy: assign or ``set_target`` to change it); None until the
+        first solve when the task holds the pose it starts from."""
+        return None if self._target is None else self._target.copy()
+
+    @target.setter
+    def target(self, target: Any) -> None:
+        self._target = None if target is None else as_se3(target)
+        self._changed()
+
     def set_target(self, target: Any) -> None:
-        self.target = as_se3(target)
+        self.target = target
+
+    def hold_pending(self) -> bool:
+        return self._target is None
+
+    def resolve_hold(self) -> None:
+        if self._target is None:
+            self._target = self.robot.data.oMf[self.fid].copy()
 
     def pose(self) -> pin.SE3:
         """The frame's pose at the last update."""
@@ -82,20 +100,20 @@ class _FrameTask(Task):
         """The target including the trajectory offset at the current time."""
         off, _ = self.reference_offset()
         if off is None:
-            return self.target
+            return self._target
         full = np.zeros(6)
         full[self.rows] = off
-        R = self.target.rotation
+        R = self._target.rotation
         if self.rows.stop > 3:  # the offset has a rotation part
             R = pin.exp3(full[3:]) @ R
-        return pin.SE3(R, self.target.translation + full[:3])
+        return pin.SE3(R, self._target.translation + full[:3])
 
     def _evaluate(self, q: Array) -> None:
         robot = self.robot
         T = robot.data.oMf[self.fid]
-        if self.target is None:  # hold the pose found at the first solve
-            self.target = T.copy()
-        Tt = self.target if self.trajectory is None else self.current_target()
+        if self._target is None:  # hold the pose found at the first solve
+            self._target = T.copy()
+        Tt = self._target if self.trajectory is None else self.current_target()
         J, e = self._Jfull, self._efull
         if self.convention == "split":
             J[:] = pin.getFrameJacobian(robot.model, robot.data, self.fid, LWA)

@@ -87,6 +87,7 @@ class Manipulability(Task):
             raise ValueError(f"rows must be 'all', 'linear' or 'angular', got {rows!r}")
         self.rows = sel[rows]
         self.frame = frame
+        self._value = float("nan")
 
     def _setup(self, robot) -> None:
         self.full_dim = robot.nv
@@ -109,6 +110,14 @@ class Manipulability(Task):
         grad = w * np.einsum("ij,kij->k", X, dJ)
         return w, grad
 
+    @property
+    def value(self) -> float:
+        """w(q) at the last solve."""
+        if self._twin is not None:
+            core, index = self._twin
+            return core.value(index)
+        return self._value
+
     def _evaluate(self, q: Array) -> None:
-        self.value, grad = self.value_and_gradient(q)
+        self._value, grad = self.value_and_gradient(q)
         self._e[:] = grad

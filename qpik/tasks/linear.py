@@ -16,9 +16,10 @@ class LinearTask(Task):
 
     def __init__(self, J: Any, pdot: Any) -> None:
         super().__init__(gain=1.0)
-        self.J = checks.matrix(J, "J")
-        self.pdot = checks.vector(pdot, "pdot", self.J.shape[0])
+        self.J = checks.matrix(J, "J").copy()
+        self.pdot = checks.vector(pdot, "pdot", self.J.shape[0]).copy()
         self.full_dim = self.J.shape[0]
+        self.J.flags.writeable = self.pdot.flags.writeable = False  # change them with set()
 
     def _setup(self, robot) -> None:
         if self.J.shape[1] != robot.nv:
@@ -28,9 +29,12 @@ class LinearTask(Task):
     def set(self, J: Any = None, pdot: Any = None) -> None:
         """Replace J and/or ṗ between steps (same shapes)."""
         if J is not None:
-            self.J[:] = checks.matrix(J, "J", *self.J.shape)
+            self.J = checks.matrix(J, "J", *self.J.shape).copy()
+            self.J.flags.writeable = False
         if pdot is not None:
-            self.pdot[:] = checks.vector(pdot, "pdot", self.full_dim)
+            self.pdot = checks.vector(pdot, "pdot", self.full_dim).copy()
+            self.pdot.flags.writeable = False
+        self._changed()
 
     def _evaluate(self, q: Array) -> None:
         self._J[:] = self.J

@@ -23,14 +23,19 @@ class PostureTask(Task):
     def _setup(self, robot) -> None:
         self.full_dim = robot.nv
         q_ref = robot.home if self._q_ref_arg is None else self._q_ref_arg
-        self.q_ref = checks.vector(q_ref, "q_ref", robot.nq).copy()
+        self._set_q_ref(checks.vector(q_ref, "q_ref", robot.nq))
 
     def bind(self, robot) -> None:
         super().bind(robot)
         self._J[:] = np.eye(robot.nv)
 
+    def _set_q_ref(self, q_ref: Array) -> None:
+        self.q_ref = q_ref.copy()
+        self.q_ref.flags.writeable = False  # change it with set_target (compiled twin)
+        self._changed()
+
     def set_target(self, q_ref: Any) -> None:
-        self.q_ref[:] = checks.vector(q_ref, "q_ref", self.q_ref.size)
+        self._set_q_ref(checks.vector(q_ref, "q_ref", self.q_ref.size))
 
     def _evaluate(self, q: Array) -> None:
         off, vel = self.reference_offset()

@@ -1,0 +1,115 @@
+// The compiled twin of qpik/controller.py; see controller.hpp.
+#include "controller.hpp"
+
+#include <chrono>
+#include <limits>
+#include <stdexcept>
+
+#include "limits.hpp"
+
+namespace qpik {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double seconds(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+}  // namespace
+
+Controller::Controller(std::shared_ptr<Robot> robot, double dt, const Mat& W,
+                       const HierarchyParams& p, const ControllerLimits& limits)
+    : robot_(std::move(robot)), dt_(dt), W_(W), params_(p), limits_(limits) {
+  const int n = robot_->nv();
+  lo_ = Vec::Constant(n, -std::numeric_limits<double>::infinity());
+  up_ = Vec::Constant(n, std::numeric_limits<double>::infinity());
+  qdot_prev_ = Vec::Zero(n);
+  dv_ = Vec::Zero(n);
+}
+
+int Controller::add(std::unique_ptr<Task> task, int level, double weight) {
+  entries_.push_back({std::move(task), level, weight, 0});
+  hierarchy_.reset();
+  return static_cast<int>(entries_.size()) - 1;
+}
+
+void Controller::finalize() {
+  int n_levels = 0;
+  for (const auto& e : entries_) n_levels = std::max(n_levels, e.level + 1);
+  if (n_levels == 0) throw std::invalid_argument("the controller has no task: add_task() first");
+  const int n = robot_->nv();
+  std::vector<int> dims(static_cast<std::size_t>(n_levels), 0);
+  for (auto& e : entries_) {
+    e.row = dims[static_cast<std::size_t>(e.level)];
+    dims[static_cast<std::size_t>(e.level)] += e.task->dim();
+  }
+  levels_.assign(static_cast<std::size_t>(n_levels), WeightedLevel{});
+  weights_.assign(static_cast<std::size_t>(n_levels), Vec());
+  for (int k = 0; k < n_levels; ++k) {
+    auto& L = levels_[static_cast<std::size_t>(k)];
+    L.J = Mat::Zero(dims[static_cast<std::size_t>(k)], n);
+    L.p = Vec::Zero(dims[static_cast<std::size_t>(k)]);
+    // Row weights only where the tasks of a level differ in weight (as controller.py).
+    Vec w(dims[static_cast<std::size_t>(k)]);
+    bool uniform = true;
+    double first = std::numeric_limits<double>::quiet_NaN();
+    for (const auto& e : entries_) {
+      if (e.level != k) continue;
+      w.segment(e.row, e.task->dim()).setConstant(e.weight);
+      if (first != first) first = e.weight;
+      uniform = uniform && e.weight == first;
+    }
+    if (!uniform) weights_[static_cast<std::size_t>(k)] = w;
+  }
+  hierarchy_ = std::make_unique<Hierarchy>(n, dims, W_, params_);
+}
+
+const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
+  const auto t0 = Clock::now();
+  if (!hierarchy_) finalize();
+  robot_->update(q);
+  const auto t1 = Clock::now();
+  for (auto& e : entries_) {
+    auto& L = levels_[static_cast<std::size_t>(e.level)];
+    const int m = e.task->dim();
+    e.task->compute(*robot_, q, t, L.J.middleRows(e.row, m), L.p.segment(e.row, m));
+  }
+  if (limits_.enabled)
+    velocity_bounds(q, limits_.q_min, limits_.q_max, limits_.v_max, dt_, limits_.gain,
+                    limits_.margin, qdot_prev_, limits_.accel_max, lo_, up_);
+  const auto t2 = Clock::now();
+  bool finite = true;
+  for (const auto& L : levels_) finite = finite && L.p.allFinite();
+  if (!finite)
+    nonfinite_();
+  else
+    hierarchy_->solve(levels_, weights_, lo_, up_, result_);
+  qdot_prev_ = result_.qdot;
+  ++solves_;
+  const auto t3 = Clock::now();
+  timing_ = {seconds(t0, t1), seconds(t1, t2), seconds(t2, t3), seconds(t0, t3)};
+  return result_.qdot;
+}
+
+void Controller::nonfinite_() {
+  // A task produced NaN/inf (e.g. a singular task Jacobian): report, do not move.
+  std::string bad;
+  for (std::size_t k = 0; k < levels_.size(); ++k)
+    if (!levels_[k].p.allFinite()) bad += (bad.empty() ? "" : ", ") + std::to_string(k);
+  result_.qdot = Vec::Zero(robot_->nv());
+  clip(result_.qdot, lo_, up_);
+  result_.status = Status::failed;
+  result_.alpha = 0.0;
+  result_.residuals.assign(levels_.size(), std::numeric_limits<double>::quiet_NaN());
+  result_.solver = "";
+  result_.method_used = params_.nullspace ? "nullspace" : "qp";
+  result_.message = "non-finite task velocity at level(s) [" + bad + "]";
+  result_.level_status.assign(levels_.size(), Status::failed);
+}
+
+void Controller::step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> q_next) {
+  const Vec& qdot = solve(q, t);
+  dv_ = qdot * dt_;
+  robot_->integrate(q, dv_, q_next);
+}
+
+}  // namespace qpik

@@ -1,0 +1,74 @@
+// The compiled twin of qpik/controller.py: robot + prioritised tasks + joint limits, one
+// control step: kinematics once, every task's rows into its level's buffers, the bounds,
+// the hierarchy. Infeasible targets and solver failures are statuses, never exceptions.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "hierarchy.hpp"
+#include "tasks.hpp"
+
+namespace qpik {
+
+struct ControllerLimits {
+  bool enabled = true;
+  Vec q_min, q_max, v_max, accel_max;  // accel_max empty: no acceleration bound
+  double gain = 0.5, margin = 0.0;
+};
+
+struct Timing {
+  double kinematics = 0, tasks = 0, solve = 0, total = 0;  // seconds
+};
+
+class Controller {
+ public:
+  Controller(std::shared_ptr<Robot> robot, double dt, const Mat& W, const HierarchyParams& p,
+             const ControllerLimits& limits);
+  // Tasks in the order of the Python controller's entries; `level` is the index of the
+  // task's priority among the distinct priorities. Returns the task's index.
+  int add(std::unique_ptr<Task> task, int level, double weight);
+  Task& task(int i) { return *entries_[static_cast<std::size_t>(i)].task; }
+  // Allocate the level buffers and the hierarchy (after the last add).
+  void finalize();
+
+  const Vec& solve(const Eigen::Ref<const Vec>& q, double t);
+  void step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> q_next);
+
+  const HierarchyResult& result() const { return result_; }
+  const Vec& lower() const { return lo_; }
+  const Vec& upper() const { return up_; }
+  const Timing& timing() const { return timing_; }
+  const Mat& level_jacobian(int k) const { return levels_[static_cast<std::size_t>(k)].J; }
+  const Vec& level_pdot(int k) const { return levels_[static_cast<std::size_t>(k)].p; }
+  int n_levels() const { return static_cast<int>(levels_.size()); }
+  const Robot& robot() const { return *robot_; }
+  // Number of solves so far (the Python layer rebuilds its Solution when it changes).
+  long solves() const { return solves_; }
+
+ private:
+  struct Entry {
+    std::unique_ptr<Task> task;
+    int level;
+    double weight;
+    int row = 0;
+  };
+  void nonfinite_();
+
+  std::shared_ptr<Robot> robot_;
+  double dt_;
+  Mat W_;
+  HierarchyParams params_;
+  ControllerLimits limits_;
+  std::vector<Entry> entries_;
+  std::vector<WeightedLevel> levels_;
+  std::vector<Vec> weights_;
+  std::unique_ptr<Hierarchy> hierarchy_;
+  HierarchyResult result_;
+  Vec lo_, up_, qdot_prev_, dv_;
+  Timing timing_;
+  long solves_ = 0;
+};
+
+}  // namespace qpik

@@ -1,0 +1,268 @@
+// The compiled twins of qpik/tasks/*.py and qpik/trajectory.py; see tasks.hpp.
+#include "tasks.hpp"
+
+#include <cmath>
+#include <limits>
+
+#include <pinocchio/spatial.hpp>
+
+namespace qpik {
+
+namespace {
+constexpr double kTwoPi = 6.283185307179586;
+}
+
+void Trajectory::eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const {
+  o.setZero();
+  v.setZero();
+  switch (kind) {
+    case Kind::none:
+    case Kind::hold: return;
+    case Kind::offset:
+      for (std::size_t i = 0; i < comps.size(); ++i) o[comps[i]] = values[i];
+      return;
+    case Kind::line: {
+      const double s = std::min(std::max(t / duration, 0.0), 1.0);
+      const bool moving = 0.0 <= t && t < duration;
+      for (std::size_t i = 0; i < comps.size(); ++i) {
+        o[comps[i]] = s * values[i];
+        if (moving) v[comps[i]] = values[i] / duration;
+      }
+      return;
+    }
+    case Kind::circle: {
+      const double w = kTwoPi / period;
+      const int a = comps[0], b = comps[1];
+      o[a] = radius * (std::cos(w * t) - 1.0);
+      o[b] = radius * std::sin(w * t);
+      v[a] = -radius * w * std::sin(w * t);
+      v[b] = radius * w * std::cos(w * t);
+      return;
+    }
+    case Kind::sine: {
+      const double w = kTwoPi / period;
+      o[component] = amplitude * std::sin(w * t);
+      v[component] = amplitude * w * std::cos(w * t);
+      return;
+    }
+  }
+}
+
+// -- Task --------------------------------------------------------------------------------
+Task::Task(int full_dim, int nv, double gain_, std::vector<int> mask)
+    : gain(gain_), full_dim_(full_dim), nv_(nv), mask_(std::move(mask)),
+      J_(Mat::Zero(full_dim, nv)), e_(Vec::Zero(full_dim)), ff_(Vec::Zero(full_dim)),
+      o_(Vec::Zero(full_dim)), v_(Vec::Zero(full_dim)) {
+  if (mask_.empty())
+    for (int i = 0; i < full_dim; ++i) mask_.push_back(i);
+}
+
+double Task::value() const { return std::numeric_limits<double>::quiet_NaN(); }
+
+void Task::compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
+                   Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot) {
+  evaluate(robot, q, t);
+  const bool ff = trajectory.active();
+  for (std::size_t i = 0; i < mask_.size(); ++i) {
+    const int r = mask_[i];
+    J.row(static_cast<Eigen::Index>(i)) = J_.row(r);
+    pdot[static_cast<Eigen::Index>(i)] = gain * e_[r] + (ff ? ff_[r] : 0.0);
+  }
+}
+
+// -- FrameTask ---------------------------------------------------------------------------
+FrameTask::FrameTask(int nv, double gain_, std::vector<int> mask, int fid, int first,
+                     int full_dim, bool log_error, bool local_axes)
+    : Task(full_dim, nv, gain_, std::move(mask)), fid_(fid), first_(first), log_(log_error),
+      local_(local_axes && !log_error), J6_(6, nv), Jl_(6, nv), tmp3_(3, nv) {}
+
+void FrameTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) {
+  (void)q;
+  const Mat3& R = robot.rotation(fid_);
+  const Vec3& p = robot.translation(fid_);
+  Mat3 Rt = R_t;
+  Vec3 pt = p_t;
+  if (trajectory.active()) {  // the target moved by the offset (tasks/frame.py)
+    trajectory.eval(t, o_, v_);
+    off6_.setZero();
+    off6_.segment(first_, full_dim_) = o_;
+    if (first_ + full_dim_ > 3) Rt = pinocchio::exp3(Vec3(off6_.tail<3>())) * R_t;
+    pt = p_t + off6_.head<3>();
+  }
+  if (!log_) {  // the chapter's split error, base axes (eqs. 3-16..3-18)
+    robot.frame_jacobian(fid_, Axes::base, J6_);
+    e6_.head<3>() = pt - p;
+    e6_.tail<3>() = pinocchio::log3(Mat3(Rt * R.transpose()));
+  } else {  // r = log6(T_t⁻¹ T), J = Jlog6(T_t⁻¹ T)·J_body, e = log6(T⁻¹ T_t) = −r
+    const pinocchio::SE3 T(R, p), Tt(Rt, pt);
+    Eigen::Matrix<double, 6, 6> Jlog;
+    pinocchio::Jlog6(Tt.actInv(T), Jlog);
+    robot.frame_jacobian(fid_, Axes::local, Jl_);
+    J6_.noalias() = Jlog * Jl_;
+    e6_ = pinocchio::log6(T.actInv(Tt)).toVector();
+  }
+  if (local_) {
+    const Mat3 Rtr = R.transpose();
+    tmp3_.noalias() = Rtr * J6_.topRows<3>();
+    J6_.topRows<3>() = tmp3_;
+    tmp3_.noalias() = Rtr * J6_.bottomRows<3>();
+    J6_.bottomRows<3>() = tmp3_;
+    e6_.head<3>() = (Rtr * e6_.head<3>()).eval();
+    e6_.tail<3>() = (Rtr * e6_.tail<3>()).eval();
+  }
+  if (trajectory.active()) {
+    vel6_.setZero();
+    vel6_.segment(first_, full_dim_) = v_;
+    if (log_ || local_) {  // base-frame velocity into the frame's axes
+      vel6_.head<3>() = (R.transpose() * vel6_.head<3>()).eval();
+      vel6_.tail<3>() = (R.transpose() * vel6_.tail<3>()).eval();
+    }
+    ff_ = vel6_.segment(first_, full_dim_);
+  }
+  J_ = J6_.middleRows(first_, full_dim_);
+  e_ = e6_.segment(first_, full_dim_);
+}
+
+// -- PostureTask -------------------------------------------------------------------------
+PostureTask::PostureTask(int nv, double gain_, std::vector<int> mask, const Vec& q_ref)
+    : Task(nv, nv, gain_, std::move(mask)), q_ref_(q_ref) {
+  J_.setIdentity();
+}
+
+void PostureTask::evaluate(const Robot&, const Eigen::Ref<const Vec>& q, double t) {
+  e_ = q_ref_ - q;
+  if (trajectory.active()) {
+    trajectory.eval(t, o_, v_);
+    e_ += o_;
+    ff_ = v_;
+  }
+}
+
+// -- SwivelTask --------------------------------------------------------------------------
+SwivelTask::SwivelTask(int nv, double gain_, std::array<int, 3> fids, const Vec3& ref,
+                       double target)
+    : Task(1, nv, gain_, {}), fids_(fids), ref_(ref), target_(target),
+      angle_(std::numeric_limits<double>::quiet_NaN()),
+      Jp_{Mat6X(6, nv), Mat6X(6, nv), Mat6X(6, nv)}, da_(3, nv), db_(3, nv), du_(3, nv),
+      dd_(3, nv), dr_(3, nv), row_(nv), dx_(nv), dy_(nv) {}
+
+void SwivelTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double t) {
+  for (int i = 0; i < 3; ++i) robot.frame_jacobian(fids_[i], Axes::base, Jp_[i]);
+  const Vec3& s = robot.translation(fids_[0]);
+  const Vec3& el = robot.translation(fids_[1]);
+  const Vec3& w = robot.translation(fids_[2]);
+  // ψ = atan2(u·(r × d), r·d) and its gradient by the chain rule (tasks/elbow.py).
+  const Vec3 a = w - s;
+  const double L = a.norm();
+  const Vec3 u = a / L;
+  const Vec3 b = el - s;
+  const double ub = u.dot(b);
+  const Vec3 d = b - ub * u;
+  const double refu = ref_.dot(u);
+  const Vec3 r = ref_ - refu * u;
+  da_ = Jp_[2].topRows<3>() - Jp_[0].topRows<3>();
+  db_ = Jp_[1].topRows<3>() - Jp_[0].topRows<3>();
+  row_.noalias() = u.transpose() * da_;  // du = (I − uuᵀ) da / L
+  du_ = da_;
+  du_.noalias() -= u * row_;
+  du_ /= L;
+  row_.noalias() = u.transpose() * db_;  // dd = db − u (u·db + b·du) − (u·b) du
+  row_.noalias() += b.transpose() * du_;
+  dd_ = db_;
+  dd_.noalias() -= u * row_;
+  dd_ -= ub * du_;
+  row_.noalias() = ref_.transpose() * du_;  // dr = −(ref·u) du − u (ref·du)
+  dr_ = -refu * du_;
+  dr_.noalias() -= u * row_;
+  const Vec3 rxd = r.cross(d);
+  const double x = r.dot(d), y = u.dot(rxd);
+  const double rho2 = x * x + y * y;
+  angle_ = std::atan2(y, x);
+  if (rho2 < 1e-18 || L < 1e-9) {
+    // Elbow on the shoulder–wrist axis: ψ and its gradient are undefined; no motion.
+    J_.setZero();
+  } else {
+    dx_.noalias() = d.transpose() * dr_;
+    dx_.noalias() += r.transpose() * dd_;
+    dy_.noalias() = rxd.transpose() * du_;
+    dy_.noalias() += d.cross(u).transpose() * dr_;
+    dy_.noalias() += u.cross(r).transpose() * dd_;
+    J_.row(0) = (x * dy_ - y * dx_) / rho2;
+  }
+  double goal = target_;
+  if (trajectory.active()) {
+    trajectory.eval(t, o_, v_);
+    goal += o_[0];
+    ff_[0] = v_[0];
+  }
+  const double diff = goal - angle_;
+  e_[0] = std::atan2(std::sin(diff), std::cos(diff));  // wrapped to (−π, π]
+}
+
+// -- JointLimitTask ----------------------------------------------------------------------
+JointLimitTask::JointLimitTask(int nv, double gain_, const Vec& mid, const Vec& inv_span2)
+    : Task(nv, nv, gain_, {}), mid_(mid), inv_span2_(inv_span2) {
+  J_.setIdentity();
+}
+
+void JointLimitTask::evaluate(const Robot&, const Eigen::Ref<const Vec>& q, double) {
+  e_ = -((q - mid_).cwiseProduct(inv_span2_));
+}
+
+// -- ManipulabilityTask ------------------------------------------------------------------
+ManipulabilityTask::ManipulabilityTask(const Robot& robot, double gain_, int fid, int first,
+                                       int rows)
+    : Task(robot.nv(), robot.nv(), gain_, {}), fid_(fid), first_(first), rows_(rows),
+      support_(robot.support(fid)), J6_(6, robot.nv()),
+      dJ_(static_cast<std::size_t>(robot.nv()), Mat6X::Zero(6, robot.nv())),
+      Jr_(rows, robot.nv()), M_(rows, rows), X_(rows, robot.nv()), lu_(rows) {
+  J_.setIdentity();
+}
+
+void ManipulabilityTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double) {
+  robot.frame_jacobian(fid_, Axes::base, J6_);
+  const auto& rev = robot.revolute();
+  for (auto& M : dJ_) M.setZero();
+  // ∂J/∂q_k from the joint axes b (eqs. 3-26/3-27): a revolute joint k upstream of i
+  // rotates column i; a joint at or downstream of i moves the frame origin by J_lin,k.
+  for (std::size_t pi = 0; pi < support_.size(); ++pi) {
+    const int i = support_[pi];
+    const Vec3 b_i = J6_.block<3, 1>(3, i);
+    for (std::size_t pk = 0; pk < support_.size(); ++pk) {
+      const int k = support_[pk];
+      auto& D = dJ_[static_cast<std::size_t>(k)];
+      if (pk < pi) {
+        if (rev[static_cast<std::size_t>(k)]) {
+          const Vec3 b_k = J6_.block<3, 1>(3, k);
+          D.block<3, 1>(0, i) = b_k.cross(Vec3(J6_.block<3, 1>(0, i)));
+          D.block<3, 1>(3, i) = b_k.cross(Vec3(J6_.block<3, 1>(3, i)));
+        }
+      } else if (rev[static_cast<std::size_t>(i)]) {
+        D.block<3, 1>(0, i) = b_i.cross(Vec3(J6_.block<3, 1>(0, k)));
+      }
+    }
+  }
+  Jr_ = J6_.middleRows(first_, rows_);
+  M_.noalias() = Jr_ * Jr_.transpose();
+  lu_.compute(M_);
+  w_ = std::sqrt(std::max(lu_.determinant(), 0.0));
+  if (w_ == 0.0) {
+    e_.setZero();
+    return;
+  }
+  X_ = lu_.solve(Jr_);  // (J Jᵀ)⁻¹ J
+  for (int k = 0; k < nv_; ++k)
+    e_[k] = w_ * X_.cwiseProduct(dJ_[static_cast<std::size_t>(k)].middleRows(first_, rows_))
+                     .sum();
+}
+
+// -- LinearTask --------------------------------------------------------------------------
+LinearTask::LinearTask(int nv, const Mat& J, const Vec& pdot)
+    : Task(static_cast<int>(J.rows()), nv, 1.0, {}), Jc_(J), pc_(pdot) {}
+
+void LinearTask::evaluate(const Robot&, const Eigen::Ref<const Vec>&, double) {
+  J_ = Jc_;
+  e_ = pc_;
+}
+
+}  // namespace qpik

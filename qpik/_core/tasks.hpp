@@ -1,0 +1,148 @@
+// The compiled twins of qpik/tasks/*.py and qpik/trajectory.py. A task maps the updated
+// kinematics at q to its Jacobian J (full_dim x nv) and error e, plus the feedforward of
+// its trajectory; Task::compute applies the mask, the gain and ṗ = ṗ_ff + K·e.
+//
+// Targets are always given: "hold the first pose" is resolved by the Python layer before
+// the first compiled step, so both engines hold the same target.
+#pragma once
+
+#include <array>
+
+#include <Eigen/Dense>
+#include <memory>
+#include <vector>
+
+#include "robot.hpp"
+
+namespace qpik {
+
+// Twin of trajectory.py: an offset o(t) in the task's coordinates and its rate ȯ(t).
+struct Trajectory {
+  enum class Kind { none, hold, offset, line, circle, sine };
+  Kind kind = Kind::none;
+  std::vector<int> comps;      // offset, line, circle (two)
+  std::vector<double> values;  // offset values, line delta
+  double duration = 1.0, radius = 0.05, period = 4.0, amplitude = 0.1;
+  int component = 0;  // sine
+  bool active() const { return kind != Kind::none; }
+  void eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const;
+};
+
+class Task {
+ public:
+  Task(int full_dim, int nv, double gain, std::vector<int> mask);
+  virtual ~Task() = default;
+  // Fill J_, e_ and (with a trajectory) ff_ at the robot's updated kinematics.
+  virtual void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) = 0;
+  // The task's rows: J (dim x nv) and ṗ = (K·e + ṗ_ff)[mask].
+  void compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
+               Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot);
+  int dim() const { return static_cast<int>(mask_.size()); }
+  // A scalar the task reports (swivel angle, manipulability); NaN otherwise.
+  virtual double value() const;
+
+  double gain;
+  Trajectory trajectory;
+
+ protected:
+  int full_dim_, nv_;
+  std::vector<int> mask_;
+  Mat J_;
+  Vec e_, ff_, o_, v_;
+};
+
+// Frame tasks (twin of tasks/frame.py): rows [first, first + full_dim) of the pose.
+class FrameTask : public Task {
+ public:
+  FrameTask(int nv, double gain, std::vector<int> mask, int fid, int first, int full_dim,
+            bool log_error, bool local_axes);
+  void set_target(const Mat3& R, const Vec3& p) {
+    R_t = R;
+    p_t = p;
+  }
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+
+ private:
+  int fid_, first_;
+  bool log_, local_;
+  Mat3 R_t = Mat3::Identity();
+  Vec3 p_t = Vec3::Zero();
+  Mat6X J6_, Jl_;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> tmp3_;
+  Eigen::Matrix<double, 6, 1> e6_, off6_, vel6_;
+};
+
+// Posture (twin of tasks/posture.py): e = q_ref − q (+ offset), J = I.
+class PostureTask : public Task {
+ public:
+  PostureTask(int nv, double gain, std::vector<int> mask, const Vec& q_ref);
+  void set_target(const Vec& q_ref) { q_ref_ = q_ref; }
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+
+ private:
+  Vec q_ref_;
+};
+
+// Swivel angle of the elbow about the shoulder–wrist axis (twin of tasks/elbow.py).
+class SwivelTask : public Task {
+ public:
+  SwivelTask(int nv, double gain, std::array<int, 3> fids, const Vec3& ref, double target);
+  void set_target(double target, const Vec3& ref) {
+    target_ = target;
+    ref_ = ref;
+  }
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+  double value() const override { return angle_; }
+
+ private:
+  std::array<int, 3> fids_;
+  Vec3 ref_;
+  double target_, angle_;
+  std::array<Mat6X, 3> Jp_;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> da_, db_, du_, dd_, dr_;
+  Eigen::RowVectorXd row_, dx_, dy_;
+};
+
+// Joint-limit avoidance (twin of tasks/gradient.py): e = −∇H, J = I.
+class JointLimitTask : public Task {
+ public:
+  JointLimitTask(int nv, double gain, const Vec& mid, const Vec& inv_span2);
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+
+ private:
+  Vec mid_, inv_span2_;
+};
+
+// Manipulability ascent (twin of tasks/gradient.py): e = ∇w, w = sqrt(det(J Jᵀ)).
+class ManipulabilityTask : public Task {
+ public:
+  ManipulabilityTask(const Robot& robot, double gain, int fid, int first, int rows);
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+  double value() const override { return w_; }
+
+ private:
+  int fid_, first_, rows_;
+  std::vector<int> support_;
+  Mat6X J6_;
+  std::vector<Mat6X> dJ_;
+  Mat Jr_, M_, X_;
+  Eigen::PartialPivLU<Mat> lu_;
+  double w_ = 0.0;
+};
+
+// A constant (J, ṗ) (twin of tasks/linear.py).
+class LinearTask : public Task {
+ public:
+  LinearTask(int nv, const Mat& J, const Vec& pdot);
+  void set(const Mat& J, const Vec& pdot) {
+    Jc_ = J;
+    pc_ = pdot;
+  }
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+
+ private:
+  Mat Jc_;
+  Vec pc_;
+};
+
+}  // namespace qpik

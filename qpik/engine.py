@@ -1,0 +1,308 @@
+"""The compiled engine: a :class:`qpik.Controller`'s whole step in C++ (``qpik._compiled``).
+
+The C++ core in ``qpik/_core`` mirrors the Python layers one to one — ``robot.cpp``
+(kinematics), ``tasks.cpp``, ``subspace.cpp``, ``velocity_qp.cpp``, ``nullspace.cpp``,
+``cascade.cpp``, ``hierarchy.cpp``, ``controller.cpp`` — and computes the same
+mathematics as the Python reference, which stays the readable version to check against
+the chapter. Its QPs are solved by eiquadprog (Goldfarb–Idnani, the algorithm of
+quadprog), whatever ``solver`` names: that choice applies to the reference engine.
+
+This module is the thin layer between them: it decides whether a controller can be
+compiled (every task and trajectory built in, a robot loaded from a URDF), builds the
+compiled twin from the Python objects — the model from the same URDF text with the same
+locked joints, every task from its parameters — and keeps the twin in step when a task
+changes (its gain, target or trajectory: every setter marks the twin for refresh).
+Targets a task holds from its first configuration are resolved here, in Python, so both
+engines hold the same target.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import QpikError
+from .hierarchy import HierarchyResult
+from .tasks import (
+    ElbowTask,
+    JointLimitAvoidance,
+    LinearTask,
+    Manipulability,
+    OrientationTask,
+    PoseTask,
+    PositionTask,
+    PostureTask,
+    SwivelTask,
+)
+from .tasks.base import Task
+from .tasks.frame import _FrameTask
+from .trajectory import Circle, Line, Offset, Sine, Trajectory
+
+if TYPE_CHECKING:
+    from .controller import Controller, Solution
+    from .robot import Robot
+
+ENGINES = ("auto", "compiled", "reference")
+#: Hierarchy parameters both engines take; every other option is a backend setting.
+HIERARCHY_OPTIONS = ("damping", "threshold", "regularization", "rank_tol", "tikhonov")
+_DEFAULTS = {"damping": 1e-2, "threshold": 1e-3, "regularization": 1e-10,
+             "rank_tol": 1e-9, "tikhonov": 0.0}
+BUILTIN_TASKS = (PoseTask, PositionTask, OrientationTask, ElbowTask, PostureTask,
+                 SwivelTask, JointLimitAvoidance, Manipulability, LinearTask)
+BUILTIN_TRAJECTORIES = (Trajectory, Offset, Line, Circle, Sine)
+#: The QP backend of the compiled step.
+COMPILED_SOLVER = "eiquadprog"
+
+
+class EngineError(QpikError):
+    """The compiled engine was asked for and cannot run (says why and what to do)."""
+
+
+_core: ModuleType | None = None
+_core_error: str | None = None
+
+
+def core() -> ModuleType:
+    """The extension module, checked against the Pinocchio it runs with."""
+    global _core, _core_error
+    if _core is not None:
+        return _core
+    if _core_error is None:
+        try:
+            mod = importlib.import_module("qpik._compiled")
+        except ImportError as exc:
+            _core_error = (f"qpik's compiled step could not be loaded ({exc}); rebuild it "
+                           "with `pip install -e .` in this environment")
+        else:
+            import pinocchio
+
+            if mod.pinocchio_version != pinocchio.__version__:
+                _core_error = (
+                    f"qpik's compiled step was built against Pinocchio "
+                    f"{mod.pinocchio_version} but Pinocchio {pinocchio.__version__} is "
+                    f"installed; install pin=={mod.pinocchio_version} or rebuild qpik "
+                    "(pip install --force-reinstall --no-deps -e .)")
+            else:
+                _core = mod
+                return mod
+    raise EngineError(_core_error)
+
+
+def compiled_robot(robot: Robot) -> Any:
+    """The C++ twin of a robot: the same URDF text, the same locked joints; checked."""
+    twin = getattr(robot, "_twin", None)
+    if twin is not None:
+        return twin
+    if robot.urdf_xml is None:
+        raise EngineError(f"robot {robot.name!r} was not built from a URDF, which the "
+                          "compiled step loads its model from")
+    twin = core().Robot(robot.urdf_xml, list(robot.locked_joints),
+                        [float(v) for v in robot.locked_joints.values()])
+    mismatch = []
+    if twin.nq != robot.nq or twin.nv != robot.nv:
+        mismatch.append(f"sizes {twin.nq}/{twin.nv} vs {robot.nq}/{robot.nv}")
+    elif twin.joint_names() != robot.joint_names:
+        mismatch.append("joint names")
+    elif twin.frame_names() != robot.frame_names:
+        mismatch.append("frame names")
+    else:
+        twin.update(robot.home.copy())
+        robot.update(robot.home.copy())
+        fid = robot.frame_id()
+        if np.abs(twin.translation(fid) - robot.data.oMf[fid].translation).max() > 1e-12:
+            mismatch.append("forward kinematics")
+    if mismatch:
+        raise EngineError(f"robot {robot.name!r}: the compiled model differs from the "
+                          f"Python one ({mismatch[0]})")
+    robot._twin = twin
+    return twin
+
+
+def why_not(controller: Controller) -> str | None:
+    """Why ``controller`` cannot run compiled, or None when it can."""
+    for entry in controller._entries:
+        reason = task_reason(entry.task)
+        if reason:
+            return reason
+    if controller.robot.urdf_xml is None:
+        return f"robot {controller.robot.name!r} was not built from a URDF"
+    try:
+        core()
+    except EngineError as exc:
+        return str(exc)
+    return None
+
+
+def task_reason(task: Task) -> str | None:
+    """Why a task cannot be compiled, or None."""
+    if type(task) not in BUILTIN_TASKS:
+        return (f"task {task.name!r} ({type(task).__name__}) is not a built-in task type; "
+                "only the reference engine runs user-defined tasks")
+    if task.trajectory is not None and type(task.trajectory) not in BUILTIN_TRAJECTORIES:
+        return (f"task {task.name!r} follows a user-defined trajectory "
+                f"({type(task.trajectory).__name__})")
+    return None
+
+
+class CompiledStep:
+    """The compiled twin of one controller: built once, refreshed when a task changes."""
+
+    def __init__(self, controller: Controller) -> None:
+        c = controller
+        mod = core()
+        r = c.robot
+        n = r.nv
+        self.controller = c
+        W = np.eye(n) if c.W is None else (np.diag(c.W) if c.W.ndim == 1 else c.W)
+        params = mod.HierarchyParams()
+        params.nullspace = c.method == "nullspace"
+        for key in HIERARCHY_OPTIONS:
+            setattr(params, key, float(c.options.get(key, _DEFAULTS[key])))
+        accel = np.zeros(0) if c.accel_max is None else c.accel_max
+        self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits, r.q_min,
+                                   r.q_max, r.v_max, c.limit_gain, c.margin, accel)
+        self.tasks: list[Task] = []
+        self._dirty = [True]
+        levels = {p: k for k, p in enumerate(sorted({e.priority for e in c._entries}))}
+        for e in c._entries:
+            self._add(e.task, levels[e.priority], e.weight)
+        self.core.finalize()
+        self._last: Solution | None = None
+        self._last_solves = -1
+
+    # -- building and refreshing ------------------------------------------------------------
+    def _add(self, task: Task, level: int, weight: float) -> None:
+        core, mask = self.core, [int(i) for i in task.mask]
+        if isinstance(task, _FrameTask):
+            R, p = _pose(task)
+            i = core.add_frame(level, weight, task.gain, mask, task.fid, task.rows.start,
+                               task.full_dim, task.convention == "log",
+                               task.mask_axes == "local", R, p)
+        elif isinstance(task, PostureTask):
+            i = core.add_posture(level, weight, task.gain, mask, task.q_ref)
+        elif isinstance(task, SwivelTask):
+            ref = task._ref if task._ref is not None else np.zeros(3)
+            target = task._target if task._target is not None else 0.0
+            i = core.add_swivel(level, weight, task.gain, list(task.fids), ref, target)
+        elif isinstance(task, JointLimitAvoidance):
+            i = core.add_joint_limit(level, weight, task.gain, task._mid, task._inv_span2)
+        elif isinstance(task, Manipulability):
+            i = core.add_manipulability(level, weight, task.gain, task.fid, task.rows.start,
+                                        task.rows.stop - task.rows.start)
+        else:
+            i = core.add_linear(level, weight, task.J, task.pdot)
+        assert i == len(self.tasks)
+        self.tasks.append(task)
+        task._twin = (core, i)
+        task._watchers.append(self._dirty)
+
+    def release(self) -> None:
+        """Detach the Python tasks from this twin (the controller changed)."""
+        for task in self.tasks:
+            if self._dirty in task._watchers:
+                task._watchers.remove(self._dirty)
+            if task._twin is not None and task._twin[0] is self.core:
+                task._twin = None
+
+    def _refresh(self, q: np.ndarray) -> None:
+        """Push every task's gain, target and trajectory; resolve held targets at q."""
+        if any(t.hold_pending() for t in self.tasks):
+            self.controller.robot.update(q)
+            for t in self.tasks:
+                if t.hold_pending():
+                    t.resolve_hold()
+        core = self.core
+        for i, t in enumerate(self.tasks):
+            core.set_gain(i, t.gain)
+            if isinstance(t, _FrameTask):
+                core.set_frame_target(i, *_pose(t))
+            elif isinstance(t, PostureTask):
+                core.set_posture_target(i, t.q_ref)
+            elif isinstance(t, SwivelTask):
+                core.set_swivel(i, t._target, t._ref)
+            elif isinstance(t, LinearTask):
+                core.set_linear(i, t.J, t.pdot)
+            core.set_trajectory(i, *_trajectory(t.trajectory))
+        self._dirty[0] = False
+
+    # -- the step -----------------------------------------------------------------------------
+    def solve(self, q: np.ndarray, t: float) -> np.ndarray:
+        if self._dirty[0]:
+            self._refresh(q)
+        return self.core.solve(q, t)
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+        if self._dirty[0]:
+            self._refresh(q)
+        out = np.empty(q.shape[0])
+        self.core.step_into(q, t, out)
+        return out
+
+    def fast_step(self):
+        """``Controller.step`` for this twin, as lean as Python allows: q goes to C++ as
+        it is (float64, contiguous: else TypeError, and the caller takes the slow path
+        that converts and explains), the next configuration comes back in a fresh array."""
+        into, empty, n, dirty = self.core.step_into, np.empty, self.controller.robot.nq, \
+            self._dirty
+        c, dt = self.controller, self.controller.dt
+
+        def step(q: np.ndarray) -> np.ndarray | None:
+            if dirty[0]:
+                return None
+            out = empty(n)
+            into(q, c.time, out)
+            c.time += dt
+            return out
+
+        return step
+
+    def solution(self) -> Solution:
+        """The last step as a :class:`qpik.Solution` (built on first access after it)."""
+        solves = self.core.solves
+        if solves == 0:
+            return None
+        if self._last is None or self._last_solves != solves:
+            self._last_solves = solves
+            from .controller import Solution
+
+            c = self.core
+            qdot = c.qdot
+            tm = c.timing
+            res = HierarchyResult(qdot, c.status, c.alpha, list(c.residuals), c.solver,
+                                  tm.solve, c.method_used, c.message, list(c.level_status),
+                                  _lo=c.lower, _up=c.upper)
+            self._last = Solution(qdot, res.status, res.alpha, res.residuals, tm.solve,
+                                  {"kinematics": tm.kinematics, "tasks": tm.tasks,
+                                   "solve": tm.solve, "total": tm.total},
+                                  res.method_used, res.solver, res.message,
+                                  res.level_status, res, engine="compiled")
+        return self._last
+
+
+def _pose(task: _FrameTask) -> tuple[np.ndarray, np.ndarray]:
+    T = task._target
+    if T is None:  # not held yet: placeholder until the first refresh resolves it
+        return np.eye(3), np.zeros(3)
+    return T.rotation, T.translation
+
+
+def _trajectory(tr: Trajectory | None) -> tuple:
+    """(kind, comps, values, duration, radius, period, amplitude, component) for C++."""
+    base = [[], [], 1.0, 0.05, 4.0, 0.1, 0]
+    if tr is None:
+        return ("none", *base)
+    if isinstance(tr, Offset):
+        return ("offset", list(tr.comps), [float(v) for v in tr.values], *base[2:])
+    if isinstance(tr, Line):
+        return ("line", list(tr.comps), [float(v) for v in tr.delta], float(tr.duration),
+                *base[3:])
+    if isinstance(tr, Circle):
+        return ("circle", list(tr.comps), [], 1.0, float(tr.radius), float(tr.period),
+                *base[5:])
+    if isinstance(tr, Sine):
+        return ("sine", [], [], 1.0, 0.05, float(tr.period), float(tr.amplitude),
+                int(tr.component))
+    return ("hold", *base)
