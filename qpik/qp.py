@@ -10,7 +10,7 @@ is α²‖x_p‖²_W + ‖u‖². So:
 1. x_p inside the bounds: it is the answer (``optimal``), the closed form.
 2. Else one QP in (u, α),
        min ½(α − 2)² + ½ε‖u‖²  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1,
-   with ε = 1e-6/‖x_p‖²_W: a regularised LP (the pull toward α = 2 is at least 1 at
+   with ε = 1e-4/‖x_p‖²_W: a regularised LP (the pull toward α = 2 is at least 1 at
    every feasible α, the ε-term is far smaller), whose solution is the largest feasible
    α and, at that α, the smallest ‖u‖, i.e. the W-smallest qdot. α = 1 is the bounded
    optimum (``optimal``), α < 1 keeps the direction of ṗ and scales its speed
@@ -50,9 +50,9 @@ ALPHA_MIN = 1e-6
 #: α above 1 − ALPHA_TOL counts as the full speed (status optimal).
 ALPHA_TOL = 1e-9
 #: An inexact backend's α above 1 − INEXACT_ALPHA_TOL is re-checked at full speed.
-INEXACT_ALPHA_TOL = 1e-6
+INEXACT_ALPHA_TOL = 1e-4
 #: ε·‖x_p‖²_W of the α-QP: small enough that the regularised LP keeps α* exactly.
-ALPHA_EPS = 1e-6
+ALPHA_EPS = 1e-4
 #: ṗ counts as inside the range of J when ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞).
 RANGE_TOL = 1e-9
 

@@ -134,10 +134,18 @@ class SubspaceQP:
               lb: Array | None = None, ub: Array | None = None) -> tuple[Array, str]:
         """(c, backend name), or SolverError when every backend failed."""
         chain = self.chain(B.shape[1], lb is not None)
-        with np.errstate(invalid="ignore"):  # ±inf bounds stay infinite
+        with np.errstate(invalid="ignore", divide="ignore"):  # ±inf bounds stay infinite
             slack_lo = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
             slack_up = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(up), up, 0.0)))
-        c, name, _ = chain.solve(H, g, B, lo - slack_lo - x, up + slack_up - x, lb, ub)
+            # Rows of unit norm: a solver's tolerance then means the same on every row (a
+            # row with tiny coefficients would otherwise allow a large step along it).
+            # A zero row (a joint this level cannot move) constrains nothing.
+            norm = np.sqrt(np.einsum("ij,ij->i", B, B))
+            zero = norm == 0.0
+            scale = np.where(zero, 1.0, norm)
+            l = np.where(zero, -np.inf, (lo - slack_lo - x) / scale)
+            u = np.where(zero, np.inf, (up + slack_up - x) / scale)
+        c, name, _ = chain.solve(H, g, B / scale[:, None], l, u, lb, ub)
         self.recovered_from = chain.recovered_from
         return c, name
 

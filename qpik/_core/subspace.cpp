@@ -202,6 +202,11 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
   c.noalias() = V.leftCols(rank_) * t_;
 }
 
+void LevelAlgebra::q_transpose_apply(const Eigen::Ref<const Vec>& y, Eigen::Ref<Vec> out) {
+  u_ = qr_solver_.householderQ().transpose() * y;
+  out = u_.head(d_);
+}
+
 void LevelAlgebra::truncated_apply(const Eigen::Ref<const Vec>& w, Eigen::Ref<Vec> out) {
   if (mode_ != Mode::svd || rank_ == 0) {
     if (rank_ == 0)
@@ -265,8 +270,12 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
                        const Vec& lo, const Vec& up, Vec& c, const Vec* lb,
                        const Vec* ub) {
   const int d = static_cast<int>(B.cols());
+  // Rows of unit norm, a zero row (a joint this level cannot move) left out (see
+  // subspace.SubspaceQP.solve).
+  norm_ = B.rowwise().norm();
   int rows = 0;
-  for (int i = 0; i < n_; ++i) rows += std::isfinite(lo[i]) + std::isfinite(up[i]);
+  for (int i = 0; i < n_; ++i)
+    if (norm_[i] > 0.0) rows += std::isfinite(lo[i]) + std::isfinite(up[i]);
   if (lb)
     for (int j = 0; j < d; ++j) rows += std::isfinite((*lb)[j]) + std::isfinite((*ub)[j]);
   Work& w = work_(d, rows);
@@ -274,13 +283,15 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
   // eiquadprog's rows read CI c + ci0 >= 0; each bound relaxed by RELAX·max(1, |b|)
   // against degenerate vertices (see subspace.RELAX).
   for (int i = 0; i < n_; ++i) {
+    if (!(norm_[i] > 0.0)) continue;
+    const double s = 1.0 / norm_[i];
     if (std::isfinite(lo[i])) {
-      w.CI.row(r) = B.row(i);
-      w.ci0[r++] = xbar[i] - (lo[i] - RELAX * std::max(1.0, std::abs(lo[i])));
+      w.CI.row(r) = s * B.row(i);
+      w.ci0[r++] = s * (xbar[i] - (lo[i] - RELAX * std::max(1.0, std::abs(lo[i]))));
     }
     if (std::isfinite(up[i])) {
-      w.CI.row(r) = -B.row(i);
-      w.ci0[r++] = up[i] + RELAX * std::max(1.0, std::abs(up[i])) - xbar[i];
+      w.CI.row(r) = -s * B.row(i);
+      w.ci0[r++] = s * (up[i] + RELAX * std::max(1.0, std::abs(up[i])) - xbar[i]);
     }
   }
   if (lb) {
@@ -371,7 +382,26 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
   const int d = static_cast<int>(Z.cols());
   const int rank = alg_.rank();
   const double mu = tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2();
-  if (rank < d) {
+  // The QP in coordinates where its Hessian is well conditioned (the same QP as the
+  // reference's, rotated or scaled: its solution does not depend on the basis).
+  if (alg_.tall_cholesky()) {
+    // Well conditioned (σ_min² >= GRAM_MIN‖A‖²): the Gram matrix itself.
+    H_ = alg_.gram();
+    H_.diagonal().array() += mu;
+    g_.noalias() = -A_.transpose() * r_;
+    if (tikhonov_ > 0) g_ += tikhonov_ * w_;
+    B_ = Z;
+  } else if (alg_.tall_qr()) {
+    // A = Q R: in w = R c the objective is ‖w − Qᵀr‖² + μ‖R⁻¹w‖², Hessian I + μR⁻ᵀR⁻¹.
+    const Mat& Ri = alg_.Rinv();
+    H_.noalias() = mu * Ri.transpose() * Ri;
+    H_.diagonal().array() += 1.0;
+    g_.resize(d);
+    alg_.q_transpose_apply(r_, g_);
+    g_ = -g_;
+    if (tikhonov_ > 0) g_.noalias() += tikhonov_ * (Ri.transpose() * w_);
+    B_.noalias() = Z * Ri;  // x̄ + Z c = x̄ + (Z R⁻¹) w
+  } else {
     // The reference's rotated coordinates: the Hessian is diagonal and the gradient is
     // exactly zero on the null space of A (no round-off amplified by the small weight).
     const auto& svd = alg_.svd();
@@ -385,12 +415,6 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
                          .matrix();
     if (tikhonov_ > 0) g_.noalias() += tikhonov_ * (V.transpose() * w_);
     B_.noalias() = Z * V;
-  } else {
-    H_.noalias() = A_.transpose() * A_;
-    H_.diagonal().array() += mu;
-    g_.noalias() = -A_.transpose() * r_;
-    if (tikhonov_ > 0) g_ += tikhonov_ * w_;
-    B_ = Z;
   }
   c_.resize(d);
   if (!qp_.solve(H_, g_, B_, x, lo, up, c_)) {

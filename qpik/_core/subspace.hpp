@@ -49,6 +49,12 @@ class LevelAlgebra {
   // The SVD (computed on demand: the bounded path of a rank-deficient level needs the
   // reference's rotated coordinates, in which the null-space gradient is exactly zero).
   const Eigen::JacobiSVD<Mat>& svd();
+  // On the QR path of a tall A (m >= d): R⁻¹, and Qᵀy restricted to its first d entries.
+  bool tall_qr() const { return mode_ == Mode::qr && !row_form_; }
+  bool tall_cholesky() const { return mode_ == Mode::cholesky && !row_form_ && rank_ > 0; }
+  const Mat& Rinv() const { return Rinv_; }
+  const Mat& gram() const { return G_; }
+  void q_transpose_apply(const Eigen::Ref<const Vec>& y, Eigen::Ref<Vec> out);
 
  private:
   enum class Mode { cholesky, qr, svd };
@@ -94,6 +100,7 @@ class SubspaceQP {
   };
   Work& work_(int d, int rows);
   int n_;
+  Vec norm_;
   std::map<std::pair<int, int>, std::unique_ptr<Work>> work_map_;
   const char* status_ = "";
 };

@@ -10,7 +10,7 @@ namespace qpik {
 
 constexpr double ALPHA_MIN = 1e-6;  // α below: no progress along ṗ (least squares)
 constexpr double ALPHA_TOL = 1e-9;  // α above 1 − ALPHA_TOL: full speed (optimal)
-constexpr double ALPHA_EPS = 1e-6;  // ε·‖x_p‖²_W of the α-QP
+constexpr double ALPHA_EPS = 1e-4;  // ε·‖x_p‖²_W of the α-QP
 constexpr double RANGE_TOL = 1e-9;  // ṗ in range(J): ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞)
 
 // The hard level's outcome: point, directions left below, status and α.

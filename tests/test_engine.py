@@ -1,0 +1,274 @@
+"""Issue 10: the compiled step equals the Python reference, step by step.
+
+Every compiled result here is compared with the reference engine run on the same
+configuration (lockstep: both solve at the reference's q), never with itself.
+"""
+
+import numpy as np
+import pytest
+from conftest import ALL_ROBOTS, robot
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import qpik
+from qpik import engine
+from qpik.controller import Controller
+from qpik.hierarchy import Hierarchy
+from qpik.taskfile import load_task_file
+from qpik.tasks import (
+    ElbowTask,
+    JointLimitAvoidance,
+    LinearTask,
+    Manipulability,
+    OrientationTask,
+    PoseTask,
+    PositionTask,
+    PostureTask,
+    SwivelTask,
+    Task,
+)
+from qpik.trajectory import Circle, Line, Offset, Sine
+
+TOL = 1e-9
+
+
+def lockstep(make, q0, steps, integrate=True):
+    """(worst |Δqdot|, statuses seen) of a reference and a compiled controller built by
+    ``make(engine)``, both solving at the reference's configuration every step."""
+    ref, comp = make("reference"), make("compiled")
+    assert ref.engine == "reference" and comp.engine == "compiled", comp.engine_reason
+    q = np.array(q0, dtype=float)
+    worst, statuses = 0.0, set()
+    for _ in range(steps):
+        a, b = ref.solve(q), comp.solve(q)
+        assert b.engine == "compiled"
+        worst = max(worst, float(np.abs(a.qdot - b.qdot).max()))
+        assert a.status == b.status, (a.status, b.status, a.message, b.message)
+        np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-8)
+        statuses.add(a.status)
+        if integrate:
+            q = ref.robot.integrate(q, a.qdot, ref.dt)
+        ref.time += ref.dt
+        comp.time += comp.dt
+    return worst, statuses
+
+
+@pytest.mark.parametrize("name", ["elbow_swing", "panda_elbow", "hand_circle",
+                                  "hand_circle_weighted", "planar3r_redundant",
+                                  "welding_5dof"])
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_every_shipped_task_file(name, method):
+    sc = load_task_file(qpik.paths.data_dir("tasks") / f"{name}.toml")
+
+    def make(eng):
+        c = sc.controller(method)
+        c.set_engine(eng)
+        return c
+
+    worst, _ = lockstep(make, sc.q0, min(sc.steps, 1500))
+    assert worst <= TOL
+
+
+@pytest.mark.parametrize("name", ALL_ROBOTS)
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_every_robot_with_bounds_binding(name, method):
+    """A target far away at a high gain: the velocity bounds bind (scaled, least squares),
+    with a posture and the joint-limit gradient in the null space."""
+    r = robot(name)
+    T = r.frame_pose(r.home)
+    T.translation += np.array([0.3, -0.2, 0.25])
+    mask = [i for i in range(3) if np.abs(r.jacobian(r.home)[i]).max() > 0]  # planar arms
+
+    def make(eng):
+        c = Controller(r, 1e-3, method=method, engine=eng)
+        c.add_task(PositionTask(target=T.translation, gain=50.0, mask=mask), 0)
+        c.add_task(PostureTask(gain=2.0), 1)
+        c.add_task(JointLimitAvoidance(gain=1.0), 2)
+        return c
+
+    worst, statuses = lockstep(make, r.home, 400)
+    assert worst <= TOL
+    if method == "qp":
+        assert statuses & {"scaled", "least_squares"}  # the bounds did bind
+
+
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_singular_configurations(method):
+    """Stretched arms (θ2 = 0 of planar2r, the straight srs7): rank-deficient levels, a
+    blocked direction, an undefined swivel gradient."""
+    r2 = robot("planar2r")
+
+    def planar(eng):
+        c = Controller(r2, 1e-3, method=method, engine=eng)
+        c.add_task(PositionTask(target=[2.5, 0.0, 0.0], gain=5.0, mask=[0, 1]), 0)
+        return c
+
+    worst, statuses = lockstep(planar, [0.0, 0.0], 200)
+    assert worst <= TOL and "least_squares" in statuses
+    r7 = robot("srs7")
+
+    def straight(eng):
+        c = Controller(r7, 1e-3, method=method, engine=eng)
+        c.add_task(PoseTask(gain=20.0), 0)
+        c.add_task(SwivelTask(gain=5.0, target=0.3), 1)
+        c.add_task(Manipulability(gain=0.1), 2)
+        return c
+
+    worst, _ = lockstep(straight, np.zeros(7), 200)
+    assert worst <= TOL
+
+
+def test_every_task_type_and_trajectory():
+    r = robot("panda")
+
+    def make(eng):
+        c = Controller(r, 1e-3, W=np.linspace(1.0, 2.0, 7), engine=eng,
+                       accel_max=40.0, margin=0.02)
+        c.add_task(PoseTask(gain=30.0, error="log").follow(Circle(0.05, (0, 2), 2.0)), 0)
+        c.add_task(OrientationTask(gain=10.0, mask=[0, 1], mask_axes="local"), 1, 3.0)
+        c.add_task(ElbowTask(gain=5.0).follow(Offset(values=[0.04], comps=[1])), 1, 0.5)
+        c.add_task(PostureTask(gain=1.0, mask=[0, 2, 4]).follow(Sine(0.2, 1, 1.0)), 2)
+        c.add_task(SwivelTask(gain=2.0).follow(Line(delta=[0.3], comps=[0], duration=0.3)),
+                   3)
+        c.add_task(Manipulability(gain=0.2, rows="linear"), 4)
+        c.add_task(LinearTask(np.eye(7)[:2], [0.01, -0.02]), 4, 2.0)
+        return c
+
+    worst, _ = lockstep(make, r.home, 600)
+    assert worst <= TOL
+
+
+@pytest.mark.parametrize("reach", [1e-4, 0.1])
+def test_one_weighted_level_with_tikhonov_damping(reach):
+    """pink's and mink's problem: pose and posture costs in one level, damping 1e-12.
+
+    10 cm away at gain 1/dt asks 100 m/s: the bounds bind and the least-squares residual
+    is ~100 while σ(J) spans 1e-3..1.8 (the posture's cost 1e-3). Such a problem fixes
+    qdot only to ε·κ²·‖r‖/(‖J‖‖qdot‖) ≈ 1e-16·3e6·16 ≈ 5e-9 of its size: two correct
+    factorisations agree to that, not to 1e-9, so that case is held to 2e-8.
+    """
+    r = robot("panda")
+    T = r.frame_pose(r.home)
+    T.translation += np.array([reach, 0.0, 0.0])
+
+    def make(eng):
+        c = Controller(r, 1e-3, engine=eng, tikhonov=1e-12)
+        c.add_task(PoseTask(target=T, gain=1000.0, error="log"), 0, 1.0)
+        c.add_task(PostureTask(r.home, gain=1000.0), 0, 1e-6)
+        return c
+
+    worst, _ = lockstep(make, r.home, 400)
+    assert worst <= (TOL if reach < 1e-3 else 2e-8)
+
+
+def _levels(draw, n):
+    k = draw(st.integers(1, 3))
+    dims = [draw(st.integers(1, 7)) for _ in range(k)]
+    seed = draw(st.integers(0, 2**31))
+    rng = np.random.default_rng(seed)
+    levels = []
+    for m in dims:
+        J = rng.standard_normal((m, n)) * 10.0 ** draw(st.integers(-1, 1))
+        if m > 1 and draw(st.booleans()):
+            J[-1] = J[0]  # a rank-deficient level (a singular task)
+        levels.append((J, rng.standard_normal(m) * 10.0 ** draw(st.integers(-1, 1))))
+    kind = draw(st.sampled_from(["none", "diag", "full"]))
+    W = None if kind == "none" else rng.uniform(0.5, 3.0, n)
+    if kind == "full":
+        A = rng.standard_normal((n, n))
+        W = A @ A.T / n + 0.3 * np.eye(n)
+    width = 10.0 ** draw(st.floats(-1.0, 2.0))  # bounds binding or not
+    lo, up = -width * rng.uniform(0.2, 1.0, n), width * rng.uniform(0.2, 1.0, n)
+    return dims, levels, W, lo, up
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data(), st.sampled_from(["qp", "nullspace"]))
+def test_random_hierarchies_equal_the_reference(data, method):
+    n = 7
+    dims, levels, W, lo, up = _levels(data.draw, n)
+    ref = Hierarchy(n, dims, W, method, solver="daqp").solve(levels, lo, up)
+    core = engine.core()
+    p = core.HierarchyParams()
+    p.nullspace = method == "nullspace"
+    Wm = np.eye(n) if W is None else (np.diag(W) if W.ndim == 1 else W)
+    out = core.Hierarchy(n, dims, Wm, p).solve([J for J, _ in levels], [v for _, v in levels],
+                                                [np.zeros(0)] * len(dims), lo, up)
+    assert out["status"] == ref.status
+    scale = max(1.0, float(np.abs(ref.qdot).max()))
+    assert float(np.abs(out["qdot"] - ref.qdot).max()) <= TOL * scale
+    assert np.all(out["qdot"] >= lo) and np.all(out["qdot"] <= up)
+
+
+class _Custom(Task):
+    """A user-defined task: the reference engine only."""
+
+    name = "custom"
+    full_dim = 1
+
+    def _evaluate(self, q):
+        self._J[0, 0] = 1.0
+        self._e[0] = -q[0]
+
+
+def test_engine_selection_and_reasons():
+    r = robot("srs7")
+    c = Controller(r, 1e-3)
+    c.add_task(PoseTask(), 0)
+    assert c.engine == "compiled" and "built in" in c.engine_reason
+    c.add_task(_Custom(), 1)
+    assert c.engine == "reference" and "custom" in c.engine_reason
+    assert c.step(r.home).shape == (7,) and c.last.engine == "reference"
+    with pytest.raises(engine.EngineError, match="custom"):
+        Controller(r, 1e-3, engine="compiled").add_task(_Custom(), 0)
+    c = Controller(r, 1e-3, engine="reference")
+    c.add_task(PoseTask(), 0)
+    assert c.engine == "reference" and "asked" in c.engine_reason
+    with pytest.raises(ValueError, match="engine"):
+        Controller(r, 1e-3, engine="fast")
+
+
+def test_changes_reach_the_compiled_twin():
+    """Gains, targets and trajectories set between steps act in both engines alike."""
+    r = robot("srs7")
+    tasks = {}
+
+    def make(eng):
+        c = Controller(r, 1e-3, engine=eng)
+        tasks[eng] = (c.add_task(PoseTask(gain=10.0), 0), c.add_task(SwivelTask(), 1))
+        return c
+
+    ref, comp = make("reference"), make("compiled")
+    q = r.home.copy()
+    for k in range(300):
+        if k == 50:
+            for eng in tasks:
+                hand, swivel = tasks[eng]
+                T = r.frame_pose(r.home)
+                T.translation += 0.02
+                hand.set_target(T)
+                swivel.gain = 4.0
+                swivel.set_target(0.5)
+        if k == 150:
+            for eng in tasks:
+                tasks[eng][0].follow(Circle(0.03, (0, 1), 1.0))
+        a, b = ref.solve(q), comp.solve(q)
+        assert np.abs(a.qdot - b.qdot).max() <= TOL
+        q = r.integrate(q, a.qdot, 1e-3)
+        ref.time += 1e-3
+        comp.time += 1e-3
+    assert tasks["compiled"][0].target is not None
+    assert tasks["compiled"][1].angle == pytest.approx(tasks["reference"][1].angle, abs=1e-12)
+
+
+def test_step_checks_its_input_like_the_reference():
+    r = robot("srs7")
+    c = Controller(r, 1e-3, engine="compiled")
+    c.add_task(PoseTask(), 0)
+    with pytest.raises(ValueError, match=r"q must have shape \(7,\)"):
+        c.step(np.zeros(5))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        c.step(np.full(7, np.nan))
+    q = c.step(list(r.home))  # a list is converted, as by the reference
+    assert q.shape == (7,) and np.all(np.isfinite(q))
+    assert c.step(r.home.astype(np.float32)).shape == (7,)
