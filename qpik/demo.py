@@ -56,8 +56,8 @@ class LiveRun:
 
     def reset(self) -> None:
         """Back to the start: q0, t = 0, the scenario's own targets and trajectories."""
-        method, solver = self.controller.method, self.controller.solver
-        self.controller = self.scenario.controller(method, solver)
+        c = self.controller
+        self.controller = self.scenario.controller(c.method, c.solver, c.engine_request)
         self.monitor = Monitor(self.controller, record=self._record_log)
         self.q = self.scenario.q0.copy()
         self.solve_us.clear()
@@ -70,11 +70,9 @@ class LiveRun:
     def step(self) -> None:
         c = self.controller
         t0 = time.perf_counter()
-        sol = c.solve(self.q)
+        self.q = c.step(self.q)
         self.solve_us.append((time.perf_counter() - t0) * 1e6)
-        self.q = c.robot.integrate(self.q, sol.qdot, c.dt)
-        c.time += c.dt
-        self.monitor.after_step(self.q, sol)
+        self.monitor.after_step(self.q, c.last)
         if self.viewer is not None:
             targets = [t.current_target().homogeneous for t in self._targets
                        if t.target is not None]

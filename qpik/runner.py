@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from . import engine
 from .analysis import analyze
 from .backends import default_solver
 from .controller import Controller, Solution
@@ -89,7 +90,7 @@ class Monitor:
             self.violations += 1
         J0 = None
         if self.record:
-            J0 = np.vstack([t._J[t.mask] for t in self.c.levels[0]])
+            J0 = self.c.level_jacobian(0)
         pin.forwardKinematics(r.model, r.data, q_next)
         pin.updateFramePlacements(r.model, r.data)
         worst = 0.0
@@ -124,7 +125,9 @@ class Monitor:
         return {
             "robot": self.robot.name,
             "method": c.method,
-            "solver": c.solver or default_solver(),
+            "solver": c.solver or default_solver() if c.engine == "reference" else
+            engine.COMPILED_SOLVER,
+            "engine": c.engine,
             "dt": c.dt,
             "steps": self.steps,
             "ee_position_drift_max_m": self.pos_drift,
@@ -141,9 +144,9 @@ class Monitor:
 def run_scenario(scenario: Scenario, steps: int | None = None, method: str | None = None,
                  solver: str | None = None, record: bool = True,
                  on_step: Callable[[int, np.ndarray, Solution, Monitor], None] | None = None,
-                 ) -> RunReport:
+                 engine: str | None = None) -> RunReport:
     """Run a scenario for ``steps`` (default: its duration) and measure it."""
-    c = scenario.controller(method, solver)
+    c = scenario.controller(method, solver, engine)
     n = scenario.steps if steps is None else int(steps)
     if n < 1:
         raise ValueError(f"steps must be >= 1, got {n}")
@@ -152,10 +155,9 @@ def run_scenario(scenario: Scenario, steps: int | None = None, method: str | Non
     solve_us = []
     for k in range(n):
         t0 = time.perf_counter()
-        sol = c.solve(q)
+        q = c.step(q)
         solve_us.append((time.perf_counter() - t0) * 1e6)
-        q = c.robot.integrate(q, sol.qdot, c.dt)
-        c.time += c.dt
+        sol = c.last
         mon.after_step(q, sol)
         if on_step is not None:
             on_step(k, q, sol, mon)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .controller import Controller
+from .engine import ENGINES
 from .errors import FrameNotFoundError, QpikError, TaskFileError
 from .hierarchy import METHODS
 from .robot import Robot, load_robot
@@ -40,7 +41,8 @@ else:  # pragma: no cover
 
 _NUM = (int, float)
 _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method": str,
-        "solver": str, "q0": list, "weights": dict, "limits": dict, "levels": list}
+        "solver": str, "engine": str, "q0": list, "weights": dict, "limits": dict,
+        "levels": list}
 _LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM}
 _WEIGHTS = {"diagonal": list, "full": list}
 _TASK_COMMON = {"type": str, "gain": _NUM, "weight": _NUM, "trajectory": dict}
@@ -83,15 +85,18 @@ class Scenario:
     W: np.ndarray | None
     limits: dict[str, Any]
     levels: list[list[dict[str, Any]]] = field(default_factory=list)
+    engine: str = "auto"
 
     @property
     def steps(self) -> int:
         return round(self.duration / self.dt)
 
-    def controller(self, method: str | None = None, solver: str | None = None) -> Controller:
+    def controller(self, method: str | None = None, solver: str | None = None,
+                   engine: str | None = None) -> Controller:
         c = Controller(self.robot, self.dt, self.W, solver or self.solver,
                        limits=self.limits["enabled"], method=method or self.method,
-                       limit_gain=self.limits["gain"], margin=self.limits["margin"])
+                       limit_gain=self.limits["gain"], margin=self.limits["margin"],
+                       engine=engine or self.engine)
         for priority, level in enumerate(self.levels):
             for spec in level:
                 c.add_task(_make_task(spec), priority, spec.get("weight", 1.0))
@@ -163,6 +168,9 @@ def load_task_file(path: str | Path) -> Scenario:
     method = raw.get("method", "qp")
     if method not in METHODS:
         raise v.fail("method", f"expected one of {list(METHODS)}, got {method!r}")
+    engine = raw.get("engine", "auto")
+    if engine not in ENGINES:
+        raise v.fail("engine", f"expected one of {list(ENGINES)}, got {engine!r}")
     solver = raw.get("solver")
     if solver is not None:
         from .backends import available_solvers
@@ -181,7 +189,7 @@ def load_task_file(path: str | Path) -> Scenario:
         raise v.fail("limits.margin", "must be >= 0")
     levels = _levels(v, raw["levels"], robot)
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
-                        q0, W, limits, levels)
+                        q0, W, limits, levels, engine)
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:

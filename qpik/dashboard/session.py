@@ -100,7 +100,7 @@ class DashboardSession:
         sol = c.last
         r = c.robot
         elbow = r.data.oMf[r.frame_id(r.elbow)].translation.tolist() if r.elbow else None
-        J0 = np.vstack([t._J[t.mask] for t in c.levels[0]]) if sol is not None else None
+        J0 = c.level_jacobian(0) if sol is not None else None
         snap = {
             "t": c.time, "step": mon.steps, "paused": live.paused,
             "status": sol.status if sol else "-", "alpha": sol.alpha if sol else 1.0,

@@ -1,19 +1,18 @@
-"""The ``qpik`` command line."""
+"""``qpik robots``, ``jacobian``, ``example``, ``solve``: the chapter's objects, one at a time."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from collections.abc import Sequence
 
 import numpy as np
 
-from .errors import QpikError
+from ..errors import QpikError
 
 
 def _robots(args: argparse.Namespace) -> int:
-    from .robot import list_robots, load_robot
+    from ..robot import list_robots, load_robot
 
     rows = []
     for name, path in list_robots().items():
@@ -36,9 +35,9 @@ def _print_matrix(name: str, M: np.ndarray) -> None:
 
 
 def _jacobian(args: argparse.Namespace) -> int:
-    from .analysis import analyze
-    from .jacobian import axis_jacobian
-    from .robot import load_robot
+    from ..analysis import analyze
+    from ..jacobian import axis_jacobian
+    from ..robot import load_robot
 
     robot = load_robot(args.robot)
     q = robot.home if args.q is None else np.asarray(args.q, dtype=float)
@@ -59,7 +58,7 @@ def _jacobian(args: argparse.Namespace) -> int:
 
 
 def _example(args: argparse.Namespace) -> int:
-    from .examples import example_3_2
+    from ..examples import example_3_2
 
     if args.number != "3-2":
         print(f"unknown example {args.number!r}; available: 3-2", file=sys.stderr)
@@ -82,10 +81,10 @@ def _example(args: argparse.Namespace) -> int:
 
 
 def _solve(args: argparse.Namespace) -> int:
-    from .inverse import weighted_min_norm
-    from .limits import joint_velocity_bounds
-    from .qp import solve_velocity_qp
-    from .robot import load_robot
+    from ..inverse import weighted_min_norm
+    from ..limits import joint_velocity_bounds
+    from ..qp import solve_velocity_qp
+    from ..robot import load_robot
 
     robot = load_robot(args.robot)
     q = robot.home if args.q is None else np.asarray(args.q, dtype=float)
@@ -111,13 +110,7 @@ def _solve(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="qpik",
-        description="Redundancy resolution of robot arms by quadratic programming "
-        "(Asada & Slotine, ch. 3).")
-    sub = p.add_subparsers(dest="command", required=True)
-
+def add_commands(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("robots", help="list the shipped robots",
                        description="List the shipped robots: name, DoF, end effector, "
                        "elbow frame and where the model comes from.")
@@ -151,31 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Solve eq. 3-43 for one end-effector velocity both in "
                        "closed form (eq. 3-49) and as a QP with joint-limit bounds, and print "
                        "them side by side with status, alpha and active bounds.")
-    s.add_argument("robot")
-    s.add_argument("--q", type=float, nargs="+")
+    s.add_argument("robot", help="registry name or path to robot.toml")
+    s.add_argument("--q", type=float, nargs="+", help="joint configuration (default: home)")
     s.add_argument("--pdot", type=float, nargs=6, required=True,
-                   metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"))
+                   metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"),
+                   help="end-effector velocity [m/s, rad/s], base axes")
     s.add_argument("--weights", type=float, nargs="+", help="diagonal of W")
-    s.add_argument("--dt", type=float, default=1e-3)
+    s.add_argument("--dt", type=float, default=1e-3,
+                   help="control period [s] of the joint-limit bounds (default 1e-3)")
     s.add_argument("--solver", help="QP backend (default: fastest available)")
     s.set_defaults(func=_solve)
-
-    from . import cli_more
-
-    cli_more.add_commands(sub)
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except (QpikError, ValueError, FileNotFoundError) as exc:
-        print(f"qpik: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""``qpik demo``: the main job."""
+"""``qpik demo``: the main job, live in the browser."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import argparse
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from .demo import demo_main
+    from ..demo import demo_main
 
     return demo_main(args.robot, args.steps, args.record, not args.no_viz, args.plot,
                      args.json)
@@ -28,7 +28,3 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--plot", metavar="OUT.png", help="plot the run")
     s.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     s.set_defaults(func=_demo)
-
-    from .bench.cli import add_command
-
-    add_command(sub)

@@ -1,25 +1,24 @@
-"""Subcommands of the control layer: run a task file, the demo, benchmarks."""
+"""``qpik run``: a task file, headless or live, on either engine."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .plots import plot_run
-    from .runner import run_scenario
-    from .taskfile import load_task_file
+    from ..plots import plot_run
+    from ..runner import run_scenario
+    from ..taskfile import load_task_file
 
     scenario = load_task_file(args.file)
     if args.viz:
-        from .demo import run_live
+        from ..demo import run_live
 
         return run_live(scenario, steps=args.steps, record=args.record, plot=args.plot,
                         json_out=args.json)
     report = run_scenario(scenario, steps=args.steps, method=args.method, solver=args.solver,
-                          record=bool(args.plot))
+                          record=bool(args.plot), engine=args.engine)
     if args.plot:
         plot_run(report.log, scenario.robot, args.plot, scenario.description)
     if args.json:
@@ -28,7 +27,7 @@ def _run(args: argparse.Namespace) -> int:
         m = report.metrics
         print(f"{scenario.path}: {scenario.description}")
         print(f"  {m['steps']} steps of {m['dt'] * 1e3:g} ms, method {m['method']}, "
-              f"solver {m['solver']}")
+              f"solver {m['solver']}, engine {m['engine']}")
         print(f"  hand drift max {m['ee_position_drift_max_m']:.3g} m, "
               f"{m['ee_orientation_drift_max_rad']:.3g} rad")
         print(f"  elbow travel {m['elbow_travel_m']:.3f} m; joint-limit violations "
@@ -49,16 +48,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="OUT.png", help="plot the run")
     s.add_argument("--method", choices=["qp", "nullspace"], help="override the file's method")
-    s.add_argument("--solver", help="override the file's solver")
+    s.add_argument("--solver", help="override the file's solver (reference engine)")
+    s.add_argument("--engine", choices=["auto", "compiled", "reference"],
+                   help="override the file's engine (default auto: compiled when every task "
+                   "is built in)")
     s.add_argument("--viz", action="store_true", help="show it live in the browser")
     s.add_argument("--record", metavar="FILE.html", help="with --viz: save an HTML animation")
     s.set_defaults(func=_run)
-    try:
-        from . import cli_viz
-    except ImportError:  # pragma: no cover
-        return
-    cli_viz.add_commands(sub)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(0)
