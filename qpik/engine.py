@@ -165,6 +165,7 @@ class CompiledStep:
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits, r.q_min,
                                    r.q_max, r.v_max, c.limit_gain, c.margin, accel)
         self.tasks: list[Task] = []
+        self._index: dict[int, int] = {}
         self._dirty = [True]
         levels = {p: k for k, p in enumerate(sorted({e.priority for e in c._entries}))}
         for e in c._entries:
@@ -196,36 +197,51 @@ class CompiledStep:
             i = core.add_linear(level, weight, task.J, task.pdot)
         assert i == len(self.tasks)
         self.tasks.append(task)
+        self._index[id(task)] = i
         task._twin = (core, i)
-        task._watchers.append(self._dirty)
+        task._watchers.append(self)
 
     def release(self) -> None:
         """Detach the Python tasks from this twin (the controller changed)."""
         for task in self.tasks:
-            if self._dirty in task._watchers:
-                task._watchers.remove(self._dirty)
+            if self in task._watchers:
+                task._watchers.remove(self)
             if task._twin is not None and task._twin[0] is self.core:
                 task._twin = None
 
+    def changed(self, task: Task) -> None:
+        """A task's gain, target or trajectory changed: push it at once (a target moved
+        every step costs one call), or at the next step if a held target is pending."""
+        i = self._index.get(id(task))
+        if i is None:
+            return
+        if task.hold_pending():
+            self._dirty[0] = True
+        else:
+            self._push(i, task)
+
+    def _push(self, i: int, t: Task) -> None:
+        core = self.core
+        core.set_gain(i, t.gain)
+        if isinstance(t, _FrameTask):
+            core.set_frame_target(i, *_pose(t))
+        elif isinstance(t, PostureTask):
+            core.set_posture_target(i, t.q_ref)
+        elif isinstance(t, SwivelTask):
+            core.set_swivel(i, t._target, t._ref)
+        elif isinstance(t, LinearTask):
+            core.set_linear(i, t.J, t.pdot)
+        core.set_trajectory(i, *_trajectory(t.trajectory))
+
     def _refresh(self, q: np.ndarray) -> None:
-        """Push every task's gain, target and trajectory; resolve held targets at q."""
+        """Resolve held targets at q and push every task's parameters."""
         if any(t.hold_pending() for t in self.tasks):
             self.controller.robot.update(q)
             for t in self.tasks:
                 if t.hold_pending():
                     t.resolve_hold()
-        core = self.core
         for i, t in enumerate(self.tasks):
-            core.set_gain(i, t.gain)
-            if isinstance(t, _FrameTask):
-                core.set_frame_target(i, *_pose(t))
-            elif isinstance(t, PostureTask):
-                core.set_posture_target(i, t.q_ref)
-            elif isinstance(t, SwivelTask):
-                core.set_swivel(i, t._target, t._ref)
-            elif isinstance(t, LinearTask):
-                core.set_linear(i, t.J, t.pdot)
-            core.set_trajectory(i, *_trajectory(t.trajectory))
+            self._push(i, t)
         self._dirty[0] = False
 
     # -- the step -----------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Issue 6: the benchmark solves the peers' problem exactly (no timing is asserted)."""
+"""Issues 6 and 10: the benchmark solves the peers' problem exactly (no timing is
+asserted: speed is reported by ``qpik bench``, never tested)."""
 
 import json
 import os
@@ -21,23 +22,40 @@ def require_peers():
         pytest.skip(msg)
 
 
-def test_qpik_equals_pink_and_mink_at_every_step():
+def test_qpik_equals_pink_and_mink_on_the_moving_target():
+    """The moving-target peer problem, bounds inactive: qpik compiled, the reference, pink
+    and mink give the same joint velocities (1e-6) at every step, so ratios are printed."""
     require_peers()
-    res = scenarios.peer(["daqp", "quadprog"], steps=300, warmup=20)
-    assert set(res["velocity_difference"]) == {"pink/daqp", "mink/daqp", "pink/quadprog",
-                                               "mink/quadprog"}
-    assert res["max_velocity_difference"] <= 1e-6, res["velocity_difference"]
-    assert len(res["ratios"]) == 4
+    res = scenarios.peer("inactive", ["daqp", "quadprog"], steps=150, warmup=10)
+    diff = {r["system"]: r["max_velocity_difference"] for r in res["rows"]
+            if "max_velocity_difference" in r}
+    assert set(diff) == {f"{s}/{v}" for s in ("qpik reference", "pink", "mink")
+                         for v in ("daqp", "quadprog")}
+    assert max(diff.values()) <= 1e-6, diff
+    assert {f"qpik compiled/pink/{v}" for v in ("daqp", "quadprog")} <= set(res["ratios"])
+
+
+def test_binding_variant_saturates_the_bounds():
+    require_peers()
+    res = scenarios.peer("binding", ["daqp"], steps=60, warmup=10)
+    assert res["bound_active_fraction"] > 0.9
+    diff = {r["system"]: r["max_velocity_difference"] for r in res["rows"]
+            if "max_velocity_difference" in r}
+    assert diff["pink/daqp"] <= 1e-6 and diff["qpik reference/daqp"] <= 1e-6
 
 
 def test_bench_json_output():
-    out = subprocess.run([sys.executable, "-m", "qpik.cli", "bench", "peer", "--steps", "30",
-                          "--solvers", "daqp", "--json"], capture_output=True, text=True,
-                         check=True).stdout
+    out = subprocess.run([sys.executable, "-m", "qpik.cli", "bench", "peer", "overhead",
+                          "--steps", "30", "--solvers", "daqp", "--json"],
+                         capture_output=True, text=True, check=True).stdout
     res = json.loads(out)
-    assert res["scenario"] == "peer"
-    assert {"system", "solver", "median_us", "p99_us"} <= set(res["rows"][0])
-    assert "ratios" in res and "max_velocity_difference" in res
+    peer = res["peer"]
+    assert [p["variant"] for p in peer] == ["inactive", "binding"]
+    assert {"system", "median_us", "p99_us"} <= set(peer[0]["rows"][0])
+    assert "ratios" in peer[0] and "bound_active_fraction" in peer[0]
+    assert "placo" in peer[0]  # not run here: the reason is given
+    assert {r["problem"] for r in res["overhead"]["rows"]} == {"peer", "seed qp",
+                                                               "seed nullspace"}
 
 
 def test_synthetic_chain_kinematics():
@@ -45,3 +63,19 @@ def test_synthetic_chain_kinematics():
     q = r.home
     np.testing.assert_allclose(qpik.axis_jacobian(r, q), r.jacobian(q), atol=1e-12)
     assert r.nv == 14 and r.elbow == "link7"
+
+
+def test_placo_solves_the_same_problem_as_qpik_in_its_form():
+    """PlaCo (its own environment, a subprocess) on the moving-target Panda: its joint
+    velocities equal qpik compiled's on PlaCo's formulation (split pose error, limits
+    without gain, the same weights and damping)."""
+    python = os.environ.get("QPIK_PLACO_PYTHON")
+    if not python:
+        msg = "PlaCo's environment not given: set QPIK_PLACO_PYTHON (see the README)"
+        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
+            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
+        pytest.skip(msg)
+    res = scenarios.peer("inactive", [], steps=100, warmup=5, placo_python=python)
+    row = next(r for r in res["rows"] if r["system"] == "placo")
+    assert row["max_velocity_difference"] <= 1e-6 and row["version"] == "0.10.2"
+    assert "qpik compiled, PlaCo's form/placo" in res["ratios"]

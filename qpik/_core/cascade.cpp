@@ -6,13 +6,14 @@
 namespace qpik {
 
 Cascade::Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& Z0,
-                 double rank_tol, double regularization, double tikhonov)
+                 double rank_tol, double regularization, double tikhonov, bool z0_diag)
     : n_(n), hard0_(dims[0] <= n), tie_break_(ls_tie_break_needed(dims.size(), dims[0] <= n)),
-      Z_(dims.size() + 1) {
+      z0_diag_(z0_diag), Z_(dims.size() + 1) {
   Z_[0] = Z0;
   for (std::size_t k = 0; k <= dims.size(); ++k)
     levels_.push_back(std::make_unique<LevelSolver>(n, Wm, regularization, rank_tol, tikhonov));
-  if (hard0_) vqp_ = std::make_unique<VelocityQP>(n, Wm, Z0, rank_tol, regularization);
+  if (hard0_)
+    vqp_ = std::make_unique<VelocityQP>(n, Wm, Z0, rank_tol, regularization, z0_diag);
 }
 
 void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
@@ -50,7 +51,8 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
       Z = &Z_[1];
       continue;
     }
-    Step step = levels_[k]->least_squares(lv[k].J, lv[k].p, out.x, *Z, Z_[k + 1], lo, up);
+    Step step = levels_[k]->least_squares(lv[k].J, lv[k].p, out.x, *Z, Z_[k + 1], lo, up,
+                                          k == 0 && z0_diag_);
     Z = &Z_[k + 1];
     out.level_status.push_back(step.status);
     if (std::strcmp(step.solver, "eiquadprog") == 0) out.solver = step.solver;

@@ -23,7 +23,7 @@ struct CascadeResult {
 class Cascade {
  public:
   Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& Z0,
-          double rank_tol, double regularization, double tikhonov);
+          double rank_tol, double regularization, double tikhonov, bool z0_diag);
   void solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
              CascadeResult& out);
   // One least-squares solver per level (and one more for the tie-break); the closed-form
@@ -32,7 +32,7 @@ class Cascade {
 
  private:
   int n_;
-  bool hard0_, tie_break_;
+  bool hard0_, tie_break_, z0_diag_;
   std::vector<Mat> Z_;  // Z_[k]: what the levels above k leave free
   std::vector<std::unique_ptr<LevelSolver>> levels_;
   std::unique_ptr<VelocityQP> vqp_;

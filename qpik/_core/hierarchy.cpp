@@ -23,8 +23,10 @@ Hierarchy::Hierarchy(int n, const std::vector<int>& dims, const Mat& W,
                      const HierarchyParams& p)
     : n_(n), dims_(dims), p_(p), hard0_(dims[0] <= n), Wm_(normalised(W)),
       Z0_(full_space(Wm_)),
-      cascade_(n, dims, Wm_, Z0_, p.rank_tol, p.regularization, p.tikhonov),
-      closed_(n, dims.size(), Z0_, p.rank_tol, p.damping, p.threshold, p.tikhonov) {
+      cascade_(n, dims, Wm_, Z0_, p.rank_tol, p.regularization, p.tikhonov,
+               Wm_.isDiagonal(0.0)),
+      closed_(n, dims.size(), Z0_, p.rank_tol, p.damping, p.threshold, p.tikhonov,
+              Wm_.isDiagonal(0.0)) {
   weighted_.resize(dims.size());
   sqrt_w_.resize(dims.size());
   res_.resize(dims.size());

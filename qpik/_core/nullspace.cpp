@@ -10,9 +10,9 @@ double damping_for(double sigma_min, double damping, double threshold) {
 }
 
 ClosedForms::ClosedForms(int n, std::size_t n_levels, const Mat& Z0, double rank_tol,
-                         double damping, double threshold, double tikhonov)
+                         double damping, double threshold, double tikhonov, bool z0_diag)
     : n_(n), rank_tol_(rank_tol), damping_(damping), threshold_(threshold),
-      tikhonov_(tikhonov), work_(n_levels), Z_(n_levels + 1) {
+      tikhonov_(tikhonov), z0_diag_(z0_diag), work_(n_levels), Z_(n_levels + 1) {
   Z_[0] = Z0;
 }
 
@@ -23,7 +23,8 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, Vec& x) {
     const auto& L = levels[k];
     auto& w = work_[k];
     const Mat& Z = Z_[k];
-    w.A.noalias() = L.J * Z;
+    const bool diag = k == 0 && z0_diag_;
+    mul_right(L.J, Z, diag, w.A);
     // The fast path also proves σ_min >= threshold, where the damping is zero.
     w.alg.compute(w.A, rank_tol_, threshold_);
     if (w.alg.rank()) {
@@ -34,11 +35,11 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, Vec& x) {
       w.r.noalias() -= L.J * x;
       w.c.resize(Z.cols());
       w.alg.pinv_apply(w.r, lam2, w.c);
-      x.noalias() += Z * w.c;
+      add_mul(Z, w.c, diag, x);
     }
     if (k < last) {
       w.alg.null_basis(w.Q);
-      Z_[k + 1].noalias() = Z * w.Q;
+      mul_left(Z, w.Q, diag, Z_[k + 1]);
       if (Z_[k + 1].cols() == 0) break;  // nothing left for the lower levels
     }
   }
@@ -51,17 +52,19 @@ void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
   for (; k < levels.size(); ++k) {
     const auto& L = levels[k];
     const Mat& Z = Z_[k];
+    const bool diag = k == 0 && z0_diag_;
     if (k == 0 && hard0) {
       auto& w = work_[0];
-      w.A.noalias() = L.J * Z;
+      mul_right(L.J, Z, diag, w.A);
       w.alg.compute(w.A, rank_tol_);
       w.c.resize(Z.cols());
       w.alg.pinv_apply(L.p, 0.0, w.c);
-      x.noalias() = Z * w.c;
+      x.setZero(n_);
+      add_mul(Z, w.c, diag, x);
       w.alg.null_basis(w.Q);
-      Z_[1].noalias() = Z * w.Q;
+      mul_left(Z, w.Q, diag, Z_[1]);
     } else {
-      ls[k]->unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1]);
+      ls[k]->unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1], diag);
       x.swap(xn_);
     }
     if (Z_[k + 1].cols() == 0) break;

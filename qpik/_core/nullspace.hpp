@@ -27,7 +27,7 @@ inline bool ls_tie_break_needed(std::size_t n_levels, bool hard0) {
 class ClosedForms {
  public:
   ClosedForms(int n, std::size_t n_levels, const Mat& Z0, double rank_tol, double damping,
-              double threshold, double tikhonov);
+              double threshold, double tikhonov, bool z0_diag);
   // The null-space method: adaptive damping of every level's smallest σ.
   void damped(const std::vector<WeightedLevel>& levels, Vec& x);
   // The cascade's answer when no bound is active (its optimality certificate), with the
@@ -43,6 +43,7 @@ class ClosedForms {
   };
   int n_;
   double rank_tol_, damping_, threshold_, tikhonov_;
+  bool z0_diag_;
   std::vector<Work> work_;
   std::vector<Mat> Z_;  // Z_[k]: what the levels above k leave free (Z_[0] = Z₀)
   Vec xn_, Wx_, g_;

@@ -56,6 +56,7 @@ void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
   fro2_ = A_.squaredNorm();
   have_svd_ = false;
   lam2_ = -1.0;
+  refine_ = false;
   sigma_min_ = std::numeric_limits<double>::quiet_NaN();
   if (!(fro2_ > 0.0)) {
     rank_ = 0;
@@ -79,16 +80,32 @@ void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
 }
 
 bool LevelAlgebra::cholesky_(double tau) {
+  // G by a rank update (half a product), then two Cholesky factorisations: of G − cI, whose
+  // success proves σ_min² > c (c far above G's rounding, ε‖A‖²_F), and of G itself.
+  G_.setZero(rank_, rank_);
   if (row_form_)
-    G_.noalias() = A_ * A_.transpose();
+    G_.selfadjointView<Eigen::Lower>().rankUpdate(A_);
   else
-    G_.noalias() = A_.transpose() * A_;
-  llt_.compute(G_);
+    G_.selfadjointView<Eigen::Lower>().rankUpdate(A_.transpose());
+  G_.triangularView<Eigen::StrictlyUpper>() = G_.transpose();
+  // A wide level's null basis needs the well-conditioned case; a tall level is refined.
+  const double floor = (row_form_ ? GRAM_MIN : GRAM_REFINED_MIN) * fro2_;
+  const double c = std::max(4.0 * tau * tau, floor);
+  Gl_ = G_;
+  Gl_.diagonal().array() -= c;
+  llt_.compute(Gl_);
   if (llt_.info() != Eigen::Success) return false;
-  const int k = rank_;
-  Linv_ = llt_.matrixL().solve(Mat::Identity(k, k));
-  const double bound = 1.0 / Linv_.squaredNorm();  // <= λ_min(G) = σ_min²
-  return std::isfinite(bound) && bound >= GRAM_MIN * fro2_ && bound > tau * tau * 4.0;
+  // A tall level is always refined (two products and a solve) and factorises G itself
+  // only if asked for λ = 0; a wide one needs G's factor for its null basis.
+  refine_ = !row_form_;
+  gram_factored_ = false;
+  if (row_form_) factor_gram_();
+  return true;
+}
+
+void LevelAlgebra::factor_gram_() {
+  llt_.compute(G_);
+  gram_factored_ = true;
 }
 
 bool LevelAlgebra::qr_(double tau) {
@@ -141,6 +158,7 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
   }
   if (mode_ == Mode::cholesky) {
     // Row form: c = Aᵀ(AAᵀ + λ²I)⁻¹y; column form: c = (AᵀA + λ²I)⁻¹Aᵀy.
+    if (!(lam2 > 0) && !gram_factored_) factor_gram_();
     const Eigen::LLT<Mat>* f = &llt_;
     if (lam2 > 0) {
       if (lam2 != lam2_) {
@@ -157,6 +175,13 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
     } else {
       t_.noalias() = A_.transpose() * y;
       c = f->solve(t_);
+      if (refine_) {  // c += (G + λ²I)⁻¹ (Aᵀ(y − A c) − λ²c), the residual through A
+        u_ = y;
+        u_.noalias() -= A_ * c;
+        t_.noalias() = A_.transpose() * u_;
+        t_ -= lam2 * c;
+        c += f->solve(t_);
+      }
     }
     return;
   }
@@ -233,7 +258,8 @@ void LevelAlgebra::null_basis(Mat& Q) {
     return;
   }
   if (mode_ == Mode::cholesky) {  // row form, rank = m < d: P = I − Aᵀ(AAᵀ)⁻¹A = I − XᵀX
-    Gl_.noalias() = Linv_ * A_;   // X = L⁻¹A (m x d)
+    Gl_ = A_;
+    llt_.matrixL().solveInPlace(Gl_);  // X = L⁻¹A (m x d)
     P_.noalias() = -Gl_.transpose() * Gl_;
     P_.diagonal().array() += 1.0;
     projector_basis(P_, k, Q);
@@ -336,8 +362,8 @@ LevelSolver::LevelSolver(int n, const Mat& Wm, double regularization, double ran
       tikhonov_(tikhonov), qp_(n) {}
 
 bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z,
-                                Vec& x_new, Mat& Znext) {
-  A_.noalias() = J * Z;
+                                Vec& x_new, Mat& Znext, bool z_diag) {
+  mul_right(J, Z, z_diag, A_);
   alg_.compute(A_, rank_tol_);
   if (alg_.rank() == 0) {
     x_new = x;
@@ -352,7 +378,7 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
     // c = V_r s/(s² + t) U_rᵀ (r + A_r w) − w with w = ZᵀWx: the damping pulls x̄ + Zc
     // toward 0 (see subspace.LevelSolver.unconstrained).
     Wx_.noalias() = Wm_ * x;
-    w_.noalias() = Z.transpose() * Wx_;
+    mul_transpose(Z, Wx_, z_diag, w_);
     y_.resize(r_.size());
     alg_.truncated_apply(w_, y_);
     y_ += r_;
@@ -362,16 +388,16 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
     alg_.pinv_apply(r_, regularization_ * alg_.fro2(), c_);
   }
   x_new = x;
-  x_new.noalias() += Z * c_;
+  add_mul(Z, c_, z_diag, x_new);
   alg_.null_basis(Q_);
-  Znext.noalias() = Z * Q_;
+  mul_left(Z, Q_, z_diag, Znext);
   return true;
 }
 
 Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z,
-                                Mat& Znext, const Vec& lo, const Vec& up) {
+                                Mat& Znext, const Vec& lo, const Vec& up, bool z_diag) {
   Step out;
-  if (!unconstrained(J, p, x, Z, xn_, Znext)) {
+  if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag)) {
     out.solver = "none";
     return out;
   }
@@ -384,13 +410,24 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
   const double mu = tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2();
   // The QP in coordinates where its Hessian is well conditioned (the same QP as the
   // reference's, rotated or scaled: its solution does not depend on the basis).
-  if (alg_.tall_cholesky()) {
+  if (alg_.tall_cholesky() && !alg_.refined()) {
     // Well conditioned (σ_min² >= GRAM_MIN‖A‖²): the Gram matrix itself.
     H_ = alg_.gram();
     H_.diagonal().array() += mu;
     g_.noalias() = -A_.transpose() * r_;
     if (tikhonov_ > 0) g_ += tikhonov_ * w_;
     B_ = Z;
+  } else if (alg_.tall_cholesky()) {
+    // Less well conditioned: in w = L̃ᵀc with L̃L̃ᵀ = AᵀA + μI (from the unconstrained
+    // step, the same μ) the Hessian is I.
+    const auto& f = alg_.damped_llt();
+    g_.noalias() = -A_.transpose() * r_;
+    if (tikhonov_ > 0) g_ += tikhonov_ * w_;
+    f.matrixL().solveInPlace(g_);
+    H_ = Mat::Identity(d, d);
+    Bt_ = Z.transpose();
+    f.matrixL().solveInPlace(Bt_);  // B = Z L̃⁻ᵀ, computed as (L̃⁻¹ Zᵀ)ᵀ
+    B_ = Bt_.transpose();
   } else if (alg_.tall_qr()) {
     // A = Q R: in w = R c the objective is ‖w − Qᵀr‖² + μ‖R⁻¹w‖², Hessian I + μR⁻ᵀR⁻¹.
     const Mat& Ri = alg_.Rinv();

@@ -7,7 +7,8 @@
 //  - Cholesky of the smaller Gram matrix G (AAᵀ or AᵀA) when σ_min² >= 1/‖L⁻¹‖²_F proves
 //    σ_min² >= GRAM_MIN·‖A‖²_F: the condition number is then below ~1/√GRAM_MIN, the
 //    normal equations lose less than 1e-10, and σ_min is far above the rank threshold
-//    τ = rank_tol·‖A‖_F (the rounding of G cannot flip that proof);
+//    τ = rank_tol·‖A‖_F (the rounding of G cannot flip that proof); for a tall A down to
+//    GRAM_REFINED_MIN, always with one step of iterative refinement;
 //  - else a Householder QR of A (or Aᵀ), as backward stable as the SVD, when
 //    σ_min(A) = σ_min(R) >= 1/‖R⁻¹‖_F > τ;
 //  - else (a level at or near a singularity) the SVD, with the reference's rank rule.
@@ -52,6 +53,10 @@ class LevelAlgebra {
   // On the QR path of a tall A (m >= d): R⁻¹, and Qᵀy restricted to its first d entries.
   bool tall_qr() const { return mode_ == Mode::qr && !row_form_; }
   bool tall_cholesky() const { return mode_ == Mode::cholesky && !row_form_ && rank_ > 0; }
+  // Whether the tall Cholesky path corrects its normal equations (always: it is cheap).
+  bool refined() const { return refine_; }
+  // The Cholesky factor of G + λ²I of the last pinv_apply (tall Cholesky path).
+  const Eigen::LLT<Mat>& damped_llt() const { return llt_damped_; }
   const Mat& Rinv() const { return Rinv_; }
   const Mat& gram() const { return G_; }
   void q_transpose_apply(const Eigen::Ref<const Vec>& y, Eigen::Ref<Vec> out);
@@ -59,6 +64,7 @@ class LevelAlgebra {
  private:
   enum class Mode { cholesky, qr, svd };
   bool cholesky_(double tau);
+  void factor_gram_();
   bool qr_(double tau);
   void svd_(double rank_tol);
   // R̃ with R̃ᵀR̃ = RᵀR + λ²I, from a QR of [R; λI] (backward stable, no Gram matrix).
@@ -67,8 +73,8 @@ class LevelAlgebra {
   int m_ = 0, d_ = 0, rank_ = 0;
   double fro2_ = 0.0, sigma_min_ = 0.0, lam2_ = -1.0;
   Mode mode_ = Mode::svd;
-  bool row_form_ = false, have_svd_ = false;
-  Mat A_, G_, Gl_, Linv_, P_, R_, Rinv_, S_, Rt_;
+  bool row_form_ = false, have_svd_ = false, refine_ = false, gram_factored_ = false;
+  Mat A_, G_, Gl_, P_, R_, Rinv_, S_, Rt_;
   Eigen::LLT<Mat> llt_, llt_damped_;
   Eigen::HouseholderQR<Mat> qr_solver_, qr2_;
   Eigen::JacobiSVD<Mat> svd_solver_;
@@ -81,6 +87,9 @@ constexpr double RELAX = 1e-12;
 constexpr double NULL_WEIGHT = 1e-6;
 // σ_min² / ‖A‖²_F above which a level is solved from its Gram matrix (see LevelAlgebra).
 constexpr double GRAM_MIN = 1e-5;
+// ... and above which a tall level still is, with one step of iterative refinement whose
+// residual is computed with A itself (corrected semi-normal equations).
+constexpr double GRAM_REFINED_MIN = 1e-12;
 
 // min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (2n one-sided rows for eiquadprog),
 // plus optional variable bounds; one solver per size, created on first use.
@@ -105,6 +114,35 @@ class SubspaceQP {
   const char* status_ = "";
 };
 
+// Products with a basis Z that may be the diagonal full space Z₀ = W^(-1/2) of a diagonal W
+// (`diag`): then no matrix product is formed.
+inline void mul_right(const Mat& J, const Mat& Z, bool diag, Mat& out) {
+  if (diag)
+    out.noalias() = J * Z.diagonal().asDiagonal();
+  else
+    out.noalias() = J * Z;
+}
+inline void mul_left(const Mat& Z, const Mat& Q, bool diag, Mat& out) {
+  if (diag)
+    out.noalias() = Z.diagonal().asDiagonal() * Q;
+  else
+    out.noalias() = Z * Q;
+}
+template <class V, class Out>
+inline void add_mul(const Mat& Z, const V& c, bool diag, Out& x) {
+  if (diag)
+    x += Z.diagonal().cwiseProduct(c);
+  else
+    x.noalias() += Z * c;
+}
+template <class V, class Out>
+inline void mul_transpose(const Mat& Z, const V& v, bool diag, Out& out) {
+  if (diag)
+    out = Z.diagonal().cwiseProduct(v);
+  else
+    out.noalias() = Z.transpose() * v;
+}
+
 enum class Status { optimal, scaled, least_squares, failed };
 const char* status_name(Status s);
 
@@ -127,11 +165,11 @@ class LevelSolver {
   // The step without bounds: x_new = x̄ + B c, Znext = what is left below. Returns false
   // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z).
   bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
-                     Mat& Znext);
+                     Mat& Znext, bool z_diag = false);
   // min ‖J x − ṗ‖² over x̄ + Z c within the bounds; x is updated in place, Znext receives
   // the directions left for the levels below.
   Step least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z, Mat& Znext,
-                     const Vec& lo, const Vec& up);
+                     const Vec& lo, const Vec& up, bool z_diag = false);
   // The W-smallest point of x̄ + Z c within the bounds; x updated in place.
   Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up);
 
@@ -142,7 +180,7 @@ class LevelSolver {
   SubspaceQP qp_;
   LevelAlgebra alg_;
   Vec r_, w_, y_, c_, xn_, g_, Wx_;
-  Mat A_, Q_, H_, B_;
+  Mat A_, Q_, H_, B_, Bt_;
 };
 
 bool inside(const Vec& x, const Vec& lo, const Vec& up);

@@ -95,7 +95,7 @@ void FrameTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, dou
     e6_.tail<3>() = pinocchio::log3(Mat3(Rt * R.transpose()));
   } else {  // r = log6(T_t⁻¹ T), J = Jlog6(T_t⁻¹ T)·J_body, e = log6(T⁻¹ T_t) = −r
     const pinocchio::SE3 T(R, p), Tt(Rt, pt);
-    Eigen::Matrix<double, 6, 6> Jlog;
+    Eigen::Matrix<double, 6, 6> Jlog = Eigen::Matrix<double, 6, 6>::Zero();
     pinocchio::Jlog6(Tt.actInv(T), Jlog);
     robot.frame_jacobian(fid_, Axes::local, Jl_);
     J6_.noalias() = Jlog * Jl_;

@@ -7,20 +7,22 @@
 namespace qpik {
 
 VelocityQP::VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol,
-                       double regularization)
-    : n_(n), Z0_(Z0), rank_tol_(rank_tol), levels_(n, Wm, regularization, rank_tol, 0.0),
+                       double regularization, bool z0_diag)
+    : n_(n), Z0_(Z0), rank_tol_(rank_tol), z0_diag_(z0_diag),
+      levels_(n, Wm, regularization, rank_tol, 0.0),
       qp_(n), zero_(Vec::Zero(n)) {}
 
 Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const Vec& up,
                                Vec& x, Mat& Z) {
   Level0 out;
-  B_.noalias() = J * Z0_;
+  mul_right(J, Z0_, z0_diag_, B_);
   alg_.compute(B_, rank_tol_);
   coef_.resize(n_);
   alg_.pinv_apply(p, 0.0, coef_);  // W-weighted pseudo-inverse (eq. 3-49) in y = Lᵀqdot
-  xp_.noalias() = Z0_ * coef_;
+  xp_.setZero(n_);
+  add_mul(Z0_, coef_, z0_diag_, xp_);
   alg_.null_basis(Q_);
-  Z.noalias() = Z0_ * Q_;
+  mul_left(Z0_, Q_, z0_diag_, Z);
   res_ = p;
   res_.noalias() -= J * xp_;
   const double scale = std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
@@ -36,7 +38,7 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
   x = zero_;
   clip(x, lo, up);
   start_ = x;
-  Step step = levels_.least_squares(J, p, x, Z0_, Z, lo, up);
+  Step step = levels_.least_squares(J, p, x, Z0_, Z, lo, up, z0_diag_);
   out.solver = step.solver;
   if (step.status == Status::failed) {
     x = start_;

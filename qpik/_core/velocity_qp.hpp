@@ -24,7 +24,8 @@ struct Level0 {
 class VelocityQP {
  public:
   // W already normalised (unit mean diagonal); Z0 = L⁻ᵀ, W = L Lᵀ.
-  VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol, double regularization);
+  VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol, double regularization,
+             bool z0_diag);
   // Steps 1-3 of qp.py's module doc; x and Z receive the point and the null basis.
   Level0 solve_level(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Vec& x,
                      Mat& Z);
@@ -34,6 +35,7 @@ class VelocityQP {
   int n_;
   Mat Z0_;
   double rank_tol_;
+  bool z0_diag_;
   LevelSolver levels_;
   LevelAlgebra alg_;
   SubspaceQP qp_;

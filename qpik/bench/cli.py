@@ -9,7 +9,8 @@ from typing import Any
 
 from ..backends import available_solvers
 
-SCENARIOS = ("peer", "seed", "scale", "qp")
+SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp")
+DEFAULT = ("peer", "seed", "scale", "overhead")
 PEER_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp")
 
 
@@ -37,50 +38,68 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    import os
+
     from . import peers, scenarios
 
-    chosen = args.scenario or ["peer", "seed", "scale"]
+    chosen = args.scenario or list(DEFAULT)
     unknown = [c for c in chosen if c not in SCENARIOS]
     if unknown:
         raise ValueError(f"unknown scenario(s) {unknown}; choose from {list(SCENARIOS)}")
     if args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
     solvers = [s for s in (args.solvers or PEER_SOLVERS) if s in available_solvers()]
+    placo = args.placo_python or os.environ.get("QPIK_PLACO_PYTHON")
     results: dict[str, Any] = {"machine": machine()}
     if "peer" in chosen:
-        results["peer"] = scenarios.peer(solvers, steps=args.steps)
+        results["peer"] = [scenarios.peer(v, solvers, steps=args.steps, placo_python=placo)
+                           for v in scenarios.VARIANTS]
     if "seed" in chosen:
         results["seed"] = scenarios.seed(steps=args.steps)
     if "scale" in chosen:
-        results["scale"] = scenarios.scale(steps=max(100, args.steps // 4))
+        results["scale"] = scenarios.scale(steps=max(100, args.steps // 4), placo_python=placo)
+    if "overhead" in chosen:
+        results["overhead"] = scenarios.overhead(steps=args.steps)
+    if "static" in chosen:
+        results["static"] = scenarios.static(solvers, steps=args.steps)
     if "qp" in chosen:
         results["qp"] = scenarios.qp(available_solvers())
     if args.json:
-        out = results["peer"] if chosen == ["peer"] else results
-        print(json.dumps(out))
+        print(json.dumps(results))
         return 0
     print(f"machine: {results['machine']}")
     missing = peers.missing()
     if missing:
         print(f"peers not installed ({', '.join(missing)}): pip install -e '.[bench]'")
-    if "peer" in results:
-        _print_peer(results["peer"])
+    for res in results.get("peer", []):
+        _print_peer(res)
     if "seed" in results:
-        print("\nseed scenario (Panda: hard pose equality with W + elbow task, limits)")
+        print("\nseed scenario (Panda: hard pose equality with W at priority 0, elbow at "
+              "priority 1, limits; dt 1 ms)")
         for row in results["seed"]["rows"]:
-            print(f"  {row['method']:10s} median {row['median_us']:7.1f} µs   "
-                  f"p99 {row['p99_us']:7.1f} µs")
-    if "scale" in results:
-        print("\nscale scenario (the peer problem on growing models, daqp)")
-        for row in results["scale"]["rows"]:
-            extra = (f"   max |Δqdot| vs qpik {row['max_velocity_difference']:.1e}"
+            extra = (f"   max |Δqdot| vs compiled {row['max_velocity_difference']:.1e}"
                      if "max_velocity_difference" in row else "")
-            print(f"  {row['system']:5s} {row['robot']:8s} n = {row['n']:3d}   median "
-                  f"{row['median_us']:7.1f} µs{extra}")
+            print(f"  {row['method']:10s} {row['system']:24s} median {row['median_us']:7.2f} µs"
+                  f"   p99 {row['p99_us']:7.2f} µs{extra}")
+    if "scale" in results:
+        print("\nscale scenario (the peer problem, 2 cm circle, on growing models)")
+        for row in results["scale"]["rows"]:
+            extra = (f"   max |Δqdot| vs compiled {row['max_velocity_difference']:.1e}"
+                     if "max_velocity_difference" in row else "")
+            print(f"  {row['system']:16s} {row['robot']:8s} n = {row['n']:3d}   median "
+                  f"{row['median_us']:8.2f} µs{extra}")
         for name, k in results["scale"]["growth_exponent"].items():
             print(f"  growth exponent over the chains, {name}: {k:.2f}")
+    if "overhead" in results:
+        print("\ncalling overhead: Controller.step from Python vs the same step timed in C++")
+        for row in results["overhead"]["rows"]:
+            print(f"  {row['problem']:15s} Python {row['python_median_us']:6.2f} µs   C++ "
+                  f"{row['cpp_median_us']:6.2f} µs   overhead {row['overhead_us']:5.2f} µs")
+    if "static" in results:
+        _print_static(results["static"])
     if "qp" in results:
-        print("\nvelocity QP, 6 x 7: reusable VelocityQP vs one-shot solve_velocity_qp")
+        print("\nvelocity QP, 6 x 7: reusable VelocityQP vs one-shot solve_velocity_qp "
+              "(reference engine)")
         for row in results["qp"]["rows"]:
             print(f"  {row['solver']:9s} reusable {row['reusable_median_us']:7.1f} µs   "
                   f"one-shot {row['one_shot_median_us']:7.1f} µs")
@@ -88,29 +107,46 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _print_peer(res: dict[str, Any]) -> None:
-    print(f"\npeer scenario (Panda, flange pose + posture 1e-3, limits, "
-          f"{res['steps']} steps, dt 1 ms)")
-    print(f"  {'system':6s} {'solver':9s} {'median µs':>10s} {'p99 µs':>10s}")
+    print(f"\npeer scenario, bounds {res['variant']} (Panda, flange pose + posture 1e-3, "
+          f"limits, target on a 10 cm circle{' 1.5 m away' if res['variant'] == 'binding' else ''}"
+          f", {res['steps']} steps, dt {res['dt'] * 1e3:g} ms; a bound active on "
+          f"{100 * res['bound_active_fraction']:.0f}% of the steps)")
+    print(f"  {'system':26s} {'median µs':>10s} {'p99 µs':>10s}   max |Δqdot| vs compiled")
     for row in res["rows"]:
-        print(f"  {row['system']:6s} {row['solver']:9s} {row['median_us']:10.1f} "
-              f"{row['p99_us']:10.1f}")
-    for key, diff in res["velocity_difference"].items():
-        ratio = res["ratios"].get(f"qpik/{key}")
-        text = f"ratio qpik/{key.split('/')[0]} = {ratio:.3f}" if ratio is not None else (
-            "NOT the same problem (> 1e-6): no ratio printed")
-        print(f"  max |qdot_qpik − qdot_{key}| = {diff:.1e}   {text}")
+        d = row.get("max_velocity_difference")
+        print(f"  {row['system']:26s} {row['median_us']:10.2f} {row['p99_us']:10.2f}   "
+              f"{'' if d is None else f'{d:.1e}'}")
+    for key, ratio in res["ratios"].items():
+        print(f"  ratio {key} = {ratio:.3f}")
+    if "placo" in res:
+        print(f"  placo: {res['placo']}")
+
+
+def _print_static(res: dict[str, Any]) -> None:
+    print(f"\nstatic scenario (extra: a fixed target 10 cm away, {res['steps']} steps, "
+          "dt 1 ms)")
+    for row in res["rows"]:
+        d = row.get("max_velocity_difference")
+        print(f"  {row['system']:16s} {row['solver']:9s} median {row['median_us']:8.2f} µs  "
+              f"p99 {row['p99_us']:8.2f} µs   {'' if d is None else f'{d:.1e}'}")
 
 
 def add_command(sub: argparse._SubParsersAction) -> None:
-    s = sub.add_parser("bench", help="benchmark qpik against pink and mink",
-                       description="Time qpik, pink and mink step by step on identical "
-                       "problems in one process (peer), the chapter's problem with both "
-                       "methods (seed), growing chains (scale) and the velocity QP (qp). "
-                       "Checks first that qpik's joint velocities equal the peers' to 1e-6 "
-                       "at every step; no speed ratio is printed otherwise.")
+    s = sub.add_parser("bench", help="benchmark qpik against pink, mink and PlaCo",
+                       description="Time qpik (compiled and reference), pink, mink and PlaCo "
+                       "step by step on the same configurations: the moving-target peer "
+                       "problem with bounds inactive and binding (peer), the chapter's "
+                       "problem with both methods (seed), growing chains (scale), the "
+                       "calling overhead (overhead); extras: static, qp. Joint velocities "
+                       "are compared with qpik's first; a ratio is printed only where they "
+                       "agree to 1e-6.")
     s.add_argument("scenario", nargs="*", metavar="SCENARIO",
-                   help=f"scenarios to run, of {', '.join(SCENARIOS)} (default: peer seed scale)")
+                   help=f"scenarios to run, of {', '.join(SCENARIOS)} (default: "
+                   f"{' '.join(DEFAULT)})")
     s.add_argument("--steps", type=int, default=2000, help="timed steps (after warm-up)")
     s.add_argument("--solvers", nargs="+", help=f"peer solvers (default: {PEER_SOLVERS})")
+    s.add_argument("--placo-python", metavar="PYTHON",
+                   help="the Python of an environment with placo installed (it pins pin "
+                   "3.8, so it runs in a subprocess); default: $QPIK_PLACO_PYTHON")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=run)

@@ -60,14 +60,17 @@ class PinkPeer:
         self._pink = pink
         self.model = robot.model
         self.conf = pink.Configuration(self.model, self.model.createData(), q0)
-        frame = pink.tasks.FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
-        frame.set_target(target)
+        self.frame = pink.tasks.FrameTask(frame, position_cost=1.0, orientation_cost=1.0)
+        self.frame.set_target(target)
         posture = pink.tasks.PostureTask(cost=POSTURE_COST)
         posture.set_target(q0)
-        self.tasks = [frame, posture]
+        self.tasks = [self.frame, posture]
         self.limits = [ConfigurationLimit(self.model, config_limit_gain=0.5),
                        VelocityLimit(self.model)]
         self.dt = dt
+
+    def set_target(self, target: pin.SE3) -> None:
+        self.frame.set_target(target)
 
     def solve(self, q: np.ndarray, solver: str, options: dict[str, Any]) -> np.ndarray:
         self.conf.update(q)
@@ -82,17 +85,21 @@ class MinkPeer:
         import mink
 
         self._mink = mink
+        self.frame = None
         mjm = mujoco_panda(robot)
         self.conf = mink.Configuration(mjm, q0)
-        frame = mink.FrameTask(FRAME, "body", position_cost=1.0, orientation_cost=1.0)
-        frame.set_target(mink.SE3.from_matrix(target.homogeneous))
+        self.frame = mink.FrameTask(FRAME, "body", position_cost=1.0, orientation_cost=1.0)
+        self.set_target(target)
         posture = mink.PostureTask(mjm, cost=POSTURE_COST)
         posture.set_target(q0)
-        self.tasks = [frame, posture]
+        self.tasks = [self.frame, posture]
         v_max = {mjm.joint(i).name: float(robot.v_max[robot.joint_names.index(mjm.joint(i).name)])
                  for i in range(mjm.njnt)}
         self.limits = [mink.ConfigurationLimit(mjm, gain=0.5), mink.VelocityLimit(mjm, v_max)]
         self.dt = dt
+
+    def set_target(self, target: pin.SE3) -> None:
+        self.frame.set_target(self._mink.SE3.from_matrix(target.homogeneous))
 
     def solve(self, q: np.ndarray, solver: str, options: dict[str, Any]) -> np.ndarray:
         self.conf.update(q)

@@ -29,9 +29,9 @@ class Task(abc.ABC):
     name: str = "task"
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
-        #: Flags of the controllers whose compiled twin of this task must be refreshed
-        #: when a parameter changes (see :mod:`qpik.engine`); set by ``_changed``.
-        self._watchers: list[list[bool]] = []
+        #: The compiled twins of this task (see :mod:`qpik.engine`): each is told of every
+        #: parameter change by ``_changed``.
+        self._watchers: list[Any] = []
         #: (compiled controller, task index) while a compiled step runs this task.
         self._twin: tuple[Any, int] | None = None
         self.gain = gain
@@ -42,8 +42,8 @@ class Task(abc.ABC):
         self._ref_cache: tuple[float, Any, Any] = (float("nan"), None, None)
 
     def _changed(self) -> None:
-        for flag in self._watchers:
-            flag[0] = True
+        for twin in self._watchers:
+            twin.changed(self)
 
     @property
     def gain(self) -> float:

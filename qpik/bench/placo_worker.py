@@ -1,0 +1,77 @@
+"""PlaCo's side of ``qpik bench``: run by the Python of an environment with ``placo``.
+
+Reads one JSON object on stdin (see ``placo_peer.run``), replays the given configurations
+and targets through PlaCo's KinematicsSolver — the flange's frame task (soft, position
+and orientation weights 1), a joints task toward q0 (soft, ``posture_cost``²: PlaCo's
+weights multiply the squared error, pink's costs are squared), joint and velocity limits,
+the floating base that PlaCo always adds masked, its regularisation set to the peers'
+1e-12 — and prints {"us": [...], "qdot": [[...], ...], "version": ...}. The timed call
+is ``update_kinematics()`` + ``solve(False)`` at a configuration set from outside.
+
+This file imports neither qpik nor anything beyond PlaCo's own environment.
+"""
+
+import json
+import os
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from importlib import metadata
+
+import numpy as np
+
+
+def main() -> None:
+    job = json.load(sys.stdin)
+    import placo
+
+    root = ET.fromstring(job["urdf"])
+    for link in root.findall("link"):  # kinematics only: no meshes to resolve
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                link.remove(el)
+    with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as f:
+        f.write(ET.tostring(root, encoding="unicode"))
+    try:
+        robot = placo.RobotWrapper(f.name, placo.Flags.ignore_collisions)
+    finally:
+        os.unlink(f.name)
+    names = job["joints"]
+    q0 = job["q0"]
+    for name, v in zip(names, q0, strict=True):
+        robot.set_joint(name, float(v))
+    robot.update_kinematics()
+    # Where each of qpik's joints sits in PlaCo's configuration (after its free flyer).
+    index = [robot.model.joints[robot.model.getJointId(n)].idx_q for n in names]
+    vindex = [robot.model.joints[robot.model.getJointId(n)].idx_v for n in names]
+
+    solver = placo.KinematicsSolver(robot)
+    solver.mask_fbase(True)
+    solver.enable_joint_limits(True)
+    solver.enable_velocity_limits(True)
+    solver.dt = job["dt"]
+    solver.problem.regularization = 1e-12
+    frame = solver.add_frame_task(job["frame"], np.array(job["targets"][0]))
+    frame.configure("frame", "soft", 1.0, 1.0)
+    posture = solver.add_joints_task()
+    posture.set_joints({n: float(v) for n, v in zip(names, q0, strict=True)})
+    posture.configure("posture", "soft", job["posture_cost"] ** 2)
+
+    state = robot.state.q.copy()
+    us, qdot = [], []
+    for q, T in zip(job["q"], job["targets"], strict=True):
+        state[index] = q
+        robot.state.q = state
+        frame.T_world_frame = np.array(T)
+        t0 = time.perf_counter()
+        robot.update_kinematics()
+        dq = solver.solve(False)
+        t1 = time.perf_counter()
+        us.append((t1 - t0) * 1e6)
+        qdot.append((np.asarray(dq)[vindex] / job["dt"]).tolist())
+    json.dump({"us": us, "qdot": qdot, "version": metadata.version("placo")}, sys.stdout)
+
+
+if __name__ == "__main__":
+    main()
