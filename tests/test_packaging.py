@@ -10,8 +10,10 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_wheel_carries_data_and_works_when_installed(tmp_path):
+    # A build tree of its own: the install's may point into a deleted isolated environment.
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
-                    "--no-build-isolation", "-q", "-w", str(tmp_path / "dist")], check=True)
+                    "--no-build-isolation", "-q", "-w", str(tmp_path / "dist"),
+                    f"--config-settings=build-dir={tmp_path / 'build'}"], check=True)
     (wheel,) = (tmp_path / "dist").glob("qpik-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for robot in ("planar2r", "planar3r", "polar", "srs7", "panda", "ur5", "baxter"):

@@ -12,7 +12,9 @@ cmd                  fields                                                 rang
                      offset along y [m] (panda)
 ``set_offset``       ``axis``: "x" | "y" | "z", ``value``: hand target       ±0.15 m
                      offset [m]
-``set_solver``       ``value``: a name from ``available_solvers()``
+``set_solver``       ``value``: "compiled" (the compiled step) or a name
+                     from ``available_solvers()`` (the reference engine
+                     with that backend)
 ``set_method``       ``value``: "qp" | "nullspace"
 ===================  =====================================================  ============
 

@@ -28,7 +28,9 @@ class DashboardSession:
         self.live = live
         self.rate = rate
         self.commands: queue.Queue[protocol.Command] = queue.Queue()
-        self.solvers = available_solvers()
+        # "compiled" runs the compiled step (its QPs by eiquadprog); a backend name runs the
+        # reference engine with that backend.
+        self.solvers = ["compiled", *available_solvers()]
         self.offset = np.zeros(3)
         self._snap: dict[str, Any] | None = None
         self._snap_lock = threading.Lock()
@@ -87,7 +89,11 @@ class DashboardSession:
             self.offset["xyz".index(cmd.axis)] = cmd.value
             self.hand.follow(Offset(values=list(self.offset), comps=[0, 1, 2]))
         elif cmd.name == "set_solver":
-            c.set_solver(cmd.value)
+            if cmd.value == "compiled":
+                c.set_engine("auto")
+            else:
+                c.set_solver(cmd.value)
+                c.set_engine("reference")
         elif cmd.name == "set_method":
             c.set_method(cmd.value)
 
@@ -105,7 +111,9 @@ class DashboardSession:
             "t": c.time, "step": mon.steps, "paused": live.paused,
             "status": sol.status if sol else "-", "alpha": sol.alpha if sol else 1.0,
             "solve_us": float(np.median(live.solve_us[-50:])) if live.solve_us else None,
-            "method": c.method, "solver": c.solver or (sol.solver if sol else ""),
+            "method": c.method, "engine": c.engine,
+            "solver": "compiled" if c.engine == "compiled" else (c.solver or (sol.solver if sol
+                                                                            else "")),
             "qdot": sol.qdot.tolist() if sol else [0.0] * r.nv, "q": live.q.tolist(),
             "residuals": list(sol.residuals) if sol else [],
             "hand_drift_m": mon.last_pos_drift, "hand_drift_max_m": mon.pos_drift,
