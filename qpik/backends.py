@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import qpsolvers
+import scipy.optimize
 import scipy.sparse
 
 from .checks import Array
@@ -327,13 +328,58 @@ def violation(x: Array, C: Array | None, l: Array | None, u: Array | None,
     return worst
 
 
+def polish(H: Array, g: Array, C: Array | None, l: Array | None, u: Array | None,
+           lb: Array | None, ub: Array | None, x: Array) -> Array | None:
+    """The exact optimum on the active set of an approximate answer x, or None.
+
+    First-order and interior-point backends stop at their tolerance (1e-5 of the cost
+    here, where active-set ones are exact): the constraints x nearly meets are taken as
+    equalities and the KKT system solved; the result is kept only if it is feasible and
+    its multipliers have the right signs, i.e. if it is the optimum.
+    """
+    n = x.size
+    rows, rhs = [], []
+    parts = [] if C is None or not C.shape[0] else [(C, l, u)]
+    if lb is not None:
+        parts.append((np.eye(n), lb, ub))
+    for M, lo, up in parts:  # every constraint as G x <= h
+        for sign, bound in ((-1.0, lo), (1.0, up)):
+            fin = np.isfinite(bound)
+            rows.append(sign * M[fin])
+            rhs.append(sign * bound[fin])
+    G = np.vstack(rows) if rows else np.zeros((0, n))
+    h = np.concatenate(rhs) if rhs else np.zeros(0)
+    scale = np.maximum(1.0, np.abs(h))
+    slack = (h - G @ x) / scale
+    gscale = max(1.0, float(np.abs(g).max(initial=0.0)))
+    for tol in (1e-6, 1e-8, 1e-4):  # which constraints x nearly meets
+        active = slack <= tol
+        Ga = G[active]
+        k = Ga.shape[0]
+        K = np.block([[H, Ga.T], [Ga, np.zeros((k, k))]])
+        y = np.linalg.lstsq(K, np.concatenate([-g, h[active]]), rcond=None)[0][:n]
+        if not np.all(G @ y <= h + 1e-9 * scale):
+            continue
+        # Optimal if -(H y + g) is a non-negative combination of the active normals (a
+        # degenerate vertex has many such combinations: NNLS finds one if any).
+        if k:
+            _, res = scipy.optimize.nnls(Ga.T, -(H @ y + g))
+        else:
+            res = float(np.linalg.norm(H @ y + g))
+        if res <= 1e-9 * gscale:
+            return y
+    return None
+
+
 class SolverChain:
     """A backend and its fallbacks: the first that returns a finite, feasible x wins.
 
     An inexact backend's answer is checked against the rows and the box (relative
-    ``FEASIBILITY_TOL``); a rejected or failed answer moves on to the next backend, and
-    when all fail a :class:`SolverError` names the last backend and its status.
-    ``recovered_from`` says what the first backend reported when a later one took over.
+    ``FEASIBILITY_TOL``) and polished to the exact optimum on its active set
+    (:func:`polish`); an answer that fails either, or a failed solve, moves on to the
+    next backend, and when all fail a :class:`SolverError` names the last backend and
+    its status. ``recovered_from`` says what the first backend reported when a later
+    one took over.
     """
 
     def __init__(self, solver: str | None, fallback: Sequence[str], n: int, k: int,
@@ -366,8 +412,13 @@ class SolverChain:
                     status = "non-finite solution"
                 elif worst > FEASIBILITY_TOL:
                     status = f"infeasible answer (violation {worst:.3g})"
-                else:
+                elif backend.exact:
                     return out.x, backend.name, spent
+                else:
+                    x = polish(H, g, C, l, u, lb, ub, out.x)
+                    if x is not None:
+                        return x, backend.name, spent
+                    status = "inexact answer (no exact optimum on its active set)"
             if i == 0:
                 self.recovered_from = f"{backend.name}: {status}"
             last = backend.name

@@ -53,7 +53,8 @@ def test_bench_json_output():
     assert [p["variant"] for p in peer] == ["inactive", "binding"]
     assert {"system", "median_us", "p99_us"} <= set(peer[0]["rows"][0])
     assert "ratios" in peer[0] and "bound_active_fraction" in peer[0]
-    assert "placo" in peer[0]  # not run here: the reason is given
+    # PlaCo ran (its environment given) or the reason why not is reported.
+    assert "placo" in peer[0] or any(r["system"] == "placo" for r in peer[0]["rows"])
     assert {r["problem"] for r in res["overhead"]["rows"]} == {"peer", "seed qp",
                                                                "seed nullspace"}
 

@@ -204,3 +204,77 @@ def test_scale_of_W_does_not_matter(rng):
             r = qpik.solve_velocity_qp(J, target, c * W, lo, up)
             assert r.status == base.status
             np.testing.assert_allclose(r.qdot, base.qdot, atol=1e-8)
+
+
+# -- issue 11: every backend, one answer, bounded time ---------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.sampled_from([3, 7, 9]), st.booleans())
+def test_feasible_bounded_problems_on_every_backend(seed, n, on_face):
+    """J x with x inside the box or clipped onto it (active bounds at the solution): no
+    backend raises, every answer is feasible and of the best backend's cost."""
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(1, n))
+    J = rng.standard_normal((m, n)) * 10.0 ** rng.uniform(-1, 1)
+    W = rng.uniform(0.1, 10.0, n)
+    lo, up = -rng.uniform(0.05, 2.0, n), rng.uniform(0.05, 2.0, n)
+    x = rng.uniform(1.5 * lo, 1.5 * up) if on_face else rng.uniform(lo, up)
+    x = np.clip(x, lo, up)
+    p = J @ x
+    answers = {}
+    for solver in SOLVERS:
+        r = qpik.solve_velocity_qp(J, p, W, lo, up, solver=solver)
+        assert r.status == "optimal", (solver, r.status, r.message)
+        assert np.all(r.qdot >= lo) and np.all(r.qdot <= up)
+        np.testing.assert_allclose(J @ r.qdot, p, atol=1e-6 * max(1.0, np.abs(p).max()))
+        answers[solver] = r.qdot
+    costs = {s: float(q @ (W * q)) for s, q in answers.items()}
+    best = min(costs.values())
+    assert all(c <= best * (1 + 1e-6) + 1e-12 for c in costs.values()), costs
+
+
+def test_rank_deficient_least_squares_is_the_same_on_every_backend():
+    """The smallest residual, then the W-smallest qdot among its minimisers (issue 11)."""
+    J = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]])
+    for solver in SOLVERS:
+        r = qpik.solve_velocity_qp(J, [1.0, 3.0], [1.0, 2.0, 4.0], -1.0, 1.0, solver=solver)
+        assert r.status == "least_squares"
+        np.testing.assert_allclose(r.qdot, [1.0, 2.0 / 3.0, 1.0 / 3.0], atol=1e-6)
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        J = rng.standard_normal((2, 5))
+        J = np.vstack([J, J[0] + J[1]])  # rank 2 of 3 rows
+        p = rng.standard_normal(3) * 3
+        W = rng.uniform(0.5, 4.0, 5)
+        ref = qpik.solve_velocity_qp(J, p, W, -0.5, 0.5, solver="daqp").qdot
+        for solver in SOLVERS:
+            r = qpik.solve_velocity_qp(J, p, W, -0.5, 0.5, solver=solver)
+            np.testing.assert_allclose(r.qdot, ref, atol=1e-6)
+
+
+def test_no_backend_call_hangs_on_huge_or_nearly_singular_input():
+    """Inputs that made ProxQP run for minutes: a subprocess with a time limit."""
+    code = """
+import numpy as np, qpik, warnings
+warnings.filterwarnings("ignore")
+J = np.random.default_rng(0).standard_normal((3, 6))
+for mag in (1e13, 1e15, 1e30):
+    for s in qpik.available_solvers():
+        r = qpik.solve_velocity_qp(J, mag * np.random.default_rng(0).standard_normal(3), None,
+                                   -1, 1, solver=s)
+        assert np.all(np.isfinite(r.qdot)) and np.all(np.abs(r.qdot) <= 1)
+W = np.array([[1.0, 1.0 - 1e-9], [1.0 - 1e-9, 1.0]])
+for s in qpik.available_solvers():
+    r = qpik.solve_velocity_qp(np.array([[1.0, 0.3]]), [5.0], W, -1, 1, solver=s)
+    assert np.all(np.abs(r.qdot) <= 1)
+print("ok")
+"""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
