@@ -166,6 +166,7 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     """The body of ``qpik demo`` and ``qpik run FILE --viz``."""
     if steps is not None and steps < 1:
         raise ValueError(f"--steps must be >= 1, got {steps}")
+    _terminate_on_sigterm()  # before the URL is printed: a caller may stop us at once
     viewer = None
     if viz or record:
         from .viz import Viewer
@@ -179,11 +180,11 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     if viz:
         viewer.start()
         session, server = start_dashboard(live, viewer)
-        print(f"open {server.url} in a browser (qpik dashboard; bare MeshCat view: "
-              f"{viewer.url}; 127.0.0.1 only)", flush=True)
-    _terminate_on_sigterm()
     interactive = viz and sys.stdout.isatty()
     try:
+        if viz:  # inside the try: a SIGTERM right after this line is a clean stop
+            print(f"open {server.url} in a browser (qpik dashboard; bare MeshCat view: "
+                  f"{viewer.url}; 127.0.0.1 only)", flush=True)
         if viewer is not None:
             viewer.show(live.q)
             viewer.mark_ready()
