@@ -211,18 +211,26 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.integers(0, 2**31), st.sampled_from([3, 7, 9]), st.booleans())
-def test_feasible_bounded_problems_on_every_backend(seed, n, on_face):
-    """J x with x inside the box or clipped onto it (active bounds at the solution): no
-    backend raises, every answer is feasible and of the best backend's cost."""
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31), st.sampled_from([3, 7, 9]),
+       st.sampled_from(["inside", "on a face", "dependent rows", "a single point"]))
+def test_feasible_bounded_problems_on_every_backend(seed, n, kind):
+    """J x with x inside the box, clipped onto it (active bounds at the solution), with
+    dependent rows of J (a degenerate equality), or with the box pinning every joint J
+    does not fix (a feasible set of one point): no backend raises, every answer is
+    feasible and of the best backend's cost."""
     rng = np.random.default_rng(seed)
     m = int(rng.integers(1, n))
     J = rng.standard_normal((m, n)) * 10.0 ** rng.uniform(-1, 1)
+    if kind == "dependent rows" and m > 1:
+        J[-1] = 2.0 * J[0]
     W = rng.uniform(0.1, 10.0, n)
     lo, up = -rng.uniform(0.05, 2.0, n), rng.uniform(0.05, 2.0, n)
-    x = rng.uniform(1.5 * lo, 1.5 * up) if on_face else rng.uniform(lo, up)
+    x = rng.uniform(1.5 * lo, 1.5 * up) if kind == "on a face" else rng.uniform(lo, up)
     x = np.clip(x, lo, up)
+    if kind == "a single point":  # n − m joints pinned: J x = p fixes the other m
+        pinned = rng.permutation(n)[:n - m]
+        lo[pinned] = up[pinned] = x[pinned]
     p = J @ x
     answers = {}
     for solver in SOLVERS:
