@@ -453,16 +453,23 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     if (tikhonov_ > 0) g_.noalias() += tikhonov_ * (V.transpose() * w_);
     B_.noalias() = Z * V;
   }
-  c_.resize(d);
-  if (!qp_.solve(H_, g_, B_, x, lo, up, c_)) {
+  return bounded_step_(B_, x, lo, up,
+                       "level kept the higher levels' answer: QP backend 'eiquadprog' failed");
+}
+
+Step LevelSolver::bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up,
+                                const char* failure) {
+  // x̄ + B c with c from the QP on H_, g_ (x kept, status failed, if it has no solution).
+  Step out;
+  out.solver = "eiquadprog";
+  c_.resize(B.cols());
+  if (!qp_.solve(H_, g_, B, x, lo, up, c_)) {
     out.status = Status::failed;
-    out.solver = "eiquadprog";
-    out.message = "level kept the higher levels' answer: QP backend 'eiquadprog' failed";
+    out.message = failure;
     return out;
   }
-  x.noalias() += B_ * c_;
+  x.noalias() += B * c_;
   clip(x, lo, up);
-  out.solver = "eiquadprog";
   return out;
 }
 
@@ -478,17 +485,7 @@ Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up) {
   }
   const int d = static_cast<int>(Z.cols());
   H_ = Mat::Identity(d, d);
-  c_.resize(d);
-  if (!qp_.solve(H_, g_, Z, x, lo, up, c_)) {
-    out.status = Status::failed;
-    out.solver = "eiquadprog";
-    out.message = "tie-break: QP backend 'eiquadprog' failed";
-    return out;
-  }
-  x.noalias() += Z * c_;
-  clip(x, lo, up);
-  out.solver = "eiquadprog";
-  return out;
+  return bounded_step_(Z, x, lo, up, "tie-break: QP backend 'eiquadprog' failed");
 }
 
 }  // namespace qpik

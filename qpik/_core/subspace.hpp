@@ -174,6 +174,7 @@ class LevelSolver {
   Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up);
 
  private:
+  Step bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up, const char* failure);
   int n_;
   Mat Wm_;
   double regularization_, rank_tol_, tikhonov_;
