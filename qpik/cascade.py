@@ -43,22 +43,24 @@ class Cascade:
 
     def __init__(self, n: int, dims: Sequence[int], W: Array | None, solver: str | None,
                  fallback: Sequence[str], options: dict[str, Any], rank_tol: float,
-                 regularization: float, tikhonov: float) -> None:
+                 regularization: float, tikhonov: float, step_damping: float = 0.0) -> None:
         self.n, self.dims = n, list(dims)
         self.hard0 = dims[0] <= n
         self.qp = SubspaceQP(n, solver, fallback, options)
-        self.levels = LevelSolver(n, W, self.qp, regularization, rank_tol, tikhonov)
+        self.levels = LevelSolver(n, W, self.qp, regularization, rank_tol, tikhonov,
+                                  step_damping)
         self.Z0 = full_space(W, n)
         self.vqp = None
         if self.hard0:
             self.vqp = VelocityQP(n, dims[0], solver, fallback, rank_tol=rank_tol,
-                                  regularization=regularization, **options)
+                                  regularization=regularization,
+                                  step_damping=step_damping, **options)
             self.vqp.set_weight(W)
         self.tie_break = ls_tie_break_needed(len(dims), self.hard0)
 
     def solve(self, lv: list[WeightedLevel], lo: Array, up: Array) -> CascadeResult:
         x = fast_clip(np.zeros(self.n), lo, up)
-        Z = self.Z0
+        Z, gap = self.Z0, float("inf")
         out = CascadeResult(x, OPTIMAL, 1.0, "closed form")
         notes, recovered = [], []
         for k, (J, p) in enumerate(lv):
@@ -67,7 +69,7 @@ class Cascade:
                 continue
             if k == 0 and self.hard0:
                 r = self.vqp.solve_level(J, p, lo, up)
-                x, Z = r.x, r.Z
+                x, Z, gap = r.x, r.Z, r.sigma_gap
                 out.status, out.alpha, out.solver = r.status, r.alpha, r.solver
                 out.level_status.append(r.status)
                 notes.append(r.message)
@@ -76,8 +78,8 @@ class Cascade:
                     out.level_status += [FAILED] * (len(lv) - 1)
                     break
                 continue
-            step = self.levels.least_squares(J, p, x, Z, lo, up)
-            x, Z = step.x, step.Z
+            step = self.levels.least_squares(J, p, x, Z, lo, up, gap)
+            x, Z, gap = step.x, step.Z, step.sigma_gap
             out.level_status.append(step.status)
             if step.solver not in ("closed form", "none"):
                 out.solver = step.solver
@@ -86,7 +88,7 @@ class Cascade:
         # left free when it is alone.
         tie_break = self.tie_break or out.status == LEAST_SQUARES
         if out.status != FAILED and tie_break and Z.shape[1]:
-            step = self.levels.w_min(x, Z, lo, up)
+            step = self.levels.w_min(x, Z, lo, up, gap)
             x = step.x
             notes.append(step.message)
         out.x = x

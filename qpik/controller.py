@@ -29,13 +29,19 @@ from .checks import Array
 from .engine import ENGINES, CompiledStep
 from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
+from .progress import STALLED, StallMonitor
 from .robot import Robot
 from .tasks.base import Task
 
 
 @dataclass
 class Solution:
-    """One control step's outcome."""
+    """One control step's outcome.
+
+    ``status`` is the step's own (``solve_status``: optimal, scaled, least_squares,
+    singular, failed) or "stalled" once a blocked level has stopped making progress
+    (:mod:`qpik.progress`); ``stalled`` then names its tasks.
+    """
 
     qdot: Array
     status: str
@@ -49,6 +55,12 @@ class Solution:
     level_status: list[str] = field(default_factory=list)
     hierarchy: HierarchyResult | None = field(default=None, repr=False)
     engine: str = "reference"
+    stalled: tuple[str, ...] = ()
+    solve_status: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.solve_status:
+            self.solve_status = self.status
 
     @property
     def active_lower(self) -> Array:
@@ -73,7 +85,10 @@ class Controller:
     ``W`` weighs joint velocities (eq. 3-43; 1-D for a diagonal). ``limits`` applies
     the position and velocity limits as bounds at every level (``limit_gain`` and
     ``margin`` as in :func:`qpik.joint_velocity_bounds`; ``accel_max``, rad/s² per joint
-    or one number, bounds the change of qdot between steps too). ``method`` is "qp"
+    or one number, bounds the change of qdot between steps too). ``curvature`` κ (m per
+    rad², default: the robot's :attr:`~qpik.Robot.reach`, at least 1) sets the step
+    damping h = dt·κ of :mod:`qpik.singular` near singularities; 0 turns it off.
+    ``method`` is "qp"
     (cascade of QPs, bounds at every level) or "nullspace" (recursive closed form).
     ``engine`` is "auto", "compiled" or "reference" (see the module doc); ``solver``,
     ``fallback`` and backend settings in ``options`` choose the reference engine's QP
@@ -84,7 +99,8 @@ class Controller:
     def __init__(self, robot: Robot, dt: float, W: Any = None, solver: str | None = None,
                  limits: bool = True, method: str = "qp", *, limit_gain: float = DEFAULT_GAIN,
                  margin: float = 0.0, fallback: Sequence[str] = (), engine: str = "auto",
-                 accel_max: Any = None, **options: Any) -> None:
+                 accel_max: Any = None, curvature: float | None = None,
+                 **options: Any) -> None:
         if not isinstance(robot, Robot):
             raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
                             f"{type(robot).__name__}")
@@ -107,6 +123,11 @@ class Controller:
                                                       (robot.nv,)).copy(), "accel_max")
             if np.any(accel_max <= 0):
                 raise ValueError(f"accel_max must be positive, got {accel_max.tolist()}")
+        if curvature is None:
+            curvature = max(robot.reach, 1.0)
+        self.curvature = checks.number(curvature, "curvature")
+        if self.curvature < 0:
+            raise ValueError(f"curvature must be >= 0, got {curvature}")
         self.accel_max = accel_max
         self.robot, self.dt = robot, float(dt)
         self.W = checks.weight(W, robot.nv)
@@ -223,8 +244,10 @@ class Controller:
             weights = np.concatenate([np.full(e.task.dim, e.weight) for e in group])
             uniform = bool(np.all(weights == weights[0]))
             self._plan.append((group, J, p, None if uniform else weights))
+        self._monitor = StallMonitor(len(self._plan))
         self._hierarchy = Hierarchy(n, [len(p) for _, _, p, _ in self._plan], self.W,
-                                    self.method, self.solver, self.fallback, **self.options)
+                                    self.method, self.solver, self.fallback,
+                                    step_damping=self.dt * self.curvature, **self.options)
 
     # -- control -------------------------------------------------------------------------
     def solve(self, q: Any) -> Solution:
@@ -285,13 +308,24 @@ class Controller:
             res = self._nonfinite(levels, lo, up)
         else:
             res = self._hierarchy.solve_trusted(levels, lo, up)
+        flags = self._monitor.update(now, res.level_status,
+                                     [float(np.sqrt(p @ p)) for _, p, _ in levels])
+        stalled = self.stalled_tasks(flags)
         t3 = time.perf_counter()
-        sol = Solution(res.qdot, res.status, res.alpha, res.residuals, res.solve_time,
+        sol = Solution(res.qdot, STALLED if stalled else res.status, res.alpha,
+                       res.residuals, res.solve_time,
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
                         "total": t3 - t0}, res.method_used, res.solver, res.message,
-                       res.level_status, res)
+                       res.level_status, res, stalled=stalled, solve_status=res.status)
         self._last = sol
         return sol
+
+    def stalled_tasks(self, flags: Sequence[bool]) -> tuple[str, ...]:
+        """The names of the tasks of the levels flagged stalled."""
+        if not any(flags):
+            return ()
+        return tuple(e.task.name for k, group in enumerate(self._groups()) if flags[k]
+                     for e in group)
 
     def _nonfinite(self, levels, lo: Array, up: Array) -> HierarchyResult:
         """A task produced NaN/inf (e.g. a singular task Jacobian): report, do not move."""
@@ -330,7 +364,12 @@ class Controller:
         return np.vstack([t._J[t.mask] for t in self.levels[k]])
 
     def reset(self, t: float = 0.0) -> None:
+        """Set the clock to t and forget the progress record (:mod:`qpik.progress`)."""
         self.time = float(t)
+        if self._hierarchy is not None:
+            self._monitor.reset()
+        if self._compiled is not None:
+            self._compiled.core.reset_progress()
 
     def set_method(self, method: str) -> None:
         """Switch between "qp" and "nullspace" (takes effect at the next solve)."""

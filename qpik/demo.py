@@ -122,6 +122,7 @@ class LiveRun:
     def metrics(self) -> dict[str, Any]:
         m = self.monitor.metrics(self.solve_us)
         m["scenario"] = str(self.scenario.path)
+        m["warnings"] = self.monitor.warnings()
         return m
 
 
@@ -208,6 +209,8 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
         plot_run(live.monitor.log, scenario.robot, plot, scenario.description)
         print(f"wrote {plot}")
     metrics = live.metrics()
+    for line in metrics["warnings"]:
+        print(line, file=sys.stderr)
     if json_out or not viz:
         print(json.dumps(metrics))
     else:

@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import QpikError
 from .hierarchy import HierarchyResult
+from .progress import STALLED
 from .tasks import (
     ElbowTask,
     JointLimitAvoidance,
@@ -161,6 +162,7 @@ class CompiledStep:
         params.nullspace = c.method == "nullspace"
         for key in HIERARCHY_OPTIONS:
             setattr(params, key, float(c.options.get(key, _DEFAULTS[key])))
+        params.step_damping = c.dt * c.curvature  # (as Controller._build)
         accel = np.zeros(0) if c.accel_max is None else c.accel_max
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits, r.q_min,
                                    r.q_max, r.v_max, c.limit_gain, c.margin, accel)
@@ -290,11 +292,14 @@ class CompiledStep:
             res = HierarchyResult(qdot, c.status, c.alpha, list(c.residuals), c.solver,
                                   tm.solve, c.method_used, c.message, list(c.level_status),
                                   _lo=c.lower, _up=c.upper)
-            self._last = Solution(qdot, res.status, res.alpha, res.residuals, tm.solve,
+            stalled = self.controller.stalled_tasks(c.stalled)
+            self._last = Solution(qdot, STALLED if stalled else res.status, res.alpha,
+                                  res.residuals, tm.solve,
                                   {"kinematics": tm.kinematics, "tasks": tm.tasks,
                                    "solve": tm.solve, "total": tm.total},
                                   res.method_used, res.solver, res.message,
-                                  res.level_status, res, engine="compiled")
+                                  res.level_status, res, engine="compiled",
+                                  stalled=stalled, solve_status=res.status)
         return self._last
 
 

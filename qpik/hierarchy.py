@@ -34,7 +34,7 @@ from . import checks
 from .cascade import Cascade
 from .checks import Array, fast_clip
 from .nullspace import damped_closed_form, exact_closed_form
-from .qp import LEAST_SQUARES, OPTIMAL, RANGE_TOL, ActiveBounds
+from .qp import LEAST_SQUARES, OPTIMAL, RANGE_TOL, SINGULAR, ActiveBounds
 from .subspace import LevelSolver, SubspaceQP, full_space
 
 METHODS = ("qp", "nullspace")
@@ -67,19 +67,22 @@ class Hierarchy:
     ``damping`` and ``threshold`` shape the null-space method's damping; ``rank_tol``
     decides ranks (σ > rank_tol·‖A‖_F); ``regularization`` is the floor μ/‖A‖²_F of the
     cascade's least-squares levels; ``tikhonov`` > 0 replaces that floor by the damping
-    tikhonov·‖qdot‖²_W of pink and mink. Other keywords are backend settings.
+    tikhonov·‖qdot‖²_W of pink and mink; ``step_damping`` is the h = dt·κ of
+    :mod:`qpik.singular` (0, the default here: every level exact at any σ; the
+    controller sets it from its dt; tikhonov > 0 turns it off: that damping is then
+    the only one). Other keywords are backend settings.
     """
 
     def __init__(self, n: int, dims: Sequence[int], W: Any = None, method: str = "qp",
                  solver: str | None = None, fallback: Sequence[str] = (),
                  damping: float = 1e-2, threshold: float = 1e-3,
                  regularization: float = 1e-10, rank_tol: float = 1e-9,
-                 tikhonov: float = 0.0, **options: Any) -> None:
+                 tikhonov: float = 0.0, step_damping: float = 0.0, **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         for name, value in (("damping", damping), ("threshold", threshold),
                             ("regularization", regularization), ("rank_tol", rank_tol),
-                            ("tikhonov", tikhonov)):
+                            ("tikhonov", tikhonov), ("step_damping", step_damping)):
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if isinstance(fallback, str):
@@ -95,14 +98,16 @@ class Hierarchy:
         self.damping, self.threshold = float(damping), float(threshold)
         self.regularization, self.rank_tol = float(regularization), float(rank_tol)
         self.tikhonov = float(tikhonov)
+        # Tikhonov damping is pink's and mink's whole formulation, kept as they have it.
+        self.step_damping = 0.0 if self.tikhonov > 0 else float(step_damping)
         self.solver = solver
         self.hard0 = dims[0] <= n
         self.Z0 = full_space(self.W, n)
         self.cascade = Cascade(n, dims, self.W, solver, fallback, options, self.rank_tol,
-                               self.regularization, self.tikhonov)
+                               self.regularization, self.tikhonov, self.step_damping)
         # The certificate's least-squares steps are the cascade's (same floor μ).
         self._ls = LevelSolver(n, self.W, SubspaceQP(n), self.regularization, self.rank_tol,
-                               self.tikhonov)
+                               self.tikhonov, self.step_damping)
         self._inf = np.full(n, np.inf)
         self._bounds_were_active = False
         self._w_seen: Array | None = None
@@ -141,8 +146,9 @@ class Hierarchy:
         lo, up = lo.copy(), up.copy()  # callers reuse their buffers; results keep these
         weighted = [self._weighted(J, p, w) for J, p, w in lv]
         if self.method == "nullspace":
-            x = damped_closed_form(weighted, self.Z0, self.rank_tol, self.damping,
-                                   self.threshold, self.tikhonov)
+            x, damped = damped_closed_form(weighted, self.Z0, self.rank_tol, self.damping,
+                                           self.threshold, self.tikhonov, self.step_damping,
+                                           self.hard0)
             slack_lo, slack_up = _slack(lo), _slack(up)
             if (x >= lo - slack_lo).all() and (x <= up + slack_up).all():
                 fast_clip(x, lo, up, out=x)
@@ -150,26 +156,28 @@ class Hierarchy:
                 # A hard level 0 that is not met was only met in the least-squares sense;
                 # a weighted level 0 (more rows than joints) is least squares by
                 # definition, as in the cascade.
-                status = LEAST_SQUARES if self.hard0 and not self._met(res[0], lv[0][1]) \
-                    else OPTIMAL
-                return HierarchyResult(x, status, 1.0, res, "closed form",
+                level_status = [SINGULAR if d else OPTIMAL for d in damped]
+                if level_status[0] == OPTIMAL and self.hard0 and not self._met(res[0],
+                                                                               lv[0][1]):
+                    level_status[0] = LEAST_SQUARES
+                return HierarchyResult(x, level_status[0], 1.0, res, "closed form",
                                        time.perf_counter() - t0, "nullspace",
-                                       level_status=[status] * len(lv), _lo=lo, _up=up)
+                                       level_status=level_status, _lo=lo, _up=up)
             return self._cascade(lv, weighted, lo, up, t0,
                                  "qp (the nullspace solution left the bounds)")
         if not self._bounds_were_active:
             # Optimality certificate: the cascade's unconstrained answer, if it lies inside
             # the bounds, is the cascade's optimum too. Skipped while bounds keep being
             # active.
-            x = exact_closed_form(weighted, self.Z0, self.hard0, self._ls)
+            x, damped = exact_closed_form(weighted, self.Z0, self.hard0, self._ls)
             if (x >= lo).all() and (x <= up).all():
                 res = _residuals(lv, x)
-                if not self.hard0 or self._met(res[0], lv[0][1]):
-                    return HierarchyResult(x, OPTIMAL, 1.0, res, "closed form",
+                if not self.hard0 or damped[0] or self._met(res[0], lv[0][1]):
+                    level_status = [SINGULAR if d else OPTIMAL for d in damped]
+                    return HierarchyResult(x, level_status[0], 1.0, res, "closed form",
                                            time.perf_counter() - t0,
                                            "qp (no bound active: closed-form optimum)",
-                                           level_status=[OPTIMAL] * len(lv), _lo=lo,
-                                           _up=up)
+                                           level_status=level_status, _lo=lo, _up=up)
         out = self._cascade(lv, weighted, lo, up, t0, "qp")
         self._bounds_were_active = bool(out.active_lower.size or out.active_upper.size)
         return out

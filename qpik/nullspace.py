@@ -24,6 +24,7 @@ import numpy as np
 
 from .checks import Array
 from .inverse import damping_for
+from .singular import SIGMA0_RATIO, STOP_RATIO, freeze, request_gain, stop_ramp
 from .subspace import LevelSolver, decompose
 
 #: One level as the hierarchy hands it over: row-weighted J and ṗ.
@@ -31,45 +32,85 @@ WeightedLevel = tuple[Array, Array]
 
 
 def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
-                       damping: float, threshold: float, tikhonov: float) -> Array:
-    """The null-space method: the recursion with adaptive damping on every level."""
+                       damping: float, threshold: float, tikhonov: float,
+                       step_h: float = 0.0, hard0: bool = True) -> tuple[Array, list[bool]]:
+    """The null-space method: the recursion with adaptive damping on every level, and
+    the step damping of :mod:`qpik.singular` (h = ``step_h``) as the cascade has it: the
+    request filter on a hard level 0, ρ = h‖r‖ with the stop ramp on the levels below
+    (:meth:`qpik.subspace.LevelSolver.unconstrained`). Returns qdot and, per level,
+    whether the step damping acted."""
     x = np.zeros(Z0.shape[0])
-    Z = Z0
+    Z, gap = Z0, float("inf")
     last = len(levels) - 1
+    damped = []
     for k, (J, p) in enumerate(levels):
         dec = decompose(J @ Z, rank_tol)
         r = dec.rank
+        acted = False
         if r:
             s = dec.s[:r]
             lam2 = tikhonov + damping_for(s[-1], damping, True, threshold)
-            c = (s / (s * s + lam2)) * (dec.U[:, :r].T @ (p - J @ x))
-            x = x + Z @ (dec.Vt[:r].T @ c)
+            res = p - J @ x
+            res_norm = float(np.sqrt(res @ res))
+            if k == 0 and hard0:
+                gain = request_gain(s, res_norm, step_h, dec.fro2, lam2)
+                acted = gain is not None
+                if gain is None:
+                    gain = s / (s * s + lam2)
+            else:
+                rho = step_h * res_norm
+                gain = s / (s * s + lam2 + rho)
+                acted = step_h > 0 and bool(s[-1] ** 2 < SIGMA0_RATIO ** 2 * rho or
+                                            s[-1] < 2.0 * STOP_RATIO * np.sqrt(dec.fro2))
+                if acted:
+                    gain = gain * stop_ramp(s, dec.fro2)
+            step = Z @ (dec.Vt[:r].T @ (gain * (dec.U[:, :r].T @ res)))
+            x = x + freeze(gap, res_norm, step_h) * step
+            gap = min(gap, float(s[-1]))
+        damped.append(acted)
         if k < last:
             Z = Z @ dec.Vt[r:].T
             if Z.shape[1] == 0:  # nothing left for the lower levels
+                damped += [False] * (last - k)
                 break
-    return x
+    return x, damped
 
 
 def exact_closed_form(levels: list[WeightedLevel], Z0: Array, hard0: bool,
-                      ls: LevelSolver) -> Array:
-    """The cascade's answer when no bound is active (its optimality certificate)."""
+                      ls: LevelSolver) -> tuple[Array, list[bool]]:
+    """The cascade's answer when no bound is active (its optimality certificate), and
+    per level whether the step damping of :mod:`qpik.singular` acted (h = the level
+    solver's ``step_damping``)."""
     x = np.zeros(Z0.shape[0])
-    Z = Z0
+    Z, gap = Z0, float("inf")
+    h = ls.step_damping
+    damped = []
     for k, (J, p) in enumerate(levels):
         if k == 0 and hard0:
             dec = decompose(J @ Z, ls.rank_tol)
             r = dec.rank
-            c = (dec.U[:, :r].T @ p) / dec.s[:r]
-            x = Z @ (dec.Vt[:r].T @ c)
+            gain = request_gain(dec.s, float(np.sqrt(p @ p)), h, dec.fro2)
+            if gain is None:
+                c = dec.Vt[:r].T @ ((dec.U[:, :r].T @ p) / dec.s[:r])
+            else:
+                n_s = dec.s.size
+                c = dec.Vt[:n_s].T @ (gain * (dec.U[:, :n_s].T @ p))
+            x = Z @ c
             Z = Z @ dec.Vt[r:].T
+            gap = float(dec.s[r - 1]) if r else gap
+            damped.append(gain is not None)
         else:
-            x, Z, _ = ls.unconstrained(J, p, x, Z)
+            step = ls.unconstrained(J, p, x, Z)
+            x = x + freeze(gap, step.r_norm, h) * (step.x - x)
+            Z, gap = step.Z, min(gap, step.sigma_min)
+            damped.append(step.damped)
         if Z.shape[1] == 0:
             break
+    damped += [False] * (len(levels) - len(damped))
     if Z.shape[1] and ls_tie_break_needed(len(levels), hard0):
-        x = x - Z @ (Z.T @ (ls.Wm @ x))
-    return x
+        g = Z.T @ (ls.Wm @ x)
+        x = x - freeze(gap, float(np.sqrt(g @ g)), h) * (Z @ g)
+    return x, damped
 
 
 def ls_tie_break_needed(n_levels: int, hard0: bool) -> bool:

@@ -41,12 +41,19 @@ import scipy.optimize
 from . import checks
 from .checks import Array, fast_clip
 from .errors import SolverError
-from .subspace import LevelSolver, Step, SubspaceQP, decompose, full_space, inside
+from .singular import request_gain
+from .subspace import Decomposition, LevelSolver, Step, SubspaceQP, decompose, full_space, inside
 
 OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "failed"
+#: The request was damped along near-singular directions (:mod:`qpik.singular`): the
+#: level is met in the others, at the speed ``alpha``.
+SINGULAR = "singular"
 
 #: α below this counts as "no progress possible along ṗ" (least-squares fallback).
 ALPHA_MIN = 1e-6
+#: With step damping (:mod:`qpik.singular`), a scaled α below this blends in the bounded
+#: least-squares step (see ``VelocityQP._blend``).
+ALPHA_BLEND = 1e-2
 #: α above 1 − ALPHA_TOL counts as the full speed (status optimal).
 ALPHA_TOL = 1e-9
 #: An inexact backend's α above 1 − INEXACT_ALPHA_TOL is re-checked at full speed.
@@ -127,6 +134,8 @@ class Level0:
     solver: str
     message: str = ""
     recovered_from: str = ""
+    #: The smallest singular value the level kept (:func:`qpik.singular.freeze`).
+    sigma_gap: float = float("inf")
 
 
 class VelocityQP:
@@ -135,19 +144,21 @@ class VelocityQP:
     ``solver`` is the backend of its QPs (default: the fastest available); ``fallback``
     lists backends tried before the exact active-set recovery. ``rank_tol`` decides the
     rank of J (σ > rank_tol·‖J‖_F after whitening), ``regularization`` the floor of the
-    least-squares stage (see :mod:`qpik.subspace`).
+    least-squares stage (see :mod:`qpik.subspace`), ``step_damping`` the h of
+    :mod:`qpik.singular` (0: no damping, eq. 3-49 at every σ).
     """
 
     def __init__(self, n: int, m: int, solver: str | None = None,
                  fallback: Sequence[str] = (), *, rank_tol: float = 1e-9,
-                 regularization: float = 1e-10, direct: bool = True,
-                 **options: Any) -> None:
+                 regularization: float = 1e-10, step_damping: float = 0.0,
+                 direct: bool = True, **options: Any) -> None:
         if n < 1 or m < 0:
             raise ValueError(f"VelocityQP needs n >= 1 and m >= 0, got n={n}, m={m}")
         if isinstance(fallback, str):
             fallback = (fallback,)
         self.n, self.m = n, m
         self.rank_tol, self.regularization = rank_tol, regularization
+        self.step_damping = step_damping
         self._qp = SubspaceQP(n, solver, fallback, options, direct)
         self._inf = np.full(n, np.inf)
         self.set_weight(None)
@@ -169,7 +180,8 @@ class VelocityQP:
             W = W * (n / (W.sum() if W.ndim == 1 else np.trace(W)))
         self.W = W
         self.Z0 = full_space(W, n)
-        self._levels = LevelSolver(n, W, self._qp, self.regularization, self.rank_tol, 0.0)
+        self._levels = LevelSolver(n, W, self._qp, self.regularization, self.rank_tol, 0.0,
+                                   self.step_damping)
 
     def solve(self, J: Any, pdot: Any, W: Any = None, lower: Any = None,
               upper: Any = None) -> VelocityResult:
@@ -190,7 +202,8 @@ class VelocityQP:
         out = self.solve_level(J, pdot, lo, up)
         x, message = out.x, out.message
         if out.status == LEAST_SQUARES and out.Z.shape[1]:
-            tie = self._levels.w_min(x, out.Z, lo, up)  # the W-smallest of the minimisers
+            # the W-smallest of the minimisers
+            tie = self._levels.w_min(x, out.Z, lo, up, out.sigma_gap)
             x = tie.x
             message = "; ".join(s for s in (message, tie.message) if s)
         return VelocityResult(x, out.status, out.alpha, out.solver, time.perf_counter() - t0,
@@ -202,27 +215,79 @@ class VelocityQP:
         Z0 = self.Z0
         dec = decompose(J @ Z0, self.rank_tol)
         r = dec.rank
-        coef = dec.Vt[:r].T @ ((dec.U[:, :r].T @ p) / dec.s[:r])
-        x_p = Z0 @ coef
         Z = Z0 @ dec.Vt[r:].T
-        in_range = float(np.linalg.norm(J @ x_p - p)) <= RANGE_TOL * max(
-            1.0, float(np.abs(p).max(initial=0.0)))
-        if in_range:
-            if inside(x_p, lo, up):
-                return Level0(x_p, Z, OPTIMAL, 1.0, "closed form")
+        p_norm = float(np.sqrt(p @ p))
+        gain = request_gain(dec.s, p_norm, self.step_damping, dec.fro2)
+        if gain is not None:  # near a singularity: ask only for what one step delivers
+            k = dec.s.size
+            coef = dec.Vt[:k].T @ (gain * (dec.U[:, :k].T @ p))
+            x_p = Z0 @ coef
+            achieved = J @ x_p
+            achieved_norm = float(np.sqrt(achieved @ achieved))
+        else:
+            coef = dec.Vt[:r].T @ ((dec.U[:, :r].T @ p) / dec.s[:r])
+            x_p = Z0 @ coef
+            achieved_norm = p_norm
+            if float(np.linalg.norm(J @ x_p - p)) > RANGE_TOL * max(
+                    1.0, float(np.abs(p).max(initial=0.0))):  # ṗ outside the range of J
+                return self._gap(self._least_squares(J, p, lo, up), dec)
+        if inside(x_p, lo, up):
+            out = Level0(x_p, Z, OPTIMAL, 1.0, "closed form")
+        else:
             y2 = float(coef @ coef)  # ‖x_p‖²_W
+            out = None
             if y2 > 0:
-                out = self._scaled(x_p, Z, y2, lo, up)
-                if out is not None:
-                    return out
-        return self._least_squares(J, p, lo, up)
+                out = self._scaled(x_p, Z, self._eps(y2, p_norm, achieved_norm), lo, up)
+            if out is None or (self.step_damping > 0 and out.alpha < ALPHA_BLEND):
+                out = self._blend(out, J, p, lo, up)
+        if gain is not None and out.status in (OPTIMAL, SCALED):
+            out.status = SINGULAR
+            out.message = "; ".join(m for m in (
+                "ṗ damped along near-singular directions (eq. 3-38)", out.message) if m)
+        return self._gap(out, dec)
 
-    def _scaled(self, x_p: Array, Z: Array, y2: float, lo: Array, up: Array
+    @staticmethod
+    def _gap(out: Level0, dec: Decomposition) -> Level0:
+        """Record the level's smallest kept singular value (see qpik.singular.freeze)."""
+        out.sigma_gap = float(dec.s[dec.rank - 1]) if dec.rank else float("inf")
+        return out
+
+    def _eps(self, y2: float, p_norm: float, achieved_norm: float) -> float:
+        """ε of the α-QP: ALPHA_EPS/‖x_p‖²_W, or with step damping the λ₀²/‖J x_p‖² that
+        prices joint speed against task speed as the damped inverse does (λ₀² = h‖ṗ‖):
+        where bounds make the movable joints nearly singular, α then stops growing
+        instead of buying a little task speed with full joint speed."""
+        eps = ALPHA_EPS / y2
+        if self.step_damping > 0 and achieved_norm > 0:
+            eps = max(eps, self.step_damping * p_norm / (achieved_norm * achieved_norm))
+        return eps
+
+    def _blend(self, scaled: Level0 | None, J: Array, p: Array, lo: Array,
+               up: Array) -> Level0:
+        """Below α = ALPHA_BLEND the straight line of ṗ is all but blocked: the step
+        moves from the scaled answer to the bounded least-squares one, in proportion
+        (w = α/ALPHA_BLEND), so that the command does not jump between them and the
+        arm keeps descending ‖e‖ along the directions still open."""
+        ls = self._least_squares(J, p, lo, up)
+        if scaled is None:
+            return ls
+        if ls.status == FAILED:
+            return scaled
+        w = scaled.alpha / ALPHA_BLEND
+        x = fast_clip(w * scaled.x + (1.0 - w) * ls.x, lo, up)
+        norm2 = float(p @ p)
+        alpha = float(min(max((J @ x) @ p / norm2, 0.0), 1.0))
+        return Level0(x, ls.Z, LEAST_SQUARES, alpha, ls.solver,
+                      f"ṗ's direction is nearly blocked (α = {scaled.alpha:.3g}): "
+                      f"{1.0 - w:.3g} of the step from bounded least squares",
+                      ls.recovered_from or scaled.recovered_from)
+
+    def _scaled(self, x_p: Array, Z: Array, eps: float, lo: Array, up: Array
                 ) -> Level0 | None:
         """Steps 2 and 3 in one QP: the largest feasible α <= 1 and the W-smallest qdot at
         it (α = 1: the optimum of step 2); None if no α > ALPHA_MIN is feasible."""
         d = Z.shape[1]
-        H = np.diag(np.concatenate([np.full(d, ALPHA_EPS / y2), [1.0]]))
+        H = np.diag(np.concatenate([np.full(d, eps), [1.0]]))
         g = np.zeros(d + 1)
         g[d] = -2.0
         C = np.hstack([Z, x_p[:, None]])

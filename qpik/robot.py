@@ -118,6 +118,28 @@ class Robot:
             fid = self._frame_ids[name] = self.model.getFrameId(name)
         return fid
 
+    @property
+    def reach(self) -> float:
+        """An upper bound of the distance from the base of any frame's chain to the
+        frame (m): the joint offsets along the chain, the frame's own offset, and the
+        travel of its prismatic joints. It bounds the curvature of the position map,
+        |∂²p/∂q²| per rad², used by :mod:`qpik.singular`."""
+        m = self.model
+        best = 0.0
+        for frame in m.frames:
+            length = float(np.linalg.norm(frame.placement.translation))
+            j = frame.parentJoint
+            while j > 0:
+                length += float(np.linalg.norm(m.jointPlacements[j].translation))
+                kind = m.joints[j].shortname()
+                if kind.startswith("JointModelP"):  # JointModelP{X,Y,Z}, ...Prismatic...
+                    i = m.joints[j].idx_q
+                    travel = max(abs(self.q_min[i]), abs(self.q_max[i]))
+                    length += float(travel) if np.isfinite(travel) else 0.0
+                j = m.parents[j]
+            best = max(best, length)
+        return best
+
     # -- kinematics ------------------------------------------------------------------
     def check_q(self, q: Any) -> Array:
         return checks.vector(q, "q", self.nq)

@@ -68,6 +68,9 @@ class Monitor:
                                   if isinstance(t, SwivelTask)), None)
         self._swivel_ref = None
         self.joint_travel = np.zeros(self.robot.nv)
+        #: The first time each task was reported stalled (qpik.progress), and at the end.
+        self.stalled_since: dict[str, float] = {}
+        self.stalled_now: tuple[str, ...] = ()
 
     def swivel(self) -> float:
         """The elbow's swivel angle (the swivel task's reference direction if there is one)."""
@@ -85,6 +88,9 @@ class Monitor:
         r = self.robot
         self.steps += 1
         self.status[sol.status] += 1
+        self.stalled_now = sol.stalled
+        for name in sol.stalled:
+            self.stalled_since.setdefault(name, self.c.time)
         self.joint_travel += np.abs(sol.qdot) * self.c.dt
         if np.any(q_next < r.q_min - 1e-12) or np.any(q_next > r.q_max + 1e-12):
             self.violations += 1
@@ -120,6 +126,18 @@ class Monitor:
             lg.status.append(sol.status)
             lg.alpha.append(sol.alpha)
 
+    def warnings(self) -> list[str]:
+        """One line per task that stalled during the run (see :mod:`qpik.progress`)."""
+        out = []
+        for name, t in self.stalled_since.items():
+            still = "and still is at the end" if name in self.stalled_now else \
+                "and recovered later"
+            out.append(f"warning: task {name!r} stalled at t = {t:.3f} s {still}: its error "
+                       "stopped decreasing while the velocity bounds or a singular direction "
+                       "block it (an unreachable target?); the arm rests at the closest pose "
+                       "it can reach")
+        return out
+
     def metrics(self, solve_us: list[float]) -> dict[str, Any]:
         c = self.c
         return {
@@ -135,6 +153,8 @@ class Monitor:
             "elbow_travel_m": self.elbow_travel,
             "joint_limit_violations": self.violations,
             "status_counts": dict(self.status),
+            "stalled_since_s": dict(self.stalled_since),
+            "stalled_at_end": list(self.stalled_now),
             "joint_travel_rad": [round(float(v), 6) for v in self.joint_travel],
             "solve_us_median": float(np.median(solve_us)) if solve_us else None,
             "solve_us_p99": float(np.percentile(solve_us, 99)) if solve_us else None,
@@ -163,6 +183,7 @@ def run_scenario(scenario: Scenario, steps: int | None = None, method: str | Non
             on_step(k, q, sol, mon)
     metrics = mon.metrics(solve_us)
     metrics["scenario"] = str(scenario.path)
+    metrics["warnings"] = mon.warnings()
     if record and mon.log.swivel and np.isfinite(mon.log.swivel[0]):
         sw = np.degrees(np.unwrap(mon.log.swivel))
         metrics["swivel_range_deg"] = [float(sw.min()), float(sw.max())]

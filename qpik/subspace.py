@@ -31,6 +31,7 @@ import scipy.linalg
 from .backends import SolverChain, available_solvers
 from .checks import Array, fast_clip
 from .errors import SolverError
+from .singular import SIGMA0_RATIO, STOP_RATIO, bound_gap, freeze, stop_ramp
 
 #: Exact active-set backends that take over a QP when the chosen backend fails on it.
 RECOVERY_SOLVERS = ("daqp", "quadprog")
@@ -90,6 +91,24 @@ class Step:
     status: str
     solver: str
     message: str = ""
+    #: The smallest singular value kept by this level and those above it.
+    sigma_gap: float = float("inf")
+
+
+@dataclass
+class Unconstrained:
+    """A least-squares level's step without bounds: the point x̄ + B c, the directions
+    left for the levels below, the QP data (B, diag H, g) for when the point leaves the
+    bounds (None when the level cannot move anything), whether the request was damped
+    near a singularity, the norm of the level's request r = ṗ − J x̄ and the smallest
+    singular value the level kept."""
+
+    x: Array
+    Z: Array
+    qp: tuple[Array, Array, Array] | None
+    damped: bool = False
+    r_norm: float = 0.0
+    sigma_min: float = float("inf")
 
 
 class SubspaceQP:
@@ -154,64 +173,101 @@ class LevelSolver:
     """The two kinds of step the cascade takes: a least-squares level and the final
     W-norm tie-break. ``regularization`` is μ/‖A‖²_F; ``tikhonov`` > 0 replaces the
     floor by a damping toward qdot = 0, min ‖J x − ṗ‖² + tikhonov·‖x‖²_W (pink's and
-    mink's damping)."""
+    mink's damping); ``step_damping`` is the h of :mod:`qpik.singular`."""
 
     def __init__(self, n: int, W: Array | None, qp: SubspaceQP, regularization: float,
-                 rank_tol: float, tikhonov: float) -> None:
+                 rank_tol: float, tikhonov: float, step_damping: float = 0.0) -> None:
         self.n = n
         self.Wm = np.eye(n) if W is None else (np.diag(W) if W.ndim == 1 else W)
         self.qp = qp
         self.regularization, self.rank_tol, self.tikhonov = regularization, rank_tol, tikhonov
+        self.step_damping = step_damping
 
-    def unconstrained(self, J: Array, p: Array, x: Array, Z: Array
-                      ) -> tuple[Array, Array, tuple[Array, Array, Array] | None]:
-        """The level's step without bounds: (x̄ + B c, the directions left below, and
-        the QP data (B, diag H, g) for when that step leaves the bounds)."""
+    def unconstrained(self, J: Array, p: Array, x: Array, Z: Array) -> Unconstrained:
+        """The level's step without bounds (see :class:`Unconstrained`).
+
+        With step damping (h > 0) the level is the damped least-squares problem
+        min ‖A c − r‖² + ρ‖c‖², ρ = λ₀² = h‖r‖ (:mod:`qpik.singular`), with and without
+        active bounds alike: a level that bounds leave nearly singular then prices joint
+        speed against task speed instead of chasing a little residual at full speed, and
+        where no feasible direction reduces its residual it asks for no motion."""
         dec = decompose(J @ Z, self.rank_tol)
         rank = dec.rank
         if rank == 0:  # A = 0: this level cannot move anything
-            return x, Z, None
+            return Unconstrained(x, Z, None)
         d = Z.shape[1]
         B = Z @ dec.Vt.T
         mu = self.tikhonov if self.tikhonov > 0 else self.regularization * dec.fro2
-        h = np.full(d, self.tikhonov if self.tikhonov > 0 else NULL_WEIGHT * dec.fro2)
-        h[:rank] = dec.s[:rank] ** 2 + mu
+        r = p - J @ x
+        r_norm = float(np.sqrt(r @ r))
+        rho = self.step_damping * r_norm
+        # ρ on every direction, the null space's too: where bounds couple the two, a
+        # joint motion costs the same whichever part of Z it comes from.
+        h = np.full(d, (self.tikhonov if self.tikhonov > 0 else NULL_WEIGHT * dec.fro2) + rho)
+        s = dec.s[:rank]
+        h[:rank] = s ** 2 + mu + rho
+        b = dec.U[:, :rank].T @ r
+        damped = False
+        if self.step_damping > 0:
+            damped = bool(s[-1] ** 2 < SIGMA0_RATIO ** 2 * rho
+                          or s[-1] < 2.0 * STOP_RATIO * np.sqrt(dec.fro2))
+            if damped:
+                b = b * stop_ramp(s, dec.fro2)
         g = np.zeros(d)
-        g[:rank] = -dec.s[:rank] * (dec.U[:, :rank].T @ (p - J @ x))
+        g[:rank] = -s * b
         if self.tikhonov > 0:  # BᵀWB = I: the damping pulls x̄ + B c toward 0
             g += self.tikhonov * (B.T @ (self.Wm @ x))
-        return x - B @ (g / h), B[:, rank:], (B, h, g)
+        return Unconstrained(x - B @ (g / h), B[:, rank:], (B, h, g), damped, r_norm,
+                             float(s[-1]))
 
     def least_squares(self, J: Array, p: Array, x: Array, Z: Array, lo: Array,
-                      up: Array) -> Step:
-        """min ‖J x − ṗ‖² over x̄ + Z c within the bounds (J, ṗ row-weighted)."""
-        x_new, null, qp = self.unconstrained(J, p, x, Z)
-        if qp is None:
-            return Step(x, Z, "optimal", "none")
-        if inside(x_new, lo, up):
-            return Step(x_new, null, "optimal", "closed form")
-        B, h, g = qp
+                      up: Array, sigma_gap: float = float("inf")) -> Step:
+        """min ‖J x − ṗ‖² over x̄ + Z c within the bounds (J, ṗ row-weighted); status
+        "singular" when the request was damped (:mod:`qpik.singular`). ``sigma_gap`` is
+        the smallest singular value kept by the levels above: near their singularities
+        the step is shortened (:func:`qpik.singular.freeze`)."""
+        step = self.unconstrained(J, p, x, Z)
+        gap = min(sigma_gap, step.sigma_min)
+        if step.qp is None:
+            return Step(x, Z, "optimal", "none", sigma_gap=gap)
+        status = "singular" if step.damped else "optimal"
+        gamma = self._freeze(sigma_gap, step.r_norm, Z, x, lo, up)
+        if inside(step.x, lo, up):
+            return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
+                        sigma_gap=gap)
+        B, h, g = step.qp
         try:
             c, name = self.qp.solve(np.diag(h), g, B, x, lo, up)
         except SolverError as exc:
-            return Step(x, null, "failed", exc.solver, f"level kept the higher levels' "
-                        f"answer: {exc}")
-        return Step(fast_clip(x + B @ c, lo, up), null, "optimal", name,
-                    _recovered(self.qp))
+            return Step(x, step.Z, "failed", exc.solver, f"level kept the higher levels' "
+                        f"answer: {exc}", gap)
+        # x̄ and x̄ + B c both lie in the box, so does every point between them
+        return Step(fast_clip(x + gamma * (B @ c), lo, up), step.Z, status, name,
+                    _recovered(self.qp), gap)
 
-    def w_min(self, x: Array, Z: Array, lo: Array, up: Array) -> Step:
+    def _freeze(self, sigma_gap: float, r_norm: float, Z: Array, x: Array, lo: Array,
+                up: Array) -> float:
+        """γ of :func:`qpik.singular.freeze` for a step within Z from x̄ = x."""
+        if self.step_damping <= 0.0:
+            return 1.0
+        return freeze(sigma_gap * bound_gap(Z, x, lo, up), r_norm, self.step_damping)
+
+    def w_min(self, x: Array, Z: Array, lo: Array, up: Array,
+              sigma_gap: float = float("inf")) -> Step:
         """The W-smallest point of x̄ + Z c within the bounds: eq. 3-49's choice among
-        the lexicographic optima (Hessian I: Z is W-orthonormal)."""
+        the lexicographic optima (Hessian I: Z is W-orthonormal), shortened near the
+        singularities of the levels above (:func:`qpik.singular.freeze`)."""
         d = Z.shape[1]
         g = Z.T @ (self.Wm @ x)
+        gamma = self._freeze(sigma_gap, float(np.sqrt(g @ g)), Z, x, lo, up)
         x_new = x - Z @ g
         if inside(x_new, lo, up):
-            return Step(x_new, Z[:, :0], "optimal", "closed form")
+            return Step(x + gamma * (x_new - x), Z[:, :0], "optimal", "closed form")
         try:
             c, name = self.qp.solve(np.eye(d), g, Z, x, lo, up)
         except SolverError as exc:
             return Step(x, Z[:, :0], "failed", exc.solver, f"tie-break: {exc}")
-        return Step(fast_clip(x + Z @ c, lo, up), Z[:, :0], "optimal", name,
+        return Step(fast_clip(x + gamma * (Z @ c), lo, up), Z[:, :0], "optimal", name,
                     _recovered(self.qp))
 
 

@@ -83,8 +83,8 @@ def test_unreachable_target_gives_a_status_and_bounded_velocity():
         assert np.all(np.isfinite(sol.qdot))
         statuses.add(sol.status)
         q = r.integrate(q, sol.qdot, c.dt)
-    assert statuses <= {"scaled", "least_squares", "optimal"}
-    assert "scaled" in statuses or "least_squares" in statuses
+    assert statuses <= {"scaled", "least_squares", "optimal", "singular"}
+    assert statuses & {"scaled", "least_squares", "singular"}
     assert np.all(q >= r.q_min) and np.all(q <= r.q_max)
 
 

@@ -46,6 +46,8 @@ def lockstep(make, q0, steps, integrate=True):
         assert a.status == b.status, (a.status, b.status, a.message, b.message)
         np.testing.assert_allclose(a.residuals, b.residuals, atol=1e-8)
         statuses.add(a.status)
+        if a.active_lower.size or a.active_upper.size:
+            statuses.add("bounds active")
         if integrate:
             q = ref.robot.integrate(q, a.qdot, ref.dt)
         ref.time += ref.dt
@@ -89,7 +91,8 @@ def test_every_robot_with_bounds_binding(name, method):
     worst, statuses = lockstep(make, r.home, 400)
     assert worst <= TOL
     if method == "qp":
-        assert statuses & {"scaled", "least_squares"}  # the bounds did bind
+        assert "bounds active" in statuses and statuses & {"scaled", "least_squares",
+                                                           "singular"}
 
 
 @pytest.mark.parametrize("method", ["qp", "nullspace"])
@@ -104,7 +107,7 @@ def test_singular_configurations(method):
         return c
 
     worst, statuses = lockstep(planar, [0.0, 0.0], 200)
-    assert worst <= TOL and "least_squares" in statuses
+    assert worst <= TOL and statuses & {"singular", "least_squares"}  # eq. 3-38
     r7 = robot("srs7")
 
     def straight(eng):

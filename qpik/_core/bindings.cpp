@@ -89,7 +89,8 @@ NB_MODULE(_compiled, m) {
       .def_rw("threshold", &qpik::HierarchyParams::threshold)
       .def_rw("regularization", &qpik::HierarchyParams::regularization)
       .def_rw("rank_tol", &qpik::HierarchyParams::rank_tol)
-      .def_rw("tikhonov", &qpik::HierarchyParams::tikhonov);
+      .def_rw("tikhonov", &qpik::HierarchyParams::tikhonov)
+      .def_rw("step_damping", &qpik::HierarchyParams::step_damping);
 
   nb::class_<qpik::Hierarchy>(m, "Hierarchy")
       .def(nb::init<int, const std::vector<int>&, const qpik::Mat&,
@@ -230,6 +231,12 @@ NB_MODULE(_compiled, m) {
       .def_prop_ro("timing", [](const Controller& c) { return c.timing(); })
       .def_prop_ro("n_levels", &Controller::n_levels)
       .def_prop_ro("solves", &Controller::solves)
+      .def_prop_ro("stalled", [](const Controller& c) {
+        nb::list out;
+        for (bool b : c.stalled()) out.append(b);
+        return out;
+      })
+      .def("reset_progress", &Controller::reset_progress)
       .def("level_jacobian", [](const Controller& c, int k) {
         return qpik::Mat(c.level_jacobian(k));
       })

@@ -6,14 +6,17 @@
 namespace qpik {
 
 Cascade::Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& Z0,
-                 double rank_tol, double regularization, double tikhonov, bool z0_diag)
+                 double rank_tol, double regularization, double tikhonov, bool z0_diag,
+                 double step_damping)
     : n_(n), hard0_(dims[0] <= n), tie_break_(ls_tie_break_needed(dims.size(), dims[0] <= n)),
-      z0_diag_(z0_diag), Z_(dims.size() + 1) {
+      z0_diag_(z0_diag), Z_(dims.size() + 1), gaps_(dims.size()) {
   Z_[0] = Z0;
   for (std::size_t k = 0; k <= dims.size(); ++k)
-    levels_.push_back(std::make_unique<LevelSolver>(n, Wm, regularization, rank_tol, tikhonov));
+    levels_.push_back(std::make_unique<LevelSolver>(n, Wm, regularization, rank_tol, tikhonov,
+                                                    step_damping));
   if (hard0_)
-    vqp_ = std::make_unique<VelocityQP>(n, Wm, Z0, rank_tol, regularization, z0_diag);
+    vqp_ = std::make_unique<VelocityQP>(n, Wm, Z0, rank_tol, regularization, z0_diag,
+                                        step_damping);
 }
 
 void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
@@ -32,6 +35,7 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
     out.message += m;
   };
   const Mat* Z = &Z_[0];  // what the levels so far leave free
+  gaps_.clear();
   for (std::size_t k = 0; k < lv.size(); ++k) {
     if (Z->cols() == 0) {  // the higher levels fixed every joint velocity
       out.level_status.push_back(Status::optimal);
@@ -49,10 +53,12 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
         return;
       }
       Z = &Z_[1];
+      gaps_.add(vqp_->algebra());
       continue;
     }
     Step step = levels_[k]->least_squares(lv[k].J, lv[k].p, out.x, *Z, Z_[k + 1], lo, up,
-                                          k == 0 && z0_diag_);
+                                          k == 0 && z0_diag_, &gaps_);
+    gaps_.add(levels_[k]->algebra());
     Z = &Z_[k + 1];
     out.level_status.push_back(step.status);
     if (std::strcmp(step.solver, "eiquadprog") == 0) out.solver = step.solver;
@@ -60,7 +66,7 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
   }
   const bool tie_break = tie_break_ || out.status == Status::least_squares;
   if (tie_break && Z->cols()) {
-    Step step = levels_[lv.size()]->w_min(out.x, *Z, lo, up);
+    Step step = levels_[lv.size()]->w_min(out.x, *Z, lo, up, &gaps_);
     note(step.message, 0, false);
   }
 }

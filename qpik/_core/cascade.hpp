@@ -23,7 +23,8 @@ struct CascadeResult {
 class Cascade {
  public:
   Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& Z0,
-          double rank_tol, double regularization, double tikhonov, bool z0_diag);
+          double rank_tol, double regularization, double tikhonov, bool z0_diag,
+          double step_damping = 0.0);
   void solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
              CascadeResult& out);
   // One least-squares solver per level (and one more for the tie-break); the closed-form
@@ -36,6 +37,7 @@ class Cascade {
   std::vector<Mat> Z_;  // Z_[k]: what the levels above k leave free
   std::vector<std::unique_ptr<LevelSolver>> levels_;
   std::unique_ptr<VelocityQP> vqp_;
+  Gaps gaps_;  // the levels solved so far (singular.freeze)
 };
 
 }  // namespace qpik

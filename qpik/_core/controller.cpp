@@ -1,7 +1,9 @@
 // The compiled twin of qpik/controller.py; see controller.hpp.
 #include "controller.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <limits>
 #include <stdexcept>
 
@@ -15,6 +17,39 @@ double seconds(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double>(b - a).count();
 }
 }  // namespace
+
+void StallMonitor::resize(std::size_t n_levels) {
+  ref_.resize(n_levels);
+  since_.resize(n_levels);
+  stalled_.resize(n_levels);
+  reset();
+}
+
+void StallMonitor::reset() {
+  std::fill(ref_.begin(), ref_.end(), std::numeric_limits<double>::quiet_NaN());
+  std::fill(since_.begin(), since_.end(), 0.0);
+  std::fill(stalled_.begin(), stalled_.end(), false);
+  last_t_ = -std::numeric_limits<double>::infinity();
+}
+
+void StallMonitor::update(double t, const std::vector<Status>& level_status,
+                          const std::vector<WeightedLevel>& levels) {
+  if (t < last_t_) reset();  // the controller's clock went back: a new run
+  last_t_ = t;
+  for (std::size_t k = 0; k < ref_.size(); ++k) {
+    const double norm = levels[k].p.norm();
+    const Status s = k < level_status.size() ? level_status[k] : Status::optimal;
+    const bool blocked =
+        s == Status::scaled || s == Status::least_squares || s == Status::singular;
+    if (!blocked || std::isnan(ref_[k]) || norm < ref_[k] * (1.0 - STALL_PROGRESS)) {
+      ref_[k] = norm;
+      since_[k] = t;
+      stalled_[k] = false;
+    } else if (t - since_[k] >= STALL_WINDOW * (1.0 - 1e-9)) {
+      stalled_[k] = true;
+    }
+  }
+}
 
 Controller::Controller(std::shared_ptr<Robot> robot, double dt, const Mat& W,
                        const HierarchyParams& p, const ControllerLimits& limits)
@@ -61,6 +96,7 @@ void Controller::finalize() {
     if (!uniform) weights_[static_cast<std::size_t>(k)] = w;
   }
   hierarchy_ = std::make_unique<Hierarchy>(n, dims, W_, params_);
+  monitor_.resize(static_cast<std::size_t>(n_levels));
 }
 
 const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
@@ -83,6 +119,7 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
     nonfinite_();
   else
     hierarchy_->solve(levels_, weights_, lo_, up_, result_);
+  monitor_.update(t, result_.level_status, levels_);
   qdot_prev_ = result_.qdot;
   ++solves_;
   const auto t3 = Clock::now();

@@ -3,6 +3,7 @@
 // the hierarchy. Infeasible targets and solver failures are statuses, never exceptions.
 #pragma once
 
+#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
@@ -16,6 +17,23 @@ struct ControllerLimits {
   bool enabled = true;
   Vec q_min, q_max, v_max, accel_max;  // accel_max empty: no acceleration bound
   double gain = 0.5, margin = 0.0;
+};
+
+// Whether a blocked level still makes progress (twin of qpik/progress.py).
+constexpr double STALL_WINDOW = 0.25;
+constexpr double STALL_PROGRESS = 1e-3;
+class StallMonitor {
+ public:
+  void resize(std::size_t n_levels);
+  void reset();
+  void update(double t, const std::vector<Status>& level_status,
+              const std::vector<WeightedLevel>& levels);
+  const std::vector<bool>& stalled() const { return stalled_; }
+
+ private:
+  std::vector<double> ref_, since_;
+  std::vector<bool> stalled_;
+  double last_t_ = -std::numeric_limits<double>::infinity();
 };
 
 struct Timing {
@@ -46,6 +64,9 @@ class Controller {
   const Robot& robot() const { return *robot_; }
   // Number of solves so far (the Python layer rebuilds its Solution when it changes).
   long solves() const { return solves_; }
+  // Per level, whether it is stalled (qpik/progress.py); reset_progress() forgets.
+  const std::vector<bool>& stalled() const { return monitor_.stalled(); }
+  void reset_progress() { monitor_.reset(); }
 
  private:
   struct Entry {
@@ -68,6 +89,7 @@ class Controller {
   HierarchyResult result_;
   Vec lo_, up_, qdot_prev_, dv_;
   Timing timing_;
+  StallMonitor monitor_;
   long solves_ = 0;
 };
 

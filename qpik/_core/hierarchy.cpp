@@ -24,9 +24,9 @@ Hierarchy::Hierarchy(int n, const std::vector<int>& dims, const Mat& W,
     : n_(n), dims_(dims), p_(p), hard0_(dims[0] <= n), Wm_(normalised(W)),
       Z0_(full_space(Wm_)),
       cascade_(n, dims, Wm_, Z0_, p.rank_tol, p.regularization, p.tikhonov,
-               Wm_.isDiagonal(0.0)),
+               Wm_.isDiagonal(0.0), p.tikhonov > 0 ? 0.0 : p.step_damping),
       closed_(n, dims.size(), Z0_, p.rank_tol, p.damping, p.threshold, p.tikhonov,
-              Wm_.isDiagonal(0.0)) {
+              Wm_.isDiagonal(0.0), p.tikhonov > 0 ? 0.0 : p.step_damping) {
   weighted_.resize(dims.size());
   sqrt_w_.resize(dims.size());
   res_.resize(dims.size());
@@ -59,7 +59,7 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
   }
   out.message.clear();
   if (p_.nullspace) {
-    closed_.damped(weighted_, x_);
+    closed_.damped(weighted_, hard0_, x_);
     bool ok = true;
     for (int i = 0; i < n_ && ok; ++i) {
       const double sl = 1e-12 * std::max(1.0, std::isfinite(lo[i]) ? std::abs(lo[i]) : 0.0);
@@ -70,12 +70,17 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
       out.qdot = x_;
       clip(out.qdot, lo, up);
       finish_(lv, out);
-      out.status = hard0_ && !met_(out.residuals[0], lv[0].p) ? Status::least_squares
-                                                                 : Status::optimal;
+      // Damped levels are "singular"; an undamped hard level 0 that is not met was only
+      // met in the least-squares sense.
+      out.level_status.resize(lv.size());
+      for (std::size_t k = 0; k < lv.size(); ++k)
+        out.level_status[k] = closed_.level_damped(k) ? Status::singular : Status::optimal;
+      if (out.level_status[0] == Status::optimal && hard0_ && !met_(out.residuals[0], lv[0].p))
+        out.level_status[0] = Status::least_squares;
+      out.status = out.level_status[0];
       out.alpha = 1.0;
       out.solver = "closed form";
       out.method_used = "nullspace";
-      out.level_status.assign(lv.size(), out.status);
       return;
     }
     out.method_used = "qp (the nullspace solution left the bounds)";
@@ -86,12 +91,14 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
       if (inside(x_, lo, up)) {
         out.qdot = x_;
         finish_(lv, out);
-        if (!hard0_ || met_(out.residuals[0], lv[0].p)) {
-          out.status = Status::optimal;
+        if (!hard0_ || closed_.level_damped(0) || met_(out.residuals[0], lv[0].p)) {
+          out.level_status.resize(lv.size());
+          for (std::size_t k = 0; k < lv.size(); ++k)
+            out.level_status[k] = closed_.level_damped(k) ? Status::singular : Status::optimal;
+          out.status = out.level_status[0];
           out.alpha = 1.0;
           out.solver = "closed form";
           out.method_used = "qp (no bound active: closed-form optimum)";
-          out.level_status.assign(lv.size(), Status::optimal);
           return;
         }
       }

@@ -13,6 +13,7 @@ struct HierarchyParams {
   bool nullspace = false;  // method: "nullspace" (else "qp")
   double damping = 1e-2, threshold = 1e-3, regularization = 1e-10, rank_tol = 1e-9,
          tikhonov = 0.0;
+  double step_damping = 0.0;  // h = dt·κ of singular.hpp (off when tikhonov > 0)
 };
 
 struct HierarchyResult {

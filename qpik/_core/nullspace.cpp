@@ -10,14 +10,18 @@ double damping_for(double sigma_min, double damping, double threshold) {
 }
 
 ClosedForms::ClosedForms(int n, std::size_t n_levels, const Mat& Z0, double rank_tol,
-                         double damping, double threshold, double tikhonov, bool z0_diag)
+                         double damping, double threshold, double tikhonov, bool z0_diag,
+                         double step_damping)
     : n_(n), rank_tol_(rank_tol), damping_(damping), threshold_(threshold),
-      tikhonov_(tikhonov), z0_diag_(z0_diag), work_(n_levels), Z_(n_levels + 1) {
+      tikhonov_(tikhonov), h_(tikhonov > 0 ? 0.0 : step_damping), z0_diag_(z0_diag),
+      gaps_(n_levels), damped_(n_levels, 0), work_(n_levels), Z_(n_levels + 1) {
   Z_[0] = Z0;
 }
 
-void ClosedForms::damped(const std::vector<WeightedLevel>& levels, Vec& x) {
+void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, Vec& x) {
   x.setZero(n_);
+  gaps_.clear();
+  std::fill(damped_.begin(), damped_.end(), 0);
   const std::size_t last = levels.size() - 1;
   for (std::size_t k = 0; k < levels.size(); ++k) {
     const auto& L = levels[k];
@@ -25,17 +29,47 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, Vec& x) {
     const Mat& Z = Z_[k];
     const bool diag = k == 0 && z0_diag_;
     mul_right(L.J, Z, diag, w.A);
-    // The fast path also proves σ_min >= threshold, where the damping is zero.
-    w.alg.compute(w.A, rank_tol_, threshold_);
+    w.r = L.p;
+    w.r.noalias() -= L.J * x;
+    const double r_norm = w.r.norm();
+    // The fast path also proves σ_min >= threshold, where the adaptive damping is zero,
+    // and σ_min above the step damping's floor, where it does not act.
+    w.alg.compute(w.A, rank_tol_, filter_floor(h_, r_norm), threshold_);
     if (w.alg.rank()) {
-      const double lam2 =
+      double lam2 =
           tikhonov_ +
           (w.alg.fast() ? 0.0 : damping_for(w.alg.sigma_min_kept(), damping_, threshold_));
-      w.r = L.p;
-      w.r.noalias() -= L.J * x;
       w.c.resize(Z.cols());
-      w.alg.pinv_apply(w.r, lam2, w.c);
+      const int rank = w.alg.rank();
+      bool acted = false;
+      if (k == 0 && hard0) {  // the request filter, as the cascade's hard level 0
+        acted = !w.alg.fast() && h_ > 0 &&
+                request_gain(w.alg.singular_values().head(rank), r_norm, h_, w.alg.fro2(),
+                             lam2, gain_);
+      } else {  // ρ = h‖r‖ and the stop ramp, as the cascade's least-squares levels
+        const double rho = h_ * r_norm;
+        lam2 += rho;
+        if (!w.alg.fast() && h_ > 0) {
+          const double s_min = w.alg.sigma_min_kept();
+          acted = s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho ||
+                  s_min < 2.0 * STOP_RATIO * std::sqrt(w.alg.fro2());
+        }
+        if (acted) {
+          const auto s = w.alg.singular_values().head(rank);
+          gain_.resize(rank);
+          for (int i = 0; i < rank; ++i)
+            gain_[i] = stop_ramp(s[i], w.alg.fro2()) * s[i] / (s[i] * s[i] + lam2);
+        }
+      }
+      if (acted)
+        w.alg.gain_apply(w.r, gain_, w.c);
+      else
+        w.alg.pinv_apply(w.r, lam2, w.c);
+      const double gamma = gaps_.freeze(1.0, r_norm, h_);
+      if (gamma != 1.0) w.c *= gamma;
       add_mul(Z, w.c, diag, x);
+      gaps_.add(w.alg);
+      damped_[k] = acted;
     }
     if (k < last) {
       w.alg.null_basis(w.Q);
@@ -48,6 +82,8 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, Vec& x) {
 void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
                         std::vector<std::unique_ptr<LevelSolver>>& ls, Vec& x) {
   x.setZero(n_);
+  gaps_.clear();
+  std::fill(damped_.begin(), damped_.end(), 0);
   std::size_t k = 0;
   for (; k < levels.size(); ++k) {
     const auto& L = levels[k];
@@ -56,16 +92,32 @@ void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
     if (k == 0 && hard0) {
       auto& w = work_[0];
       mul_right(L.J, Z, diag, w.A);
-      w.alg.compute(w.A, rank_tol_);
+      const double p_norm = L.p.norm();
+      w.alg.compute(w.A, rank_tol_, filter_floor(h_, p_norm));
       w.c.resize(Z.cols());
-      w.alg.pinv_apply(L.p, 0.0, w.c);
+      const bool acted = !w.alg.fast() && h_ > 0 &&
+                         request_gain(w.alg.singular_values(), p_norm, h_, w.alg.fro2(), 0.0,
+                                      gain_);
+      if (acted)
+        w.alg.gain_apply(L.p, gain_, w.c);
+      else
+        w.alg.pinv_apply(L.p, 0.0, w.c);
       x.setZero(n_);
       add_mul(Z, w.c, diag, x);
       w.alg.null_basis(w.Q);
       mul_left(Z, w.Q, diag, Z_[1]);
+      gaps_.add(w.alg);
+      damped_[0] = acted;
     } else {
-      ls[k]->unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1], diag);
-      x.swap(xn_);
+      LevelSolver& s = *ls[k];
+      s.unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1], diag);
+      const double gamma = gaps_.freeze(1.0, s.r_norm(), h_);
+      if (gamma == 1.0)
+        x.swap(xn_);
+      else
+        x += gamma * (xn_ - x);
+      gaps_.add(s.algebra());
+      damped_[k] = s.damped();
     }
     if (Z_[k + 1].cols() == 0) break;
   }
@@ -73,6 +125,8 @@ void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
   if (Zlast.cols() && ls_tie_break_needed(levels.size(), hard0)) {
     Wx_.noalias() = ls[0]->Wm() * x;
     g_.noalias() = Zlast.transpose() * Wx_;
+    const double gamma = gaps_.freeze(1.0, g_.norm(), h_);
+    if (gamma != 1.0) g_ *= gamma;
     x.noalias() -= Zlast * g_;
   }
 }

@@ -26,14 +26,18 @@ inline bool ls_tie_break_needed(std::size_t n_levels, bool hard0) {
 
 class ClosedForms {
  public:
+  // step_damping: the h of singular.hpp.
   ClosedForms(int n, std::size_t n_levels, const Mat& Z0, double rank_tol, double damping,
-              double threshold, double tikhonov, bool z0_diag);
-  // The null-space method: adaptive damping of every level's smallest σ.
-  void damped(const std::vector<WeightedLevel>& levels, Vec& x);
+              double threshold, double tikhonov, bool z0_diag, double step_damping = 0.0);
+  // The null-space method: adaptive damping of every level's smallest σ, and the step
+  // damping of singular.hpp.
+  void damped(const std::vector<WeightedLevel>& levels, bool hard0, Vec& x);
   // The cascade's answer when no bound is active (its optimality certificate), with the
   // cascade's own per-level solvers.
   void exact(const std::vector<WeightedLevel>& levels, bool hard0,
              std::vector<std::unique_ptr<LevelSolver>>& ls, Vec& x);
+  // After either: whether the step damping acted on level k.
+  bool level_damped(std::size_t k) const { return damped_[k] != 0; }
 
  private:
   struct Work {
@@ -42,8 +46,11 @@ class ClosedForms {
     Vec r, c;
   };
   int n_;
-  double rank_tol_, damping_, threshold_, tikhonov_;
+  double rank_tol_, damping_, threshold_, tikhonov_, h_;
   bool z0_diag_;
+  Gaps gaps_;
+  std::vector<char> damped_;
+  Vec gain_;
   std::vector<Work> work_;
   std::vector<Mat> Z_;  // Z_[k]: what the levels above k leave free (Z_[0] = Z₀)
   Vec xn_, Wx_, g_;

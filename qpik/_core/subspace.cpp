@@ -12,6 +12,7 @@ const char* status_name(Status s) {
     case Status::scaled: return "scaled";
     case Status::least_squares: return "least_squares";
     case Status::failed: return "failed";
+    case Status::singular: return "singular";
   }
   return "failed";
 }
@@ -49,7 +50,7 @@ void projector_basis(const Mat& P, int k, Mat& Q) {
 }
 
 void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
-                           double sigma_floor) {
+                           double sigma_floor, double relative_floor) {
   m_ = static_cast<int>(A.rows());
   d_ = static_cast<int>(A.cols());
   A_ = A;
@@ -61,12 +62,13 @@ void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
   if (!(fro2_ > 0.0)) {
     rank_ = 0;
     mode_ = Mode::cholesky;
-    sigma_min_ = 0.0;
+    sigma_min_ = lb_ = 0.0;
     return;
   }
   row_form_ = m_ <= d_;
   rank_ = std::min(m_, d_);
-  const double tau = std::max(rank_tol * std::sqrt(fro2_), sigma_floor);
+  const double tau = std::max({rank_tol * std::sqrt(fro2_), sigma_floor,
+                               relative_floor * std::sqrt(fro2_)});
   if (cholesky_(tau)) {
     mode_ = Mode::cholesky;
     return;
@@ -95,6 +97,7 @@ bool LevelAlgebra::cholesky_(double tau) {
   Gl_.diagonal().array() -= c;
   llt_.compute(Gl_);
   if (llt_.info() != Eigen::Success) return false;
+  lb_ = std::sqrt(c) * (1.0 - 1e-12);  // σ_min² > c
   // A tall level is always refined (two products and a solve) and factorises G itself
   // only if asked for λ = 0; a wide one needs G's factor for its null basis.
   refine_ = !row_form_;
@@ -117,7 +120,9 @@ bool LevelAlgebra::qr_(double tau) {
   R_ = qr_solver_.matrixQR().topRows(k).triangularView<Eigen::Upper>();
   if (!(R_.diagonal().cwiseAbs().minCoeff() > 0.0)) return false;
   Rinv_ = R_.triangularView<Eigen::Upper>().solve(Mat::Identity(k, k));
-  return Rinv_.allFinite() && 1.0 / Rinv_.norm() > tau * (1.0 + 1e-12);
+  if (!Rinv_.allFinite()) return false;
+  lb_ = (1.0 - 1e-12) / Rinv_.norm();  // σ_min(R) >= 1/‖R⁻¹‖_F
+  return lb_ > tau;
 }
 
 void LevelAlgebra::svd_(double rank_tol) {
@@ -128,7 +133,23 @@ void LevelAlgebra::svd_(double rank_tol) {
   rank_ = 0;
   for (Eigen::Index i = 0; i < s.size(); ++i)
     if (s[i] > tau) ++rank_;
-  sigma_min_ = rank_ ? s[rank_ - 1] : 0.0;
+  sigma_min_ = lb_ = rank_ ? s[rank_ - 1] : 0.0;
+}
+
+double LevelAlgebra::sigma_min_exact() {
+  if (rank_ == 0) return 0.0;
+  if (mode_ == Mode::svd) return sigma_min_;
+  return svd().singularValues()[rank_ - 1];  // rank = min(m, d) on the fast paths
+}
+
+void LevelAlgebra::gain_apply(const Eigen::Ref<const Vec>& y, const Vec& gain,
+                              Eigen::Ref<Vec> c) {
+  const auto& U = svd_solver_.matrixU();
+  const auto& V = svd_solver_.matrixV();
+  const Eigen::Index k = gain.size();
+  t_.noalias() = U.leftCols(k).transpose() * y;
+  t_.array() *= gain.array();
+  c.noalias() = V.leftCols(k) * t_;
 }
 
 const Eigen::JacobiSVD<Mat>& LevelAlgebra::svd() {
@@ -356,23 +377,62 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
 }
 
 // -- LevelSolver --------------------------------------------------------------------
+// -- Gaps, BoundGap -------------------------------------------------------------------
+double Gaps::freeze(double bg, double request_norm, double h) const {
+  if (v_.empty() || !(h > 0.0) || !(request_norm > 0.0)) return 1.0;
+  if (!(bg > 0.0)) return 0.0;  // a bound row the levels above fixed entirely
+  // γ = 1 wherever σ·bg >= edge: only levels whose lower bound is below edge/bg matter.
+  const double threshold = 2.0 * FREEZE_RATIO * h * request_norm / bg;
+  double sigma = std::numeric_limits<double>::infinity();
+  for (LevelAlgebra* a : v_)
+    if (a->sigma_lower_bound() < threshold) sigma = std::min(sigma, a->sigma_min_exact());
+  return qpik::freeze(sigma * bg, request_norm, h);
+}
+
+double BoundGap::operator()(const Mat& Z, const Vec& x, const Vec& lo, const Vec& up) {
+  const int n = static_cast<int>(x.size()), d = static_cast<int>(Z.cols());
+  at_.resize(static_cast<std::size_t>(n));
+  int k = 0;
+  for (int i = 0; i < n; ++i) {
+    const bool at = (std::isfinite(lo[i]) && x[i] <= lo[i] + 1e-9 * std::max(1.0, std::abs(lo[i]))) ||
+                    (std::isfinite(up[i]) && x[i] >= up[i] - 1e-9 * std::max(1.0, std::abs(up[i])));
+    if (at) at_[static_cast<std::size_t>(k++)] = i;
+  }
+  if (k == 0 || d == 0) return 1.0;
+  auto& slot = work_[{k, d}];
+  if (!slot) {
+    slot = std::make_unique<Work>();
+    slot->M.resize(k, d);
+    slot->svd = Eigen::JacobiSVD<Mat>(k, d);  // singular values only
+  }
+  for (int j = 0; j < k; ++j) slot->M.row(j) = Z.row(at_[static_cast<std::size_t>(j)]);
+  slot->svd.compute(slot->M);
+  return std::min(1.0, slot->svd.singularValues()[std::min(k, d) - 1]);
+}
+
+// -- LevelSolver --------------------------------------------------------------------
 LevelSolver::LevelSolver(int n, const Mat& Wm, double regularization, double rank_tol,
-                         double tikhonov)
+                         double tikhonov, double step_damping)
     : n_(n), Wm_(Wm), regularization_(regularization), rank_tol_(rank_tol),
-      tikhonov_(tikhonov), qp_(n) {}
+      tikhonov_(tikhonov), h_(tikhonov > 0 ? 0.0 : step_damping), qp_(n) {}
 
 bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z,
                                 Vec& x_new, Mat& Znext, bool z_diag) {
   mul_right(J, Z, z_diag, A_);
-  alg_.compute(A_, rank_tol_);
+  r_ = p;
+  r_.noalias() -= J * x;
+  r_norm_ = r_.norm();
+  // ρ = h‖r‖ on every direction (subspace.LevelSolver.unconstrained); damped below
+  // σ₀ = 2√ρ or 2σ_stop, which the fast paths prove every σ above.
+  rho_ = h_ * r_norm_;
+  alg_.compute(A_, rank_tol_, filter_floor(h_, r_norm_));
+  damped_ = false;
   if (alg_.rank() == 0) {
     x_new = x;
     Znext = Z;
     return false;
   }
   const int d = static_cast<int>(Z.cols());
-  r_ = p;
-  r_.noalias() -= J * x;
   c_.resize(d);
   if (tikhonov_ > 0) {
     // c = V_r s/(s² + t) U_rᵀ (r + A_r w) − w with w = ZᵀWx: the damping pulls x̄ + Zc
@@ -385,7 +445,21 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
     alg_.pinv_apply(y_, tikhonov_, c_);
     c_ -= w_;
   } else {
-    alg_.pinv_apply(r_, regularization_ * alg_.fro2(), c_);
+    const double lam2 = regularization_ * alg_.fro2() + rho_;
+    if (!alg_.fast() && h_ > 0) {
+      const double s_min = alg_.sigma_min_kept();
+      damped_ = s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho_ ||
+                s_min < 2.0 * STOP_RATIO * std::sqrt(alg_.fro2());
+    }
+    if (damped_) {  // the stop ramp on top of the damping
+      const auto s = alg_.singular_values().head(alg_.rank());
+      gain_.resize(alg_.rank());
+      for (int i = 0; i < alg_.rank(); ++i)
+        gain_[i] = stop_ramp(s[i], alg_.fro2()) * s[i] / (s[i] * s[i] + lam2);
+      alg_.gain_apply(r_, gain_, c_);
+    } else {
+      alg_.pinv_apply(r_, lam2, c_);
+    }
   }
   x_new = x;
   add_mul(Z, c_, z_diag, x_new);
@@ -394,20 +468,33 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   return true;
 }
 
+double LevelSolver::freeze_(const Gaps* gaps, double request_norm, const Mat& Z,
+                            const Vec& x, const Vec& lo, const Vec& up) {
+  if (!(h_ > 0) || gaps == nullptr || gaps->empty() || !(request_norm > 0)) return 1.0;
+  return gaps->freeze(bound_gap_(Z, x, lo, up), request_norm, h_);
+}
+
 Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z,
-                                Mat& Znext, const Vec& lo, const Vec& up, bool z_diag) {
+                                Mat& Znext, const Vec& lo, const Vec& up, bool z_diag,
+                                const Gaps* gaps) {
   Step out;
   if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag)) {
     out.solver = "none";
     return out;
   }
+  if (damped_) out.status = Status::singular;
+  const double gamma = freeze_(gaps, r_norm_, Z, x, lo, up);
   if (inside(xn_, lo, up)) {
-    x = xn_;
+    if (gamma == 1.0)
+      x = xn_;
+    else
+      x += gamma * (xn_ - x);
     return out;
   }
   const int d = static_cast<int>(Z.cols());
   const int rank = alg_.rank();
-  const double mu = tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2();
+  // ρ joins the floor μ on the range and the weight of the null space (the reference's H).
+  const double mu = (tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2()) + rho_;
   // The QP in coordinates where its Hessian is well conditioned (the same QP as the
   // reference's, rotated or scaled: its solution does not depend on the basis).
   if (alg_.tall_cholesky() && !alg_.refined()) {
@@ -445,21 +532,27 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     const auto& V = svd.matrixV();
     const auto s = svd.singularValues().head(rank);
     H_ = Mat::Zero(d, d);
-    H_.diagonal().setConstant(tikhonov_ > 0 ? tikhonov_ : NULL_WEIGHT * alg_.fro2());
+    H_.diagonal().setConstant((tikhonov_ > 0 ? tikhonov_ : NULL_WEIGHT * alg_.fro2()) + rho_);
     H_.diagonal().head(rank) = s.array().square() + mu;
     g_ = Vec::Zero(d);
     g_.head(rank) = -(s.array() * (svd.matrixU().leftCols(rank).transpose() * r_).array())
                          .matrix();
+    if (damped_)
+      for (int i = 0; i < rank; ++i) g_[i] *= stop_ramp(s[i], alg_.fro2());
     if (tikhonov_ > 0) g_.noalias() += tikhonov_ * (V.transpose() * w_);
     B_.noalias() = Z * V;
   }
-  return bounded_step_(B_, x, lo, up,
-                       "level kept the higher levels' answer: QP backend 'eiquadprog' failed");
+  Step step = bounded_step_(
+      B_, x, lo, up, "level kept the higher levels' answer: QP backend 'eiquadprog' failed",
+      gamma);
+  if (step.status != Status::failed) step.status = out.status;
+  return step;
 }
 
 Step LevelSolver::bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up,
-                                const char* failure) {
-  // x̄ + B c with c from the QP on H_, g_ (x kept, status failed, if it has no solution).
+                                const char* failure, double gamma) {
+  // x̄ + γ B c with c from the QP on H_, g_ (x kept, status failed, if it has no
+  // solution); x̄ and x̄ + B c lie in the box, so does every point between them.
   Step out;
   out.solver = "eiquadprog";
   c_.resize(B.cols());
@@ -468,24 +561,30 @@ Step LevelSolver::bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& 
     out.message = failure;
     return out;
   }
+  if (gamma != 1.0) c_ *= gamma;
   x.noalias() += B * c_;
   clip(x, lo, up);
   return out;
 }
 
-Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up) {
+Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
+                        const Gaps* gaps) {
   Step out;
   Wx_.noalias() = Wm_ * x;
   g_.noalias() = Z.transpose() * Wx_;
+  const double gamma = freeze_(gaps, g_.norm(), Z, x, lo, up);
   xn_ = x;
   xn_.noalias() -= Z * g_;
   if (inside(xn_, lo, up)) {
-    x = xn_;
+    if (gamma == 1.0)
+      x = xn_;
+    else
+      x += gamma * (xn_ - x);
     return out;
   }
   const int d = static_cast<int>(Z.cols());
   H_ = Mat::Identity(d, d);
-  return bounded_step_(Z, x, lo, up, "tie-break: QP backend 'eiquadprog' failed");
+  return bounded_step_(Z, x, lo, up, "tie-break: QP backend 'eiquadprog' failed", gamma);
 }
 
 }  // namespace qpik

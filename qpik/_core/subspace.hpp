@@ -13,7 +13,9 @@
 //    σ_min(A) = σ_min(R) >= 1/‖R⁻¹‖_F > τ;
 //  - else (a level at or near a singularity) the SVD, with the reference's rank rule.
 // On the first two paths the reference's rank is min(m, d). Results do not depend on
-// the basis chosen for a subspace.
+// the basis chosen for a subspace. The step damping of singular.hpp acts only below a σ
+// floor that the caller passes in: the fast paths prove every σ above it, so that only
+// the SVD path, with the exact σ, ever damps.
 #pragma once
 
 #include <map>
@@ -24,6 +26,8 @@
 #include <Eigen/Dense>
 #include <eiquadprog/eiquadprog-fast.hpp>
 
+#include "singular.hpp"
+
 namespace qpik {
 
 using Vec = Eigen::VectorXd;
@@ -31,15 +35,28 @@ using Mat = Eigen::MatrixXd;
 
 class LevelAlgebra {
  public:
-  // Analyse A (m x d). sigma_floor > 0 additionally requires every σ > sigma_floor for
-  // the fast path (the damping threshold of the null-space method).
-  void compute(const Eigen::Ref<const Mat>& A, double rank_tol, double sigma_floor = 0.0);
+  // Analyse A (m x d). The fast path additionally requires every σ > sigma_floor and
+  // every σ > relative_floor·‖A‖_F (the damping thresholds).
+  void compute(const Eigen::Ref<const Mat>& A, double rank_tol, double sigma_floor = 0.0,
+               double relative_floor = 0.0);
+  void compute(const Eigen::Ref<const Mat>& A, double rank_tol, const FilterFloor& f,
+               double sigma_floor = 0.0) {
+    compute(A, rank_tol, std::max(sigma_floor, f.absolute), f.relative);
+  }
 
   int rank() const { return rank_; }
   double fro2() const { return fro2_; }
   // Smallest kept singular value; only meaningful when !fast().
   double sigma_min_kept() const { return sigma_min_; }
   bool fast() const { return mode_ != Mode::svd; }
+  // A proven lower bound of the smallest kept σ (exact on the SVD path).
+  double sigma_lower_bound() const { return lb_; }
+  // The smallest kept σ, exactly (an SVD on demand on the fast paths).
+  double sigma_min_exact();
+  // Every singular value, min(m, d) of them (SVD path only).
+  auto singular_values() const { return svd_solver_.singularValues(); }
+  // c = V_k diag(gain) U_kᵀ y, k = gain.size() (SVD path only).
+  void gain_apply(const Eigen::Ref<const Vec>& y, const Vec& gain, Eigen::Ref<Vec> c);
 
   // c = V_r diag(s/(s² + λ²)) U_rᵀ y (the regularised pseudo-inverse; λ² = 0: A⁺y).
   void pinv_apply(const Eigen::Ref<const Vec>& y, double lam2, Eigen::Ref<Vec> c);
@@ -71,7 +88,7 @@ class LevelAlgebra {
   const Mat& damped_factor_(double lam2);
 
   int m_ = 0, d_ = 0, rank_ = 0;
-  double fro2_ = 0.0, sigma_min_ = 0.0, lam2_ = -1.0;
+  double fro2_ = 0.0, sigma_min_ = 0.0, lam2_ = -1.0, lb_ = 0.0;
   Mode mode_ = Mode::svd;
   bool row_form_ = false, have_svd_ = false, refine_ = false, gram_factored_ = false;
   Mat A_, G_, Gl_, P_, R_, Rinv_, S_, Rt_;
@@ -143,7 +160,8 @@ inline void mul_transpose(const Mat& Z, const V& v, bool diag, Out& out) {
     out.noalias() = Z.transpose() * v;
 }
 
-enum class Status { optimal, scaled, least_squares, failed };
+// singular: the request was damped along near-singular directions (singular.hpp).
+enum class Status { optimal, scaled, least_squares, failed, singular };
 const char* status_name(Status s);
 
 // A level's outcome: the new point, the directions left for the levels below, and
@@ -154,33 +172,81 @@ struct Step {
   const char* message = "";
 };
 
+// The smallest kept singular values of the levels above one level, for freeze(): proven
+// lower bounds, the exact value computed only where a bound is too low to decide.
+class Gaps {
+ public:
+  explicit Gaps(std::size_t capacity = 0) { v_.reserve(capacity); }
+  void clear() { v_.clear(); }
+  // A level with rank > 0 (its algebra stays valid until the step ends).
+  void add(LevelAlgebra& a) {
+    if (a.rank() > 0) v_.push_back(&a);
+  }
+  bool empty() const { return v_.empty(); }
+  // γ of singular.freeze for the smallest kept σ times bg (0 <= bg <= 1).
+  double freeze(double bg, double request_norm, double h) const;
+
+ private:
+  std::vector<LevelAlgebra*> v_;
+};
+
+// σ_min of the rows of Z of the joints at a bound at x, 1 when none is (twin of
+// singular.bound_gap); one buffer per shape, kept.
+class BoundGap {
+ public:
+  double operator()(const Mat& Z, const Vec& x, const Vec& lo, const Vec& up);
+
+ private:
+  struct Work {
+    Mat M;
+    Eigen::JacobiSVD<Mat> svd;
+  };
+  std::vector<int> at_;
+  std::map<std::pair<int, int>, std::unique_ptr<Work>> work_;
+};
+
 // The two kinds of step the cascade takes (twin of subspace.LevelSolver). One instance
-// per level, so that every buffer keeps its size from step to step.
+// per level, so that every buffer keeps its size from step to step. step_damping is the
+// h of singular.hpp (0 when tikhonov > 0: that damping is then the only one).
 class LevelSolver {
  public:
-  LevelSolver(int n, const Mat& Wm, double regularization, double rank_tol, double tikhonov);
+  LevelSolver(int n, const Mat& Wm, double regularization, double rank_tol, double tikhonov,
+              double step_damping = 0.0);
   double rank_tol() const { return rank_tol_; }
+  double step_damping() const { return h_; }
   const Mat& Wm() const { return Wm_; }
 
   // The step without bounds: x_new = x̄ + B c, Znext = what is left below. Returns false
-  // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z).
+  // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z). Afterwards damped()
+  // says whether the request was damped, r_norm() is ‖ṗ − J x̄‖ and algebra() holds A's.
   bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
                      Mat& Znext, bool z_diag = false);
+  bool damped() const { return damped_; }
+  double r_norm() const { return r_norm_; }
+  LevelAlgebra& algebra() { return alg_; }
   // min ‖J x − ṗ‖² over x̄ + Z c within the bounds; x is updated in place, Znext receives
-  // the directions left for the levels below.
+  // the directions left for the levels below; the step is shortened near the
+  // singularities of the levels above (`gaps`, singular.freeze).
   Step least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z, Mat& Znext,
-                     const Vec& lo, const Vec& up, bool z_diag = false);
+                     const Vec& lo, const Vec& up, bool z_diag = false,
+                     const Gaps* gaps = nullptr);
   // The W-smallest point of x̄ + Z c within the bounds; x updated in place.
-  Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up);
+  Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up, const Gaps* gaps = nullptr);
 
  private:
-  Step bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up, const char* failure);
+  Step bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up, const char* failure,
+                     double gamma);
+  double freeze_(const Gaps* gaps, double request_norm, const Mat& Z, const Vec& x,
+                 const Vec& lo, const Vec& up);
   int n_;
   Mat Wm_;
-  double regularization_, rank_tol_, tikhonov_;
+  double regularization_, rank_tol_, tikhonov_, h_;
+  bool damped_ = false;
+  double r_norm_ = 0.0, rho_ = 0.0;
   SubspaceQP qp_;
   LevelAlgebra alg_;
-  Vec r_, w_, y_, c_, xn_, g_, Wx_;
+  BoundGap bound_gap_;
+  Vec r_, w_, y_, c_, xn_, g_, Wx_, gain_;
   Mat A_, Q_, H_, B_, Bt_;
 };
 

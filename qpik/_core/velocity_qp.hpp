@@ -12,6 +12,7 @@ constexpr double ALPHA_MIN = 1e-6;  // α below: no progress along ṗ (least sq
 constexpr double ALPHA_TOL = 1e-9;  // α above 1 − ALPHA_TOL: full speed (optimal)
 constexpr double ALPHA_EPS = 1e-4;  // ε·‖x_p‖²_W of the α-QP
 constexpr double RANGE_TOL = 1e-9;  // ṗ in range(J): ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞)
+constexpr double ALPHA_BLEND = 1e-2;  // with step damping, a smaller α blends in least squares
 
 // The hard level's outcome: point, directions left below, status and α.
 struct Level0 {
@@ -24,23 +25,30 @@ struct Level0 {
 class VelocityQP {
  public:
   // W already normalised (unit mean diagonal); Z0 = L⁻ᵀ, W = L Lᵀ.
+  // step_damping: the h of singular.hpp (0: eq. 3-49 at every σ).
   VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol, double regularization,
-             bool z0_diag);
+             bool z0_diag, double step_damping = 0.0);
   // Steps 1-3 of qp.py's module doc; x and Z receive the point and the null basis.
   Level0 solve_level(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Vec& x,
                      Mat& Z);
+  // The level's algebra (its smallest kept σ bounds the freeze of the levels below).
+  LevelAlgebra& algebra() { return alg_; }
 
  private:
-  bool scaled_(const Vec& lo, const Vec& up, double y2, Level0& out, Vec& x, Mat& Z);
+  bool scaled_(const Vec& lo, const Vec& up, double eps, Level0& out, Vec& x, Mat& Z);
+  void least_squares_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up,
+                      Level0& out, Vec& x, Mat& Z);
+  void blend_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Level0& out, Vec& x,
+              Mat& Z);
   int n_;
   Mat Z0_;
-  double rank_tol_;
+  double rank_tol_, h_;
   bool z0_diag_;
   LevelSolver levels_;
   LevelAlgebra alg_;
   SubspaceQP qp_;
-  Mat B_, Q_, H_, C_;
-  Vec coef_, xp_, res_, g_, z_, lb_, ub_, zero_, start_, Jx_;
+  Mat B_, Q_, H_, C_, Zs_;
+  Vec coef_, xp_, res_, g_, z_, lb_, ub_, zero_, start_, Jx_, gain_, xs_;
 };
 
 }  // namespace qpik

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -21,6 +22,8 @@ def _run(args: argparse.Namespace) -> int:
                           record=bool(args.plot), engine=args.engine)
     if args.plot:
         plot_run(report.log, scenario.robot, args.plot, scenario.description)
+    for line in report.metrics["warnings"]:  # stderr: the JSON on stdout stays one object
+        print(line, file=sys.stderr)
     if args.json:
         print(json.dumps(report.metrics))
     else:

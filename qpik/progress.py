@@ -1,0 +1,57 @@
+"""Whether a blocked level still makes progress: the loop's "stalled" status.
+
+A single step cannot tell an unreachable target from a far one: both are solved in the
+least-squares sense, scaled to the bounds or damped near a singular configuration
+(:mod:`qpik.singular`). The loop can. For a regulation task the request is ṗ = K e, so
+‖ṗ‖ falls with the error while the arm approaches; at the closest reachable pose of an
+unreachable target (Jᵀe = 0, or bounds that block every direction that would reduce e)
+it stops falling. A level is *stalled* when, for STALL_WINDOW seconds, its step has been
+blocked (status scaled, least_squares or singular) and ‖ṗ‖ has not fallen by STALL_PROGRESS
+of itself. The flag clears as soon as the level is unblocked or ‖ṗ‖ falls again (a new
+target, a moving trajectory that comes back into reach).
+
+The compiled twin is ``StallMonitor`` in ``qpik/_core/controller.cpp``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+#: Seconds a blocked level may go without progress before it counts as stalled.
+STALL_WINDOW = 0.25
+#: The relative fall of ‖ṗ‖ that counts as progress.
+STALL_PROGRESS = 1e-3
+#: Level statuses that mean "the level's request was not met as asked".
+BLOCKED = ("scaled", "least_squares", "singular")
+#: The status a stalled controller reports (the step's own stays in ``solve_status``).
+STALLED = "stalled"
+
+
+class StallMonitor:
+    """Per level: the last ‖ṗ‖ that counted as progress and when it was seen."""
+
+    def __init__(self, n_levels: int) -> None:
+        self.n = n_levels
+        self.reset()
+
+    def reset(self) -> None:
+        self._ref = [math.nan] * self.n
+        self._since = [0.0] * self.n
+        self._last_t = -math.inf
+        self.stalled = [False] * self.n
+
+    def update(self, t: float, level_status: Sequence[str],
+               request_norms: Sequence[float]) -> list[bool]:
+        """Record one step at time t; returns the stalled flag of every level."""
+        if t < self._last_t:  # the controller's clock went back: a new run
+            self.reset()
+        self._last_t = t
+        for k in range(self.n):
+            norm, ref = request_norms[k], self._ref[k]
+            blocked = k < len(level_status) and level_status[k] in BLOCKED
+            if not blocked or math.isnan(ref) or norm < ref * (1.0 - STALL_PROGRESS):
+                self._ref[k], self._since[k], self.stalled[k] = norm, t, False
+            elif t - self._since[k] >= STALL_WINDOW * (1.0 - 1e-9):
+                self.stalled[k] = True
+        return self.stalled

@@ -1,0 +1,190 @@
+"""Issue 12, item 1: at an unreachable target the arm settles, and the status says so.
+
+Before the step damping of qpik.singular, the Panda stretched toward [3, 0, 0.5] flipped
+joints 2, 4 and 6 between ±v_max every step (the exact inverse near the stretched-arm
+singularity, eq. 3-38), with a status that never changed.
+"""
+
+import numpy as np
+import pytest
+from conftest import ALL_ROBOTS, robot
+
+import qpik
+from qpik.controller import Controller
+from qpik.progress import STALL_PROGRESS, STALL_WINDOW, StallMonitor
+from qpik.singular import bound_gap, freeze, request_gain
+from qpik.tasks import PositionTask, PostureTask
+
+
+def far_target(r, seed):
+    """A point twice the robot's reach from its hand (in the plane of a planar arm)."""
+    p0 = r.frame_pose(r.home).translation
+    d = np.random.default_rng(seed).normal(size=3)
+    planar = np.abs(r.jacobian(r.home)[2]).max() == 0
+    if planar:
+        d[2] = 0.0
+    d /= np.linalg.norm(d)
+    return p0 + 2.0 * r.reach * d, [0, 1] if planar else None
+
+
+def drive(r, target, mask, method, posture, engine, dt=1e-3, seconds=4.0, gain=10.0):
+    """Run the loop; per step of the last second: qdot, distance to the target, status."""
+    c = Controller(r, dt, method=method, engine=engine)
+    hand = c.add_task(PositionTask(target=target, gain=gain, mask=mask), 0)
+    if posture:
+        c.add_task(PostureTask(gain=1.0), 1)
+    q = r.home.copy()
+    n, tail = round(seconds / dt), round(1.0 / dt)
+    qd, dist, status = [], [], []
+    for k in range(n):
+        lo, up = qpik.joint_velocity_bounds(r, q, dt)
+        q = c.step(q)
+        s = c.last
+        assert np.all(s.qdot >= lo - 1e-12) and np.all(s.qdot <= up + 1e-12)
+        if k >= n - tail:
+            qd.append(s.qdot.copy())
+            dist.append(np.linalg.norm((r.frame_pose(q).translation - target)[mask or slice(3)]))
+            status.append(s.status)
+    assert c.engine == engine
+    return np.array(qd), np.array(dist), status, c, hand
+
+
+def assert_settled(r, qd, dist, limit=1e-2):
+    big = np.abs(qd) > 1e-3 * r.v_max
+    flips = (qd[1:] * qd[:-1] < 0) & big[1:] & big[:-1]
+    assert not flips.any(), f"{int(flips.sum())} sign flips of qdot in the last second"
+    assert np.diff(dist).max() <= 1e-9, "the distance to the target grew"
+    assert np.max(np.abs(qd[-1]) / r.v_max) <= limit  # at rest, or a slow final descent
+
+
+@pytest.mark.parametrize("name", ALL_ROBOTS)
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+@pytest.mark.parametrize("posture", [False, True])
+def test_every_robot_settles_at_an_unreachable_target(name, method, posture):
+    r = robot(name)
+    target, mask = far_target(r, seed=ALL_ROBOTS.index(name))
+    qd, dist, status, c, hand = drive(r, target, mask, method, posture, "compiled")
+    assert_settled(r, qd, dist)
+    assert status[-1] == "stalled" and hand.name in c.last.stalled
+    assert c.last.solve_status in ("scaled", "least_squares", "singular")
+
+
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+@pytest.mark.parametrize("posture", [False, True])
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_the_issue_case_settles_on_both_engines(method, posture, engine):
+    """Panda, target [3, 0, 0.5], gain 10, dt 1e-3: the case of the issue."""
+    r = robot("panda")
+    qd, dist, status, _, _ = drive(r, np.array([3.0, 0.0, 0.5]), None, method, posture,
+                                   engine, seconds=2.5)
+    assert_settled(r, qd, dist, limit=1e-3)
+    assert dist[-1] == pytest.approx(2.07, abs=0.02)  # stretched toward it: the closest pose
+    assert status[-1] == "stalled"
+
+
+@pytest.mark.parametrize("name", ALL_ROBOTS)
+def test_engines_agree_near_the_stretched_arm(name):
+    """The damped, frozen and blended steps of both engines, from a nearly settled pose."""
+    r = robot(name)
+    target, mask = far_target(r, seed=ALL_ROBOTS.index(name))
+    for method in ("qp", "nullspace"):
+        ref = Controller(r, 1e-3, method=method, engine="reference")
+        comp = Controller(r, 1e-3, method=method, engine="compiled")
+        for c in (ref, comp):
+            c.add_task(PositionTask(target=target, gain=10.0, mask=mask), 0)
+            c.add_task(PostureTask(gain=1.0), 1)
+        q = r.home.copy()
+        for _ in range(400):  # into the singular band, compiled
+            q = comp.step(q)
+        statuses = set()
+        for _ in range(150):
+            a, b = ref.solve(q), comp.solve(q)
+            np.testing.assert_allclose(b.qdot, a.qdot, rtol=0, atol=1e-9)
+            assert a.solve_status == b.solve_status
+            statuses.add(a.solve_status)
+            q = r.integrate(q, a.qdot, 1e-3)
+            ref.time += 1e-3
+            comp.time += 1e-3
+        assert statuses & {"singular", "least_squares", "scaled"}
+
+
+def test_request_gain_is_the_damped_least_squares_inverse():
+    """σ/(σ² + λᵢ²) with λᵢ² = λ₀²(1 − σ²/σ₀²), λ₀² = h‖r‖, σ₀ = 2λ₀ (and zero above)."""
+    h, r_norm = 1e-3, 2.0
+    lam0_sq = h * r_norm
+    s0 = 2.0 * np.sqrt(lam0_sq)
+    s = np.array([3.0, 0.9 * s0, 0.3 * s0, 1e-9])
+    fro2 = float(s @ s)
+    g = request_gain(s, r_norm, h, fro2)
+    stop = 1e-6 * np.sqrt(fro2)
+    for si, gi in zip(s, g, strict=True):
+        lam2 = lam0_sq * max(0.0, 1.0 - si ** 2 / s0 ** 2)
+        ramp = min(max(si / stop - 1.0, 0.0), 1.0)
+        assert gi == pytest.approx(ramp * si / (si ** 2 + lam2), rel=1e-14)
+    assert g[0] == pytest.approx(1.0 / 3.0) and g[-1] == 0.0  # exact above, dropped at 0
+    # continuity at the band's edge: the exact inverse on both sides
+    assert request_gain(np.array([3.0, s0 * (1 + 1e-9)]), r_norm, h, fro2) is None
+    below = request_gain(np.array([3.0, s0 * (1 - 1e-9)]), r_norm, h, fro2)
+    assert below[1] == pytest.approx(1.0 / s0, rel=1e-6)
+    # In the band the second-order task motion ½κδ² of the step δ = dt·k·‖r‖ stays below
+    # half the first-order one σδ (h = dt·κ), and σk <= 1: the step never overshoots.
+    for si in np.linspace(1e-4, s0 * (1 - 1e-9), 50):
+        k = request_gain(np.array([3.0, si]), r_norm, h, si ** 2 + 9.0)[1]
+        assert h * r_norm * k / (2 * si) <= 0.5 + 1e-12 and si * k <= 1.0 + 1e-12
+
+
+def test_freeze_and_bound_gap():
+    h, r_norm = 1e-3, 0.5
+    edge = 2 * 4.0 * h * r_norm
+    assert freeze(edge, r_norm, h) == 1.0 and freeze(10 * edge, r_norm, h) == 1.0
+    assert freeze(edge / 2, r_norm, h) == pytest.approx(0.25)
+    assert freeze(0.0, r_norm, h) == 0.0 and freeze(np.inf, r_norm, h) == 1.0
+    assert freeze(1e-9, r_norm, 0.0) == 1.0  # no damping asked for
+    Z = np.array([[1.0, 0.0], [0.0, 1e-3], [0.0, 0.0]])
+    lo, up = -np.ones(3), np.ones(3)
+    assert bound_gap(Z, np.zeros(3), lo, up) == 1.0  # no bound active
+    x = np.array([0.0, 1.0, -1.0])  # joints 1 and 2 at a bound
+    expected = np.linalg.svd(Z[[1, 2]], compute_uv=False)[-1]
+    assert bound_gap(Z, x, lo, up) == pytest.approx(expected) and expected == 0.0
+    assert bound_gap(Z, np.array([0.0, 1.0, 0.0]), lo, up) == pytest.approx(1e-3)
+
+
+def test_stall_monitor():
+    m = StallMonitor(1)
+    dt, t = 1e-3, 0.0
+    norm = 1.0
+    for _ in range(int(STALL_WINDOW / dt) + 5):  # falling fast: progress
+        norm *= 0.99
+        assert m.update(t, ["least_squares"], [norm]) == [False]
+        t += dt
+    flags = []
+    for _ in range(int(STALL_WINDOW / dt) + 5):  # flat: stalled after the window
+        norm *= 1.0 - STALL_PROGRESS / 1000
+        flags.append(m.update(t, ["singular"], [norm])[0])
+        t += dt
+    assert not any(flags[:int(STALL_WINDOW / dt) - 1]) and flags[-1]
+    assert m.update(t, ["optimal"], [norm]) == [False]  # unblocked: cleared
+    assert m.update(t + dt, ["singular"], [norm]) == [False]
+    m.update(t + 2 * dt, ["singular"], [norm])
+    assert m.update(0.0, ["singular"], [norm]) == [False]  # clock went back: reset
+
+
+def test_qpik_run_warns_about_a_stalled_task(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    f = tmp_path / "far.toml"
+    f.write_text('description = "panda: the hand asked 3 m away"\nrobot = "panda"\n'
+                 'dt = 0.001\nduration = 2.0\n\n[[levels]]\n[[levels.tasks]]\n'
+                 'type = "position"\ngain = 10.0\n'
+                 'target = { position = [3.0, 0.0, 0.5] }\n')
+    for extra in ([], ["--json"]):
+        p = subprocess.run([sys.executable, "-m", "qpik.cli", "run", str(f), *extra],
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, p.stderr
+        lines = [s for s in p.stderr.splitlines() if s.startswith("warning:")]
+        assert len(lines) == 1 and "'position' stalled" in lines[0]
+        assert "still is at the end" in lines[0]
+    m = json.loads(p.stdout)
+    assert m["stalled_at_end"] == ["position"] and m["status_counts"].get("stalled", 0) > 500
