@@ -309,7 +309,8 @@ class Controller:
         else:
             res = self._hierarchy.solve_trusted(levels, lo, up)
         flags = self._monitor.update(now, res.level_status,
-                                     [float(np.sqrt(p @ p)) for _, p, _ in levels])
+                                     [float(np.sqrt(p @ p)) for _, p, _ in levels],
+                                     res.residuals)
         stalled = self.stalled_tasks(flags)
         t3 = time.perf_counter()
         sol = Solution(res.qdot, STALLED if stalled else res.status, res.alpha,

@@ -1,8 +1,10 @@
 """``qpik demo``: the elbow's null-space motion, live in the browser.
 
-The hand holds its pose (priority 0, a hard equality) while the swivel angle (srs7,
-``tasks/elbow_swing.toml``) or the elbow position (panda, ``tasks/panda_elbow.toml``)
-follows a slow sine (priority 1). The control loop runs at its own rate in real time;
+On the redundant arms the hand holds its pose (priority 0, a hard equality) while the
+swivel angle (srs7, ``tasks/elbow_swing.toml``), the elbow position (panda, baxter) or a
+middle joint (planar3r) follows a slow sine (priority 1); the arms without redundancy
+(planar2r, polar, ur5) draw a circle with their hand, the only thing they can do
+(``DEMO_FILES``). The control loop runs at its own rate in real time;
 the display runs in its own thread at <= 60 Hz and never slows the controller.
 """
 
@@ -16,18 +18,23 @@ from typing import Any
 
 import numpy as np
 
+from .dashboard.server import is_loopback
 from .paths import data_dir
 from .runner import Monitor
 from .taskfile import Scenario, load_task_file
 from .tasks.frame import _FrameTask
 
-DEMO_FILES = {"srs7": "elbow_swing.toml", "panda": "panda_elbow.toml"}
+#: The demo of every shipped robot.
+DEMO_FILES = {"planar2r": "planar2r_circle.toml", "planar3r": "planar3r_redundant.toml",
+              "polar": "polar_circle.toml", "srs7": "elbow_swing.toml",
+              "ur5": "ur5_circle.toml", "panda": "panda_elbow.toml",
+              "baxter": "baxter_elbow.toml"}
 
 
 def demo_scenario(robot: str = "srs7") -> Scenario:
-    """The demo's scenario for ``robot`` (srs7 or panda)."""
+    """The demo's scenario for ``robot`` (any shipped robot: ``DEMO_FILES``)."""
     if robot not in DEMO_FILES:
-        raise ValueError(f"--robot must be one of {sorted(DEMO_FILES)}, got {robot!r}")
+        raise ValueError(f"--robot must be one of {list(DEMO_FILES)}, got {robot!r}")
     return load_task_file(data_dir("tasks") / DEMO_FILES[robot])
 
 
@@ -133,8 +140,10 @@ def _terminate_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def start_dashboard(live: LiveRun, viewer: Any) -> tuple[Any, Any]:
-    """Serve the dashboard (``viz/``) for ``live``; returns (session, server)."""
+def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
+                    port: int = 0) -> tuple[Any, Any]:
+    """Serve the dashboard (``viz/``) for ``live`` on host:port (0: a free port);
+    returns (session, server)."""
     from .dashboard.protocol import OFFSET_LIMIT_M, SECONDARY_LIMITS
     from .dashboard.server import DashboardServer
     from .dashboard.session import DashboardSession
@@ -144,7 +153,7 @@ def start_dashboard(live: LiveRun, viewer: Any) -> tuple[Any, Any]:
     session = DashboardSession(live)
     live.session = session
     r, sc = live.controller.robot, live.scenario
-    port = viewer.server.web_port
+    meshcat_port = viewer.server.web_port
     config = {
         "robot": r.name, "description": sc.description, "joint_names": r.joint_names,
         "v_max": r.v_max.tolist(), "q_min": r.q_min.tolist(), "q_max": r.q_max.tolist(),
@@ -153,18 +162,21 @@ def start_dashboard(live: LiveRun, viewer: Any) -> tuple[Any, Any]:
         "secondary": session.secondary,
         "secondary_limits": list(SECONDARY_LIMITS[session.secondary]),
         "offset_limit": OFFSET_LIMIT_M, "solvers": session.solvers, "methods": list(METHODS),
-        "meshcat_url": viewer.url, "meshcat_ws": f"ws://127.0.0.1:{port}/",
-        "meshcat_js": f"http://127.0.0.1:{port}/static/main.min.js",
+        # The page reaches the MeshCat server under the host name it was itself served
+        # from (127.0.0.1, or the machine's name with --host).
+        "meshcat_port": meshcat_port,
     }
-    server = DashboardServer(session, config)
+    server = DashboardServer(session, config, port, host)
     session.start(server)
     return session, server
 
 
 def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
              record: str | None = None, plot: str | None = None, json_out: bool = False,
-             realtime: bool | None = None, fps: float = 30.0) -> int:
-    """The body of ``qpik demo`` and ``qpik run FILE --viz``."""
+             realtime: bool | None = None, fps: float = 30.0, host: str = "127.0.0.1",
+             port: int = 0) -> int:
+    """The body of ``qpik demo`` and ``qpik run FILE --viz``; the servers listen on
+    ``host`` (the dashboard on ``port``, 0: a free one)."""
     if steps is not None and steps < 1:
         raise ValueError(f"--steps must be >= 1, got {steps}")
     _terminate_on_sigterm()  # before the URL is printed: a caller may stop us at once
@@ -172,7 +184,7 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     if viz or record:
         from .viz import Viewer
 
-        viewer = Viewer(scenario.robot, fps=fps)
+        viewer = Viewer(scenario.robot, fps=fps, host=host)
         if record:
             viewer.start_recording()
     live = LiveRun(scenario, viewer, realtime=viz if realtime is None else realtime,
@@ -180,12 +192,15 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     session = server = None
     if viz:
         viewer.start()
-        session, server = start_dashboard(live, viewer)
+        session, server = start_dashboard(live, viewer, host, port)
     interactive = viz and sys.stdout.isatty()
     try:
         if viz:  # inside the try: a SIGTERM right after this line is a clean stop
+            where = "127.0.0.1 only" if is_loopback(host) else (
+                f"listening on {host}: any page served under this machine's name can "
+                "drive the robot")
             print(f"open {server.url} in a browser (qpik dashboard; bare MeshCat view: "
-                  f"{viewer.url}; 127.0.0.1 only)", flush=True)
+                  f"{viewer.url}; {where})", flush=True)
         if viewer is not None:
             viewer.show(live.q)
             viewer.mark_ready()
@@ -206,7 +221,8 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     if plot:
         from .plots import plot_run
 
-        plot_run(live.monitor.log, scenario.robot, plot, scenario.description)
+        plot_run(live.monitor.log, scenario.robot, plot, scenario.description,
+                 scenario.level_names)
         print(f"wrote {plot}")
     metrics = live.metrics()
     for line in metrics["warnings"]:
@@ -222,6 +238,8 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
 
 
 def demo_main(robot: str = "srs7", steps: int | None = None, record: str | None = None,
-              viz: bool = True, plot: str | None = None, json_out: bool = False) -> int:
-    return run_live(demo_scenario(robot), steps, viz, record, plot, json_out)
+              viz: bool = True, plot: str | None = None, json_out: bool = False,
+              host: str = "127.0.0.1", port: int = 0) -> int:
+    return run_live(demo_scenario(robot), steps, viz, record, plot, json_out, host=host,
+                    port=port)
 

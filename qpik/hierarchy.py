@@ -169,7 +169,7 @@ class Hierarchy:
             # Optimality certificate: the cascade's unconstrained answer, if it lies inside
             # the bounds, is the cascade's optimum too. Skipped while bounds keep being
             # active.
-            x, damped = exact_closed_form(weighted, self.Z0, self.hard0, self._ls)
+            x, damped = exact_closed_form(weighted, self.Z0, self.hard0, self._ls, lo, up)
             if (x >= lo).all() and (x <= up).all():
                 res = _residuals(lv, x)
                 if not self.hard0 or damped[0] or self._met(res[0], lv[0][1]):

@@ -24,7 +24,15 @@ import numpy as np
 
 from .checks import Array
 from .inverse import damping_for
-from .singular import SIGMA0_RATIO, STOP_RATIO, freeze, request_gain, stop_ramp
+from .singular import (
+    GAMMA_SKIP,
+    SIGMA0_RATIO,
+    STOP_RATIO,
+    freeze,
+    request_gain,
+    step_freeze,
+    stop_ramp,
+)
 from .subspace import LevelSolver, decompose
 
 #: One level as the hierarchy hands it over: row-weighted J and ṗ.
@@ -77,10 +85,12 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
 
 
 def exact_closed_form(levels: list[WeightedLevel], Z0: Array, hard0: bool,
-                      ls: LevelSolver) -> tuple[Array, list[bool]]:
+                      ls: LevelSolver, lo: Array, up: Array) -> tuple[Array, list[bool]]:
     """The cascade's answer when no bound is active (its optimality certificate), and
     per level whether the step damping of :mod:`qpik.singular` acted (h = the level
-    solver's ``step_damping``)."""
+    solver's ``step_damping``). The bounds enter as in the cascade: only through the
+    freeze of the lower levels' steps (:func:`qpik.singular.bound_gap`), so that an
+    answer inside them is the cascade's."""
     x = np.zeros(Z0.shape[0])
     Z, gap = Z0, float("inf")
     h = ls.step_damping
@@ -101,7 +111,9 @@ def exact_closed_form(levels: list[WeightedLevel], Z0: Array, hard0: bool,
             damped.append(gain is not None)
         else:
             step = ls.unconstrained(J, p, x, Z)
-            x = x + freeze(gap, step.r_norm, h) * (step.x - x)
+            gamma = step_freeze(gap, step.r_norm, h, Z, x, lo, up)
+            if gamma >= GAMMA_SKIP:
+                x = x + gamma * (step.x - x)
             Z, gap = step.Z, min(gap, step.sigma_min)
             damped.append(step.damped)
         if Z.shape[1] == 0:
@@ -109,7 +121,9 @@ def exact_closed_form(levels: list[WeightedLevel], Z0: Array, hard0: bool,
     damped += [False] * (len(levels) - len(damped))
     if Z.shape[1] and ls_tie_break_needed(len(levels), hard0):
         g = Z.T @ (ls.Wm @ x)
-        x = x - freeze(gap, float(np.sqrt(g @ g)), h) * (Z @ g)
+        gamma = step_freeze(gap, float(np.sqrt(g @ g)), h, Z, x, lo, up)
+        if gamma >= GAMMA_SKIP:
+            x = x - gamma * (Z @ g)
     return x, damped
 
 

@@ -3,13 +3,24 @@ manipulability and each joint's distance to its limits."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from .robot import Robot
 from .runner import RunLog
 
 
-def plot_run(log: RunLog, robot: Robot, filename: str, title: str = "") -> None:
+def level_label(k: int, names: Sequence[str] = ()) -> str:
+    """``level 1: elbow`` where the task file names the level, else ``level 1``."""
+    name = names[k] if k < len(names) else ""
+    return f"level {k}: {name}" if name else f"level {k}"
+
+
+def plot_run(log: RunLog, robot: Robot, filename: str, title: str = "",
+             level_names: Sequence[str] = ()) -> dict[str, list[str]]:
+    """Write the run's figure to ``filename``; ``level_names`` label the residual curves
+    (a task file's ``[[levels]] name``). Returns the legend labels, by panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -30,7 +41,7 @@ def plot_run(log: RunLog, robot: Robot, filename: str, title: str = "") -> None:
     ax.set_title(title or f"{robot.name}: dotted lines are the velocity limits")
     ax = axes[1]
     for k in range(res.shape[1]):
-        ax.semilogy(t, np.maximum(res[:, k], 1e-16), label=f"level {k}")
+        ax.semilogy(t, np.maximum(res[:, k], 1e-16), label=level_label(k, level_names))
     ax.set_ylabel("task error ‖J q̇ − ṗ‖")
     ax.legend(fontsize=8)
     ax = axes[2]
@@ -56,4 +67,6 @@ def plot_run(log: RunLog, robot: Robot, filename: str, title: str = "") -> None:
     for a in axes:
         a.grid(alpha=0.3)
     fig.savefig(filename, dpi=100)
+    labels = {"residuals": axes[1].get_legend_handles_labels()[1]}
     plt.close(fig)
+    return labels

@@ -6,9 +6,11 @@ least-squares sense, scaled to the bounds or damped near a singular configuratio
 ‖ṗ‖ falls with the error while the arm approaches; at the closest reachable pose of an
 unreachable target (Jᵀe = 0, or bounds that block every direction that would reduce e)
 it stops falling. A level is *stalled* when, for STALL_WINDOW seconds, its step has been
-blocked (status scaled, least_squares or singular) and ‖ṗ‖ has not fallen by STALL_PROGRESS
-of itself. The flag clears as soon as the level is unblocked or ‖ṗ‖ falls again (a new
-target, a moving trajectory that comes back into reach).
+blocked — status scaled, least_squares or singular, with more than BLOCKED_SHARE of its
+request undelivered, ‖J q̇ − ṗ‖ > BLOCKED_SHARE·‖ṗ‖ (a tracking task near a singular
+configuration whose damping costs it little is not blocked) — and ‖ṗ‖ has not fallen by
+STALL_PROGRESS of itself. The flag clears as soon as the level is unblocked or ‖ṗ‖ falls
+again (a new target, a moving trajectory that comes back into reach).
 
 The compiled twin is ``StallMonitor`` in ``qpik/_core/controller.cpp``.
 """
@@ -24,6 +26,8 @@ STALL_WINDOW = 0.25
 STALL_PROGRESS = 1e-3
 #: Level statuses that mean "the level's request was not met as asked".
 BLOCKED = ("scaled", "least_squares", "singular")
+#: ... and the share of ‖ṗ‖ left undelivered above which the level counts as blocked.
+BLOCKED_SHARE = 0.1
 #: The status a stalled controller reports (the step's own stays in ``solve_status``).
 STALLED = "stalled"
 
@@ -41,15 +45,17 @@ class StallMonitor:
         self._last_t = -math.inf
         self.stalled = [False] * self.n
 
-    def update(self, t: float, level_status: Sequence[str],
-               request_norms: Sequence[float]) -> list[bool]:
-        """Record one step at time t; returns the stalled flag of every level."""
+    def update(self, t: float, level_status: Sequence[str], request_norms: Sequence[float],
+               residuals: Sequence[float]) -> list[bool]:
+        """Record one step at time t (per level: status, ‖ṗ‖ and ‖J q̇ − ṗ‖); returns the
+        stalled flag of every level."""
         if t < self._last_t:  # the controller's clock went back: a new run
             self.reset()
         self._last_t = t
         for k in range(self.n):
             norm, ref = request_norms[k], self._ref[k]
-            blocked = k < len(level_status) and level_status[k] in BLOCKED
+            blocked = k < len(level_status) and level_status[k] in BLOCKED and \
+                residuals[k] > BLOCKED_SHARE * norm
             if not blocked or math.isnan(ref) or norm < ref * (1.0 - STALL_PROGRESS):
                 self._ref[k], self._since[k], self.stalled[k] = norm, t, False
             elif t - self._since[k] >= STALL_WINDOW * (1.0 - 1e-9):

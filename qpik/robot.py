@@ -42,6 +42,12 @@ class Robot:
     ``jacobian`` and ``frame_pose`` follow the chapter's convention: everything in base
     coordinates, the Jacobian's rows being [linear velocity of the frame origin;
     angular velocity] (eqs. 3-16 to 3-18), which is Pinocchio's LOCAL_WORLD_ALIGNED.
+
+    Joint limits, one entry per joint in ``joint_names`` order: ``q_min`` and ``q_max``
+    (rad or m, the URDF's position limits) and ``v_max`` (rad/s or m/s, the URDF's
+    velocity limits unless the manifest's ``v_max`` overrides them); ``home`` is the
+    manifest's home configuration and ``reach`` a bound of the frames' distance from the
+    base.
     """
 
     name: str
@@ -236,13 +242,19 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
     else:
         manifest_path = Path(target)
         if not manifest_path.exists():
+            import difflib
+
+            close = difflib.get_close_matches(target, list(registry), n=3, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
             raise RobotLoadError(
                 f"robot {target!r} is neither a registry name ({', '.join(registry)}) "
-                "nor an existing robot.toml or URDF file"
+                f"nor an existing robot.toml or URDF file{hint}"
             )
     if manifest_path.suffix == ".urdf":
         if "end_effector" not in overrides:
-            raise RobotLoadError(f"{manifest_path}: loading a URDF needs end_effector=<frame>")
+            raise RobotLoadError(f"{manifest_path}: loading a URDF needs its end-effector "
+                                 "frame: load_robot(path, end_effector=<frame>), or "
+                                 "--frame <frame> on the command line")
         man: dict[str, Any] = {"name": manifest_path.stem, "urdf": manifest_path.name}
         base = manifest_path.resolve().parent
         where = str(manifest_path)

@@ -71,6 +71,8 @@ class Monitor:
         #: The first time each task was reported stalled (qpik.progress), and at the end.
         self.stalled_since: dict[str, float] = {}
         self.stalled_now: tuple[str, ...] = ()
+        self.q_last: np.ndarray | None = None
+        self.last_status = ""
 
     def swivel(self) -> float:
         """The elbow's swivel angle (the swivel task's reference direction if there is one)."""
@@ -88,6 +90,8 @@ class Monitor:
         r = self.robot
         self.steps += 1
         self.status[sol.status] += 1
+        self.last_status = sol.status
+        self.q_last = q_next
         self.stalled_now = sol.stalled
         for name in sol.stalled:
             self.stalled_since.setdefault(name, self.c.time)
@@ -134,8 +138,37 @@ class Monitor:
                 "and recovered later"
             out.append(f"warning: task {name!r} stalled at t = {t:.3f} s {still}: its error "
                        "stopped decreasing while the velocity bounds or a singular direction "
-                       "block it (an unreachable target?); the arm rests at the closest pose "
-                       "it can reach")
+                       "block it (a target out of reach, or moving faster than the joints "
+                       "can follow)")
+        return out
+
+    def final_errors(self) -> dict[str, dict[str, float]]:
+        """Each task's error at the last configuration, by task name: ``error`` = ‖e‖ of
+        its controlled components (task units: m and rad, rad for a posture, the
+        gradient's norm for a null-space gradient task), and for frame tasks
+        ``position_m`` / ``rotation_rad`` where it controls them."""
+        if self.q_last is None:
+            return {}
+        c, q = self.c, self.q_last
+        self.robot.update(q)
+        out: dict[str, dict[str, float]] = {}
+        for level in c.levels:
+            for task in level:
+                task.set_time(c.time)
+                task.compute(q)
+                entry = {"error": float(np.linalg.norm(task.error(q)))}
+                if isinstance(task, _FrameTask):
+                    comps = np.arange(6)[task.rows][task.mask]
+                    dp, dr = task.deviation()
+                    if (comps < 3).any():
+                        entry["position_m"] = dp
+                    if (comps >= 3).any():
+                        entry["rotation_rad"] = dr
+                name, k = task.name, 1
+                while name in out:  # API-built controllers may repeat a name
+                    k += 1
+                    name = f"{task.name}_{k}"
+                out[name] = entry
         return out
 
     def metrics(self, solve_us: list[float]) -> dict[str, Any]:
@@ -153,6 +186,8 @@ class Monitor:
             "elbow_travel_m": self.elbow_travel,
             "joint_limit_violations": self.violations,
             "status_counts": dict(self.status),
+            "final_status": self.last_status,
+            "final_errors": self.final_errors(),
             "stalled_since_s": dict(self.stalled_since),
             "stalled_at_end": list(self.stalled_now),
             "joint_travel_rad": [round(float(v), 6) for v in self.joint_travel],

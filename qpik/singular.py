@@ -38,6 +38,12 @@ SIGMA0_RATIO = 2.0
 STOP_RATIO = 1e-6
 #: σ_f = FREEZE_RATIO·h·‖r‖ of :func:`freeze`.
 FREEZE_RATIO = 4.0
+#: A row of Z shorter than this is a joint the levels above fix entirely: its bound
+#: constrains nothing below (:func:`bound_gap`).
+ROW_TOL = 1e-9
+#: γ below this: the level's step is dropped without solving its QP (it would move qdot by
+#: less than GAMMA_SKIP of the step, and a nearly frozen level's QP is degenerate).
+GAMMA_SKIP = 1e-12
 
 
 def request_gain(s: Array, request_norm: float, h: float, fro: float,
@@ -86,6 +92,15 @@ def freeze(sigma_gap: float, request_norm: float, h: float) -> float:
     return 1.0 if sigma_gap >= edge else float((sigma_gap / edge) ** 2)
 
 
+def step_freeze(sigma_gap: float, request_norm: float, h: float, Z: Array, x: Array,
+                lo: Array, up: Array) -> float:
+    """γ of :func:`freeze` for a lower level's step within Z from x: the levels above
+    kept σ_gap, the bounds active at x see σ_b = :func:`bound_gap` of Z."""
+    if h <= 0.0:
+        return 1.0
+    return freeze(sigma_gap * bound_gap(Z, x, lo, up), request_norm, h)
+
+
 def bound_gap(Z: Array, x: Array, lo: Array, up: Array) -> float:
     """σ_min of the rows of Z of the joints at a bound at x (1 when none is): how much
     of the level's space those bounds still see.
@@ -93,10 +108,13 @@ def bound_gap(Z: Array, x: Array, lo: Array, up: Array) -> float:
     A lower level moves within Z and within those bounds. Where a bound's row in Z is
     small (the joint is almost fixed by the levels above: Jᵢ nearly in their row space),
     the half-space it leaves turns 1/σ_b times faster than Z itself, so the gap that
-    :func:`freeze` weighs is σ·σ_b."""
+    :func:`freeze` weighs is σ·σ_b. A row below ROW_TOL (the joint fixed entirely) is
+    left out: its bound constrains nothing in Z (as in :class:`qpik.subspace.SubspaceQP`)."""
     with np.errstate(invalid="ignore"):  # inf − inf where a bound is absent
         at = ((x <= lo + 1e-9 * np.maximum(1.0, np.abs(lo))) & np.isfinite(lo)) | (
             (x >= up - 1e-9 * np.maximum(1.0, np.abs(up))) & np.isfinite(up))
+    if Z.shape[1]:
+        at &= np.sqrt(np.einsum("ij,ij->i", Z, Z)) > ROW_TOL
     if not at.any() or Z.shape[1] == 0:
         return 1.0
     return float(min(1.0, np.linalg.svd(Z[at], compute_uv=False)[-1]))

@@ -31,7 +31,7 @@ import scipy.linalg
 from .backends import SolverChain, available_solvers
 from .checks import Array, fast_clip
 from .errors import SolverError
-from .singular import SIGMA0_RATIO, STOP_RATIO, bound_gap, freeze, stop_ramp
+from .singular import GAMMA_SKIP, SIGMA0_RATIO, STOP_RATIO, step_freeze, stop_ramp
 
 #: Exact active-set backends that take over a QP when the chosen backend fails on it.
 RECOVERY_SOLVERS = ("daqp", "quadprog")
@@ -231,7 +231,9 @@ class LevelSolver:
         if step.qp is None:
             return Step(x, Z, "optimal", "none", sigma_gap=gap)
         status = "singular" if step.damped else "optimal"
-        gamma = self._freeze(sigma_gap, step.r_norm, Z, x, lo, up)
+        gamma = step_freeze(sigma_gap, step.r_norm, self.step_damping, Z, x, lo, up)
+        if gamma < GAMMA_SKIP:  # frozen: the higher levels' answer stands
+            return Step(x, step.Z, status, "none", sigma_gap=gap)
         if inside(step.x, lo, up):
             return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
                         sigma_gap=gap)
@@ -245,13 +247,6 @@ class LevelSolver:
         return Step(fast_clip(x + gamma * (B @ c), lo, up), step.Z, status, name,
                     _recovered(self.qp), gap)
 
-    def _freeze(self, sigma_gap: float, r_norm: float, Z: Array, x: Array, lo: Array,
-                up: Array) -> float:
-        """γ of :func:`qpik.singular.freeze` for a step within Z from x̄ = x."""
-        if self.step_damping <= 0.0:
-            return 1.0
-        return freeze(sigma_gap * bound_gap(Z, x, lo, up), r_norm, self.step_damping)
-
     def w_min(self, x: Array, Z: Array, lo: Array, up: Array,
               sigma_gap: float = float("inf")) -> Step:
         """The W-smallest point of x̄ + Z c within the bounds: eq. 3-49's choice among
@@ -259,7 +254,9 @@ class LevelSolver:
         singularities of the levels above (:func:`qpik.singular.freeze`)."""
         d = Z.shape[1]
         g = Z.T @ (self.Wm @ x)
-        gamma = self._freeze(sigma_gap, float(np.sqrt(g @ g)), Z, x, lo, up)
+        gamma = step_freeze(sigma_gap, float(np.sqrt(g @ g)), self.step_damping, Z, x, lo, up)
+        if gamma < GAMMA_SKIP:
+            return Step(x, Z[:, :0], "optimal", "none")
         x_new = x - Z @ g
         if inside(x_new, lo, up):
             return Step(x + gamma * (x_new - x), Z[:, :0], "optimal", "closed form")

@@ -45,7 +45,7 @@ _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method"
         "levels": list}
 _LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM}
 _WEIGHTS = {"diagonal": list, "full": list}
-_TASK_COMMON = {"type": str, "gain": _NUM, "weight": _NUM, "trajectory": dict}
+_TASK_COMMON = {"type": str, "name": str, "gain": _NUM, "weight": _NUM, "trajectory": dict}
 _TASK_KEYS: dict[str, dict[str, Any]] = {
     "pose": {"frame": str, "target": dict, "error": str, "mask": list, "mask_axes": str},
     "position": {"frame": str, "target": dict, "mask": list, "mask_axes": str},
@@ -86,6 +86,8 @@ class Scenario:
     limits: dict[str, Any]
     levels: list[list[dict[str, Any]]] = field(default_factory=list)
     engine: str = "auto"
+    #: Each level's ``name`` ("" where the file gives none).
+    level_names: list[str] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
@@ -146,9 +148,45 @@ class _Validator:
         return float(value)
 
 
+def shipped_task_files() -> dict[str, Path]:
+    """The task files shipped with qpik: name (the file's stem) -> path."""
+    from .paths import data_dir
+
+    return {p.stem: p for p in sorted(data_dir("tasks").glob("*.toml"))}
+
+
+def describe_task_file(path: Path) -> str:
+    """A task file's one-line ``description`` (empty if it has none or does not parse)."""
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return ""
+    d = raw.get("description", "")
+    return d if isinstance(d, str) else ""
+
+
+def find_task_file(name_or_path: str | Path) -> Path:
+    """An existing file as given, else the shipped task file of that name (with or
+    without ``.toml``): ``qpik run elbow_swing`` works from any folder."""
+    path = Path(name_or_path)
+    if path.exists() or path.parent != Path("."):
+        return path
+    shipped = shipped_task_files()
+    stem = path.stem if path.suffix == ".toml" else path.name
+    if stem in shipped:
+        return shipped[stem]
+    import difflib
+
+    close = difflib.get_close_matches(stem, list(shipped), n=3, cutoff=0.5)
+    hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    raise TaskFileError(str(path), "", f"file does not exist, nor is it a shipped task "
+                        f"file ({', '.join(shipped)}: see `qpik tasks`){hint}")
+
+
 def load_task_file(path: str | Path) -> Scenario:
-    """Read and validate a task file; raises TaskFileError naming file and key."""
-    path = Path(path)
+    """Read and validate a task file (a path, or the name of a shipped one: see
+    :func:`shipped_task_files`); raises TaskFileError naming file and key."""
+    path = find_task_file(path)
     v = _Validator(path)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -189,7 +227,8 @@ def load_task_file(path: str | Path) -> Scenario:
         raise v.fail("limits.margin", "must be >= 0")
     levels = _levels(v, raw["levels"], robot)
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
-                        q0, W, limits, levels, engine)
+                        q0, W, limits, levels, engine,
+                        [lv.get("name", "") for lv in raw["levels"]])
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:
@@ -244,8 +283,33 @@ def _levels(v: _Validator, value: list, robot: Robot) -> list[list[dict[str, Any
             raise v.fail(f"{key}.tasks", "expected at least one task")
         out.append([_task_spec(v, t, f"{key}.tasks[{j}]", robot)
                     for j, t in enumerate(level["tasks"])])
+    _name_tasks(v, out, [lv.get("name", "") for lv in value])
     return out
 
+
+def _name_tasks(v: _Validator, levels: list[list[dict[str, Any]]], names: list[str]) -> None:
+    """Give every task a unique name: its own ``name``, else its level's (with the type
+    when the level has several tasks), else its type; a repeat gets "_2", "_3", ..."""
+    seen: dict[str, str] = {}
+    for level in levels:
+        for spec in level:
+            if "name" in spec:
+                if spec["name"] in seen:
+                    raise v.fail(f"{spec['key']}.name", f"{spec['name']!r} is already the "
+                                 f"name of {seen[spec['name']]}")
+                seen[spec["name"]] = spec["key"]
+    for i, level in enumerate(levels):
+        for spec in level:
+            if "name" in spec:
+                continue
+            base = (names[i] if len(level) == 1 else f"{names[i]}.{spec['type']}") \
+                if names[i] else spec["type"]
+            name, k = base, 1
+            while name in seen:
+                k += 1
+                name = f"{base}_{k}"
+            spec["name"] = name
+            seen[name] = spec["key"]
 
 def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
     if not isinstance(t, dict):
@@ -255,6 +319,10 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
         raise v.fail(f"{key}.type", f"expected one of {sorted(_TASK_KEYS)}, got {kind!r}")
     v.table(t, {**_TASK_COMMON, **_TASK_KEYS[kind]}, key, ("type",))
     spec: dict[str, Any] = {"type": kind, "key": key, "gain": float(t.get("gain", 1.0))}
+    if "name" in t:
+        if not t["name"].strip():
+            raise v.fail(f"{key}.name", "must not be empty")
+        spec["name"] = t["name"]
     if spec["gain"] < 0:
         raise v.fail(f"{key}.gain", "must be >= 0")
     if "weight" in t:
@@ -372,4 +440,6 @@ def _make_task(spec: dict[str, Any]) -> Task:
         import copy
 
         task.follow(copy.deepcopy(spec["trajectory"]))
+    if "name" in spec:
+        task.name = spec["name"]
     return task

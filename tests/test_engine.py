@@ -14,7 +14,7 @@ import qpik
 from qpik import engine
 from qpik.controller import Controller
 from qpik.hierarchy import Hierarchy
-from qpik.taskfile import load_task_file
+from qpik.taskfile import load_task_file, shipped_task_files
 from qpik.tasks import (
     ElbowTask,
     JointLimitAvoidance,
@@ -55,19 +55,17 @@ def lockstep(make, q0, steps, integrate=True):
     return worst, statuses
 
 
-@pytest.mark.parametrize("name", ["elbow_swing", "panda_elbow", "hand_circle",
-                                  "hand_circle_weighted", "planar3r_redundant",
-                                  "welding_5dof"])
+@pytest.mark.parametrize("name", sorted(shipped_task_files()))
 @pytest.mark.parametrize("method", ["qp", "nullspace"])
 def test_every_shipped_task_file(name, method):
-    sc = load_task_file(qpik.paths.data_dir("tasks") / f"{name}.toml")
+    sc = load_task_file(name)
 
     def make(eng):
         c = sc.controller(method)
         c.set_engine(eng)
         return c
 
-    worst, _ = lockstep(make, sc.q0, min(sc.steps, 1500))
+    worst, _ = lockstep(make, sc.q0, min(sc.steps, 2500))
     assert worst <= TOL
 
 
@@ -311,3 +309,32 @@ def test_step_checks_its_input_like_the_reference():
     q = c.step(list(r.home))  # a list is converted, as by the reference
     assert q.shape == (7,) and np.all(np.isfinite(q))
     assert c.step(r.home.astype(np.float32)).shape == (7,)
+
+
+def test_a_damped_lower_level(tmp_path):
+    """Baxter's elbow at priority 1 asked for a sine it can follow only along its 1-D
+    self-motion: the level's one singular value crosses the damping band (status
+    "singular" below a met level 0) — the regime where a dangling Eigen view once made
+    the compiled step drop the level's motion."""
+    text = (qpik.paths.data_dir("tasks") / "baxter_elbow.toml").read_text()
+    f = tmp_path / "baxter_far_elbow.toml"
+    f.write_text(text.replace("amplitude = 0.05,", "amplitude = 0.1,"))
+    sc = load_task_file(f)
+    seen = set()
+
+    def make(eng):
+        c = sc.controller()
+        c.set_engine(eng)
+        return c
+
+    ref, comp = make("reference"), make("compiled")
+    q = sc.q0.copy()
+    for _ in range(2100):
+        a, b = ref.solve(q), comp.solve(q)
+        np.testing.assert_allclose(b.qdot, a.qdot, rtol=0, atol=TOL)
+        assert a.level_status == b.level_status
+        seen.add(a.level_status[1])
+        q = ref.robot.integrate(q, a.qdot, ref.dt)
+        ref.time += ref.dt
+        comp.time += comp.dt
+    assert "singular" in seen

@@ -30,13 +30,25 @@ def test_wheel_carries_data_and_works_when_installed(tmp_path):
     (site / "cmeel.prefix").symlink_to(prefix)
     # This environment's editable install would shadow the unpacked wheel: drop its finder.
     code = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path "
-            "if 'ScikitBuild' not in type(f).__name__]; "
-            "import qpik, qpik.paths as p, qpik._compiled as c; "
-            f"assert c.__file__.startswith({str(site)!r}), c.__file__; "
-            f"assert qpik.__file__.startswith({str(site)!r}), qpik.__file__; "
-            f"assert str(p.data_dir('robots')).startswith({str(site)!r}); "
-            "print(len(qpik.list_robots()), qpik.load_robot('srs7').nv)")
+            "if 'ScikitBuild' not in type(f).__name__]\n"
+            "import qpik, qpik.paths as p, qpik._compiled as c\n"
+            f"assert c.__file__.startswith({str(site)!r}), c.__file__\n"
+            f"assert qpik.__file__.startswith({str(site)!r}), qpik.__file__\n"
+            f"assert str(p.data_dir('robots')).startswith({str(site)!r})\n"
+            "print(len(qpik.list_robots()), qpik.load_robot('srs7').nv)\n"
+            # Issue 12 item 5: shipped task files by name, from a folder without them.
+            "from qpik.cli import main\n"
+            "main(['tasks']); main(['run', 'elbow_swing', '--steps', '3', '--json'])\n")
     env = {**os.environ, "PYTHONPATH": str(site)}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
                          capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["7", "7"]
+    lines = out.splitlines()
+    assert lines[0].split() == ["7", "7"]
+    listed = {line.split()[0]: line for line in lines[1:-1]}
+    assert set(listed) == {p.stem for p in (ROOT / "tasks").glob("*.toml")}
+    assert "swivel angle swung" in listed["elbow_swing"]
+    import json
+
+    report = json.loads(lines[-1])
+    assert report["scenario"].startswith(str(site / "qpik" / "_data" / "tasks"))
+    assert report["steps"] == 3

@@ -143,10 +143,13 @@ def test_freeze_and_bound_gap():
     Z = np.array([[1.0, 0.0], [0.0, 1e-3], [0.0, 0.0]])
     lo, up = -np.ones(3), np.ones(3)
     assert bound_gap(Z, np.zeros(3), lo, up) == 1.0  # no bound active
-    x = np.array([0.0, 1.0, -1.0])  # joints 1 and 2 at a bound
-    expected = np.linalg.svd(Z[[1, 2]], compute_uv=False)[-1]
-    assert bound_gap(Z, x, lo, up) == pytest.approx(expected) and expected == 0.0
-    assert bound_gap(Z, np.array([0.0, 1.0, 0.0]), lo, up) == pytest.approx(1e-3)
+    x = np.array([1.0, 1.0, -1.0])  # every joint at a bound; joint 2 fixed above (row 0)
+    expected = np.linalg.svd(Z[[0, 1]], compute_uv=False)[-1]
+    assert bound_gap(Z, x, lo, up) == pytest.approx(expected) == pytest.approx(1e-3)
+    assert bound_gap(Z, np.array([0.0, 0.0, -1.0]), lo, up) == 1.0  # constrains nothing
+    Z2 = np.array([[1.0, 0.0], [1.0, 1e-4], [0.0, 1.0]])  # two nearly dependent bound rows
+    assert bound_gap(Z2, np.array([1.0, 1.0, 0.0]), lo, up) == pytest.approx(
+        np.linalg.svd(Z2[:2], compute_uv=False)[-1])
 
 
 def test_stall_monitor():
@@ -155,18 +158,18 @@ def test_stall_monitor():
     norm = 1.0
     for _ in range(int(STALL_WINDOW / dt) + 5):  # falling fast: progress
         norm *= 0.99
-        assert m.update(t, ["least_squares"], [norm]) == [False]
+        assert m.update(t, ["least_squares"], [norm], [norm]) == [False]
         t += dt
     flags = []
     for _ in range(int(STALL_WINDOW / dt) + 5):  # flat: stalled after the window
         norm *= 1.0 - STALL_PROGRESS / 1000
-        flags.append(m.update(t, ["singular"], [norm])[0])
+        flags.append(m.update(t, ["singular"], [norm], [norm])[0])
         t += dt
     assert not any(flags[:int(STALL_WINDOW / dt) - 1]) and flags[-1]
-    assert m.update(t, ["optimal"], [norm]) == [False]  # unblocked: cleared
-    assert m.update(t + dt, ["singular"], [norm]) == [False]
-    m.update(t + 2 * dt, ["singular"], [norm])
-    assert m.update(0.0, ["singular"], [norm]) == [False]  # clock went back: reset
+    assert m.update(t, ["optimal"], [norm], [norm]) == [False]  # unblocked: cleared
+    assert m.update(t + dt, ["singular"], [0.5 * norm], [norm]) == [False]
+    m.update(t + 2 * dt, ["singular"], [norm], [norm])
+    assert m.update(0.0, ["singular"], [norm], [norm]) == [False]  # clock went back: reset
 
 
 def test_qpik_run_warns_about_a_stalled_task(tmp_path):
@@ -188,3 +191,66 @@ def test_qpik_run_warns_about_a_stalled_task(tmp_path):
         assert "still is at the end" in lines[0]
     m = json.loads(p.stdout)
     assert m["stalled_at_end"] == ["position"] and m["status_counts"].get("stalled", 0) > 500
+
+
+def test_a_nearly_delivered_request_is_not_blocked():
+    """Tracking near a singular configuration, damped a little: the feedforward keeps ‖ṗ‖
+    flat, but 95 % of it is delivered — not a stall."""
+    m = StallMonitor(2)
+    for k in range(int(3 * STALL_WINDOW / 1e-3)):
+        flags = m.update(k * 1e-3, ["singular", "scaled"], [1.0, 1.0], [0.05, 0.5])
+    assert flags == [False, True]
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_six_row_level_settles_too(engine):
+    """Position and (weight 0.1) orientation at a hard level 0, posture below, the target
+    out of reach: the α-QP's null-space part once jumped between the vertices of a nearly
+    degenerate feasible set, 49 steps of flips (ALPHA_EPS_DAMPED)."""
+    import pinocchio as pin
+
+    from qpik.tasks import OrientationTask
+
+    r = robot("panda")
+    c = Controller(r, 1e-3, engine=engine)
+    c.add_task(PositionTask(target=[3.0, 0.0, 0.5], gain=10.0), 0)
+    R = r.frame_pose(r.home).rotation @ pin.rpy.rpyToMatrix(1.0, 0.0, 0.0)
+    c.add_task(OrientationTask(target=R, gain=10.0), 0, weight=0.1)
+    c.add_task(PostureTask(gain=1.0), 1)
+    q = r.home.copy()
+    qd = []
+    for k in range(2500):
+        lo, up = qpik.joint_velocity_bounds(r, q, 1e-3)
+        q = c.step(q)
+        assert np.all(c.last.qdot >= lo - 1e-12) and np.all(c.last.qdot <= up + 1e-12)
+        if k >= 1500:
+            qd.append(c.last.qdot.copy())
+    qd = np.array(qd)
+    big = np.abs(qd) > 1e-3 * r.v_max
+    assert not ((qd[1:] * qd[:-1] < 0) & big[1:] & big[:-1]).any()
+    assert np.max(np.abs(qd[-1]) / r.v_max) < 0.05  # the orientation's slow last descent
+
+
+def test_a_bound_on_a_joint_the_levels_above_fix_does_not_freeze_the_rest():
+    """Polar arm, the prismatic joint at its lower limit and fixed by level 0: its bound
+    constrains nothing below, so it must not freeze the posture level (it once did, in
+    the cascade only: a false stall 0.3 m from a reachable target, and the two engines
+    taking different branches)."""
+    r = robot("polar")
+    A = np.random.default_rng(3).normal(size=(3, 3))
+    W = A @ A.T + 3 * np.eye(3)
+    q0 = np.array([0.0, 0.0, 0.1])
+    target = r.frame_pose(q0).translation + np.array([0.0, 0.3, 0.0])
+    out = {}
+    for engine in ("reference", "compiled"):
+        c = Controller(r, 1e-3, W=W, engine=engine)
+        c.add_task(PositionTask(target=target, gain=10.0), 0)
+        c.add_task(PostureTask(), 1)
+        first = c.solve(q0).qdot
+        q = q0.copy()
+        for _ in range(2000):
+            q = c.step(q)
+        out[engine] = first
+        assert np.linalg.norm(r.frame_pose(q).translation - target) < 1e-3
+        assert c.last.status != "stalled"
+    np.testing.assert_allclose(out["compiled"], out["reference"], rtol=0, atol=1e-9)

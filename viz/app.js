@@ -9,15 +9,17 @@
   window.qpikDashboard = state;
 
   $("title").textContent = cfg.description || cfg.robot;
-  $("meshcat-link").href = cfg.meshcat_url;
+  // qpik's MeshCat server, on the host this page came from (127.0.0.1 unless --host).
+  const mcHost = `${location.hostname}:${cfg.meshcat_port}`;
+  $("meshcat-link").href = `http://${mcHost}/static/`;
 
   // --- the 3-D view: MeshCat's own viewer, fed by qpik's MeshCat server -------------
   const mc = document.createElement("script");
-  mc.src = cfg.meshcat_js;
+  mc.src = `http://${mcHost}/static/main.min.js`;
   mc.onload = () => {
     state.viewer = new MeshCat.Viewer($("meshcat-pane"));
     window.viewer = state.viewer;
-    state.viewer.connect(cfg.meshcat_ws);
+    state.viewer.connect(`ws://${mcHost}/`);
   };
   document.head.appendChild(mc);
 

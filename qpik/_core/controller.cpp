@@ -33,14 +33,16 @@ void StallMonitor::reset() {
 }
 
 void StallMonitor::update(double t, const std::vector<Status>& level_status,
-                          const std::vector<WeightedLevel>& levels) {
+                          const std::vector<WeightedLevel>& levels,
+                          const std::vector<double>& residuals) {
   if (t < last_t_) reset();  // the controller's clock went back: a new run
   last_t_ = t;
   for (std::size_t k = 0; k < ref_.size(); ++k) {
     const double norm = levels[k].p.norm();
     const Status s = k < level_status.size() ? level_status[k] : Status::optimal;
     const bool blocked =
-        s == Status::scaled || s == Status::least_squares || s == Status::singular;
+        (s == Status::scaled || s == Status::least_squares || s == Status::singular) &&
+        k < residuals.size() && residuals[k] > BLOCKED_SHARE * norm;
     if (!blocked || std::isnan(ref_[k]) || norm < ref_[k] * (1.0 - STALL_PROGRESS)) {
       ref_[k] = norm;
       since_[k] = t;
@@ -119,7 +121,7 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
     nonfinite_();
   else
     hierarchy_->solve(levels_, weights_, lo_, up_, result_);
-  monitor_.update(t, result_.level_status, levels_);
+  monitor_.update(t, result_.level_status, levels_, result_.residuals);
   qdot_prev_ = result_.qdot;
   ++solves_;
   const auto t3 = Clock::now();

@@ -22,12 +22,13 @@ struct ControllerLimits {
 // Whether a blocked level still makes progress (twin of qpik/progress.py).
 constexpr double STALL_WINDOW = 0.25;
 constexpr double STALL_PROGRESS = 1e-3;
+constexpr double BLOCKED_SHARE = 0.1;
 class StallMonitor {
  public:
   void resize(std::size_t n_levels);
   void reset();
   void update(double t, const std::vector<Status>& level_status,
-              const std::vector<WeightedLevel>& levels);
+              const std::vector<WeightedLevel>& levels, const std::vector<double>& residuals);
   const std::vector<bool>& stalled() const { return stalled_; }
 
  private:

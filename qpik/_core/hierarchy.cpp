@@ -87,7 +87,7 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
   } else {
     out.method_used = "qp";
     if (!bounds_were_active_) {
-      closed_.exact(weighted_, hard0_, cascade_.levels(), x_);
+      closed_.exact(weighted_, hard0_, cascade_.levels(), lo, up, x_);
       if (inside(x_, lo, up)) {
         out.qdot = x_;
         finish_(lv, out);

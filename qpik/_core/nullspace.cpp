@@ -80,7 +80,13 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
 }
 
 void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
-                        std::vector<std::unique_ptr<LevelSolver>>& ls, Vec& x) {
+                        std::vector<std::unique_ptr<LevelSolver>>& ls, const Vec& lo,
+                        const Vec& up, Vec& x) {
+  // γ of a lower level's step within Z from x (LevelSolver::freeze_).
+  auto gamma_of = [&](double request_norm, const Mat& Z) {
+    if (!(h_ > 0) || gaps_.empty() || !(request_norm > 0)) return 1.0;
+    return gaps_.freeze(bound_gap_(Z, x, lo, up), request_norm, h_);
+  };
   x.setZero(n_);
   gaps_.clear();
   std::fill(damped_.begin(), damped_.end(), 0);
@@ -111,10 +117,10 @@ void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
     } else {
       LevelSolver& s = *ls[k];
       s.unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1], diag);
-      const double gamma = gaps_.freeze(1.0, s.r_norm(), h_);
+      const double gamma = gamma_of(s.r_norm(), Z);
       if (gamma == 1.0)
         x.swap(xn_);
-      else
+      else if (gamma >= GAMMA_SKIP)
         x += gamma * (xn_ - x);
       gaps_.add(s.algebra());
       damped_[k] = s.damped();
@@ -125,9 +131,11 @@ void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
   if (Zlast.cols() && ls_tie_break_needed(levels.size(), hard0)) {
     Wx_.noalias() = ls[0]->Wm() * x;
     g_.noalias() = Zlast.transpose() * Wx_;
-    const double gamma = gaps_.freeze(1.0, g_.norm(), h_);
-    if (gamma != 1.0) g_ *= gamma;
-    x.noalias() -= Zlast * g_;
+    const double gamma = gamma_of(g_.norm(), Zlast);
+    if (gamma >= GAMMA_SKIP) {
+      if (gamma != 1.0) g_ *= gamma;
+      x.noalias() -= Zlast * g_;
+    }
   }
 }
 

@@ -34,8 +34,11 @@ class ClosedForms {
   void damped(const std::vector<WeightedLevel>& levels, bool hard0, Vec& x);
   // The cascade's answer when no bound is active (its optimality certificate), with the
   // cascade's own per-level solvers.
+  // The bounds enter only through the freeze of the lower levels (singular.hpp), as in
+  // the cascade.
   void exact(const std::vector<WeightedLevel>& levels, bool hard0,
-             std::vector<std::unique_ptr<LevelSolver>>& ls, Vec& x);
+             std::vector<std::unique_ptr<LevelSolver>>& ls, const Vec& lo, const Vec& up,
+             Vec& x);
   // After either: whether the step damping acted on level k.
   bool level_damped(std::size_t k) const { return damped_[k] != 0; }
 
@@ -49,6 +52,7 @@ class ClosedForms {
   double rank_tol_, damping_, threshold_, tikhonov_, h_;
   bool z0_diag_;
   Gaps gaps_;
+  BoundGap bound_gap_;
   std::vector<char> damped_;
   Vec gain_;
   std::vector<Work> work_;

@@ -15,6 +15,8 @@ namespace qpik {
 constexpr double SIGMA0_RATIO = 2.0;  // σ₀ = SIGMA0_RATIO·λ₀: the damping band's edge
 constexpr double STOP_RATIO = 1e-6;   // σ_stop = STOP_RATIO·‖A‖_F
 constexpr double FREEZE_RATIO = 4.0;  // σ_f = FREEZE_RATIO·h·‖r‖ of freeze()
+constexpr double ROW_TOL = 1e-9;      // a shorter row of Z: a joint fixed above (bound_gap)
+constexpr double GAMMA_SKIP = 1e-12;  // γ below: the step is dropped, its QP not solved
 
 // The smallest σ that a level must provably exceed for the filter not to act: every
 // σᵢ >= max(σ₀, 2σ_stop) (σ₀² = SIGMA0_RATIO²·h·‖r‖). Returns (σ₀, 2·STOP_RATIO), the

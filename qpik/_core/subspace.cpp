@@ -396,7 +396,7 @@ double BoundGap::operator()(const Mat& Z, const Vec& x, const Vec& lo, const Vec
   for (int i = 0; i < n; ++i) {
     const bool at = (std::isfinite(lo[i]) && x[i] <= lo[i] + 1e-9 * std::max(1.0, std::abs(lo[i]))) ||
                     (std::isfinite(up[i]) && x[i] >= up[i] - 1e-9 * std::max(1.0, std::abs(up[i])));
-    if (at) at_[static_cast<std::size_t>(k++)] = i;
+    if (at && Z.row(i).norm() > ROW_TOL) at_[static_cast<std::size_t>(k++)] = i;
   }
   if (k == 0 || d == 0) return 1.0;
   auto& slot = work_[{k, d}];
@@ -484,6 +484,10 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
   }
   if (damped_) out.status = Status::singular;
   const double gamma = freeze_(gaps, r_norm_, Z, x, lo, up);
+  if (gamma < GAMMA_SKIP) {  // frozen: the higher levels' answer stands
+    out.solver = "none";
+    return out;
+  }
   if (inside(xn_, lo, up)) {
     if (gamma == 1.0)
       x = xn_;
@@ -573,6 +577,10 @@ Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
   Wx_.noalias() = Wm_ * x;
   g_.noalias() = Z.transpose() * Wx_;
   const double gamma = freeze_(gaps, g_.norm(), Z, x, lo, up);
+  if (gamma < GAMMA_SKIP) {
+    out.solver = "none";
+    return out;
+  }
   xn_ = x;
   xn_.noalias() -= Z * g_;
   if (inside(xn_, lo, up)) {

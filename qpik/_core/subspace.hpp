@@ -54,7 +54,7 @@ class LevelAlgebra {
   // The smallest kept σ, exactly (an SVD on demand on the fast paths).
   double sigma_min_exact();
   // Every singular value, min(m, d) of them (SVD path only).
-  auto singular_values() const { return svd_solver_.singularValues(); }
+  const Vec& singular_values() const { return svd_solver_.singularValues(); }
   // c = V_k diag(gain) U_kᵀ y, k = gain.size() (SVD path only).
   void gain_apply(const Eigen::Ref<const Vec>& y, const Vec& gain, Eigen::Ref<Vec> c);
 

@@ -48,9 +48,11 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
     x = xp_;
   } else {
     const double y2 = coef_.squaredNorm();  // ‖x_p‖²_W
-    // ε of the α-QP; with step damping at least λ₀²/‖J x_p‖² (qp.VelocityQP._eps).
+    // ε of the α-QP; with step damping at least ALPHA_EPS_DAMPED·λ₀²/‖J x_p‖²
+    // (qp.VelocityQP._eps).
     double eps = ALPHA_EPS / y2;
-    if (h_ > 0 && achieved > 0) eps = std::max(eps, h_ * p_norm / (achieved * achieved));
+    if (h_ > 0 && achieved > 0)
+      eps = std::max(eps, ALPHA_EPS_DAMPED * h_ * p_norm / (achieved * achieved));
     const bool ok = y2 > 0 && scaled_(lo, up, eps, out, x, Z);
     if (!ok)
       least_squares_(J, p, lo, up, out, x, Z);

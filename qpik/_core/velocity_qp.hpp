@@ -13,6 +13,7 @@ constexpr double ALPHA_TOL = 1e-9;  // α above 1 − ALPHA_TOL: full speed (opt
 constexpr double ALPHA_EPS = 1e-4;  // ε·‖x_p‖²_W of the α-QP
 constexpr double RANGE_TOL = 1e-9;  // ṗ in range(J): ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞)
 constexpr double ALPHA_BLEND = 1e-2;  // with step damping, a smaller α blends in least squares
+constexpr double ALPHA_EPS_DAMPED = 10.0;  // ε >= ALPHA_EPS_DAMPED·λ₀²/‖J x_p‖² (qp._eps)
 
 // The hard level's outcome: point, directions left below, status and α.
 struct Level0 {

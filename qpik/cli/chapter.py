@@ -11,16 +11,44 @@ import numpy as np
 from ..errors import QpikError
 
 
-def _robots(args: argparse.Namespace) -> int:
+def robot_order() -> list[tuple[str, object]]:
+    """The shipped robots as the README lists them: the chapter's own (source qpik) first,
+    then the real arms of example-robot-data, each group by DoF, then by name; a robot
+    that does not load comes last, with the reason."""
     from ..robot import list_robots, load_robot
 
-    rows = []
+    loaded = []
     for name, path in list_robots().items():
         try:
-            r = load_robot(path)
-            rows.append((name, str(r.nv), r.end_effector, r.elbow or "-", r.source))
+            loaded.append((name, load_robot(path)))
         except QpikError as exc:
-            rows.append((name, "?", "-", "-", f"unavailable: {exc}"))
+            loaded.append((name, exc))
+
+    def key(item: tuple[str, object]) -> tuple:
+        name, r = item
+        if isinstance(r, QpikError):
+            return (2, 0, name)
+        return (0 if r.source == "qpik" else 1, r.nv, name)
+
+    return sorted(loaded, key=key)
+
+
+def _load(name: str, frame: str | None):  # -> Robot
+    """A registry name or robot.toml, or a URDF whose end effector is --frame."""
+    from ..robot import load_robot
+
+    if name.endswith(".urdf") and frame:
+        return load_robot(name, end_effector=frame)
+    return load_robot(name)
+
+
+def _robots(args: argparse.Namespace) -> int:
+    rows = []
+    for name, r in robot_order():
+        if isinstance(r, QpikError):
+            rows.append((name, "?", "-", "-", f"unavailable: {r}"))
+        else:
+            rows.append((name, str(r.nv), r.end_effector, r.elbow or "-", r.source))
     head = ("name", "DoF", "end effector", "elbow", "source")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     for row in [head, *rows]:
@@ -37,9 +65,8 @@ def _print_matrix(name: str, M: np.ndarray) -> None:
 def _jacobian(args: argparse.Namespace) -> int:
     from ..analysis import analyze
     from ..jacobian import axis_jacobian
-    from ..robot import load_robot
 
-    robot = load_robot(args.robot)
+    robot = _load(args.robot, args.frame)
     q = robot.home if args.q is None else np.asarray(args.q, dtype=float)
     J = robot.jacobian(q, args.frame)
     Ja = axis_jacobian(robot, q, args.frame)
@@ -47,7 +74,14 @@ def _jacobian(args: argparse.Namespace) -> int:
     print(f"robot {robot.name}, frame {args.frame or robot.end_effector}, q = {np.round(q, 6)}")
     _print_matrix("J (rows vx vy vz wx wy wz, base coordinates)", J)
     print(f"rank {a.rank} of {min(J.shape)}; singular values {np.round(a.singular_values, 6)}")
-    print(f"manipulability {a.manipulability:.6g}; condition number {a.condition_number:.6g}")
+    m, n = J.shape
+    if m <= n:
+        print(f"manipulability √det(J Jᵀ) = {a.manipulability:.6g}; condition number "
+              f"{a.condition_number:.6g}")
+    else:  # √det(J Jᵀ) is exactly 0 for a tall J: its range is n-dimensional
+        print(f"manipulability √det(J Jᵀ) = 0 (J is {m}x{n}, more task rows than joints); "
+              f"√det(Jᵀ J) = {float(np.prod(a.singular_values)):.6g}; condition number "
+              f"{a.condition_number:.6g}")
     if a.det is not None:
         print(f"det J = {a.det:.6g}")
     print(f"dim R(J) + dim N(J) = {a.rank} + {a.null_space.shape[1]} = {J.shape[1]} (eq. 3-41)")
@@ -84,11 +118,10 @@ def _solve(args: argparse.Namespace) -> int:
     from ..inverse import weighted_min_norm
     from ..limits import joint_velocity_bounds
     from ..qp import solve_velocity_qp
-    from ..robot import load_robot
 
-    robot = load_robot(args.robot)
+    robot = _load(args.robot, args.frame)
     q = robot.home if args.q is None else np.asarray(args.q, dtype=float)
-    J = robot.jacobian(q)
+    J = robot.jacobian(q, args.frame)
     W = None if args.weights is None else np.asarray(args.weights, dtype=float)
     lo, up = joint_velocity_bounds(robot, q, args.dt)
     try:
@@ -110,6 +143,14 @@ def _solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robot_and_q(s: argparse.ArgumentParser) -> None:
+    s.add_argument("robot", help="a shipped robot's name (see `qpik robots`), a robot.toml or "
+                   "a URDF file (then --frame names its end effector)")
+    s.add_argument("--q", type=float, nargs="+", metavar="Q",
+                   help="joint configuration, one value per joint [rad or m] (default: the "
+                   "robot's home)")
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser("robots", help="list the shipped robots",
                        description="List the shipped robots: name, DoF, end effector, "
@@ -120,9 +161,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        description="Print J at q (default: home), its rank, singular values, "
                        "manipulability and blocked directions, and how well the "
                        "axis-by-axis construction of eqs. 3-26..3-29 agrees.")
-    s.add_argument("robot", help="registry name or path to robot.toml")
-    s.add_argument("--q", type=float, nargs="+", help="joint configuration (default: home)")
-    s.add_argument("--frame", help="frame name (default: end effector)")
+    _robot_and_q(s)
+    s.add_argument("--frame", help="frame name (default: the end effector)")
     s.set_defaults(func=_jacobian)
 
     s = sub.add_parser("example", help="run a worked example of the chapter",
@@ -144,13 +184,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        description="Solve eq. 3-43 for one end-effector velocity both in "
                        "closed form (eq. 3-49) and as a QP with joint-limit bounds, and print "
                        "them side by side with status, alpha and active bounds.")
-    s.add_argument("robot", help="registry name or path to robot.toml")
-    s.add_argument("--q", type=float, nargs="+", help="joint configuration (default: home)")
+    _robot_and_q(s)
+    s.add_argument("--frame", help="the frame whose velocity ṗ is (default: the end effector)")
     s.add_argument("--pdot", type=float, nargs=6, required=True,
                    metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"),
                    help="end-effector velocity [m/s, rad/s], base axes")
     s.add_argument("--weights", type=float, nargs="+", help="diagonal of W")
     s.add_argument("--dt", type=float, default=1e-3,
-                   help="control period [s] of the joint-limit bounds (default 1e-3)")
+                   help="control period [s]: the bounds keep q inside its limits after one "
+                   "step of dt at the joint velocity limits (default 1e-3)")
     s.add_argument("--solver", help="QP backend (default: fastest available)")
     s.set_defaults(func=_solve)

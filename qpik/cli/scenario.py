@@ -16,12 +16,15 @@ def _run(args: argparse.Namespace) -> int:
     if args.viz:
         from ..demo import run_live
 
-        return run_live(scenario, steps=args.steps, record=args.record, plot=args.plot,
-                        json_out=args.json)
+        # The file's duration, as without --viz (the demo is the one that runs until
+        # Ctrl-C).
+        return run_live(scenario, steps=args.steps or scenario.steps, record=args.record,
+                        plot=args.plot, json_out=args.json, host=args.host, port=args.port)
     report = run_scenario(scenario, steps=args.steps, method=args.method, solver=args.solver,
                           record=bool(args.plot), engine=args.engine)
     if args.plot:
-        plot_run(report.log, scenario.robot, args.plot, scenario.description)
+        plot_run(report.log, scenario.robot, args.plot, scenario.description,
+                 scenario.level_names)
     for line in report.metrics["warnings"]:  # stderr: the JSON on stdout stays one object
         print(line, file=sys.stderr)
     if args.json:
@@ -34,19 +37,49 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  hand drift max {m['ee_position_drift_max_m']:.3g} m, "
               f"{m['ee_orientation_drift_max_rad']:.3g} rad")
         print(f"  elbow travel {m['elbow_travel_m']:.3f} m; joint-limit violations "
-              f"{m['joint_limit_violations']}; statuses {m['status_counts']}")
+              f"{m['joint_limit_violations']}")
+        print(f"  statuses {m['status_counts']}, final {m['final_status']}")
+        print(f"  final errors: {format_errors(m['final_errors'])}")
         print(f"  solve time median {m['solve_us_median']:.1f} µs, p99 {m['solve_us_p99']:.1f} µs")
         if args.plot:
             print(f"  wrote {args.plot}")
     return 0
 
 
+def format_errors(errors: dict[str, dict[str, float]]) -> str:
+    """``hand 1.5e-08 m 1.2e-07 rad; elbow 0.0021`` from a report's final_errors."""
+    parts = []
+    for name, e in errors.items():
+        units = [f"{e[k]:.2g} {u}" for k, u in (("position_m", "m"), ("rotation_rad", "rad"))
+                 if k in e]
+        parts.append(f"{name} {' '.join(units) if units else format(e['error'], '.2g')}")
+    return "; ".join(parts)
+
+
+def _tasks(args: argparse.Namespace) -> int:
+    from ..taskfile import describe_task_file, shipped_task_files
+
+    shipped = shipped_task_files()
+    width = max(len(n) for n in shipped)
+    for name, path in shipped.items():
+        print(f"{name:{width}s}  {describe_task_file(path)}")
+    if args.paths:
+        print(f"\n(in {next(iter(shipped.values())).parent})")
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
+    t = sub.add_parser("tasks", help="list the shipped task files",
+                       description="List the task files shipped with qpik, each with its "
+                       "one-line description; `qpik run NAME` runs one from any folder.")
+    t.add_argument("--paths", action="store_true", help="also print the folder they are in")
+    t.set_defaults(func=_tasks)
     s = sub.add_parser("run", help="run a task file (tasks/*.toml) and report",
                        description="Run a scenario file: robot, tasks and priorities, "
                        "limits, solver. Reports hand drift, elbow travel, limit "
-                       "violations, statuses and solve times.")
-    s.add_argument("file", help="task file, e.g. tasks/elbow_swing.toml")
+                       "violations, each task's final error, statuses and solve times.")
+    s.add_argument("file", help="a task file (e.g. my_task.toml) or the name of a shipped "
+                   "one (e.g. elbow_swing: see `qpik tasks`)")
     s.add_argument("--steps", type=int, help="number of control steps (default: duration/dt)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="OUT.png", help="plot the run")
@@ -57,4 +90,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    "is built in)")
     s.add_argument("--viz", action="store_true", help="show it live in the browser")
     s.add_argument("--record", metavar="FILE.html", help="with --viz: save an HTML animation")
+    from .live import add_server_options
+
+    add_server_options(s)
     s.set_defaults(func=_run)

@@ -24,8 +24,25 @@ from ..paths import data_dir
 LOOPBACK = "127.0.0.1"
 
 
-def _loopback_origin(origin: str) -> bool:
-    return urlparse(origin).hostname in (LOOPBACK, "localhost")
+def is_loopback(host: str) -> bool:
+    return host in (LOOPBACK, "localhost", "::1")
+
+
+def allowed_origin(origin: str, bind_host: str, request_host: str | None) -> bool:
+    """Whether a page from ``origin`` may drive a server bound to ``bind_host``.
+
+    On loopback (the default) only loopback pages may; a server bound to another
+    interface (``--host``) also accepts pages served under the very name the browser
+    used for this request (its Host header), so a page from another site still cannot."""
+    host = urlparse(origin).hostname
+    if host is None:
+        return False
+    if is_loopback(host):
+        return True
+    if is_loopback(bind_host):
+        return False
+    asked = urlparse(f"//{request_host or ''}").hostname
+    return asked is not None and host == asked
 
 
 class _Socket(tornado.websocket.WebSocketHandler):
@@ -34,7 +51,7 @@ class _Socket(tornado.websocket.WebSocketHandler):
         self.pending: Any = None
 
     def check_origin(self, origin: str) -> bool:
-        return _loopback_origin(origin)
+        return allowed_origin(origin, self.server.host, self.request.headers.get("Host"))
 
     def open(self) -> None:
         self.server.clients.add(self)
@@ -66,14 +83,21 @@ class _Static(tornado.web.StaticFileHandler):
 
 
 class DashboardServer:
-    """Serves ``viz/`` at http://127.0.0.1:PORT/ for a :class:`DashboardSession`."""
+    """Serves ``viz/`` at http://HOST:PORT/ for a :class:`DashboardSession` (127.0.0.1 and
+    a free port unless told otherwise)."""
 
-    def __init__(self, session: Any, config: dict[str, Any], port: int = 0) -> None:
+    def __init__(self, session: Any, config: dict[str, Any], port: int = 0,
+                 host: str = LOOPBACK) -> None:
         self.session = session
         self.config = config
+        self.host = host
         self.clients: set[_Socket] = set()
         # Bound here, before the thread starts: the port is ours, no race.
-        self._sockets = tornado.netutil.bind_sockets(port, address=LOOPBACK)
+        try:
+            self._sockets = tornado.netutil.bind_sockets(port, address=host)
+        except OSError as exc:
+            raise ValueError(f"the dashboard cannot listen on {host}:{port}: "
+                             f"{exc.strerror}") from None
         self.port = self._sockets[0].getsockname()[1]
         self._ready = threading.Event()
         self._error: BaseException | None = None
@@ -85,7 +109,8 @@ class DashboardServer:
 
     @property
     def url(self) -> str:
-        return f"http://{LOOPBACK}:{self.port}/"
+        host = self.host if ":" not in self.host else f"[{self.host}]"
+        return f"http://{host}:{self.port}/"
 
     def _serve(self) -> None:
         self.loop = asyncio.new_event_loop()

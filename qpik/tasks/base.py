@@ -26,6 +26,8 @@ class Task(abc.ABC):
     """
 
     full_dim: int = 0
+    #: The task's type; assign an instance's ``name`` to tell tasks apart (task files name
+    #: theirs), as in ``Solution.stalled`` and the run report's ``final_errors``.
     name: str = "task"
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
@@ -151,4 +153,5 @@ class Task(abc.ABC):
         return self._ref_cache[2]
 
     def describe(self) -> dict[str, Any]:
-        return {"type": self.name, "dim": self.dim, "gain": self.gain}
+        return {"type": type(self).name, "name": self.name, "dim": self.dim,
+                "gain": self.gain}

@@ -29,11 +29,42 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 LOCAL = pin.ReferenceFrame.LOCAL
 
 
+_FORMS = ("a pinocchio.SE3, a 4x4 homogeneous matrix, a 3x3 rotation, a 3-vector "
+          "(position) or a dict {'position': [x, y, z], 'rpy_deg': [r, p, y]} (the task "
+          "files' form; either key may be left out)")
+
+
+def _three(value: Any, name: str, unit: str) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be 3 numbers ({unit}), got "
+                        f"{type(value).__name__}") from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 3 finite numbers ({unit}), got {value!r}")
+    return a
+
+
 def as_se3(target: Any, name: str = "target") -> pin.SE3:
-    """An SE3 from a pin.SE3, a 4x4 matrix, a 3x3 rotation or a 3-vector (position)."""
+    """An SE3 from a pin.SE3, a 4x4 matrix, a 3x3 rotation, a 3-vector (position) or the
+    task files' dict ``{"position": [...], "rpy_deg": [...]}``."""
     if isinstance(target, pin.SE3):
         return target.copy()
-    a = np.asarray(target, dtype=float)
+    if isinstance(target, dict):
+        unknown = sorted(set(target) - {"position", "rpy_deg"})
+        if unknown or not target:
+            raise ValueError(f"{name}: a dict target takes the keys 'position' and/or "
+                             f"'rpy_deg', got {sorted(target)}")
+        p = _three(target.get("position", (0.0, 0.0, 0.0)), f"{name}['position']", "m")
+        rpy = _three(target.get("rpy_deg", (0.0, 0.0, 0.0)), f"{name}['rpy_deg']", "deg")
+        return pin.SE3(pin.rpy.rpyToMatrix(*np.radians(rpy)), p)
+    if isinstance(target, (str, bytes)) or not isinstance(target, (list, tuple, np.ndarray)):
+        raise TypeError(f"{name} must be {_FORMS}; got {type(target).__name__}")
+    try:
+        a = np.asarray(target, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be {_FORMS}; got a {type(target).__name__} that is "
+                        "not numbers") from None
     if a.shape == (4, 4) and np.all(np.isfinite(a)):
         R = a[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
@@ -44,8 +75,8 @@ def as_se3(target: Any, name: str = "target") -> pin.SE3:
                       name)
     if a.shape == (3,) and np.all(np.isfinite(a)):
         return pin.SE3(np.eye(3), a)
-    raise ValueError(f"{name} must be a pinocchio.SE3, a 4x4 matrix or a 3-vector, "
-                     f"got shape {a.shape}")
+    raise ValueError(f"{name} must be {_FORMS}; got an array of shape {a.shape}"
+                     + ("" if np.all(np.isfinite(a)) else " with non-finite entries"))
 
 
 class _FrameTask(Task):

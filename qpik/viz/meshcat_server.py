@@ -1,9 +1,11 @@
 """The MeshCat server process as qpik starts it: ``python -m qpik.viz.meshcat_server``.
 
 Differences from ``meshcat-server``: the web server listens on 127.0.0.1 only (the
-stock one listens on every interface), its WebSocket accepts pages from loopback
-origins (qpik's dashboard embeds the viewer), and the process dies with its parent
-(PR_SET_PDEATHSIG on Linux, and a watchdog on the parent's pid everywhere).
+stock one listens on every interface) unless ``--host`` names another interface, zmq
+always on 127.0.0.1, its WebSocket accepts pages from loopback origins (qpik's
+dashboard embeds the viewer; see :func:`qpik.dashboard.server.allowed_origin`), and
+the process dies with its parent (PR_SET_PDEATHSIG on Linux, and a watchdog on the
+parent's pid everywhere).
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="MeshCat server bound to 127.0.0.1")
     parser.add_argument("--parent", type=int, required=True, help="pid to die with")
     parser.add_argument("--port", type=int, default=None, help="web port (default: free)")
+    parser.add_argument("--host", default=LOOPBACK, help="interface to listen on")
     args = parser.parse_args()
     _die_with_parent(args.parent)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
@@ -50,23 +53,25 @@ def main() -> None:
         from meshcat.servers import zmqserver
         from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
-    # qpik's dashboard (another port on 127.0.0.1) embeds this viewer: accept WebSocket
-    # connections from pages served on the loopback interface, and only from those.
-    def loopback_origin(self, origin: str) -> bool:
-        from urllib.parse import urlparse
+    from ..dashboard.server import allowed_origin
 
-        return urlparse(origin).hostname in ("127.0.0.1", "localhost")
+    # qpik's dashboard (another port on this host) embeds this viewer: accept WebSocket
+    # connections from pages served on the loopback interface (or, bound elsewhere, under
+    # the name the browser used for us), and only from those.
+    def check_origin(self, origin: str) -> bool:
+        return allowed_origin(origin, args.host, self.request.headers.get("Host"))
 
-    zmqserver.WebSocketHandler.check_origin = loopback_origin
+    zmqserver.WebSocketHandler.check_origin = check_origin
 
-    class LoopbackBridge(ZMQWebSocketBridge):
+    class HostBridge(ZMQWebSocketBridge):
         def make_app(self):  # type: ignore[no-untyped-def]
             app = super().make_app()
             listen = app.listen
-            app.listen = lambda port, **kw: listen(port, address=LOOPBACK, **kw)
+            app.listen = lambda port, **kw: listen(port, address=args.host, **kw)
             return app
 
-    bridge = LoopbackBridge(host=LOOPBACK, port=args.port)
+    # zmq (scene commands, no authentication) stays on loopback whatever --host says.
+    bridge = HostBridge(host=LOOPBACK, port=args.port)
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
     try:

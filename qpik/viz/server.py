@@ -30,9 +30,10 @@ ZMQ_TIMEOUT_MS = 3000
 class MeshcatServer:
     """A MeshCat server subprocess owned by this process."""
 
-    def __init__(self, port: int | None = None, startup_timeout: float = 30.0) -> None:
+    def __init__(self, port: int | None = None, startup_timeout: float = 30.0,
+                 host: str = "127.0.0.1") -> None:
         cmd = [sys.executable, "-u", "-m", "qpik.viz.meshcat_server", "--parent",
-               str(os.getpid())]
+               str(os.getpid()), "--host", host]
         if port is not None:
             cmd += ["--port", str(port)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -58,13 +58,14 @@ class Viewer:
     """Shows ``robot`` in a MeshCat scene served by ``server`` (started if not given)."""
 
     def __init__(self, robot: Robot, server: MeshcatServer | None = None, fps: float = 30.0,
-                 overlays: bool = True, warn_margin: float = WARN_MARGIN, trail: int = 400) -> None:
+                 overlays: bool = True, warn_margin: float = WARN_MARGIN, trail: int = 400,
+                 host: str = "127.0.0.1") -> None:
         if not 0 < fps <= 60:
             raise ValueError(f"fps must be in (0, 60], got {fps}")
         self.robot, self.fps, self.overlays = robot, fps, overlays
         self.warn_margin = warn_margin
         self._own_server = server is None
-        self.server = server or MeshcatServer()
+        self.server = server or MeshcatServer(host=host)
         self.vis = self.server.visualizer()
         model, geom = load_visuals(robot)
         self.viz = MeshcatVisualizer(model, geom, geom)
