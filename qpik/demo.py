@@ -140,6 +140,22 @@ def _terminate_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
+def swept_configurations(scenario: Scenario, seconds: float = 5.0,
+                         samples: int = 50) -> list[np.ndarray]:
+    """The configurations a scenario passes through in its first ``seconds`` (run
+    headless on a controller of its own): what the camera must frame."""
+    c = scenario.controller()
+    n = max(1, min(scenario.steps, round(seconds / scenario.dt)))
+    every = max(1, n // samples)
+    q = scenario.q0.copy()
+    out = [q.copy()]
+    for k in range(n):
+        q = c.step(q)
+        if k % every == 0:
+            out.append(q.copy())
+    return out
+
+
 def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
                     port: int = 0) -> tuple[Any, Any]:
     """Serve the dashboard (``viz/``) for ``live`` on host:port (0: a free port);
@@ -159,8 +175,12 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
         "v_max": r.v_max.tolist(), "q_min": r.q_min.tolist(), "q_max": r.q_max.tolist(),
         "warn_margin": WARN_MARGIN,
         "levels": [", ".join(t.name for t in level) for level in live.controller.levels],
+        # Only the controls that act: no secondary slider without a secondary task, a
+        # hand offset only along the axes the hand's task controls.
         "secondary": session.secondary,
-        "secondary_limits": list(SECONDARY_LIMITS[session.secondary]),
+        "secondary_limits": list(SECONDARY_LIMITS[session.secondary]) if session.secondary
+        else None,
+        "offset_axes": session.offset_axes,
         "offset_limit": OFFSET_LIMIT_M, "solvers": session.solvers, "methods": list(METHODS),
         # The page reaches the MeshCat server under the host name it was itself served
         # from (127.0.0.1, or the machine's name with --host).
@@ -202,6 +222,7 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
             print(f"open {server.url} in a browser (qpik dashboard; bare MeshCat view: "
                   f"{viewer.url}; {where})", flush=True)
         if viewer is not None:
+            viewer.frame(swept_configurations(scenario))  # the scenario's own motion
             viewer.show(live.q)
             viewer.mark_ready()
         live.run(steps, status=interactive or (viz and steps is None))

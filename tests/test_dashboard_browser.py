@@ -4,14 +4,15 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.browser
 
 
-@pytest.fixture(scope="module")
-def demo():
-    p = subprocess.Popen([sys.executable, "-m", "qpik.cli", "demo"], stdout=subprocess.PIPE,
+def serve(*args):
+    """Start ``qpik ARGS`` (a demo or ``run --viz``); yields the dashboard's URL."""
+    p = subprocess.Popen([sys.executable, "-m", "qpik.cli", *args], stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True)
     line = p.stdout.readline()
     match = re.search(r"open (http://127\.0\.0\.1:\d+/)", line)
@@ -22,17 +23,27 @@ def demo():
     p.stdout.close()
 
 
-@pytest.fixture
-def page(browser, demo):
+@pytest.fixture(scope="module")
+def demo():
+    yield from serve("demo")
+
+
+def open_page(browser, url):
     page = browser.page(1400, 900)
     page.console_errors = []
     page.requests = []
     page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
     page.on("pageerror", lambda e: page.console_errors.append(str(e)))
     page.on("request", lambda r: page.requests.append(r.url))
-    page.goto(demo)
+    page.goto(url)
     page.wait_for_function("() => window.qpikDashboard && qpikDashboard.received > 5",
                            timeout=60000)
+    return page
+
+
+@pytest.fixture
+def page(browser, demo):
+    page = open_page(browser, demo)
     yield page
     page.close()
 
@@ -101,4 +112,89 @@ def test_malformed_command_shows_an_error_and_changes_nothing(page):
     assert "not JSON" in page.inner_text("#message")
     page.wait_for_timeout(300)
     assert state(page, "method") == method
-    assert state(page, "status") in ("optimal", "scaled", "least_squares")
+    assert state(page, "status") in ("optimal", "scaled", "least_squares", "singular")
+
+
+# -- issue 12, items 3 and 4 -------------------------------------------------------------------
+def slider(page, id_):
+    return float(page.eval_on_selector(f"#{id_}", "e => e.value"))
+
+
+def secondary_now(page):
+    """(the slider's value, the controller's) read at once, from the same telemetry."""
+    return page.evaluate("() => [Number(document.getElementById('secondary').value), "
+                         "qpikDashboard.last.secondary_value]")
+
+
+def test_reset_brings_the_page_back_in_step(page):
+    """After reset the sliders show the controller's state (the sine again, no offset)
+    and the plots one time axis from the reset on."""
+    page.fill("#secondary", "40")
+    page.fill("#off-x", "0.05")
+    page.wait_for_function("() => Math.abs(qpikDashboard.last.secondary_value - 40) < 1e-6 &&"
+                           " Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
+                           timeout=5000)
+    page.wait_for_timeout(2000)  # the plots fill
+    epoch = state(page, "epoch")
+    page.click("#reset")
+    page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=5000)
+    page.wait_for_timeout(1500)
+    m = page.evaluate("() => qpikDashboard.last")
+    assert m["offset"] == [0.0, 0.0, 0.0] and abs(m["secondary_value"]) < 40
+    assert slider(page, "off-x") == 0.0
+    shown, real = secondary_now(page)
+    assert abs(shown - real) <= 0.5 and abs(real - m["secondary_value"]) > 0  # the sine, live
+    t = page.evaluate("() => qpikDashboard.t")
+    assert t and 0.0 <= t[0] < 1.0 and bool(np.all(np.diff(t) >= 0))
+
+
+def test_a_fresh_page_shows_the_running_sine(browser, demo):
+    page = open_page(browser, demo)
+    try:
+        page.wait_for_function("() => Math.abs(qpikDashboard.last.secondary_value) > 20",
+                               timeout=15000)
+        page.wait_for_timeout(200)
+        shown, real = secondary_now(page)
+        assert abs(shown - real) <= 0.5, (shown, real)  # the slider's step is 0.5°
+        assert page.inner_text("#secondary-value") != ""
+    finally:
+        page.close()
+
+
+@pytest.fixture(scope="module")
+def no_secondary():
+    yield from serve("run", "hand_circle", "--viz", "--steps", "10000000")
+
+
+def test_no_secondary_control_without_a_secondary_task(browser, no_secondary):
+    page = open_page(browser, no_secondary)
+    try:
+        assert not page.is_visible("#secondary")
+        assert "no secondary task" in page.inner_text("#controls-note")
+        assert all(page.is_visible(f"#off-{a}") for a in "xyz")  # the hand's pose: x, y, z
+        page.evaluate("() => qpikDashboard.send({cmd: 'set_secondary', value: 10})")
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=5000)
+        assert "no secondary task" in page.inner_text("#message")
+        assert page.evaluate("() => qpikDashboard.acks") == 0
+    finally:
+        page.close()
+
+
+@pytest.fixture(scope="module")
+def planar():
+    yield from serve("demo", "--robot", "planar2r")
+
+
+def test_hand_offsets_only_along_the_axes_the_task_controls(browser, planar):
+    page = open_page(browser, planar)
+    try:
+        assert page.is_visible("#off-x") and page.is_visible("#off-y")
+        assert not page.is_visible("#off-z") and not page.is_visible("#secondary")
+        page.evaluate("() => qpikDashboard.send({cmd: 'set_offset', axis: 'z', value: 0.1})")
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=5000)
+        assert "does not control z" in page.inner_text("#message")
+        page.fill("#off-x", "0.05")  # and the one that acts, acts
+        page.wait_for_function("() => Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
+                               timeout=5000)
+    finally:
+        page.close()

@@ -20,6 +20,18 @@
     state.viewer = new MeshCat.Viewer($("meshcat-pane"));
     window.viewer = state.viewer;
     state.viewer.connect(`ws://${mcHost}/`);
+    // The server replays the scene in order and qpik sends its ready node last: until it
+    // is here, say that the scene is loading (a Panda's meshes take seconds).
+    const ready = () => {
+      const m = state.viewer.scene_tree.children.meshcat;
+      const q = m && m.children.qpik;
+      if (q && q.children.ready && Object.keys(q.children.ready.children).length) {
+        $("view-status").textContent = "";
+      } else {
+        setTimeout(ready, 250);
+      }
+    };
+    ready();
   };
   document.head.appendChild(mc);
 
@@ -32,6 +44,7 @@
   const err = cfg.levels.map(() => []);
   const manip = [], sigma = [];
   const limitSeries = [];
+  state.t = t;
   const qdotSeries = [{}];
   cfg.joint_names.forEach((name, j) => {
     qdotSeries.push({ label: name, stroke: colors[j % colors.length], width: 1.2 });
@@ -75,22 +88,46 @@
   $("pause").onclick = () => send({ cmd: "pause" });
   $("resume").onclick = () => send({ cmd: "resume" });
   $("reset").onclick = () => send({ cmd: "reset" });
-  const sec = $("secondary");
-  const [slo, shi] = cfg.secondary_limits;
-  Object.assign(sec, { min: slo, max: shi, step: (shi - slo) / 360, value: 0 });
-  $("secondary-label").textContent = cfg.secondary === "swivel" ? "swivel [deg]" : "elbow y [m]";
-  sec.oninput = () => {
-    $("secondary-value").textContent = Number(sec.value).toFixed(cfg.secondary === "swivel" ? 1 : 3);
-    send({ cmd: "set_secondary", value: Number(sec.value) });
+  // Only the controls that act on this scenario; each shows the controller's real value
+  // (a sine or a circle moves it) except while the user holds it.
+  const touched = new Map();  // element -> time of the user's last input
+  const userHolds = (el) => document.activeElement === el && performance.now() - (touched.get(el) || -1e9) < 1500;
+  const showValue = (el, v, digits) => {
+    if (v === null || v === undefined || userHolds(el)) return;
+    el.value = v;
+    el.nextElementSibling.textContent = Number(v).toFixed(digits);
   };
+  const sec = $("secondary");
+  const secDigits = cfg.secondary === "swivel" ? 1 : 3;
+  const notes = [];
+  if (cfg.secondary) {
+    const [slo, shi] = cfg.secondary_limits;
+    Object.assign(sec, { min: slo, max: shi, step: (shi - slo) / 360, value: 0 });
+    $("secondary-label").textContent = cfg.secondary === "swivel" ? "swivel [deg]" : "elbow y [m]";
+    sec.oninput = () => {
+      touched.set(sec, performance.now());
+      $("secondary-value").textContent = Number(sec.value).toFixed(secDigits);
+      send({ cmd: "set_secondary", value: Number(sec.value) });
+    };
+  } else {
+    $("secondary-row").hidden = true;
+    notes.push("no secondary task (swivel or elbow) in this scenario");
+  }
   ["x", "y", "z"].forEach((axis) => {
     const el = $(`off-${axis}`);
+    if (!cfg.offset_axes.includes(axis)) {
+      $(`row-off-${axis}`).hidden = true;
+      return;
+    }
     Object.assign(el, { min: -cfg.offset_limit, max: cfg.offset_limit, step: 0.001, value: 0 });
     el.oninput = () => {
+      touched.set(el, performance.now());
       el.nextElementSibling.textContent = Number(el.value).toFixed(3);
       send({ cmd: "set_offset", axis: axis, value: Number(el.value) });
     };
   });
+  if (!cfg.offset_axes) notes.push("no hand task to offset");
+  $("controls-note").textContent = notes.join("; ");
   for (const [id, values] of [["solver", cfg.solvers], ["method", cfg.methods]]) {
     const sel = $(id);
     values.forEach((v) => sel.add(new Option(v, v)));
@@ -102,9 +139,19 @@
   const sci = (x) => (x === null || x === undefined ? "–" : Number(x).toExponential(1));
   const push = (arr, v) => { arr.push(v); if (arr.length > N) arr.shift(); };
 
+  let epoch = null;
   function onTelemetry(m) {
     state.received += 1;
     state.last = m;
+    if (m.epoch !== epoch || (t.length && m.t < t[t.length - 1])) {
+      // a reset (or a page that joins a run): start the plots afresh, one time axis
+      epoch = m.epoch;
+      for (const a of [t, ...qdot, ...err, manip, sigma, ...limitSeries]) a.length = 0;
+    }
+    if (cfg.secondary) showValue(sec, m.secondary_value, secDigits);
+    ["x", "y", "z"].forEach((axis, i) => {
+      if (cfg.offset_axes.includes(axis)) showValue($(`off-${axis}`), m.offset[i], 3);
+    });
     push(t, m.t);
     m.qdot.forEach((v, j) => push(qdot[j], v));
     cfg.v_max.forEach((v, j) => { push(limitSeries[2 * j], v); push(limitSeries[2 * j + 1], -v); });

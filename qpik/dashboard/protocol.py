@@ -64,8 +64,11 @@ def _number(msg: dict[str, Any], lo: float, hi: float, unit: str) -> float:
     return float(v)
 
 
-def parse_command(text: str | bytes, secondary: str, solvers: list[str]) -> Command:
-    """Validate one message from the page. ``secondary`` is "swivel" or "elbow"."""
+def parse_command(text: str | bytes, secondary: str | None, solvers: list[str],
+                  offset_axes: str = "xyz") -> Command:
+    """Validate one message from the page. ``secondary`` is "swivel", "elbow" or None
+    (the scenario has no secondary task for the slider); ``offset_axes`` are the axes of
+    the hand's target that its task controls ("" without a hand task)."""
     if isinstance(text, bytes):
         try:
             text = text.decode("utf-8")
@@ -89,6 +92,9 @@ def parse_command(text: str | bytes, secondary: str, solvers: list[str]) -> Comm
                                      f"unexpected {sorted(extra)}" if extra else "") if x)
         raise CommandError(f"{name}: {what}")
     if name == "set_secondary":
+        if secondary is None:
+            raise CommandError("set_secondary: this scenario has no secondary task (a "
+                               "swivel or an elbow task) for the slider to drive")
         lo, hi = SECONDARY_LIMITS[secondary]
         return Command(name, value=_number(msg, lo, hi, "deg" if secondary == "swivel"
                                            else "m"))
@@ -96,6 +102,10 @@ def parse_command(text: str | bytes, secondary: str, solvers: list[str]) -> Comm
         axis = msg["axis"]
         if axis not in ("x", "y", "z"):
             raise CommandError(f"set_offset: axis must be 'x', 'y' or 'z', got {axis!r}")
+        if axis not in offset_axes:
+            raise CommandError(f"set_offset: the hand's task does not control {axis}"
+                               if offset_axes else
+                               "set_offset: this scenario has no hand task to offset")
         return Command(name, axis=axis, value=_number(msg, -OFFSET_LIMIT_M, OFFSET_LIMIT_M,
                                                       "m"))
     if name == "set_solver":

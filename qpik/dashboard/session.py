@@ -18,7 +18,8 @@ import numpy as np
 
 from ..analysis import analyze
 from ..backends import available_solvers
-from ..tasks import ElbowTask, PoseTask, SwivelTask
+from ..tasks import ElbowTask, SwivelTask
+from ..tasks.frame import _FrameTask
 from ..trajectory import Offset
 from . import protocol
 
@@ -35,6 +36,8 @@ class DashboardSession:
         self._snap: dict[str, Any] | None = None
         self._snap_lock = threading.Lock()
         self._last_snap = 0.0
+        #: Counts resets: the page starts its plots afresh when it changes.
+        self.epoch = 0
         self._bind_tasks()
         self.server: Any = None
         self._stop = threading.Event()
@@ -42,17 +45,30 @@ class DashboardSession:
         self.sent = 0
 
     def _bind_tasks(self) -> None:
-        tasks = [t for level in self.live.controller.levels for t in level]
-        self.hand = next((t for t in tasks if isinstance(t, PoseTask)), None)
-        self.swivel = next((t for t in tasks if isinstance(t, SwivelTask)), None)
-        self.elbow = next((t for t in tasks if isinstance(t, ElbowTask)), None)
-        self.secondary = "swivel" if self.swivel is not None else "elbow"
+        """The tasks the page's controls act on: the hand (the first frame task at
+        priority 0, offset along the axes it controls) and the secondary (a swivel or an
+        elbow task below it); None where the scenario has none, and then no control."""
+        levels = self.live.controller.levels
+        self.hand = next((t for t in levels[0] if isinstance(t, _FrameTask)
+                          and not isinstance(t, ElbowTask)), None)
+        self.offset_axes = ""
+        if self.hand is not None:
+            comps = np.arange(6)[self.hand.rows][self.hand.mask]
+            if self.hand.mask_axes == "base":  # offsets are along the base's axes
+                self.offset_axes = "".join("xyz"[i] for i in comps if i < 3)
+        below = [t for level in levels[1:] for t in level]
+        self.swivel = next((t for t in below if isinstance(t, SwivelTask)), None)
+        self.elbow = next((t for t in below if isinstance(t, ElbowTask)
+                           and 1 in np.arange(3)[t.mask]), None)
+        self.secondary = "swivel" if self.swivel is not None else (
+            "elbow" if self.elbow is not None else None)
         self._swivel0: float | None = None
 
     # -- from the page (server thread) ---------------------------------------------
     def handle_message(self, text: str | bytes) -> dict[str, Any]:
         try:
-            cmd = protocol.parse_command(text, self.secondary, self.solvers)
+            cmd = protocol.parse_command(text, self.secondary, self.solvers,
+                                         self.offset_axes)
         except protocol.CommandError as exc:
             return {"type": "error", "message": str(exc)}
         self.commands.put(cmd)
@@ -77,6 +93,7 @@ class DashboardSession:
             live.reset()
             self.offset[:] = 0.0
             self._bind_tasks()
+            self.epoch += 1
         elif cmd.name == "set_secondary":
             if self.swivel is not None and self.swivel.target is not None:
                 if self._swivel0 is None:  # the angle the demo's sine swings about
@@ -86,8 +103,10 @@ class DashboardSession:
             elif self.elbow is not None:
                 self.elbow.follow(Offset(values=[cmd.value], comps=[1]))
         elif cmd.name == "set_offset" and self.hand is not None:
+            self.offset[:] = self._hand_offset()  # from where the target is now
             self.offset["xyz".index(cmd.axis)] = cmd.value
-            self.hand.follow(Offset(values=list(self.offset), comps=[0, 1, 2]))
+            axes = [i for i in range(3) if "xyz"[i] in self.offset_axes]
+            self.hand.follow(Offset(values=[float(self.offset[i]) for i in axes], comps=axes))
         elif cmd.name == "set_solver":
             if cmd.value == "compiled":
                 c.set_engine("auto")
@@ -118,10 +137,41 @@ class DashboardSession:
             "residuals": list(sol.residuals) if sol else [],
             "hand_drift_m": mon.last_pos_drift, "hand_drift_max_m": mon.pos_drift,
             "elbow": elbow, "swivel_deg": math.degrees(mon.swivel()) if mon._swivel_fids
-            else None, "offset": self.offset.tolist(), "_J0": J0,
+            else None, "_J0": J0, "epoch": self.epoch,
+            # what the controls act on, as it is now (a sine or a circle moves them)
+            "offset": self._hand_offset().tolist(), "secondary_value": self._secondary_value(),
         }
         with self._snap_lock:
             self._snap = snap
+
+    def _hand_offset(self) -> np.ndarray:
+        """The hand target's offset from its base (m, base axes) at the controller's time:
+        the slider's value, or where the scenario's trajectory has moved it."""
+        out = np.zeros(3)
+        if self.hand is None or self.hand.trajectory is None:
+            return out
+        self.hand.set_time(self.live.controller.time)
+        off, _ = self.hand.reference_offset()
+        n = min(3, len(off))
+        out[:n] = off[:n]
+        return out
+
+    def _secondary_value(self) -> float | None:
+        """The secondary's target as the slider shows it: the swivel angle's offset from
+        the demo's base angle (deg), or the elbow's offset along y (m)."""
+        task = self.swivel if self.secondary == "swivel" else self.elbow
+        if task is None:
+            return None
+        off = 0.0
+        if task.trajectory is not None:
+            task.set_time(self.live.controller.time)
+            off = float(task.reference_offset()[0][0 if task is self.swivel else 1])
+        if task is self.elbow:
+            return off
+        if task.target is None:
+            return None
+        base = self._swivel0 if self._swivel0 is not None else task.target
+        return math.degrees(task.target + off - base)
 
     # -- telemetry thread ------------------------------------------------------------------
     def start(self, server: Any) -> None:

@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..robot import Robot
+from .camera import View, frame_robot
 from .server import MeshcatServer, reconnect
 
 with warnings.catch_warnings():
@@ -105,7 +106,25 @@ class Viewer:
                 g.Sphere(0.095), g.MeshLambertMaterial(color=WARN_COLOR, opacity=0.45,
                                                        transparent=True))
             self._set_joint_color(j, False)
-        self.set_camera()
+        self.frame(self.robot.home)
+
+    def frame(self, qs: np.ndarray | list[np.ndarray], aspect: float = 1.0) -> View:
+        """Point the camera so that the robot at the configurations ``qs`` (or moving
+        around one) fills the view (:mod:`qpik.viz.camera`); ``aspect`` is the view's
+        width/height."""
+        view = frame_robot(self.robot, qs, aspect)
+        # MeshCat's orbit controls always look at the world origin (their target is the
+        # camera's parent origin, which three.js's lookAt reads in world coordinates):
+        # the scene is moved instead, the robot's bounding sphere to the origin, the grid
+        # and the axes with it, and the camera placed around it.
+        shift = tf.translation_matrix(-view.target)
+        with self._io:
+            self.vis.set_transform(shift)
+            for node in ("/Grid", "/Axes"):
+                self.vis[node].set_transform(shift)
+        self.set_camera((0.0, 0.0, 0.0), view.meshcat_offset())
+        self.view = view
+        return view
 
     def set_camera(self, target=(0.0, 0.0, 0.5), position=(1.4, 0.7, 1.1)) -> None:
         """Look at ``target`` (base coordinates) from ``position`` (relative, three.js y-up)."""
