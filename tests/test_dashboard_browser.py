@@ -1,5 +1,6 @@
 """Issue 7: the dashboard in a real browser (headless Chromium through Playwright)."""
 
+import math
 import re
 import subprocess
 import sys
@@ -140,7 +141,9 @@ def test_reset_brings_the_page_back_in_step(page):
     page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=5000)
     page.wait_for_timeout(1500)
     m = page.evaluate("() => qpikDashboard.last")
-    assert m["offset"] == [0.0, 0.0, 0.0] and abs(m["secondary_value"]) < 40
+    assert m["offset"] == [0.0, 0.0, 0.0] and m["t"] < 3.0
+    # the demo's own ±60° sine (period 5 s) again, not the 40° the slider had set
+    assert abs(m["secondary_value"] - 60.0 * math.sin(2 * math.pi * m["t"] / 5.0)) < 0.5
     assert slider(page, "off-x") == 0.0
     shown, real = secondary_now(page)
     assert abs(shown - real) <= 0.5 and abs(real - m["secondary_value"]) > 0  # the sine, live
