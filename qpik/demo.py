@@ -157,9 +157,10 @@ def swept_configurations(scenario: Scenario, seconds: float = 5.0,
 
 
 def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
-                    port: int = 0) -> tuple[Any, Any]:
-    """Serve the dashboard (``viz/``) for ``live`` on host:port (0: a free port);
-    returns (session, server)."""
+                    port: int = 0, sockets: list | None = None) -> tuple[Any, Any]:
+    """Serve the dashboard (``viz/``) for ``live`` on host:port (0: a free port), or on
+    ``sockets`` bound before (:func:`qpik.dashboard.server.bind`); returns (session,
+    server)."""
     from .dashboard.protocol import OFFSET_LIMIT_M, SECONDARY_LIMITS
     from .dashboard.server import DashboardServer
     from .dashboard.session import DashboardSession
@@ -186,7 +187,7 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
         # from (127.0.0.1, or the machine's name with --host).
         "meshcat_port": meshcat_port,
     }
-    server = DashboardServer(session, config, port, host)
+    server = DashboardServer(session, config, port, host, sockets)
     session.start(server)
     return session, server
 
@@ -201,18 +202,30 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
         raise ValueError(f"--steps must be >= 1, got {steps}")
     _terminate_on_sigterm()  # before the URL is printed: a caller may stop us at once
     viewer = None
+    sockets = None
     if viz or record:
         from .viz import Viewer
 
-        viewer = Viewer(scenario.robot, fps=fps, host=host)
+        allow: tuple[int, ...] = ()
+        if viz:  # the dashboard's port first: the MeshCat server accepts its page only
+            from .dashboard.server import bind
+
+            sockets = bind(port, host)
+            allow = (sockets[0].getsockname()[1],)
+        viewer = Viewer(scenario.robot, fps=fps, host=host, allow_ports=allow)
         if record:
             viewer.start_recording()
     live = LiveRun(scenario, viewer, realtime=viz if realtime is None else realtime,
                    record_log=bool(plot))
     session = server = None
+    if viewer is not None:
+        # Before the URL: a stop asked for right after it must not land in this start-up
+        # work (it imports the compiled step and runs the scenario headless).
+        viewer.frame(swept_configurations(scenario))  # the scenario's own motion
+        live.controller.engine  # noqa: B018 (chooses the engine, imports it, now)
     if viz:
         viewer.start()
-        session, server = start_dashboard(live, viewer, host, port)
+        session, server = start_dashboard(live, viewer, host, port, sockets)
     interactive = viz and sys.stdout.isatty()
     try:
         if viz:  # inside the try: a SIGTERM right after this line is a clean stop
@@ -222,7 +235,6 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
             print(f"open {server.url} in a browser (qpik dashboard; bare MeshCat view: "
                   f"{viewer.url}; {where})", flush=True)
         if viewer is not None:
-            viewer.frame(swept_configurations(scenario))  # the scenario's own motion
             viewer.show(live.q)
             viewer.mark_ready()
         live.run(steps, status=interactive or (viz and steps is None))

@@ -13,7 +13,7 @@ import pytest
 
 import qpik
 from qpik.cli import main
-from qpik.dashboard.server import allowed_origin
+from qpik.dashboard.server import allowed_host, allowed_origin
 from qpik.demo import DEMO_FILES, demo_scenario
 from qpik.errors import RobotLoadError, TaskFileError
 from qpik.plots import plot_run
@@ -223,15 +223,35 @@ def test_did_you_mean_a_robot():
 
 
 def test_origins_on_loopback_and_beyond():
-    assert allowed_origin("http://127.0.0.1:5000", "127.0.0.1", "127.0.0.1:8000")
-    assert allowed_origin("http://localhost:5000", "127.0.0.1", "localhost:8000")
-    assert not allowed_origin("http://evil.example", "127.0.0.1", "127.0.0.1:8000")
-    assert not allowed_origin("http://192.168.1.5:8000", "127.0.0.1", "192.168.1.5:8000")
+    own = (8000,)
+    assert allowed_origin("http://127.0.0.1:8000", "127.0.0.1", "127.0.0.1:8000", own)
+    assert allowed_origin("http://localhost:8000", "127.0.0.1", "localhost:8000", own)
+    assert allowed_origin("http://127.0.0.1:8000", "127.0.0.1", "127.0.0.1:7000", (7000, 8000))
+    # issue 13: another local web app (another port) cannot drive the robot
+    assert not allowed_origin("http://127.0.0.1:1", "127.0.0.1", "127.0.0.1:8000", own)
+    assert not allowed_origin("http://localhost:9", "127.0.0.1", "127.0.0.1:7000", (7000,))
+    assert not allowed_origin("https://127.0.0.1:8000", "127.0.0.1", "127.0.0.1:8000", own)
+    assert not allowed_origin("http://127.0.0.1", "127.0.0.1", "127.0.0.1:8000", own)
+    assert not allowed_origin("http://127.0.0.1:x", "127.0.0.1", "127.0.0.1:8000", own)
+    assert not allowed_origin("http://evil.example:8000", "127.0.0.1", "127.0.0.1:8000", own)
+    assert not allowed_origin("http://192.168.1.5:8000", "127.0.0.1", "192.168.1.5:8000", own)
     # bound to every interface: the page must come from the name the browser used for us
-    assert allowed_origin("http://192.168.1.5:8000", "0.0.0.0", "192.168.1.5:8000")
-    assert allowed_origin("http://robot-pc:7000", "0.0.0.0", "robot-pc:8000")
-    assert not allowed_origin("http://evil.example", "0.0.0.0", "192.168.1.5:8000")
-    assert not allowed_origin("null", "0.0.0.0", "192.168.1.5:8000")
+    assert allowed_origin("http://192.168.1.5:8000", "0.0.0.0", "192.168.1.5:8000", own)
+    assert allowed_origin("http://robot-pc:8000", "0.0.0.0", "robot-pc:7000", (7000, 8000))
+    assert not allowed_origin("http://evil.example:8000", "0.0.0.0", "192.168.1.5:8000", own)
+    assert not allowed_origin("null", "0.0.0.0", "192.168.1.5:8000", own)
+
+
+def test_host_header_names_this_server():
+    assert allowed_host("127.0.0.1:8000", "127.0.0.1", 8000)
+    assert allowed_host("localhost:8000", "127.0.0.1", 8000)
+    assert allowed_host("[::1]:8000", "127.0.0.1", 8000)
+    assert not allowed_host("evil.example:8000", "127.0.0.1", 8000)  # DNS rebinding
+    assert not allowed_host("evil.example", "127.0.0.1", 8000)
+    assert not allowed_host("127.0.0.1:8001", "127.0.0.1", 8000)
+    assert not allowed_host(None, "127.0.0.1", 8000)
+    assert not allowed_host("127.0.0.1:abc", "127.0.0.1", 8000)
+    assert allowed_host("robot-pc:8000", "0.0.0.0", 8000)
 
 
 def test_demo_honours_host_and_port_and_run_viz_its_duration(tmp_path):

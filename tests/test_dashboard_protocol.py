@@ -3,6 +3,8 @@
 import json
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from qpik.dashboard.protocol import Command, CommandError, parse_command, telemetry
 
@@ -85,3 +87,90 @@ def test_session_rejects_without_touching_the_controller():
     session.handle_message('{"cmd": "pause"}')
     session.apply_pending()
     assert live.paused
+
+
+# -- issue 13, servers: what a hostile page or a rebound DNS name gets ------------------------
+@pytest.mark.parametrize("text, match", [
+    ('{"cmd": "set_offset", "axis": "x", "value": ' + "9" * 400 + "}", "out of range"),
+    ("[" * 2040 + "]" * 2040, "nested 2040 deep"),
+    ('{"cmd": {"a": {"b": {"c": {"d": 1}}}}}', "nested"),
+])
+def test_hostile_messages_get_an_error(text, match):
+    with pytest.raises(CommandError, match=match):
+        ok(text)
+
+
+@given(st.text(max_size=300) | st.binary(max_size=300) | st.recursive(
+    st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=10),
+    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c, max_size=4),
+    max_leaves=30).map(json.dumps))
+@settings(max_examples=300, deadline=None)
+def test_any_message_is_a_command_or_a_command_error(text):
+    try:
+        cmd = ok(text)
+    except CommandError:
+        return
+    assert cmd.name in ("pause", "resume", "reset", "set_secondary", "set_offset",
+                        "set_solver", "set_method")
+
+
+def _upgrade(port, origin, host=None, path="/ws"):
+    """The status of a WebSocket handshake on ``path`` (101: accepted)."""
+    import http.client
+
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    c.request("GET", path, headers={
+        "Host": host or f"127.0.0.1:{port}", "Origin": origin, "Connection": "Upgrade",
+        "Upgrade": "websocket", "Sec-WebSocket-Version": "13",
+        "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="})
+    status = c.getresponse().status
+    c.close()
+    return status
+
+
+def _get(port, path, host):
+    import http.client
+
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    c.request("GET", path, headers={"Host": host})
+    status = c.getresponse().status
+    c.close()
+    return status
+
+
+def test_servers_accept_only_their_own_pages():
+    from qpik.dashboard.server import DashboardServer, bind
+    from qpik.viz.server import MeshcatServer
+
+    class Session:
+        def handle_message(self, text):
+            return {"type": "ack", "message": "ok"}
+
+    sockets = bind(0)
+    port = sockets[0].getsockname()[1]
+    dash = DashboardServer(Session(), {"robot": "x"}, sockets=sockets)
+    mc = MeshcatServer(allow_ports=[port])
+    try:
+        own = f"http://127.0.0.1:{port}"
+        assert _upgrade(port, own) == 101
+        assert _upgrade(port, f"http://localhost:{port}", f"localhost:{port}") == 101
+        # (https://127.0.0.1:PORT would pass tornado's own same-host check: nothing can
+        # serve such a page on the port this plain-http server holds)
+        for bad in ("http://127.0.0.1:1", "http://evil.example", "http://localhost:9",
+                    "null"):
+            assert _upgrade(port, bad) == 403, bad
+        assert _get(port, "/", f"127.0.0.1:{port}") == 200
+        assert _get(port, "/config.js", f"localhost:{port}") == 200
+        for host in ("evil.example", f"evil.example:{port}", "127.0.0.1:1"):
+            assert _get(port, "/", host) == 403, host
+            assert _get(port, "/config.js", host) == 403, host
+        mport = mc.web_port
+        assert _upgrade(mport, own, path="/") == 101  # the dashboard's page
+        assert _upgrade(mport, f"http://127.0.0.1:{mport}", path="/") == 101  # its own view
+        assert _upgrade(mport, "http://localhost:9", path="/") == 403
+        assert _upgrade(mport, own, host="evil.example", path="/") == 403
+        assert _get(mport, "/static/", f"127.0.0.1:{mport}") == 200
+        assert _get(mport, "/static/", "evil.example") == 403
+    finally:
+        mc.stop()
+        dash.stop()

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from browser import HAS_NODE_JS, screenshot
 
+from qpik.dashboard.server import bind
 from qpik.demo import DEMO_FILES, LiveRun, demo_scenario, start_dashboard, swept_configurations
 from qpik.viz import Viewer
 
@@ -24,13 +25,14 @@ def wait_ready(page, viewer) -> None:
 @pytest.mark.parametrize("name", list(DEMO_FILES))
 def test_the_view_frames_the_robot(browser, name):
     sc = demo_scenario(name)
-    viewer = Viewer(sc.robot)
+    sockets = bind(0)  # the dashboard's port first: MeshCat accepts only its page
+    viewer = Viewer(sc.robot, allow_ports=[sockets[0].getsockname()[1]])
     session = server = None
     try:
         live = LiveRun(sc, viewer, realtime=False)
         viewer.frame(swept_configurations(sc))
         viewer.show(live.q)
-        session, server = start_dashboard(live, viewer)
+        session, server = start_dashboard(live, viewer, sockets=sockets)
         page = browser.page(1400, 900)
         page.goto(server.url)
         wait_ready(page, viewer)

@@ -35,6 +35,8 @@ OFFSET_LIMIT_M = 0.15
 SECONDARY_LIMITS = {"swivel": (-90.0, 90.0), "elbow": (-0.3, 0.3)}
 METHOD_NAMES = ("qp", "nullspace")
 MAX_MESSAGE = 4096
+#: Deepest nesting of [ and { a message may have (commands are flat objects).
+MAX_DEPTH = 4
 
 
 class CommandError(ValueError):
@@ -59,6 +61,10 @@ def _number(msg: dict[str, Any], lo: float, hi: float, unit: str) -> float:
     v = msg["value"]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise CommandError(f"{msg['cmd']}: value must be a number, got {type(v).__name__}")
+    try:
+        v = float(v)  # a JSON integer of 400 digits has no float
+    except OverflowError:
+        raise CommandError(f"{msg['cmd']}: value out of range [{lo}, {hi}] {unit}") from None
     if not math.isfinite(v) or not lo <= v <= hi:
         raise CommandError(f"{msg['cmd']}: value {v} out of range [{lo}, {hi}] {unit}")
     return float(v)
@@ -76,10 +82,16 @@ def parse_command(text: str | bytes, secondary: str | None, solvers: list[str],
             raise CommandError("message is not UTF-8 text") from None
     if len(text) > MAX_MESSAGE:
         raise CommandError(f"message longer than {MAX_MESSAGE} characters")
+    depth = _depth(text)
+    if depth > MAX_DEPTH:
+        raise CommandError(f"message nested {depth} deep; commands are flat objects "
+                           f"(at most {MAX_DEPTH} levels)")
     try:
         msg = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CommandError(f"message is not JSON: {exc.msg}") from None
+    except (RecursionError, ValueError) as exc:  # the parser's own limits
+        raise CommandError(f"message cannot be parsed: {exc}") from None
     if not isinstance(msg, dict):
         raise CommandError(f"message must be a JSON object, got {type(msg).__name__}")
     name = msg.get("cmd")
@@ -118,6 +130,28 @@ def parse_command(text: str | bytes, secondary: str | None, solvers: list[str],
                                f"{list(METHOD_NAMES)}")
         return Command(name, value=msg["value"])
     return Command(name)
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of [ and { outside strings (an upper bound is enough)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
 
 
 def _finite(x: Any) -> Any:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
+from collections.abc import Collection
 from typing import Any
 from urllib.parse import urlparse
 
@@ -28,21 +29,45 @@ def is_loopback(host: str) -> bool:
     return host in (LOOPBACK, "localhost", "::1")
 
 
-def allowed_origin(origin: str, bind_host: str, request_host: str | None) -> bool:
-    """Whether a page from ``origin`` may drive a server bound to ``bind_host``.
+def _split(host_port: str | None) -> tuple[str | None, int | None]:
+    """(host name, port) of a Host header or an origin's netloc; (None, None) if bad."""
+    try:
+        parsed = urlparse(f"//{host_port or ''}")
+        return parsed.hostname, parsed.port
+    except ValueError:  # a port that is not a number
+        return None, None
 
-    On loopback (the default) only loopback pages may; a server bound to another
-    interface (``--host``) also accepts pages served under the very name the browser
-    used for this request (its Host header), so a page from another site still cannot."""
-    host = urlparse(origin).hostname
-    if host is None:
+
+def allowed_host(request_host: str | None, bind_host: str, port: int) -> bool:
+    """Whether a request's Host header names this server: a loopback name with our port
+    (a page from a rebound DNS name — DNS rebinding — is refused). A server bound to
+    another interface (``--host``) answers to any name, on our port."""
+    name, asked_port = _split(request_host)
+    if name is None or asked_port != port:
+        return False
+    return is_loopback(name) or not is_loopback(bind_host)
+
+
+def allowed_origin(origin: str, bind_host: str, request_host: str | None,
+                   ports: Collection[int]) -> bool:
+    """Whether a page from ``origin`` may drive a server bound to ``bind_host``: only
+    pages served by qpik itself, over http on one of ``ports`` (the dashboard's; the
+    MeshCat view's own), from a loopback name — or, bound to another interface
+    (``--host``), from the very name the browser used for this request (its Host
+    header). Another local web app's page (another port) or another site cannot."""
+    try:
+        parsed = urlparse(origin)
+        port = parsed.port
+    except ValueError:
+        return False
+    host = parsed.hostname
+    if parsed.scheme != "http" or host is None or port not in ports:
         return False
     if is_loopback(host):
         return True
     if is_loopback(bind_host):
         return False
-    asked = urlparse(f"//{request_host or ''}").hostname
-    return asked is not None and host == asked
+    return host == _split(request_host)[0]
 
 
 class _Socket(tornado.websocket.WebSocketHandler):
@@ -50,8 +75,12 @@ class _Socket(tornado.websocket.WebSocketHandler):
         self.server = server
         self.pending: Any = None
 
+    def prepare(self) -> None:
+        self.server.check_host(self)
+
     def check_origin(self, origin: str) -> bool:
-        return allowed_origin(origin, self.server.host, self.request.headers.get("Host"))
+        return allowed_origin(origin, self.server.host, self.request.headers.get("Host"),
+                              (self.server.port,))
 
     def open(self) -> None:
         self.server.clients.add(self)
@@ -71,6 +100,9 @@ class _Config(tornado.web.RequestHandler):
     def initialize(self, server: DashboardServer) -> None:
         self.server = server
 
+    def prepare(self) -> None:
+        self.server.check_host(self)
+
     def get(self) -> None:
         self.set_header("Content-Type", "application/javascript")
         self.set_header("Cache-Control", "no-store")
@@ -78,8 +110,26 @@ class _Config(tornado.web.RequestHandler):
 
 
 class _Static(tornado.web.StaticFileHandler):
+    def initialize(self, path: str, server: DashboardServer,  # type: ignore[override]
+                   default_filename: str | None = None) -> None:
+        super().initialize(path, default_filename)
+        self.server = server
+
+    def prepare(self) -> None:
+        self.server.check_host(self)
+
     def set_extra_headers(self, path: str) -> None:
         self.set_header("Cache-Control", "no-store")
+
+
+def bind(port: int, host: str = LOOPBACK) -> list:
+    """The dashboard's listening sockets, bound now (its port is known before the MeshCat
+    server starts, which must accept the dashboard's page)."""
+    try:
+        return tornado.netutil.bind_sockets(port, address=host)
+    except OSError as exc:
+        raise ValueError(f"the dashboard cannot listen on {host}:{port}: "
+                         f"{exc.strerror}") from None
 
 
 class DashboardServer:
@@ -87,17 +137,13 @@ class DashboardServer:
     a free port unless told otherwise)."""
 
     def __init__(self, session: Any, config: dict[str, Any], port: int = 0,
-                 host: str = LOOPBACK) -> None:
+                 host: str = LOOPBACK, sockets: list | None = None) -> None:
         self.session = session
         self.config = config
         self.host = host
         self.clients: set[_Socket] = set()
-        # Bound here, before the thread starts: the port is ours, no race.
-        try:
-            self._sockets = tornado.netutil.bind_sockets(port, address=host)
-        except OSError as exc:
-            raise ValueError(f"the dashboard cannot listen on {host}:{port}: "
-                             f"{exc.strerror}") from None
+        # Bound here (or by bind(), earlier), before the thread starts: the port is ours.
+        self._sockets = sockets if sockets is not None else bind(port, host)
         self.port = self._sockets[0].getsockname()[1]
         self._ready = threading.Event()
         self._error: BaseException | None = None
@@ -106,6 +152,10 @@ class DashboardServer:
         self._thread.start()
         if not self._ready.wait(10) or self._error is not None:
             raise RuntimeError(f"the dashboard server did not start: {self._error}")
+
+    def check_host(self, handler: tornado.web.RequestHandler) -> None:
+        if not allowed_host(handler.request.headers.get("Host"), self.host, self.port):
+            raise tornado.web.HTTPError(403, "Host header does not name this server")
 
     @property
     def url(self) -> str:
@@ -120,8 +170,9 @@ class DashboardServer:
             app = tornado.web.Application([
                 (r"/ws", _Socket, {"server": self}),
                 (r"/config.js", _Config, {"server": self}),
-                (r"/()", _Static, {"path": viz, "default_filename": "index.html"}),
-                (r"/(.*)", _Static, {"path": viz}),
+                (r"/()", _Static, {"path": viz, "default_filename": "index.html",
+                                   "server": self}),
+                (r"/(.*)", _Static, {"path": viz, "server": self}),
             ])
             self.http = tornado.httpserver.HTTPServer(app)
             self.http.add_sockets(self._sockets)

@@ -71,6 +71,9 @@ class DashboardSession:
                                          self.offset_axes)
         except protocol.CommandError as exc:
             return {"type": "error", "message": str(exc)}
+        except Exception as exc:  # never a traceback and a closed socket for the page
+            return {"type": "error", "message": f"message rejected: {type(exc).__name__}: "
+                    f"{exc}"}
         self.commands.put(cmd)
         return {"type": "ack", "message": f"{cmd.name} accepted"}
 

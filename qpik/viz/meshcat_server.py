@@ -45,6 +45,8 @@ def main() -> None:
     parser.add_argument("--parent", type=int, required=True, help="pid to die with")
     parser.add_argument("--port", type=int, default=None, help="web port (default: free)")
     parser.add_argument("--host", default=LOOPBACK, help="interface to listen on")
+    parser.add_argument("--allow-port", type=int, action="append", default=[],
+                        help="a port whose pages may connect (the dashboard's)")
     args = parser.parse_args()
     _die_with_parent(args.parent)
     signal.signal(signal.SIGTERM, lambda *_: os._exit(0))
@@ -53,15 +55,30 @@ def main() -> None:
         from meshcat.servers import zmqserver
         from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
-    from ..dashboard.server import allowed_origin
+    import tornado.web
+
+    from ..dashboard.server import allowed_host, allowed_origin
+
+    served: dict[str, int] = {}  # our web port, once bound
 
     # qpik's dashboard (another port on this host) embeds this viewer: accept WebSocket
-    # connections from pages served on the loopback interface (or, bound elsewhere, under
-    # the name the browser used for us), and only from those.
+    # connections from this server's own page and the dashboard's (--allow-port), served
+    # on the loopback interface (or, bound elsewhere, under the name the browser used
+    # for us), and only from those.
     def check_origin(self, origin: str) -> bool:
-        return allowed_origin(origin, args.host, self.request.headers.get("Host"))
+        return allowed_origin(origin, args.host, self.request.headers.get("Host"),
+                              {served.get("port"), *args.allow_port})
 
     zmqserver.WebSocketHandler.check_origin = check_origin
+
+    # Every request must name this server in its Host header (no DNS rebinding); this
+    # process serves nothing else, so the check goes on every handler.
+    def prepare(self) -> None:
+        if not allowed_host(self.request.headers.get("Host"), args.host,
+                            served.get("port", -1)):
+            raise tornado.web.HTTPError(403, "Host header does not name this server")
+
+    tornado.web.RequestHandler.prepare = prepare
 
     class HostBridge(ZMQWebSocketBridge):
         def make_app(self):  # type: ignore[no-untyped-def]
@@ -72,6 +89,7 @@ def main() -> None:
 
     # zmq (scene commands, no authentication) stays on loopback whatever --host says.
     bridge = HostBridge(host=LOOPBACK, port=args.port)
+    served["port"] = bridge.fileserver_port
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)
     try:

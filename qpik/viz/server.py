@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 import warnings
+from collections.abc import Sequence
 
 import zmq
 
@@ -31,9 +32,11 @@ class MeshcatServer:
     """A MeshCat server subprocess owned by this process."""
 
     def __init__(self, port: int | None = None, startup_timeout: float = 30.0,
-                 host: str = "127.0.0.1") -> None:
+                 host: str = "127.0.0.1", allow_ports: Sequence[int] = ()) -> None:
         cmd = [sys.executable, "-u", "-m", "qpik.viz.meshcat_server", "--parent",
                str(os.getpid()), "--host", host]
+        for p in allow_ports:  # pages of these ports may connect (the dashboard's)
+            cmd += ["--allow-port", str(int(p))]
         if port is not None:
             cmd += ["--port", str(port)]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

@@ -16,6 +16,7 @@ import threading
 import time
 import warnings
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -60,13 +61,13 @@ class Viewer:
 
     def __init__(self, robot: Robot, server: MeshcatServer | None = None, fps: float = 30.0,
                  overlays: bool = True, warn_margin: float = WARN_MARGIN, trail: int = 400,
-                 host: str = "127.0.0.1") -> None:
+                 host: str = "127.0.0.1", allow_ports: Sequence[int] = ()) -> None:
         if not 0 < fps <= 60:
             raise ValueError(f"fps must be in (0, 60], got {fps}")
         self.robot, self.fps, self.overlays = robot, fps, overlays
         self.warn_margin = warn_margin
         self._own_server = server is None
-        self.server = server or MeshcatServer(host=host)
+        self.server = server or MeshcatServer(host=host, allow_ports=allow_ports)
         self.vis = self.server.visualizer()
         model, geom = load_visuals(robot)
         self.viz = MeshcatVisualizer(model, geom, geom)
