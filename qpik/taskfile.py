@@ -40,6 +40,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 _NUM = (int, float)
+#: The longest run a task file may ask for, in control steps.
+MAX_STEPS = 1e9
+#: gain·dt above this and the discrete loop e ← (1 − gain·dt)·e diverges.
+MAX_GAIN_DT = 2.0
 _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method": str,
         "solver": str, "engine": str, "q0": list, "weights": dict, "limits": dict,
         "levels": list}
@@ -88,6 +92,9 @@ class Scenario:
     engine: str = "auto"
     #: Each level's ``name`` ("" where the file gives none).
     level_names: list[str] = field(default_factory=list)
+    #: What a user should hear about the file that is not an error (``qpik run`` prints
+    #: each as a warning).
+    notes: list[str] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
@@ -189,7 +196,11 @@ def load_task_file(path: str | Path) -> Scenario:
     path = find_task_file(path)
     v = _Validator(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        # utf-8-sig: a byte-order mark (some editors write one) is not TOML, but harmless
+        raw = tomllib.loads(path.read_text(encoding="utf-8-sig"))
+    except RecursionError:
+        raise TaskFileError(str(path), "", "not valid TOML: arrays or tables nested too "
+                            "deeply for the parser") from None
     except FileNotFoundError:
         raise TaskFileError(str(path), "", "file does not exist") from None
     except IsADirectoryError:
@@ -203,6 +214,13 @@ def load_task_file(path: str | Path) -> Scenario:
     v.table(raw, _TOP, "", ("robot", "dt", "duration", "levels"))
     dt = v.positive(raw["dt"], "dt")
     duration = v.positive(raw["duration"], "duration")
+    steps = duration / dt
+    if not steps >= 1:
+        raise v.fail("duration", f"{duration} s is shorter than one control period "
+                     f"(dt = {dt} s): the run would have no step")
+    if not steps <= MAX_STEPS:
+        raise v.fail("dt", f"duration / dt = {steps:.3g} steps; at most {MAX_STEPS:.0e} "
+                     "(is dt in seconds?)")
     method = raw.get("method", "qp")
     if method not in METHODS:
         raise v.fail("method", f"expected one of {list(METHODS)}, got {method!r}")
@@ -225,10 +243,29 @@ def load_task_file(path: str | Path) -> Scenario:
         raise v.fail("limits.gain", f"must be in (0, 1], got {limits['gain']}")
     if limits["margin"] < 0:
         raise v.fail("limits.margin", "must be >= 0")
+    half = (robot.q_max - robot.q_min) / 2
+    if np.any(limits["margin"] >= half):
+        j = int(np.argmin(half))
+        raise v.fail("limits.margin", f"{limits['margin']} must be below half of every "
+                     f"joint's range; {robot.joint_names[j]} spans only "
+                     f"{2 * half[j]:.4g}")
+    notes = []
+    outside = [robot.joint_names[i] for i in range(robot.nq)
+               if not robot.q_min[i] <= q0[i] <= robot.q_max[i]]
+    if outside:
+        notes.append(f"{path}: q0 is outside the joint limits of {', '.join(outside)}: the "
+                     "limit bounds bring it back inside, at the speed limit_gain allows")
     levels = _levels(v, raw["levels"], robot)
+    for level in levels:
+        for spec in level:
+            if spec["gain"] * dt > MAX_GAIN_DT:
+                raise v.fail(f"{spec['key']}.gain", f"gain·dt = {spec['gain'] * dt:.3g} > "
+                             f"{MAX_GAIN_DT:g}: each step would more than undo the error "
+                             "and the loop diverge; at most {:.4g} at dt = {} s".format(
+                                 MAX_GAIN_DT / dt, dt))
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
                         q0, W, limits, levels, engine,
-                        [lv.get("name", "") for lv in raw["levels"]])
+                        [lv.get("name", "") for lv in raw["levels"]], notes)
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:
@@ -279,6 +316,11 @@ def _levels(v: _Validator, value: list, robot: Robot) -> list[list[dict[str, Any
     for i, level in enumerate(value):
         key = f"levels[{i}]"
         v.table(level, {"tasks": list, "name": str}, key, ("tasks",))
+        if "name" in level:
+            earlier = [j for j in range(i) if value[j].get("name") == level["name"]]
+            if earlier:
+                raise v.fail(f"{key}.name", f"{level['name']!r} is already the name of "
+                             f"levels[{earlier[0]}]")
         if not level["tasks"]:
             raise v.fail(f"{key}.tasks", "expected at least one task")
         out.append([_task_spec(v, t, f"{key}.tasks[{j}]", robot)

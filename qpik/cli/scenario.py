@@ -13,6 +13,8 @@ def _run(args: argparse.Namespace) -> int:
     from ..taskfile import load_task_file
 
     scenario = load_task_file(args.file)
+    for note in scenario.notes:
+        print(f"warning: {note}", file=sys.stderr)
     if args.viz:
         from ..demo import run_live
 
