@@ -15,6 +15,8 @@ deliberately (see ``DEFAULT_SETTINGS``): every backend call is bounded.
 from __future__ import annotations
 
 import abc
+import functools
+import inspect
 import time
 from collections.abc import Sequence
 from ctypes import c_int
@@ -57,9 +59,71 @@ def available_solvers() -> list[str]:
     return [s for s in order if s in have] + sorted(have - set(order))
 
 
-def backend_options(name: str) -> list[str]:
-    """The option names a backend accepts (for the error on a misspelt option)."""
-    return sorted(DEFAULT_SETTINGS.get(name, {}))
+@functools.cache
+def backend_options(name: str) -> tuple[str, ...] | None:
+    """The settings a backend accepts, read from the installed solver itself (for the
+    error on a misspelt option); None where they cannot be told (then not checked)."""
+    def public(obj: Any) -> tuple[str, ...]:
+        return tuple(sorted(k for k in dir(obj) if not k.startswith("_") and k != "default"))
+
+    try:
+        if name == "quadprog":
+            return ()
+        if name == "daqp":
+            import daqp
+
+            problem = {"H", "f", "A", "bupper", "blower", "sense", "break_points", "is_avi",
+                       "primal_start", "dual_start"}
+            return tuple(sorted(k for k in inspect.signature(daqp.solve).parameters
+                                if k not in problem))
+        if name == "osqp":
+            import osqp
+            import scipy.sparse as sp
+
+            solver = osqp.OSQP()
+            one = sp.csc_matrix(np.eye(1))
+            solver.setup(one, np.zeros(1), one, -np.ones(1), np.ones(1), verbose=False)
+            return public(solver.settings)
+        if name == "proxqp":
+            from proxsuite import proxqp
+
+            return public(proxqp.Settings())
+        if name == "clarabel":
+            import clarabel
+
+            return public(clarabel.DefaultSettings())
+        if name == "piqp":
+            import piqp
+
+            return public(piqp.DenseSolver().settings)
+    except Exception:  # a solver's API we do not know: do not guess
+        return None
+    return None
+
+
+def check_options(solver: str | None, options: dict[str, Any], accepted: Sequence[str],
+                  where: str) -> None:
+    """Reject keywords that are neither ``accepted`` nor a setting of the backend that
+    will run (``solver``, or the fastest available): a misspelt option must not be
+    swallowed. TypeError names each unknown keyword, the closest accepted ones and the
+    backend's settings."""
+    name = solver or default_solver()
+    known = backend_options(name)
+    if known is None:
+        return
+    unknown = [k for k in options if k not in accepted and k not in known]
+    if not unknown:
+        return
+    import difflib
+
+    hints = []
+    for k in unknown:
+        close = difflib.get_close_matches(k, [*accepted, *known], n=2, cutoff=0.6)
+        hints.append(f"{k!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)"
+                                 if close else ""))
+    raise TypeError(f"{where} got unknown keyword(s) {', '.join(hints)}; it takes "
+                    f"{sorted(accepted)} and the settings of QP backend {name!r}: "
+                    f"{list(known) or 'none'}")
 
 
 @dataclass

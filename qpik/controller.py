@@ -72,6 +72,12 @@ class Solution:
         return self.hierarchy.active_upper
 
 
+#: Keywords of Controller() besides the QP backend's settings.
+_CONTROLLER_KEYWORDS = ("robot", "dt", "W", "solver", "limits", "method", "limit_gain",
+                        "margin", "fallback", "engine", "accel_max", "curvature",
+                        *engine_mod.HIERARCHY_OPTIONS)
+
+
 @dataclass
 class _Entry:
     task: Task
@@ -123,6 +129,9 @@ class Controller:
                                                       (robot.nv,)).copy(), "accel_max")
             if np.any(accel_max <= 0):
                 raise ValueError(f"accel_max must be positive, got {accel_max.tolist()}")
+        from .backends import check_options
+
+        check_options(solver, options, _CONTROLLER_KEYWORDS, "Controller()")
         if curvature is None:
             curvature = max(robot.reach, 1.0)
         self.curvature = checks.number(curvature, "curvature")
@@ -381,10 +390,11 @@ class Controller:
 
     def set_solver(self, solver: str) -> None:
         """Switch the QP backend (takes effect at the next solve)."""
-        from .backends import available_solvers
+        from .backends import available_solvers, check_options
 
         if solver not in available_solvers():
             raise ValueError(f"solver must be one of {available_solvers()}, got {solver!r}")
+        check_options(solver, self.options, _CONTROLLER_KEYWORDS, "set_solver()")
         self.solver = solver
         self._invalidate()
 

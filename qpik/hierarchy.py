@@ -80,6 +80,11 @@ class Hierarchy:
                  tikhonov: float = 0.0, step_damping: float = 0.0, **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        from .backends import check_options
+
+        check_options(solver, options, ("n", "dims", "W", "method", "solver", "fallback",
+                                        "damping", "threshold", "regularization", "rank_tol",
+                                        "tikhonov", "step_damping"), "Hierarchy()")
         for name, value in (("damping", damping), ("threshold", threshold),
                             ("regularization", regularization), ("rank_tol", rank_tol),
                             ("tikhonov", tikhonov), ("step_damping", step_damping)):

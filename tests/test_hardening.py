@@ -4,6 +4,7 @@ what is legal but doubtful gets a warning."""
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from qpik.errors import TaskFileError
@@ -72,3 +73,22 @@ def test_q0_outside_the_limits_is_a_warning_and_is_brought_back(tmp_path):
     for _ in range(sc.steps):
         q = c.step(q)
     assert sc.robot.q_min[j] <= q[j] <= sc.robot.q_max[j]
+
+
+def test_misspelt_options_are_rejected_with_what_is_accepted():
+    import qpik
+
+    r = qpik.load_robot("panda")
+    with pytest.raises(TypeError, match=r"'enigne' \(did you mean 'engine'\?\), 'max_iter'"
+                       ) as info:
+        qpik.Controller(r, 1e-3, solver="daqp", enigne="compiled", max_iter=3)
+    assert "iter_limit" in str(info.value) and "'daqp'" in str(info.value)
+    c = qpik.Controller(r, 1e-3, solver="daqp", iter_limit=500, tikhonov=0.0)  # real ones
+    assert c.options == {"iter_limit": 500, "tikhonov": 0.0}
+    with pytest.raises(TypeError, match=r"set_solver.*'iter_limit'.*'quadprog': none"):
+        c.set_solver("quadprog")  # daqp's setting means nothing to quadprog
+    J = r.jacobian(r.home)
+    with pytest.raises(TypeError, match=r"'eps_abss' \(did you mean 'eps_abs'\?\)"):
+        qpik.solve_hierarchy([(J, np.zeros(6))], solver="osqp", eps_abss=1e-3)
+    res = qpik.solve_hierarchy([(J, np.full(6, 0.01))], solver="osqp", eps_abs=1e-9)
+    assert res.status == "optimal"
