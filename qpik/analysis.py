@@ -57,7 +57,14 @@ def analyze(J: Any, tol: float = DEFAULT_TOL) -> JacobianAnalysis:
     U, s, Vt = np.linalg.svd(J, full_matrices=True)
     threshold = tol * max(1.0, float(s[0]) if s.size else 0.0)
     rank = int(np.count_nonzero(s > threshold))
-    manip = float(np.prod(s)) if m <= n else 0.0
+    with np.errstate(over="ignore"):
+        manip = float(np.prod(s)) if m <= n else 0.0
+    if not np.isfinite(manip):
+        from .errors import ResultOverflowError
+
+        raise ResultOverflowError(f"analyze: J's manipulability (the product of its "
+                                  f"singular values, the largest {s[0]:.3g}) overflows "
+                                  "float64; scale J down")
     if rank == min(m, n) and s.size:
         cond = float(s[0] / s[-1])
     else:

@@ -116,7 +116,39 @@ def weight(W: Any, n: int) -> Array | None:
     scale = float(np.abs(w).max())
     if float(np.abs(w - w.T).max()) > 1e-10 * max(1.0, scale):
         raise ValueError("W is not symmetric")
+    w = (w + w.T) / 2  # the factorisations below all read the same symmetric matrix
     _, info = lapack.dpotrf(w, lower=0, clean=0)
     if info != 0:
         raise ValueError("W is not positive definite (Cholesky factorisation failed)")
+    lam = np.linalg.eigvalsh(w)
+    if not lam[0] > W_COND_MAX ** -1 * lam[-1]:
+        # positive definite only by round-off: one factorisation may succeed, the next not
+        raise ValueError(f"W is not positive definite to working precision: its smallest "
+                         f"eigenvalue {lam[0]:.3g} is below 1e-12 of its largest "
+                         f"({lam[-1]:.3g})")
     return w
+
+
+def per_joint(value: Any, name: str, n: int) -> Array:
+    """One number for every joint, or ``n`` of them: a finite (n,) array."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be one number or {n} (one per joint), got shape "
+                         f"{a.shape}")
+    return vector(a, name, n)
+
+
+#: The largest condition number of W that qpik accepts (its factorisations stay exact).
+W_COND_MAX = 1e12
+
+
+def finite_result(x: Array, what: str) -> Array:
+    """x, or ResultOverflowError when finite input gave a non-finite answer."""
+    if not np.all(np.isfinite(x)):
+        from .errors import ResultOverflowError
+
+        raise ResultOverflowError(f"{what}: the answer overflows float64 (entries of size "
+                                  f"{np.nanmax(np.abs(x)):.3g}); scale the input down")
+    return x

@@ -125,8 +125,7 @@ class Controller:
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         if accel_max is not None:
-            accel_max = checks.vector(np.broadcast_to(np.asarray(accel_max, dtype=float),
-                                                      (robot.nv,)).copy(), "accel_max")
+            accel_max = checks.per_joint(accel_max, "accel_max", robot.nv)
             if np.any(accel_max <= 0):
                 raise ValueError(f"accel_max must be positive, got {accel_max.tolist()}")
         from .backends import check_options

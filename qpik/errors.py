@@ -51,6 +51,10 @@ class SolverError(QpikError, RuntimeError):
         super().__init__(f"QP backend {solver!r} failed: {status}")
 
 
+class ResultOverflowError(QpikError, OverflowError):
+    """Finite input whose exact answer is not a finite float64 (e.g. |ṗ|/σ above 1e308)."""
+
+
 class RobotLoadError(QpikError, ValueError):
     """A robot manifest or URDF that cannot be loaded."""
 

@@ -42,7 +42,7 @@ def resolved_rate(J: Any, pdot: Any, tol: float = DEFAULT_TOL) -> Array:
             f"the end effector cannot move along {a.blocked_directions.shape[1]} direction(s)",
             a,
         )
-    return np.linalg.solve(J, pdot)
+    return checks.finite_result(np.linalg.solve(J, pdot), "resolved_rate")
 
 
 def _whitened(J: Array, W: Array | None) -> tuple[Array, Any]:
@@ -84,18 +84,23 @@ def weighted_min_norm(J: Any, pdot: Any, W: Any = None, tol: float = DEFAULT_TOL
                 "eq. 3-49 needs J W⁻¹ Jᵀ invertible",
                 a,
             )
-    return back(Vt.T @ ((U.T @ pdot) / s))
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below
+        qdot = back(Vt.T @ ((U.T @ pdot) / s))
+    return checks.finite_result(qdot, "weighted_min_norm")
 
 
 def weighted_pinv(J: Any, W: Any = None, tol: float = DEFAULT_TOL) -> Array:
     """J_W⁺ = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹, truncated to the numerical rank when J is deficient."""
     J = checks.matrix(J, "J")
+    if J.shape[1] == 0:
+        raise ValueError(f"J must have at least one column (joint), got shape {J.shape}")
     W = checks.weight(W, J.shape[1])
     B, back = _whitened(J, W)
     U, s, Vt = np.linalg.svd(B, full_matrices=False)
     keep = s > tol * max(1.0, s[0] if s.size else 0.0)
-    Bp = (Vt[keep].T / s[keep]) @ U[:, keep].T
-    return back(Bp)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Bp = (Vt[keep].T / s[keep]) @ U[:, keep].T
+    return checks.finite_result(back(Bp), "weighted_pinv")
 
 
 def nullspace_projector(J: Any, W: Any = None, tol: float = DEFAULT_TOL) -> Array:
@@ -136,7 +141,9 @@ def damped_least_squares(
     lam2 = damping_for(s[-1] if J.shape[0] <= J.shape[1] else 0.0, damping, adaptive, threshold)
     denom = s * s + lam2
     gain = np.divide(s, denom, out=np.zeros_like(s), where=denom > 1e-300)
-    return back(Vt.T @ (gain * (U.T @ pdot)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        qdot = back(Vt.T @ (gain * (U.T @ pdot)))
+    return checks.finite_result(qdot, "damped_least_squares")
 
 
 def damping_for(sigma_min: float, damping: float, adaptive: bool, threshold: float) -> float:

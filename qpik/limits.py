@@ -75,8 +75,7 @@ def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT
     prev = None if qdot_prev is None else checks.vector(qdot_prev, "qdot_prev", robot.nv)
     acc = None
     if accel_max is not None:
-        acc = np.broadcast_to(np.asarray(accel_max, dtype=float), (robot.nv,)).copy()
-        acc = checks.vector(acc, "accel_max", robot.nv)
+        acc = checks.per_joint(accel_max, "accel_max", robot.nv)
         if np.any(acc <= 0):
             raise ValueError("accel_max must be positive")
         if prev is None:

@@ -92,3 +92,115 @@ def test_misspelt_options_are_rejected_with_what_is_accepted():
         qpik.solve_hierarchy([(J, np.zeros(6))], solver="osqp", eps_abss=1e-3)
     res = qpik.solve_hierarchy([(J, np.full(6, 0.01))], solver="osqp", eps_abs=1e-9)
     assert res.status == "optimal"
+
+
+# -- numeric functions: a named error or a finite answer inside the bounds ---------------------
+def qpik_raised(exc: BaseException) -> bool:
+    """A qpik error, or a ValueError/TypeError raised by qpik's own code (its checks) —
+    not one that escaped from numpy, scipy or a solver."""
+    import traceback
+
+    import qpik
+    from qpik.errors import QpikError
+
+    if isinstance(exc, QpikError):
+        return True
+    frames = traceback.extract_tb(exc.__traceback__)
+    root = qpik.__file__.rsplit("/", 1)[0]
+    return isinstance(exc, (ValueError, TypeError)) and bool(frames) and \
+        frames[-1].filename.startswith(root)
+
+
+def test_the_issues_numeric_cases():
+    import qpik
+    from qpik.errors import ResultOverflowError
+
+    rng = np.random.default_rng(17)
+    v = rng.standard_normal((5, 4))
+    W = v @ v.T + 1e-16 * np.eye(5)  # positive definite only by round-off
+    with pytest.raises(ValueError, match="not positive definite to working precision"):
+        qpik.weighted_min_norm(rng.standard_normal((2, 5)), [1, 1], W)
+    for solver in ("piqp", "daqp", "quadprog"):
+        J1 = rng.standard_normal((5, 4))
+        r = qpik.solve_hierarchy([(np.zeros((5, 4)), np.ones(5)), (J1, np.ones(5))], None,
+                                 -1.0, 1.0, solver=solver)
+        assert np.all(np.abs(r.qdot) <= 1 + 1e-9)
+        r = qpik.solve_hierarchy([(1e6 * J1, 1e150 * np.ones(5))], None, -1.0, 1.0,
+                                 solver=solver)
+        assert np.all(np.isfinite(r.qdot)) and np.all(np.abs(r.qdot) <= 1 + 1e-9)
+    with pytest.raises(ValueError, match="accel_max must be one number or 3"):
+        qpik.joint_velocity_bounds(qpik.load_robot("planar3r"), np.zeros(3), 1e-3,
+                                   qdot_prev=np.zeros(3), accel_max=[1, 2])
+    with pytest.raises(ValueError, match="at least one column"):
+        qpik.weighted_pinv(np.zeros((0, 0)), np.zeros((0, 0)))
+    for f in (lambda: qpik.weighted_min_norm([[0.1, 0]], [1e308]),
+              lambda: qpik.damped_least_squares([[0.1, 0]], [1e308], 0.0),
+              lambda: qpik.resolved_rate([[0.1]], [1e308]),
+              lambda: qpik.analyze(1e150 * np.eye(3))):
+        with pytest.raises(ResultOverflowError, match="overflows float64"):
+            f()
+
+
+def _fuzz_problem():
+    from hypothesis import strategies as st
+    from hypothesis.extra import numpy as hnp
+
+    fl = st.floats(-1e300, 1e300, allow_nan=False) | st.floats(-10, 10)
+
+    @st.composite
+    def problem(draw):
+        m, n = draw(st.integers(0, 5)), draw(st.integers(0, 5))
+        return (draw(hnp.arrays(np.float64, (m, n), elements=fl)),
+                draw(hnp.arrays(np.float64, (m,), elements=fl)))
+
+    return problem()
+
+
+def _check(call, bounded=False):
+    try:
+        x = call()
+    except Exception as exc:  # the property is about which ones escape
+        assert qpik_raised(exc), f"{type(exc).__name__} escaped: {exc}"
+        return
+    assert np.all(np.isfinite(x))
+    if bounded:
+        assert np.all(np.abs(x) <= 1 + 1e-9)
+
+
+def _fuzz(name):
+    import warnings
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    import qpik
+
+    calls = {
+        "weighted_min_norm": lambda J, p, k: qpik.weighted_min_norm(J, p),
+        "damped_least_squares": lambda J, p, k: qpik.damped_least_squares(J, p, k / 10),
+        "weighted_pinv": lambda J, p, k: qpik.weighted_pinv(J),
+        "analyze": lambda J, p, k: np.array([qpik.analyze(J).manipulability]),
+        "solve_hierarchy": lambda J, p, k: qpik.solve_hierarchy(
+            [(J, p), (J[::-1], p[::-1])], None, -1.0, 1.0,
+            solver=qpik.available_solvers()[k % len(qpik.available_solvers())]).qdot,
+        "solve_velocity_qp": lambda J, p, k: qpik.solve_velocity_qp(
+            J, p, None, -np.ones(J.shape[1]), np.ones(J.shape[1])).qdot,
+    }
+
+    @settings(max_examples=150, deadline=None, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(_fuzz_problem(), st.integers(0, 1000))
+    def prop(problem, k):
+        J, p = problem
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            _check(lambda: calls[name](J, p, k), name.startswith("solve"))
+
+    prop()
+
+
+@pytest.mark.parametrize("name", ["weighted_min_norm", "damped_least_squares",
+                                  "weighted_pinv", "analyze", "solve_hierarchy",
+                                  "solve_velocity_qp"])
+def test_fuzz_a_named_error_or_a_finite_answer_inside_the_bounds(name):
+    _fuzz(name)
