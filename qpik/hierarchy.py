@@ -142,8 +142,11 @@ class Hierarchy:
         """Resolve ``levels`` = [(J_k, ṗ_k[, row_weights_k]), ...] within the bounds."""
         lv = self._check_levels(levels)
         lo, up = checks.bounds(lower, upper, self.n)
-        return self.solve_trusted(lv, -self._inf if lo is None else lo,
-                                  self._inf if up is None else up)
+        with np.errstate(over="ignore", invalid="ignore"):  # reported below
+            out = self.solve_trusted(lv, -self._inf if lo is None else lo,
+                                     self._inf if up is None else up)
+        checks.finite_result(out.qdot, "solve_hierarchy")
+        return out
 
     def solve_trusted(self, lv, lo: Array, up: Array) -> HierarchyResult:
         """``solve`` without validation (hot path): lv = [(J, p, weights or None), ...]."""

@@ -193,8 +193,12 @@ class VelocityQP:
         pdot = checks.vector(pdot, "pdot", m)
         self.set_weight(checks.weight(W, n))
         lo, up = checks.bounds(lower, upper, n)
-        return self.solve_trusted(J, pdot, -self._inf if lo is None else lo,
-                                  self._inf if up is None else up)
+        with np.errstate(over="ignore", invalid="ignore"):  # reported below
+            out = self.solve_trusted(J, pdot, -self._inf if lo is None else lo,
+                                     self._inf if up is None else up)
+        # e.g. |ṗ|/σ beyond 1e308: the unbounded answer overflows before the bounds act
+        checks.finite_result(out.qdot, "solve_velocity_qp")
+        return out
 
     def solve_trusted(self, J: Array, pdot: Array, lo: Array, up: Array) -> VelocityResult:
         """``solve`` without validation, with the W of the last ``set_weight`` (hot path)."""

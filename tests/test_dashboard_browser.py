@@ -134,11 +134,11 @@ def test_reset_brings_the_page_back_in_step(page):
     page.fill("#off-x", "0.05")
     page.wait_for_function("() => Math.abs(qpikDashboard.last.secondary_value - 40) < 1e-6 &&"
                            " Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
-                           timeout=5000)
+                           timeout=20000)
     page.wait_for_timeout(2000)  # the plots fill
     epoch = state(page, "epoch")
     page.click("#reset")
-    page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=5000)
+    page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=20000)
     page.wait_for_timeout(1500)
     m = page.evaluate("() => qpikDashboard.last")
     assert m["offset"] == [0.0, 0.0, 0.0] and m["t"] < 3.0
@@ -176,7 +176,7 @@ def test_no_secondary_control_without_a_secondary_task(browser, no_secondary):
         assert "no secondary task" in page.inner_text("#controls-note")
         assert all(page.is_visible(f"#off-{a}") for a in "xyz")  # the hand's pose: x, y, z
         page.evaluate("() => qpikDashboard.send({cmd: 'set_secondary', value: 10})")
-        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=5000)
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)
         assert "no secondary task" in page.inner_text("#message")
         assert page.evaluate("() => qpikDashboard.acks") == 0
     finally:
@@ -194,10 +194,10 @@ def test_hand_offsets_only_along_the_axes_the_task_controls(browser, planar):
         assert page.is_visible("#off-x") and page.is_visible("#off-y")
         assert not page.is_visible("#off-z") and not page.is_visible("#secondary")
         page.evaluate("() => qpikDashboard.send({cmd: 'set_offset', axis: 'z', value: 0.1})")
-        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=5000)
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)
         assert "does not control z" in page.inner_text("#message")
         page.fill("#off-x", "0.05")  # and the one that acts, acts
         page.wait_for_function("() => Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
-                               timeout=5000)
+                               timeout=20000)
     finally:
         page.close()

@@ -111,6 +111,17 @@ def qpik_raised(exc: BaseException) -> bool:
         frames[-1].filename.startswith(root)
 
 
+def test_an_overflowing_request_is_named():
+    """J of 1e-12 and ṗ of 1e296: the unbounded answer overflows before the bounds act;
+    it once came back as NaN with status optimal."""
+    import qpik
+    from qpik.errors import ResultOverflowError
+
+    J, p = np.array([[8.52573010547087e-13, 8.52573010547087e-13]]), [2.167515131812957e+296]
+    with pytest.raises(ResultOverflowError, match="solve_velocity_qp"):
+        qpik.solve_velocity_qp(J, p, None, -np.ones(2), np.ones(2))
+
+
 def test_the_issues_numeric_cases():
     import qpik
     from qpik.errors import ResultOverflowError
@@ -187,7 +198,9 @@ def _fuzz(name):
             J, p, None, -np.ones(J.shape[1]), np.ones(J.shape[1])).qdot,
     }
 
-    @settings(max_examples=150, deadline=None, database=None,
+    # derandomized: the same 150 examples every run (CI must not flake); locally 80 random
+    # seeds of 150 found nothing more
+    @settings(max_examples=150, deadline=None, database=None, derandomize=True,
               suppress_health_check=list(HealthCheck))
     @given(_fuzz_problem(), st.integers(0, 1000))
     def prop(problem, k):

@@ -210,3 +210,42 @@ def test_recording_plays_offline(browser, tmp_path):
     assert all(u.startswith("file:") or u.startswith("data:") or u.startswith("blob:")
                for u in requests), [u for u in requests if not u.startswith("file:")]
     assert os.path.exists(html)
+
+
+def test_a_dead_meshcat_server_is_restarted_and_said_so(capfd):
+    """Issue 13: the MeshCat child dies (killed); the display thread restarts it on the
+    same port with the whole scene, says so on the terminal, and gives up after
+    RESTARTS tries while the caller runs on."""
+    import http.client
+
+    from qpik.viz.viewer import RESTARTS
+
+    scenario = demo_scenario("planar2r")
+    viewer = Viewer(scenario.robot)
+    try:
+        viewer.start()
+        port = viewer.server.web_port
+        for k in range(1, RESTARTS + 2):
+            old = viewer.server.pid
+            os.kill(old, signal.SIGKILL)
+            end = time.time() + 10
+            while viewer.server.alive and time.time() < end:  # reaped by poll()
+                time.sleep(0.05)
+            viewer.push(scenario.q0)
+            assert viewer.flush(30)
+            if k <= RESTARTS:
+                assert viewer.state == "ok" and viewer.restarts == k
+                assert viewer.server.alive and viewer.server.web_port == port
+                c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+                c.request("GET", "/static/")
+                assert c.getresponse().status == 200
+                c.close()
+            else:
+                assert viewer.state == "lost" and viewer.restarts == RESTARTS
+        err = capfd.readouterr().err
+        assert err.count("died; restarting it on port") == RESTARTS
+        assert "the 3-D view is gone; the controller runs on" in err
+        viewer.push(scenario.q0)  # a lost view: pushing goes on, nothing raises
+        assert viewer.flush(10)
+    finally:
+        viewer.close()

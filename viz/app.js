@@ -19,7 +19,13 @@
   mc.onload = () => {
     state.viewer = new MeshCat.Viewer($("meshcat-pane"));
     window.viewer = state.viewer;
-    state.viewer.connect(`ws://${mcHost}/`);
+    // MeshCat's viewer does not reconnect by itself: when its server is restarted (qpik
+    // restarts a dead one on the same port), connect again.
+    const connectViewer = () => {
+      state.viewer.connect(`ws://${mcHost}/`);
+      state.viewer.connection.onclose = () => setTimeout(connectViewer, 1000);
+    };
+    connectViewer();
     // The server replays the scene in order and qpik sends its ready node last: until it
     // is here, say that the scene is loading (a Panda's meshes take seconds).
     const ready = () => {
@@ -148,6 +154,9 @@
       epoch = m.epoch;
       for (const a of [t, ...qdot, ...err, manip, sigma, ...limitSeries]) a.length = 0;
     }
+    if (m.viewer === "restarting") $("view-status").textContent = "the 3-D view's server died: restarting it…";
+    else if (m.viewer === "lost") $("view-status").textContent = "the 3-D view is lost (its server died repeatedly); the controller runs on";
+    else if ($("view-status").textContent.startsWith("the 3-D view")) $("view-status").textContent = "";
     if (cfg.secondary) showValue(sec, m.secondary_value, secDigits);
     ["x", "y", "z"].forEach((axis, i) => {
       if (cfg.offset_axes.includes(axis)) showValue($(`off-${axis}`), m.offset[i], 3);

@@ -141,6 +141,9 @@ class DashboardSession:
             "hand_drift_m": mon.last_pos_drift, "hand_drift_max_m": mon.pos_drift,
             "elbow": elbow, "swivel_deg": math.degrees(mon.swivel()) if mon._swivel_fids
             else None, "_J0": J0, "epoch": self.epoch,
+            # the 3-D view's server: "ok", "restarting" or "lost" (qpik.viz.Viewer._revive)
+            "viewer": getattr(live.viewer, "state", "ok"),
+            "viewer_restarts": getattr(live.viewer, "restarts", 0),
             # what the controls act on, as it is now (a sine or a circle moves them)
             "offset": self._hand_offset().tolist(), "secondary_value": self._secondary_value(),
         }

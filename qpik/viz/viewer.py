@@ -12,6 +12,7 @@ milliseconds of zmq round trips). ``show`` displays synchronously (tests, record
 from __future__ import annotations
 
 import secrets
+import sys
 import threading
 import time
 import warnings
@@ -38,6 +39,8 @@ with warnings.catch_warnings():
 WARN_COLOR = 0xE02020
 #: Joints closer than this to a limit [rad or m] are drawn in the warning colour.
 WARN_MARGIN = 0.1
+#: How many times a dead MeshCat server is restarted before the view is given up.
+RESTARTS = 3
 
 
 def load_visuals(robot: Robot) -> tuple[pin.Model, pin.GeometryModel]:
@@ -67,12 +70,15 @@ class Viewer:
         self.robot, self.fps, self.overlays = robot, fps, overlays
         self.warn_margin = warn_margin
         self._own_server = server is None
+        self._host, self._allow_ports = host, tuple(allow_ports)
         self.server = server or MeshcatServer(host=host, allow_ports=allow_ports)
         self.vis = self.server.visualizer()
-        model, geom = load_visuals(robot)
-        self.viz = MeshcatVisualizer(model, geom, geom)
-        self.viz.initViewer(viewer=self.vis)
-        self.viz.loadViewerModel(rootNodeName="robot")
+        self._visuals = load_visuals(robot)
+        self._load_model()
+        #: "ok", "restarting" (the MeshCat server died and is being restarted) or "lost"
+        #: (it died RESTARTS times); ``restarts`` counts the restarts.
+        self.state, self.restarts = "ok", 0
+        self.view: View | None = None
         self._data = robot.model.createData()
         self._trails = {"hand": deque(maxlen=trail), "elbow": deque(maxlen=trail)}
         self._joint_warn: list[bool | None] = [None] * robot.nv
@@ -95,6 +101,49 @@ class Viewer:
     def url(self) -> str:
         return self.server.web_url
 
+    def _load_model(self) -> None:
+        model, geom = self._visuals
+        self.viz = MeshcatVisualizer(model, geom, geom)
+        self.viz.initViewer(viewer=self.vis)
+        self.viz.loadViewerModel(rootNodeName="robot")
+
+    def _revive(self) -> bool:
+        """The MeshCat server this viewer started has died: start it again on the same
+        port (the page reconnects there) and send the whole scene, at most RESTARTS
+        times; say so on the terminal. Returns whether the view is back."""
+        if self.state == "lost":
+            return False
+        if self.restarts >= RESTARTS:
+            self.state = "lost"
+            print(f"qpik: the MeshCat server died again after {RESTARTS} restarts: the 3-D "
+                  "view is gone; the controller runs on", file=sys.stderr, flush=True)
+            return False
+        self.restarts += 1
+        self.state = "restarting"
+        port = self.server.web_port
+        print(f"qpik: the MeshCat server (pid {self.server.pid}) died; restarting it on port "
+              f"{port} ({self.restarts}/{RESTARTS})", file=sys.stderr, flush=True)
+        try:
+            self.server.stop()
+            self.server = MeshcatServer(port=port, host=self._host,
+                                        allow_ports=self._allow_ports)
+            with self._io:
+                self.vis = self.server.visualizer()
+                self._load_model()
+                self._joint_warn = [None] * self.robot.nv
+                self._targets = []
+                if self.overlays:
+                    self._init_overlays()
+                if self.view is not None:
+                    self._apply_view(self.view)
+                self.mark_ready()
+        except Exception as exc:  # a port taken meanwhile, a server that does not start
+            print(f"qpik: the MeshCat server could not be restarted: {exc}", file=sys.stderr,
+                  flush=True)
+            return self._revive()
+        self.state = "ok"
+        return True
+
     # -- scene set-up ------------------------------------------------------------------
     def _init_overlays(self) -> None:
         v = self.vis["qpik"]
@@ -114,6 +163,11 @@ class Viewer:
         around one) fills the view (:mod:`qpik.viz.camera`); ``aspect`` is the view's
         width/height."""
         view = frame_robot(self.robot, qs, aspect)
+        self._apply_view(view)
+        self.view = view
+        return view
+
+    def _apply_view(self, view: View) -> None:
         # MeshCat's orbit controls always look at the world origin (their target is the
         # camera's parent origin, which three.js's lookAt reads in world coordinates):
         # the scene is moved instead, the robot's bounding sphere to the origin, the grid
@@ -124,8 +178,6 @@ class Viewer:
             for node in ("/Grid", "/Axes"):
                 self.vis[node].set_transform(shift)
         self.set_camera((0.0, 0.0, 0.0), view.meshcat_offset())
-        self.view = view
-        return view
 
     def set_camera(self, target=(0.0, 0.0, 0.5), position=(1.4, 0.7, 1.1)) -> None:
         """Look at ``target`` (base coordinates) from ``position`` (relative, three.js y-up)."""
@@ -245,6 +297,10 @@ class Viewer:
                 self._latest = None
                 seq = self._pushed
             t0 = time.perf_counter()
+            if self._own_server and not self.server.alive and not self._revive():
+                self._shown_seq = seq  # nothing to show on: the loop runs on
+                time.sleep(period)
+                continue
             try:
                 self.show(q, info)
             except zmq.ZMQError:  # a timeout leaves the REQ socket mid-exchange
