@@ -24,15 +24,7 @@ import numpy as np
 
 from .checks import Array
 from .inverse import damping_for
-from .singular import (
-    GAMMA_SKIP,
-    SIGMA0_RATIO,
-    STOP_RATIO,
-    freeze,
-    request_gain,
-    step_freeze,
-    stop_ramp,
-)
+from .singular import GAMMA_SKIP, freeze, request_gain, rho_damped, step_freeze, stop_ramp
 from .subspace import LevelSolver, decompose
 
 #: One level as the hierarchy hands it over: row-weighted J and ṗ.
@@ -68,8 +60,7 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
             else:
                 rho = step_h * res_norm
                 gain = s / (s * s + lam2 + rho)
-                acted = step_h > 0 and bool(s[-1] ** 2 < SIGMA0_RATIO ** 2 * rho or
-                                            s[-1] < 2.0 * STOP_RATIO * np.sqrt(dec.fro2))
+                acted = step_h > 0 and rho_damped(float(s[-1]), rho, dec.fro2)
                 if acted:
                     gain = gain * stop_ramp(s, dec.fro2)
             step = Z @ (dec.Vt[:r].T @ (gain * (dec.U[:, :r].T @ res)))

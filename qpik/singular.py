@@ -70,6 +70,13 @@ def request_gain(s: Array, request_norm: float, h: float, fro: float,
     return ramp * np.divide(s, denom, out=np.zeros_like(s), where=denom > 0.0)
 
 
+def rho_damped(s_min: float, rho: float, fro: float) -> bool:
+    """Whether a least-squares level damped by ρ = h‖r‖ is in the band where the stop
+    ramp applies too: σ_min < σ₀ = 2√ρ, or below 2σ_stop (status "singular")."""
+    return bool(s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho
+                or s_min < 2.0 * STOP_RATIO * np.sqrt(fro))
+
+
 def stop_ramp(s: Array, fro: float) -> Array:
     """ramp(σᵢ) of :func:`request_gain` alone (least-squares levels, whose damping is
     their ρ)."""

@@ -31,7 +31,7 @@ import scipy.linalg
 from .backends import SolverChain, available_solvers
 from .checks import Array, fast_clip
 from .errors import SolverError
-from .singular import GAMMA_SKIP, SIGMA0_RATIO, STOP_RATIO, step_freeze, stop_ramp
+from .singular import GAMMA_SKIP, rho_damped, step_freeze, stop_ramp
 
 #: Exact active-set backends that take over a QP when the chosen backend fails on it.
 RECOVERY_SOLVERS = ("daqp", "quadprog")
@@ -209,8 +209,7 @@ class LevelSolver:
         b = dec.U[:, :rank].T @ r
         damped = False
         if self.step_damping > 0:
-            damped = bool(s[-1] ** 2 < SIGMA0_RATIO ** 2 * rho
-                          or s[-1] < 2.0 * STOP_RATIO * np.sqrt(dec.fro2))
+            damped = rho_damped(float(s[-1]), rho, dec.fro2)
             if damped:
                 b = b * stop_ramp(s, dec.fro2)
         g = np.zeros(d)

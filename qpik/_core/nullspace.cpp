@@ -49,17 +49,9 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
       } else {  // ρ = h‖r‖ and the stop ramp, as the cascade's least-squares levels
         const double rho = h_ * r_norm;
         lam2 += rho;
-        if (!w.alg.fast() && h_ > 0) {
-          const double s_min = w.alg.sigma_min_kept();
-          acted = s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho ||
-                  s_min < 2.0 * STOP_RATIO * std::sqrt(w.alg.fro2());
-        }
-        if (acted) {
-          const auto s = w.alg.singular_values().head(rank);
-          gain_.resize(rank);
-          for (int i = 0; i < rank; ++i)
-            gain_[i] = stop_ramp(s[i], w.alg.fro2()) * s[i] / (s[i] * s[i] + lam2);
-        }
+        acted = !w.alg.fast() && h_ > 0 && rho_damped(w.alg.sigma_min_kept(), rho,
+                                                      w.alg.fro2());
+        if (acted) ramped_gain(w.alg.singular_values().head(rank), lam2, w.alg.fro2(), gain_);
       }
       if (acted)
         w.alg.gain_apply(w.r, gain_, w.c);

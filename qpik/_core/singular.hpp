@@ -29,11 +29,27 @@ inline FilterFloor filter_floor(double h, double request_norm) {
   return {SIGMA0_RATIO * std::sqrt(h * request_norm), 2.0 * STOP_RATIO};
 }
 
+
 // ramp(σ) = clip(σ/σ_stop − 1, 0, 1).
 inline double stop_ramp(double s, double fro2) {
   const double stop = STOP_RATIO * std::sqrt(fro2);
   if (!(stop > 0.0)) return 1.0;
   return std::min(std::max(s / stop - 1.0, 0.0), 1.0);
+}
+
+// Whether a least-squares level damped by ρ = h‖r‖ is in the band where the stop ramp
+// applies too (twin of singular.rho_damped).
+inline bool rho_damped(double s_min, double rho, double fro2) {
+  return s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho ||
+         s_min < 2.0 * STOP_RATIO * std::sqrt(fro2);
+}
+
+// gain_i = ramp(σᵢ)·σᵢ/(σᵢ² + lam2): a ρ-damped level's step in the band.
+template <class S, class G>
+void ramped_gain(const S& s, double lam2, double fro2, G& gain) {
+  gain.resize(s.size());
+  for (Eigen::Index i = 0; i < s.size(); ++i)
+    gain[i] = stop_ramp(s[i], fro2) * s[i] / (s[i] * s[i] + lam2);
 }
 
 // Per singular direction, the step per unit of request ramp(σᵢ)·σᵢ/(σᵢ² + base + λᵢ²)

@@ -446,16 +446,9 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
     c_ -= w_;
   } else {
     const double lam2 = regularization_ * alg_.fro2() + rho_;
-    if (!alg_.fast() && h_ > 0) {
-      const double s_min = alg_.sigma_min_kept();
-      damped_ = s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho_ ||
-                s_min < 2.0 * STOP_RATIO * std::sqrt(alg_.fro2());
-    }
+    damped_ = !alg_.fast() && h_ > 0 && rho_damped(alg_.sigma_min_kept(), rho_, alg_.fro2());
     if (damped_) {  // the stop ramp on top of the damping
-      const auto s = alg_.singular_values().head(alg_.rank());
-      gain_.resize(alg_.rank());
-      for (int i = 0; i < alg_.rank(); ++i)
-        gain_[i] = stop_ramp(s[i], alg_.fro2()) * s[i] / (s[i] * s[i] + lam2);
+      ramped_gain(alg_.singular_values().head(alg_.rank()), lam2, alg_.fro2(), gain_);
       alg_.gain_apply(r_, gain_, c_);
     } else {
       alg_.pinv_apply(r_, lam2, c_);
