@@ -149,6 +149,8 @@ def finite_result(x: Array, what: str) -> Array:
     if not np.all(np.isfinite(x)):
         from .errors import ResultOverflowError
 
-        raise ResultOverflowError(f"{what}: the answer overflows float64 (entries of size "
-                                  f"{np.nanmax(np.abs(x)):.3g}); scale the input down")
+        finite = np.abs(x[np.isfinite(x)])
+        largest = f"{finite.max():.3g}" if finite.size else "none finite"
+        raise ResultOverflowError(f"{what}: the answer overflows float64 (largest finite "
+                                  f"entry: {largest}); scale the input down")
     return x

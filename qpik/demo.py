@@ -119,11 +119,11 @@ class LiveRun:
 
     def print_status(self) -> None:
         m = self.monitor
-        sw = np.degrees(m.swivel()) if m._swivel_fids else float("nan")
+        # a robot without an elbow (the planar arms) has no swivel angle to show
+        elbow = (f"elbow angle {np.degrees(m.swivel()):6.1f} deg  " if m._swivel_fids else "")
         us = np.median(self.solve_us[-500:]) if self.solve_us else float("nan")
         sys.stdout.write(f"\rstep {m.steps:7d}  t {self.controller.time:7.2f} s  hand drift "
-                         f"{m.last_pos_drift:.1e} m  elbow angle {sw:6.1f} deg  solve "
-                         f"{us:6.1f} µs  ")
+                         f"{m.last_pos_drift:.1e} m  {elbow}solve {us:6.1f} µs  ")
         sys.stdout.flush()
 
     def metrics(self) -> dict[str, Any]:

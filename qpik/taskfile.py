@@ -256,6 +256,7 @@ def load_task_file(path: str | Path) -> Scenario:
         notes.append(f"{path}: q0 is outside the joint limits of {', '.join(outside)}: the "
                      "limit bounds bring it back inside, at the speed limit_gain allows")
     levels = _levels(v, raw["levels"], robot)
+    notes += _far_trajectories(v, levels, robot, duration, path)
     for level in levels:
         for spec in level:
             if spec["gain"] * dt > MAX_GAIN_DT:
@@ -275,6 +276,32 @@ def load_task_file(path: str | Path) -> Scenario:
             except (QpikError, ValueError) as exc:
                 raise v.fail(spec["key"], str(exc)) from None
     return scenario
+
+
+def _far_trajectories(v: _Validator, levels: list[list[dict[str, Any]]], robot: Robot,
+                      duration: float, path: Path) -> list[str]:
+    """Notes for position paths that leave the robot's workspace by far (a radius of
+    1e9 is valid TOML and a finite number, but surely not what the user meant); an error
+    for a path whose target overflows (a radius of 1e308: 2r is infinite)."""
+    notes = []
+    times = np.linspace(0.0, duration, 401)
+    for level in levels:
+        for spec in level:
+            traj = spec.get("trajectory")
+            if spec["type"] not in ("pose", "position") or traj is None:
+                continue
+            with np.errstate(over="ignore", invalid="ignore"):
+                path_points = np.array([traj(t)[0][:3] for t in times])
+                extent = float(np.max(np.abs(path_points)))  # along one axis: no overflow
+            if not np.isfinite(extent):
+                raise v.fail(f"{spec['key']}.trajectory", "the target's path overflows "
+                             "(its size is too large to compute with): give it in metres")
+            if extent > 2 * robot.reach:
+                notes.append(f"{path}: {spec['key']}.trajectory moves the target {extent:.3g}"
+                             f" m along an axis from its start, more than twice {robot.name}'s"
+                             f" reach ({robot.reach:.3g} m): the task cannot be met and will "
+                             "stall")
+    return notes
 
 
 def _load_robot(v: _Validator, name: str, path: Path) -> Robot:

@@ -11,14 +11,15 @@ import pytest
 pytestmark = pytest.mark.browser
 
 
-def serve(*args):
-    """Start ``qpik ARGS`` (a demo or ``run --viz``); yields the dashboard's URL."""
+def serve(*args, process=False):
+    """Start ``qpik ARGS`` (a demo or ``run --viz``); yields the dashboard's URL (and the
+    process, with ``process=True``)."""
     p = subprocess.Popen([sys.executable, "-m", "qpik.cli", *args], stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True)
     line = p.stdout.readline()
     match = re.search(r"open (http://127\.0\.0\.1:\d+/)", line)
     assert match, line
-    yield match.group(1)
+    yield (match.group(1), p) if process else match.group(1)
     p.terminate()
     p.wait(20)
     p.stdout.close()
@@ -199,5 +200,64 @@ def test_hand_offsets_only_along_the_axes_the_task_controls(browser, planar):
         page.fill("#off-x", "0.05")  # and the one that acts, acts
         page.wait_for_function("() => Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
                                timeout=20000)
+    finally:
+        page.close()
+
+
+@pytest.fixture
+def planar_process():
+    yield from serve("demo", "--robot", "planar2r", process=True)
+
+
+def meshcat_child(p) -> int:
+    out = subprocess.run(["pgrep", "-P", str(p.pid), "-f", "qpik.viz.meshcat_server"],
+                         capture_output=True, text=True).stdout.split()
+    assert len(out) == 1, out
+    return int(out[0])
+
+
+def test_a_dead_3d_view_is_restarted_and_the_page_says_so(browser, planar_process):
+    """Issue 13: the MeshCat child is killed; the page says the view is restarting,
+    reconnects to the new server (on the same port) while the plots go on, and says the
+    view is lost once the restarts are used up."""
+    import os
+    import signal
+
+    from qpik.viz.viewer import RESTARTS
+
+    url, p = planar_process
+    page = open_page(browser, url)
+    try:
+        page.wait_for_function("() => window.viewer && viewer.connection.readyState === 1 "
+                               "&& document.getElementById('view-status').textContent === ''",
+                               timeout=60000)
+        page.evaluate("""() => {
+            window.seen = [];
+            const el = document.getElementById('view-status');
+            new MutationObserver(() => seen.push(el.textContent))
+                .observe(el, {childList: true, characterData: true, subtree: true});
+            window.firstConnection = viewer.connection;
+        }""")
+        os.kill(meshcat_child(p), signal.SIGKILL)
+        page.wait_for_function("() => qpikDashboard.last.viewer_restarts === 1 && "
+                               "qpikDashboard.last.viewer === 'ok'", timeout=60000)
+        page.wait_for_function("() => viewer.connection !== firstConnection && "
+                               "viewer.connection.readyState === 1", timeout=30000)
+        assert any("restarting" in text for text in page.evaluate("() => seen")), \
+            page.evaluate("() => seen")
+        n0 = page.evaluate("() => qpikDashboard.received")
+        page.wait_for_timeout(500)
+        assert page.evaluate("() => qpikDashboard.received") > n0  # the plots went on
+        for k in range(RESTARTS):
+            os.kill(meshcat_child(p), signal.SIGKILL)
+            if k < RESTARTS - 1:
+                page.wait_for_function(f"() => qpikDashboard.last.viewer_restarts === {k + 2}"
+                                       " && qpikDashboard.last.viewer === 'ok'",
+                                       timeout=60000)
+        page.wait_for_function("() => qpikDashboard.last.viewer === 'lost'", timeout=60000)
+        assert "is lost" in page.inner_text("#view-status")
+        n0 = page.evaluate("() => qpikDashboard.received")
+        page.wait_for_timeout(500)
+        assert page.evaluate("() => qpikDashboard.received") > n0  # the controller runs on
     finally:
         page.close()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from qpik.errors import TaskFileError
-from qpik.taskfile import load_task_file
+from qpik.taskfile import load_task_file, shipped_task_files
 
 BASE = """description = "srs7: hand held"
 robot = "srs7"
@@ -56,6 +56,27 @@ def test_a_byte_order_mark_is_read(tmp_path):
     f = write(tmp_path, BASE, encoding="utf-8-sig")
     assert f.read_bytes()[:3] == b"\xef\xbb\xbf"
     assert load_task_file(f).description == "srs7: hand held"
+
+
+@pytest.mark.parametrize("radius, far", [(0.05, False), (1.0, False), (50.0, True),
+                                          (1e300, True)])
+def test_a_path_far_beyond_the_reach_is_a_warning(tmp_path, radius, far):
+    """A circle of radius 1e300 m is a finite number: loaded, but the user hears that the
+    hand cannot follow it (the srs7 reaches about 1 m)."""
+    text = shipped_task_files()["hand_circle"].read_text()
+    assert "radius = 0.05" in text
+    sc = load_task_file(write(tmp_path, text.replace("radius = 0.05", f"radius = {radius}")))
+    assert sc.robot.reach < 25
+    assert bool(sc.notes) == far, sc.notes
+    if far:
+        assert "levels[0].tasks[0].trajectory" in sc.notes[0] and "reach" in sc.notes[0]
+
+
+def test_a_path_whose_target_overflows_is_an_error(tmp_path):
+    text = shipped_task_files()["hand_circle"].read_text().replace("radius = 0.05",
+                                                                   "radius = 1e308")
+    with pytest.raises(TaskFileError, match=r"levels\[0\]\.tasks\[0\]\.trajectory: .*overflows"):
+        load_task_file(write(tmp_path, text))
 
 
 def test_q0_outside_the_limits_is_a_warning_and_is_brought_back(tmp_path):
