@@ -8,9 +8,11 @@ from .analysis import DEFAULT_TOL as DEFAULT_TOL
 from .analysis import JacobianAnalysis as JacobianAnalysis
 from .analysis import analyze as analyze
 from .backends import available_solvers as available_solvers
+from .collision import CollisionAvoidance as CollisionAvoidance
 from .controller import Controller as Controller
 from .controller import Solution as Solution
 from .errors import FrameNotFoundError as FrameNotFoundError
+from .errors import ObstacleError as ObstacleError
 from .errors import QpikError as QpikError
 from .errors import RobotLoadError as RobotLoadError
 from .errors import SingularJacobianError as SingularJacobianError
@@ -25,6 +27,7 @@ from .inverse import weighted_min_norm as weighted_min_norm
 from .inverse import weighted_pinv as weighted_pinv
 from .jacobian import axis_jacobian as axis_jacobian
 from .limits import joint_velocity_bounds as joint_velocity_bounds
+from .obstacle import Obstacle as Obstacle
 from .qp import VelocityQP as VelocityQP
 from .qp import VelocityResult as VelocityResult
 from .qp import solve_velocity_qp as solve_velocity_qp

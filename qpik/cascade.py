@@ -36,6 +36,14 @@ class CascadeResult:
     message: str = ""
     level_status: list[str] = field(default_factory=list)
     recovered_from: str = ""
+    #: One status per group of inequality rows: "optimal" (they hold), "relaxed" (held
+    #: at the smallest violation the levels above and the bounds allow) or "failed".
+    inequality_status: list[str] = field(default_factory=list)
+
+
+#: A group of inequality rows G qdot <= h that holds from level ``k`` down: above the
+#: tasks of level k, below those of level k − 1 (k = number of levels: below them all).
+Inequality = tuple[int, Array, Array]
 
 
 class Cascade:
@@ -58,17 +66,52 @@ class Cascade:
             self.vqp.set_weight(W)
         self.tie_break = ls_tie_break_needed(len(dims), self.hard0)
 
-    def solve(self, lv: list[WeightedLevel], lo: Array, up: Array) -> CascadeResult:
-        x = fast_clip(np.zeros(self.n), lo, up)
+    def _set_rows(self, rows: tuple[Array, Array] | None) -> None:
+        self.qp.rows = rows
+        if self.vqp is not None:
+            self.vqp._qp.rows = rows
+
+    def _inequalities(self, groups: Sequence[Inequality], k: int, x: Array, Z: Array,
+                      lo: Array, up: Array, out: CascadeResult, notes: list[str]) -> Array:
+        """The inequality groups of level k, in order: each holds from here down."""
+        for level, G, h in groups:
+            if level != k or not h.size:
+                continue
+            x, h_kept, status, name = self.levels.inequality(G, h, x, Z, lo, up)
+            out.inequality_status.append(status)
+            if name not in ("none", "closed form"):
+                out.solver = name
+            if status != OPTIMAL:
+                notes.append(f"inequality rows before level {k}: {status} (the levels above "
+                             "and the bounds do not let them hold)")
+            rows = self.qp.rows
+            self._set_rows((G, h_kept) if rows is None else
+                           (np.vstack([rows[0], G]), np.concatenate([rows[1], h_kept])))
+        return x
+
+    def solve(self, lv: list[WeightedLevel], lo: Array, up: Array,
+              inequalities: Sequence[Inequality] = ()) -> CascadeResult:
+        self._set_rows(None)
+        try:
+            return self._solve(lv, lo, up, inequalities)
+        finally:
+            self._set_rows(None)
+
+    def _solve(self, lv: list[WeightedLevel], lo: Array, up: Array,
+               inequalities: Sequence[Inequality]) -> CascadeResult:
+        start = x = fast_clip(np.zeros(self.n), lo, up)
         Z, gap = self.Z0, float("inf")
         out = CascadeResult(x, OPTIMAL, 1.0, "closed form")
         notes, recovered = [], []
         for k, (J, p) in enumerate(lv):
+            x = self._inequalities(inequalities, k, x, Z, lo, up, out, notes)
             if Z.shape[1] == 0:  # the higher levels fixed every joint velocity
                 out.level_status.append(OPTIMAL)
                 continue
             if k == 0 and self.hard0:
-                r = self.vqp.solve_level(J, p, lo, up)
+                # where inequality rows pushed x̄ off clip(0) (an obstacle nearer than
+                # d_s), the level's least-squares fallback starts from there
+                r = self.vqp.solve_level(J, p, lo, up, None if x is start else x)
                 x, Z, gap = r.x, r.Z, r.sigma_gap
                 out.status, out.alpha, out.solver = r.status, r.alpha, r.solver
                 out.level_status.append(r.status)
@@ -84,6 +127,7 @@ class Cascade:
             if step.solver not in ("closed form", "none"):
                 out.solver = step.solver
             notes.append(f"level {k}: {step.message}" if step.message else "")
+        x = self._inequalities(inequalities, len(lv), x, Z, lo, up, out, notes)
         # The W-norm decides what the levels left free, and what a least-squares level 0
         # left free when it is alone.
         tie_break = self.tie_break or out.status == LEAST_SQUARES
@@ -95,3 +139,4 @@ class Cascade:
         out.message = "; ".join(n for n in notes if n)
         out.recovered_from = "; ".join(r for r in recovered if r)
         return out
+

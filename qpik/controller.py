@@ -26,7 +26,9 @@ import numpy as np
 from . import checks
 from . import engine as engine_mod
 from .checks import Array
+from .collision import D_I, D_S, XI, CollisionAvoidance
 from .engine import ENGINES, CompiledStep
+from .errors import ObstacleError
 from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
 from .progress import STALLED, StallMonitor
@@ -57,6 +59,10 @@ class Solution:
     engine: str = "reference"
     stalled: tuple[str, ...] = ()
     solve_status: str = ""
+    #: With collision avoidance (:meth:`Controller.add_collision_avoidance`): the
+    #: smallest distance of any pair at this step's q (m) and its two names.
+    min_distance: float = float("inf")
+    min_distance_pair: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.solve_status:
@@ -143,6 +149,7 @@ class Controller:
         self.limit_gain, self.margin = limit_gain, margin
         self.fallback, self.options = tuple(fallback), options
         self._entries: list[_Entry] = []
+        self._collisions: list[CollisionAvoidance] = []
         self._hierarchy: Hierarchy | None = None
         self.time = 0.0
         self._fast_step = None
@@ -224,6 +231,34 @@ class Controller:
         self._entries.append(_Entry(task, int(priority), float(weight)))
         self._invalidate()
         return task
+
+    def add_collision_avoidance(self, obstacles: Sequence[Any] = (),
+                                self_collision: bool = True, d_i: float = D_I,
+                                d_s: float = D_S, xi: float = XI, priority: int = 0,
+                                pairs: Sequence[Sequence[str]] | None = None,
+                                exclude: Sequence[Sequence[str]] = ()) -> CollisionAvoidance:
+        """Keep the robot's links apart from each other (``self_collision``) and from the
+        ``obstacles`` (:class:`qpik.Obstacle` or tables of its fields) by the velocity
+        damper of :mod:`qpik.collision`: pairs nearer than ``d_i`` (m) approach at most
+        at ``xi`` (m/s) there, and never nearer than ``d_s``. The rows hold from
+        ``priority`` down: above the tasks of that priority, below those of higher ones
+        (0: above every task, for safety). Call again for another group of pairs with
+        its own distances. Only the QP method has inequalities."""
+        if self.method != "qp":
+            raise ObstacleError("collision avoidance is an inequality: method="
+                                f"{self.method!r} has none; use method='qp'")
+        if self.engine_request == "compiled":
+            raise engine_mod.EngineError(f"engine='compiled' cannot run this controller: "
+                                         f"{engine_mod.COLLISION_REASON}")
+        group = CollisionAvoidance(self.robot, self.dt, obstacles, self_collision, d_i, d_s,
+                                   xi, priority, pairs, exclude)
+        self._collisions.append(group)
+        self._invalidate()
+        return group
+
+    @property
+    def collision_groups(self) -> list[CollisionAvoidance]:
+        return list(self._collisions)
 
     def remove_task(self, task: Task) -> None:
         before = len(self._entries)
@@ -311,11 +346,12 @@ class Controller:
                                      out=(self._lo, self._up))
         else:
             lo, up = self._no_lo, self._no_up
+        inequalities, closest = self._collision_rows(now)
         t2 = time.perf_counter()
         if not all(np.isfinite(p).all() for _, p, _ in levels):
             res = self._nonfinite(levels, lo, up)
         else:
-            res = self._hierarchy.solve_trusted(levels, lo, up)
+            res = self._hierarchy.solve_trusted(levels, lo, up, inequalities)
         flags = self._monitor.update(now, res.level_status,
                                      [float(np.sqrt(p @ p)) for _, p, _ in levels],
                                      res.residuals)
@@ -326,8 +362,26 @@ class Controller:
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
                         "total": t3 - t0}, res.method_used, res.solver, res.message,
                        res.level_status, res, stalled=stalled, solve_status=res.status)
+        if closest is not None:
+            sol.min_distance, sol.min_distance_pair = closest.distance, closest.names
         self._last = sol
         return sol
+
+    def _collision_rows(self, now: float):
+        """The inequality rows of every collision group at the current kinematics, with
+        the level each holds from, and the nearest pair of all groups."""
+        rows, closest = [], None
+        if not self._collisions:
+            return rows, closest
+        prios = sorted({e.priority for e in self._entries})
+        for group in self._collisions:
+            G, h = group.rows(now)
+            if h.size:
+                rows.append((sum(1 for p in prios if p < group.priority), G, h))
+            near = group.closest()
+            if near is not None and (closest is None or near.distance < closest.distance):
+                closest = near
+        return rows, closest
 
     def stalled_tasks(self, flags: Sequence[bool]) -> tuple[str, ...]:
         """The names of the tasks of the levels flagged stalled."""

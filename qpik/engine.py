@@ -122,8 +122,15 @@ def compiled_robot(robot: Robot) -> Any:
     return twin
 
 
+#: Why a controller with collision avoidance runs in the reference engine.
+COLLISION_REASON = ("collision avoidance (qpik.collision) is not compiled yet; the reference "
+                    "engine runs it")
+
+
 def why_not(controller: Controller) -> str | None:
     """Why ``controller`` cannot run compiled, or None when it can."""
+    if controller._collisions:
+        return COLLISION_REASON
     for entry in controller._entries:
         reason = task_reason(entry.task)
         if reason:

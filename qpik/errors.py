@@ -66,3 +66,8 @@ class TaskFileError(QpikError, ValueError):
         self.path = path
         self.key = key
         super().__init__(f"{path}: {key}: {message}" if key else f"{path}: {message}")
+
+
+class ObstacleError(QpikError, ValueError):
+    """An obstacle or a collision-avoidance setting that does not make sense: names the
+    obstacle (or pair), the field and what was expected."""

@@ -31,13 +31,15 @@ from typing import Any
 import numpy as np
 
 from . import checks
-from .cascade import Cascade
+from .cascade import Cascade, Inequality
 from .checks import Array, fast_clip
 from .nullspace import damped_closed_form, exact_closed_form
 from .qp import LEAST_SQUARES, OPTIMAL, RANGE_TOL, SINGULAR, ActiveBounds
 from .subspace import LevelSolver, SubspaceQP, full_space
 
 METHODS = ("qp", "nullspace")
+NO_INEQUALITIES = ("method='nullspace' has no inequalities (collision avoidance is one): "
+                   "use method='qp', whose cascade keeps them at their priority")
 
 
 @dataclass
@@ -56,6 +58,8 @@ class HierarchyResult(ActiveBounds):
     _lo: Array = field(default=None, repr=False)
     _up: Array = field(default=None, repr=False)
     recovered_from: str = ""
+    #: One status per group of inequality rows (see :class:`qpik.cascade.Inequality`).
+    inequality_status: list[str] = field(default_factory=list)
 
 
 Level = tuple[Array, Array] | tuple[Array, Array, Array]
@@ -137,22 +141,44 @@ class Hierarchy:
         return out
 
     # -- solve -------------------------------------------------------------------------
-    def solve(self, levels: Sequence[Level], lower: Any = None,
-              upper: Any = None) -> HierarchyResult:
-        """Resolve ``levels`` = [(J_k, ṗ_k[, row_weights_k]), ...] within the bounds."""
+    def solve(self, levels: Sequence[Level], lower: Any = None, upper: Any = None,
+              inequalities: Sequence[Any] = ()) -> HierarchyResult:
+        """Resolve ``levels`` = [(J_k, ṗ_k[, row_weights_k]), ...] within the bounds and
+        the ``inequalities`` [(k, G, h), ...]: G qdot <= h from level k down."""
         lv = self._check_levels(levels)
         lo, up = checks.bounds(lower, upper, self.n)
+        ineq = self._check_inequalities(inequalities)
         with np.errstate(over="ignore", invalid="ignore"):  # reported below
             out = self.solve_trusted(lv, -self._inf if lo is None else lo,
-                                     self._inf if up is None else up)
+                                     self._inf if up is None else up, ineq)
         checks.finite_result(out.qdot, "solve_hierarchy")
         return out
 
-    def solve_trusted(self, lv, lo: Array, up: Array) -> HierarchyResult:
+    def _check_inequalities(self, inequalities: Sequence[Any]) -> list[Inequality]:
+        out = []
+        for i, item in enumerate(inequalities):
+            if not isinstance(item, (list, tuple)) or len(item) != 3:
+                raise ValueError(f"inequalities[{i}] must be (level, G, h)")
+            k, G, h = item
+            if int(k) != k or not 0 <= k <= len(self.dims):
+                raise ValueError(f"inequalities[{i}] level must be an integer in "
+                                 f"0..{len(self.dims)}, got {k!r}")
+            G = checks.matrix(G, f"inequalities[{i}] G", None, self.n)
+            out.append((int(k), G, checks.vector(h, f"inequalities[{i}] h", G.shape[0])))
+        if out and self.method == "nullspace":
+            raise ValueError(NO_INEQUALITIES)
+        return out
+
+    def solve_trusted(self, lv, lo: Array, up: Array,
+                      inequalities: Sequence[Inequality] = ()) -> HierarchyResult:
         """``solve`` without validation (hot path): lv = [(J, p, weights or None), ...]."""
         t0 = time.perf_counter()
         lo, up = lo.copy(), up.copy()  # callers reuse their buffers; results keep these
         weighted = [self._weighted(J, p, w) for J, p, w in lv]
+        if inequalities:  # no closed form knows them: the cascade decides
+            if self.method == "nullspace":
+                raise ValueError(NO_INEQUALITIES)
+            return self._cascade(lv, weighted, lo, up, t0, "qp", inequalities)
         if self.method == "nullspace":
             x, damped = damped_closed_form(weighted, self.Z0, self.rank_tol, self.damping,
                                            self.threshold, self.tikhonov, self.step_damping,
@@ -191,12 +217,14 @@ class Hierarchy:
         return out
 
     def _cascade(self, lv, weighted, lo: Array, up: Array, t0: float,
-                 method_used: str) -> HierarchyResult:
-        c = self.cascade.solve(weighted, lo, up)
+                 method_used: str, inequalities: Sequence[Inequality] = ()
+                 ) -> HierarchyResult:
+        c = self.cascade.solve(weighted, lo, up, inequalities)
         return HierarchyResult(c.x, c.status, c.alpha, _residuals(lv, c.x), c.solver,
                                time.perf_counter() - t0, method_used, c.message,
                                c.level_status, _lo=lo, _up=up,
-                               recovered_from=c.recovered_from)
+                               recovered_from=c.recovered_from,
+                               inequality_status=c.inequality_status)
 
     @staticmethod
     def _met(residual: float, p: Array) -> bool:

@@ -42,7 +42,7 @@ from . import checks
 from .checks import Array, fast_clip
 from .errors import SolverError
 from .singular import request_gain
-from .subspace import Decomposition, LevelSolver, Step, SubspaceQP, decompose, full_space, inside
+from .subspace import Decomposition, LevelSolver, Step, SubspaceQP, decompose, full_space
 
 OPTIMAL, SCALED, LEAST_SQUARES, FAILED = "optimal", "scaled", "least_squares", "failed"
 #: The request was damped along near-singular directions (:mod:`qpik.singular`): the
@@ -163,6 +163,7 @@ class VelocityQP:
         self.step_damping = step_damping
         self._qp = SubspaceQP(n, solver, fallback, options, direct)
         self._inf = np.full(n, np.inf)
+        self._start: Array | None = None
         self.set_weight(None)
 
     @property
@@ -216,8 +217,12 @@ class VelocityQP:
                               message, J, pdot, lo, up, out.recovered_from)
 
     # -- the level itself ----------------------------------------------------------------
-    def solve_level(self, J: Array, p: Array, lo: Array, up: Array) -> Level0:
-        """Steps 1-3 of the module doc; the tie-break of step 3 is left to the caller."""
+    def solve_level(self, J: Array, p: Array, lo: Array, up: Array,
+                    start: Array | None = None) -> Level0:
+        """Steps 1-3 of the module doc; the tie-break of step 3 is left to the caller.
+        ``start`` is where the least-squares stage starts instead of clip(0) (a point
+        that satisfies inequality rows that clip(0) does not)."""
+        self._start = start
         Z0 = self.Z0
         dec = decompose(J @ Z0, self.rank_tol)
         r = dec.rank
@@ -237,7 +242,7 @@ class VelocityQP:
             if float(np.linalg.norm(J @ x_p - p)) > RANGE_TOL * max(
                     1.0, float(np.abs(p).max(initial=0.0))):  # ṗ outside the range of J
                 return self._gap(self._least_squares(J, p, lo, up), dec)
-        if inside(x_p, lo, up):
+        if self._qp.inside(x_p, lo, up):
             out = Level0(x_p, Z, OPTIMAL, 1.0, "closed form")
         else:
             y2 = float(coef @ coef)  # ‖x_p‖²_W
@@ -334,7 +339,7 @@ class VelocityQP:
 
     def _least_squares(self, J: Array, p: Array, lo: Array, up: Array) -> Level0:
         """Step 3, first stage: the smallest residual from x̄ = clip(0) over the whole space."""
-        start = fast_clip(np.zeros(self.n), lo, up)
+        start = fast_clip(np.zeros(self.n), lo, up) if self._start is None else self._start
         step: Step = self._levels.least_squares(J, p, start, self.Z0, lo, up)
         if step.status == FAILED:
             return Level0(start, step.Z, FAILED, 0.0, step.solver, step.message)

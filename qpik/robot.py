@@ -30,7 +30,7 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _MANIFEST_KEYS = {
     "name": str, "description": str, "urdf": str, "end_effector": str, "elbow": str,
     "shoulder": str, "wrist": str, "home": list, "locked_joints": dict, "notes": str,
-    "parameters": dict, "source": str, "v_max": list,
+    "parameters": dict, "source": str, "v_max": list, "collision": dict,
 }
 _REQUIRED = ("name", "urdf", "end_effector")
 
@@ -68,6 +68,10 @@ class Robot:
     #: The URDF text the model was built from (None for a model built in Python): the one
     #: model definition the compiled engine builds its twin from.
     urdf_xml: str | None = None
+    #: The manifest's ``[collision]`` table (:mod:`qpik.collision`): ``srdf`` (the SRDF
+    #: whose disabled pairs are left out, resolved to a path), ``capsules`` (primitives
+    #: for links without collision geometry) and ``exclude`` (pairs of link names).
+    collision: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.data = self.model.createData()
@@ -293,4 +297,20 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         notes=man.get("notes", ""),
         v_max_override=None if "v_max" not in man else np.asarray(man["v_max"], dtype=float),
         urdf_xml=xml,
+        collision=_collision_table(man.get("collision", {}), base, where),
     )
+
+
+def _collision_table(table: dict[str, Any], base: Path, where: str) -> dict[str, Any]:
+    """The manifest's [collision] table with its SRDF resolved (checked by qpik.collision)."""
+    out = dict(table)
+    unknown = set(out) - {"srdf", "capsules", "exclude"}
+    if unknown:
+        raise RobotLoadError(f"{where}: collision: unknown key(s) {sorted(unknown)}; "
+                             "expected srdf, capsules, exclude")
+    if "srdf" in out:
+        srdf, _ = resolve_urdf(str(out["srdf"]), base)
+        if not srdf.is_file():
+            raise RobotLoadError(f"{where}: collision.srdf: {srdf} does not exist")
+        out["srdf"] = srdf
+    return out

@@ -73,6 +73,9 @@ class Monitor:
         self.stalled_now: tuple[str, ...] = ()
         self.q_last: np.ndarray | None = None
         self.last_status = ""
+        #: With collision avoidance: the smallest distance of any pair over the run (m)
+        #: and its two names.
+        self.min_distance, self.min_distance_pair = float("inf"), ()
 
     def swivel(self) -> float:
         """The elbow's swivel angle (the swivel task's reference direction if there is one)."""
@@ -96,6 +99,8 @@ class Monitor:
         for name in sol.stalled:
             self.stalled_since.setdefault(name, self.c.time)
         self.joint_travel += np.abs(sol.qdot) * self.c.dt
+        if sol.min_distance < self.min_distance:
+            self.min_distance, self.min_distance_pair = sol.min_distance, sol.min_distance_pair
         if np.any(q_next < r.q_min - 1e-12) or np.any(q_next > r.q_max + 1e-12):
             self.violations += 1
         J0 = None
@@ -171,8 +176,24 @@ class Monitor:
                 out[name] = entry
         return out
 
+    def final_distance(self) -> None:
+        """Take the configuration the last step reached into ``min_distance`` too."""
+        if self.q_last is None or not self.c.collision_groups:
+            return
+        self.robot.update(self.q_last)
+        for group in self.c.collision_groups:
+            group.distances(self.c.time)
+            near = group.closest()
+            if near is not None and near.distance < self.min_distance:
+                self.min_distance, self.min_distance_pair = near.distance, near.names
+
     def metrics(self, solve_us: list[float]) -> dict[str, Any]:
         c = self.c
+        collision = {}
+        if c.collision_groups:
+            self.final_distance()
+            collision = {"min_distance": self.min_distance,
+                         "min_distance_pair": list(self.min_distance_pair)}
         return {
             "robot": self.robot.name,
             "method": c.method,
@@ -193,6 +214,7 @@ class Monitor:
             "joint_travel_rad": [round(float(v), 6) for v in self.joint_travel],
             "solve_us_median": float(np.median(solve_us)) if solve_us else None,
             "solve_us_p99": float(np.percentile(solve_us, 99)) if solve_us else None,
+            **collision,
         }
 
 

@@ -46,6 +46,11 @@ RELAX = 1e-12
 #: Much smaller and the QP is so ill-conditioned that a 1e-14 change of J moves qdot by
 #: 1e-9; at 1e-6 the level's residual is optimal to ~1e-6 relative where bounds couple.
 NULL_WEIGHT = 1e-6
+#: Weight of the joint motion against the rows' violation where inequality rows do not
+#: hold at x̄ (:meth:`LevelSolver.inequality`): the violation first, then the least motion.
+INEQUALITY_MOTION_WEIGHT = 1e-6
+#: An inequality row holds when G x <= h + ROW_SLACK·max(1, |h|) (the QP's relaxation).
+ROW_SLACK = 1e-9
 
 
 def full_space(W: Array | None, n: int) -> Array:
@@ -112,10 +117,12 @@ class Unconstrained:
 
 
 class SubspaceQP:
-    """min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (n rows, d variables).
+    """min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (n rows, d variables),
+    and G (x̄ + B c) <= h for the inequality rows in ``rows`` (None: none), which the
+    cascade sets for each step (collision avoidance, :mod:`qpik.collision`).
 
-    One solver chain per number of variables d, created on first use: the chosen
-    backend, the caller's fallbacks, then the exact active-set backends.
+    One solver chain per number of variables d and of rows, created on first use: the
+    chosen backend, the caller's fallbacks, then the exact active-set backends.
     """
 
     def __init__(self, n: int, solver: str | None = None, fallback: Sequence[str] = (),
@@ -129,20 +136,30 @@ class SubspaceQP:
         for name in (solver, *self.fallback):
             if name is not None and name not in have():
                 raise ValueError(f"solver {name!r} is not available here; available: {have()}")
-        self._chains: dict[tuple[int, bool], SolverChain] = {}
+        self._chains: dict[tuple[int, bool, int], SolverChain] = {}
         self.recovered_from = ""
+        self.rows: tuple[Array, Array] | None = None
 
-    def chain(self, d: int, box: bool = False) -> SolverChain:
-        key = (d, box)
+    def chain(self, d: int, box: bool = False, k: int | None = None) -> SolverChain:
+        k = self.n if k is None else k
+        key = (d, box, k)
         chain = self._chains.get(key)
         if chain is None:
             name = self.solver
             extra = [s for s in RECOVERY_SOLVERS if s != name and s not in self.fallback
                      and s in available_solvers()]
             chain = self._chains[key] = SolverChain(self.solver, [*self.fallback, *extra],
-                                                    d, self.n, box, self.options,
-                                                    self.direct)
+                                                    d, k, box, self.options, self.direct)
         return chain
+
+    def inside(self, x: Array, lo: Array, up: Array) -> bool:
+        """Whether x is within the bounds and the inequality rows."""
+        if not inside(x, lo, up):
+            return False
+        if self.rows is None:
+            return True
+        G, h = self.rows
+        return bool((G @ x <= h + ROW_SLACK * np.maximum(1.0, np.abs(h))).all())
 
     def exact(self, name: str) -> bool:
         """Whether the backend called ``name`` is an exact (active-set) one."""
@@ -152,7 +169,11 @@ class SubspaceQP:
     def solve(self, H: Array, g: Array, B: Array, x: Array, lo: Array, up: Array,
               lb: Array | None = None, ub: Array | None = None) -> tuple[Array, str]:
         """(c, backend name), or SolverError when every backend failed."""
-        chain = self.chain(B.shape[1], lb is not None)
+        if self.rows is not None:  # the inequality rows join the bounds' rows
+            G, h = self.rows
+            B, x = np.vstack([B, G @ B]), np.concatenate([x, G @ x])
+            lo, up = np.concatenate([lo, np.full(h.size, -np.inf)]), np.concatenate([up, h])
+        chain = self.chain(B.shape[1], lb is not None, B.shape[0])
         with np.errstate(invalid="ignore", divide="ignore"):  # ±inf bounds stay infinite
             slack_lo = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
             slack_up = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(up), up, 0.0)))
@@ -233,7 +254,7 @@ class LevelSolver:
         gamma = step_freeze(sigma_gap, step.r_norm, self.step_damping, Z, x, lo, up)
         if gamma < GAMMA_SKIP:  # frozen: the higher levels' answer stands
             return Step(x, step.Z, status, "none", sigma_gap=gap)
-        if inside(step.x, lo, up):
+        if self.qp.inside(step.x, lo, up):
             return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
                         sigma_gap=gap)
         B, h, g = step.qp
@@ -246,6 +267,46 @@ class LevelSolver:
         return Step(fast_clip(x + gamma * (B @ c), lo, up), step.Z, status, name,
                     _recovered(self.qp), gap)
 
+    def inequality(self, G: Array, h: Array, x: Array, Z: Array, lo: Array, up: Array
+                   ) -> tuple[Array, Array, str, str]:
+        """Make the rows G x <= h hold from here down, as well as the levels above and the
+        bounds allow: (the new point, the rows' right-hand side from now on, status,
+        backend). Where x̄ satisfies them they are kept as they are (status "optimal").
+        Otherwise the point moves within x̄ + Z c to the smallest violation,
+        min ‖w‖² + ε‖c‖² s.t. G (x̄ + Z c) − w <= h (a moving obstacle nearer than d_s
+        pushes the arm away), and the rows are kept at the violation reached: h + w*
+        (status "relaxed" where w* > 0, "optimal" where the push restored them)."""
+        viol = G @ x - h
+        tol = ROW_SLACK * np.maximum(1.0, np.abs(h))
+        if (viol <= tol).all():
+            return x, h, "optimal", "none"
+        d, m = Z.shape[1], h.size
+        H = np.diag(np.concatenate([np.full(d, INEQUALITY_MOTION_WEIGHT), np.ones(m)]))
+        B = np.hstack([Z, np.zeros((self.n, m))])
+        higher = self.qp.rows
+        try:
+            self.qp.rows = None  # this QP stacks the rows itself (with the slack columns)
+            Bs = [B, np.hstack([G @ Z, -np.eye(m)])]
+            xs = [x, G @ x]
+            los = [lo, np.full(m, -np.inf)]
+            ups = [up, h]
+            if higher is not None:
+                Gh, hh = higher
+                Bs.insert(1, np.hstack([Gh @ Z, np.zeros((hh.size, m))]))
+                xs.insert(1, Gh @ x)
+                los.insert(1, np.full(hh.size, -np.inf))
+                ups.insert(1, hh)
+            z, name = self.qp.solve(H, np.zeros(d + m), np.vstack(Bs), np.concatenate(xs),
+                                    np.concatenate(los), np.concatenate(ups))
+        except SolverError as exc:
+            return x, np.maximum(h, viol + h), "failed", exc.solver
+        finally:
+            self.qp.rows = higher
+        x_new = fast_clip(x + Z @ z[:d], lo, up)
+        reached = G @ x_new
+        status = "relaxed" if (reached - h > tol).any() else "optimal"
+        return x_new, np.maximum(h, reached), status, name
+
     def w_min(self, x: Array, Z: Array, lo: Array, up: Array,
               sigma_gap: float = float("inf")) -> Step:
         """The W-smallest point of x̄ + Z c within the bounds: eq. 3-49's choice among
@@ -257,7 +318,7 @@ class LevelSolver:
         if gamma < GAMMA_SKIP:
             return Step(x, Z[:, :0], "optimal", "none")
         x_new = x - Z @ g
-        if inside(x_new, lo, up):
+        if self.qp.inside(x_new, lo, up):
             return Step(x + gamma * (x_new - x), Z[:, :0], "optimal", "closed form")
         try:
             c, name = self.qp.solve(np.eye(d), g, Z, x, lo, up)

@@ -18,8 +18,9 @@ import numpy as np
 
 from .controller import Controller
 from .engine import ENGINES
-from .errors import FrameNotFoundError, QpikError, TaskFileError
+from .errors import FrameNotFoundError, ObstacleError, QpikError, TaskFileError
 from .hierarchy import METHODS
+from .obstacle import Obstacle
 from .robot import Robot, load_robot
 from .tasks import (
     ElbowTask,
@@ -46,7 +47,11 @@ MAX_STEPS = 1e9
 MAX_GAIN_DT = 2.0
 _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method": str,
         "solver": str, "engine": str, "q0": list, "weights": dict, "limits": dict,
-        "levels": list}
+        "levels": list, "obstacles": list, "collisions": dict}
+_OBSTACLE = {"name": str, "shape": str, "size": list, "position": list, "rpy_deg": list,
+             "velocity": list, "mesh": str}
+_COLLISIONS = {"self": bool, "d_i": _NUM, "d_s": _NUM, "xi": _NUM, "priority": int,
+               "pairs": list, "exclude": list}
 _LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM}
 _WEIGHTS = {"diagonal": list, "full": list}
 _TASK_COMMON = {"type": str, "name": str, "gain": _NUM, "weight": _NUM, "trajectory": dict}
@@ -95,6 +100,10 @@ class Scenario:
     #: What a user should hear about the file that is not an error (``qpik run`` prints
     #: each as a warning).
     notes: list[str] = field(default_factory=list)
+    #: The ``[[obstacles]]`` and the ``[collisions]`` table's keyword arguments of
+    #: :meth:`Controller.add_collision_avoidance` (None: no collision avoidance).
+    obstacles: list[Obstacle] = field(default_factory=list)
+    collisions: dict[str, Any] | None = None
 
     @property
     def steps(self) -> int:
@@ -109,6 +118,8 @@ class Scenario:
         for priority, level in enumerate(self.levels):
             for spec in level:
                 c.add_task(_make_task(spec), priority, spec.get("weight", 1.0))
+        if self.collisions is not None:
+            c.add_collision_avoidance(obstacles=self.obstacles, **self.collisions)
         return c
 
 
@@ -264,9 +275,11 @@ def load_task_file(path: str | Path) -> Scenario:
                              f"{MAX_GAIN_DT:g}: each step would more than undo the error "
                              "and the loop diverge; at most {:.4g} at dt = {} s".format(
                                  MAX_GAIN_DT / dt, dt))
+    obstacles, collisions = _collisions(v, raw, robot, dt, method, len(levels))
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
                         q0, W, limits, levels, engine,
-                        [lv.get("name", "") for lv in raw["levels"]], notes)
+                        [lv.get("name", "") for lv in raw["levels"]], notes, obstacles,
+                        collisions)
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:
@@ -302,6 +315,54 @@ def _far_trajectories(v: _Validator, levels: list[list[dict[str, Any]]], robot: 
                              f" reach ({robot.reach:.3g} m): the task cannot be met and will "
                              "stall")
     return notes
+
+
+def _collisions(v: _Validator, raw: dict[str, Any], robot: Robot, dt: float, method: str,
+                n_levels: int) -> tuple[list[Obstacle], dict[str, Any] | None]:
+    """``[[obstacles]]`` and ``[collisions]``: validated by building them once."""
+    obstacles = []
+    items = raw.get("obstacles", [])
+    for i, item in enumerate(items):
+        key = f"obstacles[{i}]"
+        v.table(item, _OBSTACLE, key, ("name", "shape"))
+        for k in ("size", "position", "rpy_deg", "velocity"):
+            if k in item:
+                v.numbers(item[k], f"{key}.{k}")
+        spec = dict(item)
+        if "mesh" in spec and not Path(spec["mesh"]).is_absolute():
+            spec["mesh"] = str((v.path.parent / spec["mesh"]).resolve())
+        try:
+            obstacles.append(Obstacle(**spec))
+        except ObstacleError as exc:
+            raise v.fail(key, str(exc)) from None
+    if "collisions" not in raw:
+        if obstacles:
+            raise v.fail("collisions", "[[obstacles]] are given but no [collisions] table "
+                         "says how to keep away from them (self, d_i, d_s, xi, priority)")
+        return obstacles, None
+    table = v.table(raw["collisions"], _COLLISIONS, "collisions")
+    if method != "qp":
+        raise v.fail("collisions", f"collision avoidance is an inequality: method = "
+                     f"{method!r} has none; use method = \"qp\"")
+    kw: dict[str, Any] = {"self_collision": table.get("self", True)}
+    for k in ("d_i", "d_s", "xi"):
+        if k in table:
+            kw[k] = float(table[k])
+    if "priority" in table:
+        if not 0 <= table["priority"] <= n_levels:
+            raise v.fail("collisions.priority", f"expected an integer in 0..{n_levels} (a "
+                         "level's index: the rows hold above that level's tasks)")
+        kw["priority"] = table["priority"]
+    for k in ("pairs", "exclude"):
+        if k in table:
+            kw[k] = table[k]
+    try:
+        from .collision import CollisionAvoidance
+
+        CollisionAvoidance(robot, dt, obstacles, **kw)
+    except ObstacleError as exc:
+        raise v.fail("collisions", str(exc)) from None
+    return obstacles, kw
 
 
 def _load_robot(v: _Validator, name: str, path: Path) -> Robot:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..geometry import geometry_model
 from ..robot import Robot
 from .camera import View, frame_robot
 from .server import MeshcatServer, reconnect
@@ -45,18 +46,7 @@ RESTARTS = 3
 
 def load_visuals(robot: Robot) -> tuple[pin.Model, pin.GeometryModel]:
     """The robot's model with its visual geometry, joints locked as in robot.model."""
-    full = pin.buildModelFromUrdf(str(robot.urdf_path))
-    geom = pin.buildGeomFromUrdf(full, str(robot.urdf_path), pin.GeometryType.VISUAL,
-                                 package_dirs=robot.package_dirs)
-    if robot.locked_joints:
-        q_ref = pin.neutral(full)
-        ids = []
-        for name, value in robot.locked_joints.items():
-            jid = full.getJointId(name)
-            q_ref[full.joints[jid].idx_q] = value
-            ids.append(jid)
-        full, geom = pin.buildReducedModel(full, geom, ids, q_ref)
-    return full, geom
+    return geometry_model(robot, pin.GeometryType.VISUAL)
 
 
 class Viewer:

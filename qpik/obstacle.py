@@ -1,0 +1,137 @@
+"""Obstacles of the workspace: a shape, a pose and an optional constant velocity."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from .checks import Array
+from .errors import ObstacleError
+
+#: shape: what its ``size`` holds.
+SHAPES = {
+    "sphere": "[radius]",
+    "box": "[half-extent x, y, z]",
+    "capsule": "[radius, length] (along its z axis)",
+    "halfspace": "the outward normal [nx, ny, nz] (free space on its side)",
+    "mesh": "a scale [sx, sy, sz] (default 1); the file is `mesh`",
+}
+_SIZES = {"sphere": 1, "box": 3, "capsule": 2, "halfspace": 3, "mesh": 3}
+
+
+@dataclass
+class Obstacle:
+    """A rigid obstacle: ``shape`` (one of :data:`SHAPES`) of ``size`` at ``position``
+    (m, base frame) turned by ``rpy_deg`` (roll, pitch, yaw in degrees), moving with the
+    constant ``velocity`` (m/s) from t = 0. A half-space is the solid behind the plane
+    through ``position`` whose outward normal is ``size`` (a table: normal [0, 0, 1] at
+    its top). A mesh obstacle is the convex hull of the file ``mesh``."""
+
+    name: str
+    shape: str
+    size: Sequence[float] = ()
+    position: Sequence[float] = (0.0, 0.0, 0.0)
+    rpy_deg: Sequence[float] = (0.0, 0.0, 0.0)
+    velocity: Sequence[float] = (0.0, 0.0, 0.0)
+    mesh: str | None = None
+    _geometry: Any = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ObstacleError(f"obstacle name must be a non-empty string, got {self.name!r}")
+        if self.shape not in SHAPES:
+            raise ObstacleError(f"obstacle {self.name!r}: shape must be one of "
+                                f"{list(SHAPES)}, got {self.shape!r}")
+        if self.shape == "mesh" and len(self.size) == 0:
+            self.size = (1.0, 1.0, 1.0)
+        self.size = self._vector("size", self.size, _SIZES[self.shape])
+        self.position = self._vector("position", self.position, 3)
+        self.rpy_deg = self._vector("rpy_deg", self.rpy_deg, 3)
+        self.velocity = self._vector("velocity", self.velocity, 3)
+        if self.shape == "halfspace":
+            norm = float(np.linalg.norm(self.size))
+            if not norm > 0:
+                raise ObstacleError(f"obstacle {self.name!r}: size: a half-space's normal "
+                                    "must not be zero")
+            self.size = self.size / norm
+        elif np.any(self.size <= 0):
+            raise ObstacleError(f"obstacle {self.name!r}: size must be positive: "
+                                f"{SHAPES[self.shape]}, got {self.size.tolist()}")
+        if (self.shape == "mesh") != (self.mesh is not None):
+            raise ObstacleError(f"obstacle {self.name!r}: `mesh` (a file) is given with "
+                                "shape 'mesh', and only then")
+        self._geometry = self._build()
+
+    def _vector(self, key: str, value: Any, n: int) -> Array:
+        try:
+            a = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.size != n or not np.isfinite(a).all():
+            what = SHAPES[self.shape] if key == "size" else f"{n} finite numbers"
+            raise ObstacleError(f"obstacle {self.name!r}: {key} must be {what}, got "
+                                f"{value!r}")
+        return a
+
+    def _build(self) -> Any:
+        s = self.size
+        if self.shape == "sphere":
+            return coal.Sphere(s[0])
+        if self.shape == "box":
+            return coal.Box(*(2 * s))
+        if self.shape == "capsule":
+            return coal.Capsule(s[0], s[1])
+        if self.shape == "halfspace":  # normal in the obstacle's own axes (rpy turns it)
+            return coal.Halfspace(s, 0.0)
+        path = Path(self.mesh)
+        if not path.is_file():
+            raise ObstacleError(f"obstacle {self.name!r}: mesh file {path} does not exist")
+        try:
+            bvh = coal.MeshLoader().load(str(path), s)
+        except Exception as exc:  # assimp's errors come as bare RuntimeErrors
+            raise ObstacleError(f"obstacle {self.name!r}: mesh {path} cannot be read: "
+                                f"{exc}") from None
+        bvh.buildConvexHull(True, "Qt")
+        return bvh.convex
+
+    @property
+    def geometry(self) -> Any:
+        """The coal shape."""
+        return self._geometry
+
+    @property
+    def moving(self) -> bool:
+        return bool(np.any(self.velocity != 0))
+
+    def placement(self, t: float = 0.0) -> pin.SE3:
+        """The obstacle's pose at time t (s)."""
+        R = pin.rpy.rpyToMatrix(*np.radians(self.rpy_deg))
+        return pin.SE3(R, self.position + t * self.velocity)
+
+    def describe(self) -> str:
+        extra = f", moving at {self.velocity.tolist()} m/s" if self.moving else ""
+        return (f"{self.name}: {self.shape} {np.round(self.size, 4).tolist()} at "
+                f"{np.round(self.position, 4).tolist()}{extra}")
+
+
+def as_obstacle(spec: Obstacle | dict[str, Any], key: str = "obstacle") -> Obstacle:
+    """An Obstacle from itself or from a dict of its fields (a task file's table)."""
+    if isinstance(spec, Obstacle):
+        return spec
+    if not isinstance(spec, dict):
+        raise ObstacleError(f"{key} must be a qpik.Obstacle or a table, got "
+                            f"{type(spec).__name__}")
+    unknown = set(spec) - {"name", "shape", "size", "position", "rpy_deg", "velocity", "mesh"}
+    if unknown:
+        raise ObstacleError(f"{key}: unknown key(s) {sorted(unknown)}")
+    for need in ("name", "shape"):
+        if need not in spec:
+            raise ObstacleError(f"{key}: missing required key {need!r}")
+    return Obstacle(**spec)
+
