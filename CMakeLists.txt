@@ -1,5 +1,5 @@
 # qpik's compiled control step (qpik/_core/*.cpp) as the extension module qpik._compiled.
-# Built by scikit-build-core (pyproject.toml); Pinocchio, Eigen, urdfdom and eiquadprog come
+# Built by scikit-build-core (pyproject.toml); Pinocchio, Coal, Eigen, urdfdom and eiquadprog come
 # from the cmeel wheels of the build environment, nanobind from its wheel.
 cmake_minimum_required(VERSION 3.18...3.30)
 project(qpik LANGUAGES CXX)
@@ -38,9 +38,11 @@ nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/hierarchy.cpp
   qpik/_core/tasks.cpp
   qpik/_core/controller.cpp
+  qpik/_core/collision.cpp
 )
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
-target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers eiquadprog::eiquadprog)
+target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision
+                      eiquadprog::eiquadprog)
 # Find libpinocchio and friends in the installed environment's cmeel prefix, beside
 # site-packages/qpik, without LD_LIBRARY_PATH.
 set_target_properties(_compiled PROPERTIES

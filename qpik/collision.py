@@ -23,6 +23,7 @@ joins the QP cascade at the group's priority (:class:`qpik.cascade.Inequality`).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +44,12 @@ from .robot import LWA, Robot
 D_I, D_S, XI = 0.10, 0.02, 0.5
 #: Coal's GJK tolerance for the distances (m).
 GJK_TOLERANCE = 1e-9
+#: A polytope's vertices at most this much farther than its nearest point (m) may get
+#: rows too (CollisionAvoidance._vertex_rows: the extreme ones along the tangent
+#: directions below); a vertex within VERTEX_SAME of the nearest point is that point.
+VERTEX_BAND = 0.02
+VERTEX_SAME = 1e-9
+TANGENT_DIRECTIONS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))
 
 
 @dataclass
@@ -55,6 +62,8 @@ class PairDistance:
     point_a: Array
     point_b: Array
     normal: Array
+    #: The pair's index in the group's ``pairs``.
+    pair: int = -1
 
 
 @dataclass
@@ -95,7 +104,10 @@ class CollisionAvoidance:
             raise ObstacleError(f"collision avoidance: priority must be an integer >= 0, "
                                 f"got {priority!r}")
         self.priority = int(priority)
-        self.obstacles = [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
+        # copies: moving one (Controller.move_obstacle) moves this group's, not the
+        # scenario's (a reset brings it back)
+        self.obstacles = [copy.copy(as_obstacle(o, f"obstacles[{i}]"))
+                          for i, o in enumerate(obstacles)]
         names = [o.name for o in self.obstacles]
         if len(set(names)) != len(names):
             raise ObstacleError(f"obstacle names must be distinct, got {names}")
@@ -114,6 +126,8 @@ class CollisionAvoidance:
         # GJK to well below the distances that matter, so that ḋ is resolved too
         self._request.gjk_tolerance = GJK_TOLERANCE
         self._spheres = [_bounding_sphere(o.geometry) for o in self.geom.geometryObjects]
+        self._vertices = [_polytope_vertices(o.geometry) for o in self.geom.geometryObjects]
+        self._index: tuple[Array, Array] | None = None
         self.pairs = self._select(bool(self_collision), pairs, exclude)
         self.last: list[PairDistance] = []
 
@@ -191,7 +205,7 @@ class CollisionAvoidance:
         return kept
 
     # -- distances and rows --------------------------------------------------------------
-    def _distance(self, p: _Pair, t: float) -> PairDistance:
+    def _distance(self, p: _Pair, t: float, index: int = -1) -> PairDistance:
         oMa = self.gdata.oMg[p.a]
         if p.b is not None:
             oMb, gb = self.gdata.oMg[p.b], self.geom.geometryObjects[p.b].geometry
@@ -202,38 +216,51 @@ class CollisionAvoidance:
                           coal.Transform3s(oMa.rotation, oMa.translation), gb,
                           coal.Transform3s(oMb.rotation, oMb.translation), self._request, res)
         return PairDistance(p.names, float(d), np.array(res.getNearestPoint1()),
-                            np.array(res.getNearestPoint2()), np.array(res.normal))
+                            np.array(res.getNearestPoint2()), np.array(res.normal), index)
 
-    def distances(self, t: float = 0.0, within: float = np.inf) -> list[PairDistance]:
+    def distances(self, t: float = 0.0, within: float = np.inf,
+                  data: pin.Data | None = None) -> list[PairDistance]:
         """The distance of every pair that may be nearer than ``within`` (default: all),
-        at the configuration of the robot's last ``update`` and time t (obstacles moved
-        by their velocity). Pairs whose bounding spheres are farther apart than
-        ``within`` are not computed (broad phase), except the one that may be nearest."""
-        pin.updateGeometryPlacements(self.model, self.robot.data, self.geom, self.gdata)
-        lower = np.array([self._lower_bound(p, t) for p in self.pairs])
+        at the configuration of the robot's last ``update`` (or of ``data``, whose joint
+        placements the caller computed) and time t (obstacles moved by their velocity).
+        Pairs whose bounding spheres are farther apart than ``within`` are not computed
+        (broad phase), except the one that may be nearest."""
+        pin.updateGeometryPlacements(self.model, self.robot.data if data is None else data,
+                                     self.geom, self.gdata)
+        lower = self._lower_bounds(t)
         near = lower < within
         if lower.size and not near.any():
             near[int(np.argmin(lower))] = True
-        self.last = [self._distance(p, t) for p, k in zip(self.pairs, near, strict=True) if k]
+        self.last = [self._distance(p, t, i) for i, (p, k) in
+                     enumerate(zip(self.pairs, near, strict=True)) if k]
         return self.last
 
-    def _center(self, geometry: int) -> tuple[Array, float]:
-        c, r = self._spheres[geometry]
-        oMg = self.gdata.oMg[geometry]
-        return oMg.rotation @ c + oMg.translation, r
+    def _lower_bounds(self, t: float) -> Array:
+        """Per pair, a lower bound of its distance from bounding spheres (−inf for a
+        half-space): |c_a − c_b| − r_a − r_b, the centres in the base frame."""
+        if not self.pairs:
+            return np.zeros(0)
+        if self._index is None:  # pair → sphere indices, robot spheres first
+            self._index = self._sphere_index()
+        a, b = self._index
+        centres = [M.rotation @ c + M.translation
+                   for M, (c, _) in zip(self.gdata.oMg, self._spheres, strict=True)]
+        radii = [r for _, r in self._spheres]
+        for o in self.obstacles:
+            c, r = _bounding_sphere(o.geometry)
+            M = o.placement(t)
+            centres.append(M.rotation @ c + M.translation)
+            radii.append(np.inf if o.shape == "halfspace" else r)  # a bound of −inf
+        C, R = np.array(centres), np.array(radii)
+        return np.sqrt(((C[a] - C[b]) ** 2).sum(axis=1)) - R[a] - R[b]
 
-    def _lower_bound(self, p: _Pair, t: float) -> float:
-        """A lower bound of the pair's distance from bounding spheres (−inf: none)."""
-        ca, ra = self._center(p.a)
-        if p.b is not None:
-            cb, rb = self._center(p.b)
-        else:
-            if p.obstacle.shape == "halfspace":
-                return -np.inf
-            c, rb = _bounding_sphere(p.obstacle.geometry)
-            M = p.obstacle.placement(t)
-            cb = M.rotation @ c + M.translation
-        return float(np.linalg.norm(ca - cb)) - ra - rb
+    def _sphere_index(self) -> tuple[Array, Array]:
+        ng = len(self._spheres)
+        names = [o.name for o in self.obstacles]
+        a = np.array([p.a for p in self.pairs])
+        b = np.array([p.b if p.b is not None else ng + names.index(p.obstacle.name)
+                      for p in self.pairs])
+        return a, b
 
     def point_jacobian(self, geometry: int, point: Array) -> Array:
         """J_p (3 x nv): the linear velocity of a point fixed to a geometry's link,
@@ -244,27 +271,85 @@ class CollisionAvoidance:
         return J[:3] - pin.skew(r) @ J[3:]
 
     def rows(self, t: float = 0.0) -> tuple[Array, Array]:
-        """(G, h): one row G qdot <= h per pair nearer than d_i (module doc), from the
-        robot's last ``update``; updates ``last`` with every pair's distance."""
+        """(G, h): the damper's rows G qdot <= h (module doc) for every pair nearer than
+        d_i, from the robot's last ``update``; updates ``last`` with every pair's
+        distance.
+
+        A polytope's distance is not smooth: where a face of a box or of a mesh's hull
+        faces the other body, the witness point is one point of that face, and turning
+        the face brings another of its vertices nearer, which the witness point's row
+        does not see. So each vertex of a robot's polytope that lies within VERTEX_BAND
+        of the nearest point along the normal (and nearer than d_i) gets a row of its
+        own, with its own distance d + its offset (:meth:`_vertex_rows`)."""
         n = self.robot.nv
         G, h = [], []
-        scale = self.xi / (self.d_i - self.d_s)
-        by_names = {p.names: p for p in self.pairs}
         for d in self.distances(t, self.d_i):
             if d.distance >= self.d_i:
                 continue
-            p = by_names[d.names]
-            row = d.normal @ self.point_jacobian(p.a, d.point_a)
-            rhs = scale * (d.distance - self.d_s - self.margin)
-            if p.b is not None:
-                row = row - d.normal @ self.point_jacobian(p.b, d.point_b)
-            else:
-                rhs += float(d.normal @ p.obstacle.velocity)
-            G.append(row)
-            h.append(rhs)
+            p = self.pairs[d.pair]
+            G.append(self._row(p, d.normal, d.point_a, d.point_b))
+            h.append(self._rhs(p, d.normal, d.distance))
+            for g, sign in ((p.a, 1.0), (p.b, -1.0)):
+                for v, dist in self._vertex_rows(g, sign, d):
+                    pa, pb = (v, d.point_b) if sign > 0 else (d.point_a, v)
+                    G.append(self._row(p, d.normal, pa, pb))
+                    h.append(self._rhs(p, d.normal, dist))
         if not G:
             return np.zeros((0, n)), np.zeros(0)
         return np.array(G), np.array(h)
+
+    def _row(self, p: _Pair, normal: Array, point_a: Array, point_b: Array) -> Array:
+        row = normal @ self.point_jacobian(p.a, point_a)
+        if p.b is not None:
+            row = row - normal @ self.point_jacobian(p.b, point_b)
+        return row
+
+    def _rhs(self, p: _Pair, normal: Array, distance: float) -> float:
+        rhs = self.xi / (self.d_i - self.d_s) * (distance - self.d_s - self.margin)
+        if p.obstacle is not None:
+            rhs += float(normal @ p.obstacle.velocity)
+        return rhs
+
+    def _vertex_rows(self, g: int | None, sign: float, d: PairDistance
+                     ) -> list[tuple[Array, float]]:
+        """The vertices of robot geometry g (a polytope) near the pair's nearest point
+        that bound its contact face: among those within VERTEX_BAND along the normal
+        (and nearer than d_i), the farthest from the nearest point in each of the eight
+        directions ±t₁, ±t₂, ±t₁±t₂ of the tangent plane (the corners a small turn of
+        the face lowers first; the many vertices between them would only repeat their
+        rows). (vertex in the base frame, its distance along the normal), in index
+        order."""
+        if g is None or self._vertices[g] is None:
+            return []
+        M = self.gdata.oMg[g]
+        W = self._vertices[g] @ M.rotation.T + M.translation
+        point = d.point_a if sign > 0 else d.point_b
+        off = W - point
+        # how much farther than the nearest point each vertex lies along the normal
+        dist = d.distance - sign * (off @ d.normal)
+        cand = np.flatnonzero(dist < min(self.d_i, d.distance + VERTEX_BAND))
+        if cand.size == 0:
+            return []
+        t1, t2 = tangents(d.normal)
+        chosen = set()
+        for a, b in TANGENT_DIRECTIONS:
+            score = off[cand] @ (a * t1 + b * t2)
+            k = int(np.argmax(score))
+            if score[k] > VERTEX_SAME:
+                chosen.add(int(cand[k]))
+        return [(W[i], float(dist[i])) for i in sorted(chosen)]
+
+    def obstacle(self, name: str) -> tuple[int, Obstacle] | None:
+        """The index and the obstacle called ``name`` in this group (None: none)."""
+        return next(((i, o) for i, o in enumerate(self.obstacles) if o.name == name), None)
+
+    def display_twin(self) -> CollisionAvoidance:
+        """A copy for another thread (the viewer's): its own geometry data, the same
+        geometry, pairs and obstacles (so it sees them move)."""
+        twin = copy.copy(self)
+        twin.gdata = self.geom.createData()
+        twin.last = []
+        return twin
 
     def closest(self) -> PairDistance | None:
         """The nearest pair of the last ``rows``/``distances``."""
@@ -275,3 +360,23 @@ def _bounding_sphere(geometry: Any) -> tuple[Array, float]:
     """Centre (in the geometry's frame) and radius of a sphere around a shape."""
     geometry.computeLocalAABB()
     return np.array(geometry.aabb_center), float(geometry.aabb_radius)
+
+
+def _polytope_vertices(geometry: Any) -> Array | None:
+    """The vertices of a box or a convex hull in its own frame (None: a smooth shape)."""
+    if isinstance(geometry, coal.Box):
+        h = np.array(geometry.halfSide)
+        return np.array([[sx * h[0], sy * h[1], sz * h[2]] for sx in (-1, 1)
+                         for sy in (-1, 1) for sz in (-1, 1)])
+    if isinstance(geometry, coal.ConvexBase):
+        return np.array(geometry.points())[:geometry.num_points]
+    return None
+
+
+def tangents(n: Array) -> tuple[Array, Array]:
+    """An orthonormal basis (t₁, t₂) of the plane normal to the unit vector n."""
+    e = np.zeros(3)
+    e[int(np.argmin(np.abs(n)))] = 1.0
+    t1 = np.cross(n, e)
+    t1 = t1 / np.sqrt(t1 @ t1)
+    return t1, np.cross(n, t1)

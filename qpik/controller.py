@@ -247,9 +247,6 @@ class Controller:
         if self.method != "qp":
             raise ObstacleError("collision avoidance is an inequality: method="
                                 f"{self.method!r} has none; use method='qp'")
-        if self.engine_request == "compiled":
-            raise engine_mod.EngineError(f"engine='compiled' cannot run this controller: "
-                                         f"{engine_mod.COLLISION_REASON}")
         group = CollisionAvoidance(self.robot, self.dt, obstacles, self_collision, d_i, d_s,
                                    xi, priority, pairs, exclude)
         self._collisions.append(group)
@@ -259,6 +256,25 @@ class Controller:
     @property
     def collision_groups(self) -> list[CollisionAvoidance]:
         return list(self._collisions)
+
+    def move_obstacle(self, name: str, position: Any) -> None:
+        """Put the obstacle called ``name`` at ``position`` (m, base frame) now: a moving
+        one goes on at its velocity from there (every group that has it)."""
+        p = checks.vector(position, "position", 3)
+        found = False
+        for g, group in enumerate(self._collisions):
+            hit = group.obstacle(name)
+            if hit is None:
+                continue
+            i, o = hit
+            o.position = p - self.time * o.velocity  # its pose at t = self.time is p
+            found = True
+            if self._compiled is not None:
+                self._compiled.core.set_obstacle(g, i, o.position, o.velocity)
+        if not found:
+            names = sorted({o.name for g in self._collisions for o in g.obstacles})
+            raise ObstacleError(f"move_obstacle: no obstacle {name!r}; the obstacles are "
+                                f"{names}")
 
     def remove_task(self, task: Task) -> None:
         before = len(self._entries)
@@ -438,6 +454,9 @@ class Controller:
         """Switch between "qp" and "nullspace" (takes effect at the next solve)."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if method != "qp" and self._collisions:
+            raise ObstacleError("collision avoidance is an inequality: method="
+                                f"{method!r} has none; keep method='qp'")
         self.method = method
         self._invalidate()
 

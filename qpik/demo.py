@@ -55,6 +55,8 @@ class LiveRun:
         self._record_log = record_log
         self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
         self._repace = False
+        if viewer is not None and self.controller.collision_groups:
+            viewer.set_collisions(self.controller.collision_groups)
 
     def set_paused(self, paused: bool) -> None:
         if self.paused and not paused:
@@ -70,6 +72,8 @@ class LiveRun:
         self.solve_us.clear()
         self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
         self._repace = True
+        if self.viewer is not None and self.controller.collision_groups:
+            self.viewer.set_collisions(self.controller.collision_groups)  # back in place
         # One solve (no step) primes the held targets and leaves the kinematics at q0,
         # so a paused page shows the reset state and can retarget it at once.
         self.controller.solve(self.q)
@@ -83,7 +87,7 @@ class LiveRun:
         if self.viewer is not None:
             targets = [t.current_target().homogeneous for t in self._targets
                        if t.target is not None]
-            self.viewer.push(self.q, {"targets": targets})
+            self.viewer.push(self.q, {"targets": targets, "time": c.time})
 
     def run(self, steps: int | None, status: bool = False) -> None:
         """Run ``steps`` steps (None: until interrupted), paced to wall-clock time if realtime."""
@@ -161,7 +165,7 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
     """Serve the dashboard (``viz/``) for ``live`` on host:port (0: a free port), or on
     ``sockets`` bound before (:func:`qpik.dashboard.server.bind`); returns (session,
     server)."""
-    from .dashboard.protocol import OFFSET_LIMIT_M, SECONDARY_LIMITS
+    from .dashboard.protocol import OBSTACLE_LIMIT_M, OFFSET_LIMIT_M, SECONDARY_LIMITS
     from .dashboard.server import DashboardServer
     from .dashboard.session import DashboardSession
     from .hierarchy import METHODS
@@ -182,7 +186,14 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
         "secondary_limits": list(SECONDARY_LIMITS[session.secondary]) if session.secondary
         else None,
         "offset_axes": session.offset_axes,
-        "offset_limit": OFFSET_LIMIT_M, "solvers": session.solvers, "methods": list(METHODS),
+        "offset_limit": OFFSET_LIMIT_M, "solvers": session.solvers,
+        # no null-space method where the scenario avoids collisions (an inequality)
+        "methods": ["qp"] if session.inequalities else list(METHODS),
+        # collision avoidance: the obstacle the sliders move, the distances to plot
+        "obstacle": None if session.obstacle is None else session.obstacle.name,
+        "obstacle_limit": OBSTACLE_LIMIT_M,
+        "collisions": [{"d_s": g.d_s, "d_i": g.d_i}
+                       for g in live.controller.collision_groups],
         # The page reaches the MeshCat server under the host name it was itself served
         # from (127.0.0.1, or the machine's name with --host).
         "meshcat_port": meshcat_port,

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .collision import GJK_TOLERANCE, CollisionAvoidance
 from .errors import QpikError
 from .hierarchy import HierarchyResult
 from .progress import STALLED
@@ -122,15 +123,8 @@ def compiled_robot(robot: Robot) -> Any:
     return twin
 
 
-#: Why a controller with collision avoidance runs in the reference engine.
-COLLISION_REASON = ("collision avoidance (qpik.collision) is not compiled yet; the reference "
-                    "engine runs it")
-
-
 def why_not(controller: Controller) -> str | None:
     """Why ``controller`` cannot run compiled, or None when it can."""
-    if controller._collisions:
-        return COLLISION_REASON
     for entry in controller._entries:
         reason = task_reason(entry.task)
         if reason:
@@ -153,6 +147,30 @@ def task_reason(task: Task) -> str | None:
         return (f"task {task.name!r} follows a user-defined trajectory "
                 f"({type(task.trajectory).__name__})")
     return None
+
+
+def compiled_collision_group(group: CollisionAvoidance, level: int) -> Any:
+    """The compiled twin of a collision group: the same geometry built in C++ from the
+    URDF, the manifest's capsules and the obstacles, with the reference's pairs."""
+    r = group.robot
+    objs = group.geom.geometryObjects
+    n_caps = len(r.collision.get("capsules", []))
+    caps = list(objs)[len(objs) - n_caps:]
+    obs = group.obstacles
+    pairs = [(p.a, -1 if p.b is None else p.b,
+              -1 if p.obstacle is None else obs.index(p.obstacle)) for p in group.pairs]
+    return core().CollisionGroup.build(
+        compiled_robot(r), str(r.urdf_path), list(r.package_dirs),
+        list(r.locked_joints), [float(v) for v in r.locked_joints.values()],
+        [o.name for o in caps], [int(o.parentJoint) for o in caps],
+        [int(o.parentFrame) for o in caps], [o.placement.rotation for o in caps],
+        [o.placement.translation for o in caps], [float(o.geometry.radius) for o in caps],
+        [float(2 * o.geometry.halfLength) for o in caps],
+        [o.shape for o in obs], [np.asarray(o.size, dtype=float) for o in obs],
+        [o.placement(0.0).rotation for o in obs], [np.asarray(o.position) for o in obs],
+        [np.asarray(o.velocity) for o in obs], [o.mesh or "" for o in obs], pairs,
+        [o.name for o in objs], group.d_i, group.d_s, group.xi, group.margin,
+        GJK_TOLERANCE, level)
 
 
 class CompiledStep:
@@ -179,6 +197,10 @@ class CompiledStep:
         levels = {p: k for k, p in enumerate(sorted({e.priority for e in c._entries}))}
         for e in c._entries:
             self._add(e.task, levels[e.priority], e.weight)
+        prios = sorted(levels)
+        for group in c._collisions:
+            level = sum(1 for p in prios if p < group.priority)  # as Controller does
+            self.core.add_collision(compiled_collision_group(group, level))
         self.core.finalize()
         self._last: Solution | None = None
         self._last_solves = -1
@@ -298,7 +320,8 @@ class CompiledStep:
             tm = c.timing
             res = HierarchyResult(qdot, c.status, c.alpha, list(c.residuals), c.solver,
                                   tm.solve, c.method_used, c.message, list(c.level_status),
-                                  _lo=c.lower, _up=c.upper)
+                                  _lo=c.lower, _up=c.upper,
+                                  inequality_status=list(c.inequality_status))
             stalled = self.controller.stalled_tasks(c.stalled)
             self._last = Solution(qdot, STALLED if stalled else res.status, res.alpha,
                                   res.residuals, tm.solve,
@@ -307,6 +330,10 @@ class CompiledStep:
                                   res.method_used, res.solver, res.message,
                                   res.level_status, res, engine="compiled",
                                   stalled=stalled, solve_status=res.status)
+            if c.min_group >= 0:
+                group = self.controller._collisions[c.min_group]
+                self._last.min_distance = c.min_distance
+                self._last.min_distance_pair = group.pairs[c.min_pair].names
         return self._last
 
 

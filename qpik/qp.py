@@ -248,7 +248,9 @@ class VelocityQP:
             y2 = float(coef @ coef)  # ‖x_p‖²_W
             out = None
             if y2 > 0:
-                out = self._scaled(x_p, Z, self._eps(y2, p_norm, achieved_norm), lo, up)
+                # (an overflowing ‖x_p‖ is left unscaled: it is reported below)
+                out = self._scaled(x_p, Z, self._eps(y2, p_norm, achieved_norm), lo, up,
+                                   float(np.sqrt(y2)) if np.isfinite(y2) else 1.0)
             if out is None or (self.step_damping > 0 and out.alpha < ALPHA_BLEND):
                 out = self._blend(out, J, p, lo, up)
         if gain is not None and out.status in (OPTIMAL, SCALED):
@@ -298,26 +300,30 @@ class VelocityQP:
                       f"{1.0 - w:.3g} of the step from bounded least squares",
                       ls.recovered_from or scaled.recovered_from)
 
-    def _scaled(self, x_p: Array, Z: Array, eps: float, lo: Array, up: Array
-                ) -> Level0 | None:
+    def _scaled(self, x_p: Array, Z: Array, eps: float, lo: Array, up: Array,
+                scale: float = 1.0) -> Level0 | None:
         """Steps 2 and 3 in one QP: the largest feasible α <= 1 and the W-smallest qdot at
-        it (α = 1: the optimum of step 2); None if no α > ALPHA_MIN is feasible."""
+        it (α = 1: the optimum of step 2); None if no α > ALPHA_MIN is feasible.
+
+        The null-space part is u = scale·v with scale = ‖x_p‖_W, so that the QP's
+        variables are of one size (its Hessian ε·scale² next to 1 instead of ε next to 1,
+        ε ~ 1/‖x_p‖²: a tiny ṗ made it ill-conditioned to 1e20)."""
         d = Z.shape[1]
-        H = np.diag(np.concatenate([np.full(d, eps), [1.0]]))
+        H = np.diag(np.concatenate([np.full(d, eps * scale * scale), [1.0]]))
         g = np.zeros(d + 1)
         g[d] = -2.0
-        C = np.hstack([Z, x_p[:, None]])
+        C = np.hstack([Z * scale, x_p[:, None]])
         lb = np.concatenate([np.full(d, -np.inf), [0.0]])
         ub = np.concatenate([np.full(d, np.inf), [1.0]])
         try:
-            z, name = self._qp.solve(H, g, C, np.zeros(self.n), lo, up, lb, ub)
+            z, name = self._qp.solve(H, g, C, np.zeros(self.n), lo, up, lb, ub, hold=False)
         except SolverError:
             return None
         alpha = float(z[d])
         if alpha <= ALPHA_MIN:
             return None
         recovered = self._qp.recovered_from
-        u = z[:d]
+        u = scale * z[:d]
         if alpha >= 1.0 - ALPHA_TOL:
             alpha = 1.0
         if not self._qp.exact(name) and d:
@@ -326,7 +332,8 @@ class VelocityQP:
             # tried at full speed, and ‖u‖² is minimised at the α kept, on its own.
             for a in ((1.0, alpha) if alpha >= 1.0 - INEXACT_ALPHA_TOL else (alpha,)):
                 try:
-                    u, name = self._qp.solve(np.eye(d), np.zeros(d), Z, a * x_p, lo, up)
+                    u, name = self._qp.solve(np.eye(d), np.zeros(d), Z, a * x_p, lo, up,
+                                             hold=False)
                     alpha = a
                     break
                 except SolverError:

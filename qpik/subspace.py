@@ -167,16 +167,28 @@ class SubspaceQP:
                    if b.name == name)
 
     def solve(self, H: Array, g: Array, B: Array, x: Array, lo: Array, up: Array,
-              lb: Array | None = None, ub: Array | None = None) -> tuple[Array, str]:
-        """(c, backend name), or SolverError when every backend failed."""
+              lb: Array | None = None, ub: Array | None = None,
+              inequality_rows: int = 0, hold: bool = True) -> tuple[Array, str]:
+        """(c, backend name), or SolverError when every backend failed. The last
+        ``inequality_rows`` rows of B are inequality rows (upper bounds only), held where
+        x̄ is if it violates them a little (``hold``: x̄ is the cascade's point, not an
+        origin of the QP's own, as the α-QP's 0)."""
         if self.rows is not None:  # the inequality rows join the bounds' rows
             G, h = self.rows
             B, x = np.vstack([B, G @ B]), np.concatenate([x, G @ x])
             lo, up = np.concatenate([lo, np.full(h.size, -np.inf)]), np.concatenate([up, h])
+            inequality_rows += h.size
         chain = self.chain(B.shape[1], lb is not None, B.shape[0])
         with np.errstate(invalid="ignore", divide="ignore"):  # ±inf bounds stay infinite
             slack_lo = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(lo), lo, 0.0)))
             slack_up = RELAX * np.maximum(1.0, np.abs(np.where(np.isfinite(up), up, 0.0)))
+            if inequality_rows and hold:
+                # An inequality row that x̄ already violates a little (the levels above
+                # left it on the row, then clipped it into the box; `inside` accepts up
+                # to ROW_SLACK) is held where x̄ is, not pulled back: c = 0 stays
+                # feasible (else the QP is degenerate and its backends part ways).
+                k = slice(up.size - inequality_rows, None)
+                slack_up[k] += np.maximum(x[k] - up[k], 0.0)
             # Rows of unit norm: a solver's tolerance then means the same on every row (a
             # row with tiny coefficients would otherwise allow a large step along it).
             # A zero row (a joint this level cannot move) constrains nothing.
@@ -290,14 +302,15 @@ class LevelSolver:
             xs = [x, G @ x]
             los = [lo, np.full(m, -np.inf)]
             ups = [up, h]
-            if higher is not None:
+            if higher is not None:  # last: held where x̄ is (SubspaceQP.solve)
                 Gh, hh = higher
-                Bs.insert(1, np.hstack([Gh @ Z, np.zeros((hh.size, m))]))
-                xs.insert(1, Gh @ x)
-                los.insert(1, np.full(hh.size, -np.inf))
-                ups.insert(1, hh)
+                Bs.append(np.hstack([Gh @ Z, np.zeros((hh.size, m))]))
+                xs.append(Gh @ x)
+                los.append(np.full(hh.size, -np.inf))
+                ups.append(hh)
             z, name = self.qp.solve(H, np.zeros(d + m), np.vstack(Bs), np.concatenate(xs),
-                                    np.concatenate(los), np.concatenate(ups))
+                                    np.concatenate(los), np.concatenate(ups),
+                                    inequality_rows=0 if higher is None else hh.size)
         except SolverError as exc:
             return x, np.maximum(h, viol + h), "failed", exc.solver
         finally:

@@ -5,16 +5,14 @@ import subprocess
 import sys
 
 import numpy as np
-import pinocchio as pin
 import pytest
 import qpsolvers
 
 import qpik
 from qpik.collision import CollisionAvoidance
-from qpik.engine import EngineError
 from qpik.errors import ObstacleError, TaskFileError
 from qpik.hierarchy import Hierarchy
-from qpik.taskfile import load_task_file, shipped_task_files
+from qpik.taskfile import _make_task, load_task_file, shipped_task_files
 
 ROBOTS = ["planar2r", "planar3r", "polar", "srs7", "panda", "ur5", "baxter"]
 
@@ -98,77 +96,208 @@ def test_rows_below_a_level_do_not_disturb_it():
             assert (G @ r.qdot <= h + 1e-8).all()
 
 
-def run_loop(controller, q, steps, watch, targets=None, every=500):
-    """Step the controller; the smallest distance over the run measured by ``watch`` (an
-    independent CollisionAvoidance: all pairs, no broad phase) at every configuration."""
-    r = controller.robot
-    dmin, worst_excess = np.inf, 0.0
+def lockstep(scenario, steps, targets=None, every=500):
+    """The reference and the compiled controller of a scenario side by side, both solving
+    at the reference's configuration every step (as tests/test_engine.py), and a second
+    compiled controller running its own closed loop; the same targets, set by
+    ``targets(k, controllers)`` every ``every`` steps. Returns the largest difference of
+    the two engines' joint velocities, the smallest distance of any pair over the
+    reference's and over the compiled loop's run (measured by an independent
+    CollisionAvoidance, exactly for every pair that may be nearer than d_s + 2 cm), the
+    controllers and the final configurations. The joint velocity bounds hold at every step."""
+    ref = scenario.controller(engine="reference", solver="daqp")
+    comp = scenario.controller(engine="compiled")
+    loop = scenario.controller(engine="compiled")
+    # a second reference on another exact backend: where the two reference backends
+    # differ by more than 1e-9 (a degenerate, ill-conditioned step), the compiled answer
+    # need only be as close to the reference as they are to each other
+    other = scenario.controller(engine="reference", solver="quadprog")
+    assert comp.engine == "compiled" and loop.engine == "compiled", comp.engine_reason
+    r = scenario.robot
+    watch = CollisionAvoidance(r, scenario.dt, scenario.obstacles, True)
+    qa, qb = scenario.q0.copy(), scenario.q0.copy()
+    worst, d_ref, d_comp = 0.0, np.inf, np.inf
+    lockstep.spread = []
     for k in range(steps):
         if targets is not None and k % every == 0:
-            targets(k // every)
-        q = controller.step(q)
-        sol = controller.last
-        lo, up = sol.hierarchy._lo, sol.hierarchy._up
-        worst_excess = max(worst_excess, float(np.max(sol.qdot - up)),
-                           float(np.max(lo - sol.qdot)))
-        r.update(q)
-        dmin = min(dmin, min(d.distance for d in watch.distances(controller.time)))
-    assert worst_excess <= 1e-9  # the joint velocity bounds hold throughout
-    return q, dmin
+            targets(k // every, (ref, comp, loop, other))
+        a, b = ref.solve(qa), comp.solve(qa)
+        diff = float(np.abs(a.qdot - b.qdot).max())
+        if diff > 1e-9:
+            other.time = ref.time
+            spread = float(np.abs(other.solve(qa).qdot - a.qdot).max())
+            lockstep.spread.append((k, diff, spread))
+            assert diff <= 2 * spread, (k, diff, spread)
+        else:
+            worst = max(worst, diff)
+        assert a.status == b.status, (k, a.status, b.status, a.message, b.message)
+        assert a.min_distance == pytest.approx(b.min_distance, abs=1e-9)
+        assert a.min_distance_pair == b.min_distance_pair
+        qa = r.integrate(qa, a.qdot, ref.dt)
+        ref.time += ref.dt
+        comp.time += comp.dt
+        qb = loop.step(qb)
+        for sol in (a, loop.last):
+            lo, up = sol.hierarchy._lo, sol.hierarchy._up
+            assert (sol.qdot >= lo - 1e-9).all() and (sol.qdot <= up + 1e-9).all()
+        # pairs whose bounding spheres are farther apart than d_s + 2 cm cannot be below
+        # d_s: the watch computes the others exactly
+        within = watch.d_s + 0.02
+        r.update(qa)
+        d_ref = min(d_ref, min(x.distance for x in watch.distances(ref.time, within)))
+        r.update(qb)
+        d_comp = min(d_comp, min(x.distance for x in watch.distances(loop.time, within)))
+    return worst, d_ref, d_comp, (ref, loop), (qa, qb)
+
+
+def aim(controllers, target):
+    """A fixed target for every controller's level-0 task (its trajectory dropped)."""
+    for c in controllers:
+        task = c.levels[0][0]
+        task.trajectory = None
+        task.target = target
 
 
 def test_planar3r_middle_link_keeps_off_the_disc_while_the_tip_holds():
     sc = load_task_file("planar3r_disc")
     watch = CollisionAvoidance(sc.robot, sc.dt, sc.obstacles, True)
     # without avoidance the sweep passes through the disc: the scene means something
-    c = qpik.Controller(sc.robot, sc.dt, engine="reference")
+    c = qpik.Controller(sc.robot, sc.dt)
     for k, level in enumerate(sc.levels):
         for spec in level:
-            from qpik.taskfile import _make_task
-
             c.add_task(_make_task(spec), k)
-    _, d_free = run_loop(c, sc.q0.copy(), 2500, watch)
+    q = sc.q0.copy()
+    d_free = np.inf
+    for _ in range(2500):
+        q = c.step(q)
+        sc.robot.update(q)
+        d_free = min(d_free, min(d.distance for d in watch.distances()))
     assert d_free < -0.05
-    c = sc.controller(engine="reference")
-    tip0 = sc.robot.frame_pose(sc.q0).translation.copy()
-    q, d_min = run_loop(c, sc.q0.copy(), sc.steps, watch)
-    assert d_min >= sc.collisions["d_s"] - 1e-6
-    assert np.linalg.norm(sc.robot.frame_pose(q).translation[:2] - tip0[:2]) < 1e-6
+    worst, d_ref, d_comp, _, (qa, qb) = lockstep(sc, sc.steps)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    tip0 = sc.robot.frame_pose(sc.q0).translation
+    for q in (qa, qb):
+        assert np.linalg.norm(sc.robot.frame_pose(q).translation[:2] - tip0[:2]) < 1e-6
 
 
 def test_random_targets_around_the_disc_never_penetrate():
-    """10⁴ steps, a new random tip target every 0.5 s around the disc."""
+    """10⁴ steps, a new random tip target every 0.5 s around the disc, on both engines."""
     sc = load_task_file("planar3r_disc")
-    c = sc.controller(engine="reference")
-    tip = c.levels[0][0]
-    watch = CollisionAvoidance(sc.robot, sc.dt, sc.obstacles, True)
     rng = np.random.default_rng(7)
     disc = sc.obstacles[0].position
 
-    def targets(_):
+    def targets(_, controllers):
         angle, radius = rng.uniform(0, 2 * np.pi), rng.uniform(0.1, 0.6)
-        tip.target = pin.SE3(np.eye(3), np.array([disc[0] + radius * np.cos(angle),
-                                                  disc[1] + radius * np.sin(angle), 0.0]))
+        aim(controllers, [disc[0] + radius * np.cos(angle), disc[1] + radius * np.sin(angle),
+                          0.0])
 
-    _, d_min = run_loop(c, sc.q0.copy(), 10_000, watch, targets)
-    assert d_min >= sc.collisions["d_s"] - 1e-6
+    worst, d_ref, d_comp, _, _ = lockstep(sc, 10_000, targets)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
 
 
 def test_panda_elbow_swings_away_from_the_ball_and_the_hand_tracks():
     sc = load_task_file("panda_table")
-    c = sc.controller(engine="reference")
-    watch = CollisionAvoidance(sc.robot, sc.dt, sc.obstacles, True)
-    q, d_min = run_loop(c, sc.q0.copy(), sc.steps, watch)
-    assert d_min >= sc.collisions["d_s"] - 1e-6
+    worst, d_ref, d_comp, (ref, comp), (qa, _) = lockstep(sc, sc.steps)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
     # the ball moved 0.8 m, through where the elbow was at the start
     ball = next(o for o in sc.obstacles if o.name == "ball")
-    assert np.linalg.norm(ball.placement(c.time).translation - ball.position) \
+    assert np.linalg.norm(ball.placement(ref.time).translation - ball.position) \
         == pytest.approx(0.8)
     elbow0 = sc.robot.frame_pose(sc.q0, "panda_link4").translation
     assert abs(ball.position[0] - elbow0[0]) < 0.01 and abs(ball.position[2] - elbow0[2]) < 0.01
-    assert np.linalg.norm(sc.robot.frame_pose(q, "panda_link4").translation - elbow0) > 0.05
-    rep = c.last
-    assert rep.solve_status == "optimal" and rep.residuals[0] < 1e-6, rep.status
+    assert np.linalg.norm(sc.robot.frame_pose(qa, "panda_link4").translation - elbow0) > 0.05
+    for c in (ref, comp):
+        assert c.last.solve_status == "optimal" and c.last.residuals[0] < 1e-6
+
+
+def test_a_hand_pushed_into_the_table_stops_d_s_short_on_both_engines():
+    """Face against face: the fingers' boxes meet the table's top. The nearest point of
+    a face is one point of it; without the rows of the face's vertices, the hand turned
+    a little and a corner went 0.15 mm below d_s."""
+    from qpik.bench.collision import static_variant
+
+    sc = static_variant(load_task_file("panda_table"))
+    worst, d_ref, d_comp, (ref, _), _ = lockstep(sc, 4000)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    assert min(d_ref, d_comp) <= sc.collisions["d_s"] + 1e-3  # it did get that close
+    assert ref.last.min_distance_pair[1] == "table"
+
+
+def test_panda_random_hand_targets_around_the_table_and_the_ball_never_penetrate():
+    """10⁴ steps, a new random hand position every 0.5 s over and into the table and
+    around the ball's path, on both engines."""
+    sc = load_task_file("panda_table")
+    rng = np.random.default_rng(11)
+
+    def targets(_, controllers):
+        T = sc.robot.frame_pose(sc.q0)
+        T.translation = rng.uniform([0.15, -0.45, 0.3], [0.65, 0.45, 0.75])
+        aim(controllers, T)
+
+    worst, d_ref, d_comp, _, _ = lockstep(sc, 10_000, targets)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+
+
+def test_baxter_left_hand_reaches_across_without_touching_the_right_arm():
+    """Self-collision: without avoidance the left fingers pass 5 cm into the right
+    forearm; with it every pair stays d_s apart, on both engines, while the left hand
+    still reaches its target (a position task: the arm routes around)."""
+    sc = load_task_file("baxter_reach_across")
+    watch = CollisionAvoidance(sc.robot, sc.dt, [], True)
+    free = qpik.Controller(sc.robot, sc.dt)
+    for k, level in enumerate(sc.levels):
+        for spec in level:
+            free.add_task(_make_task(spec), k)
+    q, d_free = sc.q0.copy(), np.inf
+    for _ in range(sc.steps):
+        q = free.step(q)
+        sc.robot.update(q)
+        d_free = min(d_free, min(d.distance for d in watch.distances(0.0, 0.05)))
+    assert d_free < -0.02
+    worst, d_ref, d_comp, (ref, loop), _ = lockstep(sc, sc.steps)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    for c in (ref, loop):
+        assert c.last.residuals[0] < 1e-6
+
+
+def test_baxter_random_left_hand_targets_around_the_right_arm_never_touch_it():
+    sc = load_task_file("baxter_reach_across")
+    rng = np.random.default_rng(13)
+
+    def targets(_, controllers):
+        aim(controllers, rng.uniform([0.3, -0.9, 0.0], [0.8, -0.3, 0.7]))
+
+    worst, d_ref, d_comp, _, _ = lockstep(sc, 10_000, targets)
+    assert worst <= 1e-9
+    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+
+
+def test_compiled_cascade_with_inequality_rows_equals_the_reference():
+    """The compiled Hierarchy with rows at every priority against the Python one."""
+    from qpik.engine import core
+
+    rng = np.random.default_rng(5)
+    mod = core()
+    for trial in range(200):
+        n = 7
+        levels = [(rng.standard_normal((3, n)), 0.3 * rng.standard_normal(3)),
+                  (rng.standard_normal((2, n)), rng.standard_normal(2))]
+        k = int(rng.integers(0, 3))
+        G, h = rng.standard_normal((3, n)), rng.uniform(-0.2, 0.3, 3)
+        lo, up = -np.ones(n), np.ones(n)
+        ref = Hierarchy(n, [3, 2]).solve(levels, lo, up, [(k, G, h)])
+        twin = mod.Hierarchy(n, [3, 2], np.eye(n), mod.HierarchyParams())
+        out = twin.solve([J for J, _ in levels], [p for _, p in levels], [], lo, up, [k],
+                         [G], [h])
+        assert np.abs(out["qdot"] - ref.qdot).max() <= 1e-9, (trial, ref.status)
+        assert out["inequality_status"] == ref.inequality_status
+        assert out["level_status"] == ref.level_status
 
 
 def test_run_json_reports_the_minimum_distance_and_its_pair():
@@ -207,12 +336,10 @@ def test_bad_collision_settings_are_named_errors():
         c.add_collision_avoidance([ball([1, 1, 0])], d_i=0.01, d_s=0.02)
     with pytest.raises(ObstacleError, match="'link9' is neither a link"):
         c.add_collision_avoidance([ball([1, 1, 0])], pairs=[["link9", "ball"]])
-    with pytest.raises(EngineError, match="collision avoidance"):
-        qpik.Controller(r, 1e-3, engine="compiled").add_collision_avoidance()
     auto = qpik.Controller(r, 1e-3)
     auto.add_task(qpik.PositionTask(mask=[0, 1]))
     auto.add_collision_avoidance([ball([1, 1, 0])])
-    assert auto.engine == "reference" and "collision" in auto.engine_reason
+    assert auto.engine == "compiled", auto.engine_reason
 
 
 def test_task_file_collision_keys_are_validated(tmp_path):

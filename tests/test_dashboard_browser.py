@@ -261,3 +261,47 @@ def test_a_dead_3d_view_is_restarted_and_the_page_says_so(browser, planar_proces
         assert page.evaluate("() => qpikDashboard.received") > n0  # the controller runs on
     finally:
         page.close()
+
+
+@pytest.fixture(scope="module")
+def collision_scene():
+    yield from serve("run", "panda_table", "--viz", "--steps", "10000000")
+
+
+def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_moved(
+        browser, collision_scene):
+    """Issue 14: the obstacles are in the 3-D scene (the ball moving), the close pairs are
+    drawn, the distance plot runs, the ball's sliders move it while every pair stays d_s
+    apart, and the page offers no null-space method (it has no inequalities)."""
+    from browser import HAS_NODE_JS
+
+    page = open_page(browser, collision_scene)
+    try:
+        for node in ("meshcat/qpik/obstacles/ball", "meshcat/qpik/obstacles/table",
+                     "meshcat/qpik/pairs"):
+            page.wait_for_function(f"() => ({HAS_NODE_JS})('{node}')", timeout=60000)
+        assert page.is_visible("#plot-distance") and page.is_visible("#obs-x")
+        assert "ball" in page.inner_text("#row-obs-x")
+        assert page.evaluate("() => [...document.getElementById('method').options]"
+                             ".map(o => o.value)") == ["qp"]
+        ball_y = """() => viewer.scene_tree.children.meshcat.children.qpik.children.obstacles
+                    .children.ball.object.matrix.elements[13]"""
+        y0 = page.evaluate(ball_y)
+        page.wait_for_timeout(1000)
+        assert page.evaluate(ball_y) < y0 - 0.02  # it moves at 0.1 m/s toward the arm
+        page.wait_for_function("() => qpikDashboard.last.min_distance !== null", timeout=20000)
+        page.fill("#obs-x", "0.3")
+        page.wait_for_function("() => Math.abs(qpikDashboard.last.obstacle_offset[0] - 0.3)"
+                               " < 1e-9", timeout=20000)
+        seen = []
+        for _ in range(20):
+            page.wait_for_timeout(100)
+            seen.append(page.evaluate("() => qpikDashboard.last.min_distance"))
+        assert min(seen) >= 0.02 - 1e-6, seen
+        assert page.inner_text("#closest-pair").count("–") == 1
+        page.evaluate("() => qpikDashboard.send({cmd: 'set_method', value: 'nullspace'})")
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)
+        assert "only the 'qp' method has" in page.inner_text("#message")
+        assert page.console_errors == []
+    finally:
+        page.close()

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 import qpik
 from qpik import engine
 from qpik.controller import Controller
+from qpik.errors import ObstacleError
 from qpik.hierarchy import Hierarchy
 from qpik.taskfile import load_task_file, shipped_task_files
 from qpik.tasks import (
@@ -59,6 +60,11 @@ def lockstep(make, q0, steps, integrate=True):
 @pytest.mark.parametrize("method", ["qp", "nullspace"])
 def test_every_shipped_task_file(name, method):
     sc = load_task_file(name)
+    if sc.collisions is not None and method == "nullspace":
+        # collision avoidance is an inequality, which the null-space method has not
+        with pytest.raises(ObstacleError, match="use method='qp'"):
+            sc.controller(method)
+        return
 
     def make(eng):
         c = sc.controller(method)

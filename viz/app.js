@@ -76,6 +76,14 @@
   const plotManip = new uPlot(opts([{}, { label: "manipulability √det(JJᵀ)", stroke: colors[2] },
     { label: "σ_min(J)", stroke: colors[0] }], { legend: { show: true, live: false } }),
     [t, manip, sigma], $("plot-manip"));
+  // collision avoidance: the closest pair's distance and the security distance d_s
+  const dist = [], dS = [];
+  const collide = cfg.collisions && cfg.collisions.length > 0;
+  const dsMin = collide ? Math.min(...cfg.collisions.map((c) => c.d_s)) : 0;
+  const plotDist = collide ? new uPlot(opts([{}, { label: "closest pair", stroke: colors[1] },
+    { label: "d_s", stroke: "#6b7280", dash: [4, 4] }], { legend: { show: true, live: false } }),
+  [t, dist, dS], $("plot-distance")) : null;
+  if (!collide) $("panel-distance").hidden = true;
 
   // --- joint bars ------------------------------------------------------------------------
   const bars = cfg.joint_names.map((name) => {
@@ -119,20 +127,25 @@
     $("secondary-row").hidden = true;
     notes.push("no secondary task (swivel or elbow) in this scenario");
   }
-  ["x", "y", "z"].forEach((axis) => {
-    const el = $(`off-${axis}`);
-    if (!cfg.offset_axes.includes(axis)) {
-      $(`row-off-${axis}`).hidden = true;
+  // x, y, z sliders (ids prefix-x...) that send cmd with the axis; hidden for the
+  // axes not in `axes`
+  const axisSliders = (prefix, axes, limit, step, cmd) => ["x", "y", "z"].forEach((axis) => {
+    const el = $(`${prefix}-${axis}`);
+    if (!axes.includes(axis)) {
+      $(`row-${prefix}-${axis}`).hidden = true;
       return;
     }
-    Object.assign(el, { min: -cfg.offset_limit, max: cfg.offset_limit, step: 0.001, value: 0 });
+    Object.assign(el, { min: -limit, max: limit, step: step, value: 0 });
     el.oninput = () => {
       touched.set(el, performance.now());
       el.nextElementSibling.textContent = Number(el.value).toFixed(3);
-      send({ cmd: "set_offset", axis: axis, value: Number(el.value) });
+      send({ cmd: cmd, axis: axis, value: Number(el.value) });
     };
   });
+  axisSliders("off", cfg.offset_axes, cfg.offset_limit, 0.001, "set_offset");
   if (!cfg.offset_axes) notes.push("no hand task to offset");
+  document.querySelectorAll(".obs-name").forEach((el) => { el.textContent = cfg.obstacle || ""; });
+  axisSliders("obs", cfg.obstacle ? "xyz" : "", cfg.obstacle_limit, 0.005, "move_obstacle");
   $("controls-note").textContent = notes.join("; ");
   for (const [id, values] of [["solver", cfg.solvers], ["method", cfg.methods]]) {
     const sel = $(id);
@@ -152,7 +165,7 @@
     if (m.epoch !== epoch || (t.length && m.t < t[t.length - 1])) {
       // a reset (or a page that joins a run): start the plots afresh, one time axis
       epoch = m.epoch;
-      for (const a of [t, ...qdot, ...err, manip, sigma, ...limitSeries]) a.length = 0;
+      for (const a of [t, ...qdot, ...err, manip, sigma, dist, dS, ...limitSeries]) a.length = 0;
     }
     if (m.viewer === "restarting") $("view-status").textContent = "the 3-D view's server died: restarting it…";
     else if (m.viewer === "lost") $("view-status").textContent = "the 3-D view is lost (its server died repeatedly); the controller runs on";
@@ -167,6 +180,15 @@
     cfg.levels.forEach((_, k) => push(err[k], Math.max(m.residuals[k] ?? 1e-16, 1e-16)));
     push(manip, m.manipulability);
     push(sigma, m.sigma_min);
+    if (collide) {
+      push(dist, m.min_distance);
+      push(dS, dsMin);
+      plotDist.setData([t, dist, dS]);
+      $("closest-pair").textContent = m.min_distance_pair.length ? `${m.min_distance_pair.join(" – ")}: ${fmt(m.min_distance, 3)} m` : "";
+    }
+    if (cfg.obstacle) {
+      ["x", "y", "z"].forEach((axis, i) => showValue($(`obs-${axis}`), m.obstacle_offset[i], 3));
+    }
     plotQdot.setData([t, ...qdot, ...limitSeries]);
     plotErr.setData([t, ...err]);
     plotManip.setData([t, manip, sigma]);

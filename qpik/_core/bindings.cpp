@@ -4,10 +4,12 @@
 #include <nanobind/stl/array.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/unique_ptr.h>
 #include <nanobind/stl/vector.h>
 
 #include <stdexcept>
 
+#include "collision.hpp"
 #include "controller.hpp"
 #include "hierarchy.hpp"
 #include "robot.hpp"
@@ -98,11 +100,20 @@ NB_MODULE(_compiled, m) {
            "n"_a, "dims"_a, "W"_a, "params"_a)
       .def("solve", [](qpik::Hierarchy& h, const std::vector<qpik::Mat>& J,
                        const std::vector<qpik::Vec>& p, const std::vector<qpik::Vec>& w,
-                       const qpik::Vec& lo, const qpik::Vec& up) {
+                       const qpik::Vec& lo, const qpik::Vec& up,
+                       const std::vector<int>& ineq_levels, const std::vector<qpik::Mat>& G,
+                       const std::vector<qpik::Vec>& hv) {
         std::vector<qpik::WeightedLevel> lv(J.size());
         for (std::size_t k = 0; k < J.size(); ++k) lv[k] = {J[k], p[k]};
+        std::vector<qpik::Inequality> ineq;
+        int rows = 0;
+        for (std::size_t k = 0; k < G.size(); ++k) {
+          ineq.push_back({ineq_levels[k], &G[k], &hv[k], static_cast<int>(hv[k].size())});
+          rows += static_cast<int>(hv[k].size());
+        }
+        h.reserve_rows(rows);
         qpik::HierarchyResult r;
-        h.solve(lv, w, lo, up, r);
+        h.solve(lv, w, lo, up, r, ineq);
         nb::dict out;
         out["qdot"] = r.qdot;
         out["status"] = std::string(qpik::status_name(r.status));
@@ -112,8 +123,57 @@ NB_MODULE(_compiled, m) {
         out["method_used"] = std::string(r.method_used);
         out["message"] = r.message;
         out["level_status"] = status_names(r.level_status);
+        out["inequality_status"] = status_names(r.inequality_status);
         return out;
-      }, "J"_a, "pdot"_a, "row_weights"_a, "lower"_a, "upper"_a);
+      }, "J"_a, "pdot"_a, "row_weights"_a, "lower"_a, "upper"_a,
+      "ineq_levels"_a = std::vector<int>(), "G"_a = std::vector<qpik::Mat>(),
+      "h"_a = std::vector<qpik::Vec>());
+
+  // Built on the C++ side (a factory, not __init__) so that a controller can take it over.
+  nb::class_<qpik::CollisionGroup>(m, "CollisionGroup")
+      .def_static("build", [](const qpik::Robot& robot,
+                          const std::string& urdf_path,
+                          const std::vector<std::string>& package_dirs,
+                          const std::vector<std::string>& locked_names,
+                          const std::vector<double>& locked_values,
+                          const std::vector<std::string>& capsule_names,
+                          const std::vector<int>& capsule_joints,
+                          const std::vector<int>& capsule_frames,
+                          const std::vector<qpik::Mat3>& capsule_R,
+                          const std::vector<qpik::Vec3>& capsule_p,
+                          const std::vector<double>& capsule_radius,
+                          const std::vector<double>& capsule_length,
+                          const std::vector<std::string>& shapes,
+                          const std::vector<qpik::Vec>& sizes,
+                          const std::vector<qpik::Mat3>& R, const std::vector<qpik::Vec3>& p,
+                          const std::vector<qpik::Vec3>& v,
+                          const std::vector<std::string>& meshes,
+                          const std::vector<std::array<int, 3>>& pairs,
+                          const std::vector<std::string>& geometry_names, double d_i,
+                          double d_s, double xi, double margin, double gjk_tolerance,
+                          int level) {
+             std::vector<qpik::CapsuleSpec> caps;
+             for (std::size_t k = 0; k < capsule_names.size(); ++k)
+               caps.push_back({capsule_names[k], capsule_joints[k], capsule_frames[k],
+                               capsule_R[k], capsule_p[k], capsule_radius[k],
+                               capsule_length[k]});
+             std::vector<qpik::ObstacleSpec> obs;
+             for (std::size_t k = 0; k < shapes.size(); ++k)
+               obs.push_back({shapes[k], sizes[k], R[k], p[k], v[k], meshes[k]});
+             return std::make_unique<qpik::CollisionGroup>(
+                 robot, urdf_path, package_dirs, locked_names, locked_values, caps, obs, pairs,
+                 geometry_names, qpik::CollisionSettings{d_i, d_s, xi, margin, gjk_tolerance,
+                                                         level});
+           })
+      .def("compute", [](qpik::CollisionGroup& g, qpik::Robot& robot,
+                         const Eigen::Ref<const qpik::Vec>& q, double t) {
+             check_q(robot, q);
+             robot.update(q);
+             const int m = g.compute(robot, t);
+             return nb::make_tuple(qpik::Mat(g.G().topRows(m)), qpik::Vec(g.h().head(m)));
+           }, "robot"_a, "q"_a.noconvert(), "t"_a)
+      .def_prop_ro("min_distance", &qpik::CollisionGroup::min_distance)
+      .def_prop_ro("min_pair", &qpik::CollisionGroup::min_pair);
 
   using qpik::Controller;
   nb::class_<qpik::Timing>(m, "Timing")
@@ -191,6 +251,18 @@ NB_MODULE(_compiled, m) {
                                 int component) {
         c.task(i).trajectory =
             trajectory(kind, comps, values, duration, radius, period, amplitude, component);
+      })
+      // The controller takes the group over: the Python object is no longer usable.
+      .def("add_collision", [](Controller& c, std::unique_ptr<qpik::CollisionGroup> g) {
+             c.add_collision(std::move(g));
+           }, "group"_a)
+      .def("set_obstacle", [](Controller& c, int g, int o, const qpik::Vec3& p,
+                              const qpik::Vec3& v) { c.collision(g).set_obstacle(o, p, v); })
+      .def_prop_ro("min_distance", &Controller::min_distance)
+      .def_prop_ro("min_group", &Controller::min_group)
+      .def_prop_ro("min_pair", &Controller::min_pair)
+      .def_prop_ro("inequality_status", [](const Controller& c) {
+        return status_names(c.result().inequality_status);
       })
       .def("value", [](Controller& c, int i) { return c.task(i).value(); })
       .def("finalize", &Controller::finalize)

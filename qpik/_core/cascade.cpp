@@ -2,6 +2,7 @@
 #include "cascade.hpp"
 
 #include <cstring>
+#include <stdexcept>
 
 namespace qpik {
 
@@ -19,8 +20,46 @@ Cascade::Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& 
                                         step_damping);
 }
 
+void Cascade::reserve_rows(int rows) {
+  rows_.G = Mat::Zero(rows, n_);
+  rows_.h = Vec::Zero(rows);
+  rows_.m = 0;
+  h_kept_ = Vec::Zero(rows);
+  set_rows_(rows > 0 ? &rows_ : nullptr);
+}
+
+void Cascade::set_rows_(const Rows* rows) {
+  for (auto& level : levels_) level->set_rows(rows);
+  if (vqp_) vqp_->set_rows(rows);
+}
+
+void Cascade::inequalities_(const std::vector<Inequality>& groups, int k, const Mat& Z,
+                            const Vec& lo, const Vec& up, CascadeResult& out, bool& moved) {
+  // The inequality groups of level k, in order: each holds from here down
+  // (cascade.Cascade._inequalities).
+  for (const auto& grp : groups) {
+    if (grp.level != k || grp.m == 0) continue;
+    bool pushed = false;
+    auto kept = h_kept_.head(grp.m);
+    Step st = levels_[static_cast<std::size_t>(k)]->inequality(
+        grp.G->topRows(grp.m), grp.h->head(grp.m), out.x, Z, lo, up, kept, pushed);
+    moved = moved || pushed;
+    out.inequality_status.push_back(st.status);
+    if (std::strcmp(st.solver, "eiquadprog") == 0) out.solver = st.solver;
+    if (st.status != Status::optimal) {
+      if (!out.message.empty()) out.message += "; ";
+      out.message += "inequality rows before level " + std::to_string(k) + ": " +
+                     status_name(st.status) +
+                     " (the levels above and the bounds do not let them hold)";
+    }
+    rows_.G.middleRows(rows_.m, grp.m) = grp.G->topRows(grp.m);
+    rows_.h.segment(rows_.m, grp.m) = kept;
+    rows_.m += grp.m;
+  }
+}
+
 void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
-                    CascadeResult& out) {
+                    CascadeResult& out, const std::vector<Inequality>& inequalities) {
   out.x.setZero(n_);
   clip(out.x, lo, up);
   out.status = Status::optimal;
@@ -28,6 +67,12 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
   out.solver = "closed form";
   out.message.clear();
   out.level_status.clear();
+  out.inequality_status.clear();
+  rows_.m = 0;
+  int total = 0;
+  for (const auto& grp : inequalities) total += grp.m;
+  if (total > rows_.G.rows())
+    throw std::invalid_argument("more inequality rows than the cascade has room for");
   auto note = [&out](const char* m, std::size_t level, bool numbered) {
     if (!*m) return;
     if (!out.message.empty()) out.message += "; ";
@@ -36,13 +81,19 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
   };
   const Mat* Z = &Z_[0];  // what the levels so far leave free
   gaps_.clear();
+  bool moved = false;  // whether inequality rows pushed x̄ off clip(0)
   for (std::size_t k = 0; k < lv.size(); ++k) {
+    inequalities_(inequalities, static_cast<int>(k), *Z, lo, up, out, moved);
     if (Z->cols() == 0) {  // the higher levels fixed every joint velocity
       out.level_status.push_back(Status::optimal);
       continue;
     }
     if (k == 0 && hard0_) {
-      Level0 r = vqp_->solve_level(lv[0].J, lv[0].p, lo, up, out.x, Z_[1]);
+      // where inequality rows pushed x̄ off clip(0), the level's least-squares fallback
+      // starts from there
+      start_ = out.x;
+      Level0 r = vqp_->solve_level(lv[0].J, lv[0].p, lo, up, out.x, Z_[1],
+                                   moved ? &start_ : nullptr);
       out.status = r.status;
       out.alpha = r.alpha;
       out.solver = r.solver;
@@ -50,6 +101,7 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
       note(r.message, 0, false);
       if (r.status == Status::failed) {
         out.level_status.resize(lv.size(), Status::failed);
+        rows_.m = 0;
         return;
       }
       Z = &Z_[1];
@@ -64,11 +116,13 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
     if (std::strcmp(step.solver, "eiquadprog") == 0) out.solver = step.solver;
     note(step.message, k, true);
   }
+  inequalities_(inequalities, static_cast<int>(lv.size()), *Z, lo, up, out, moved);
   const bool tie_break = tie_break_ || out.status == Status::least_squares;
   if (tie_break && Z->cols()) {
     Step step = levels_[lv.size()]->w_min(out.x, *Z, lo, up, &gaps_);
     note(step.message, 0, false);
   }
+  rows_.m = 0;  // the closed-form certificate of the next step sees no rows
 }
 
 }  // namespace qpik

@@ -63,6 +63,29 @@ Controller::Controller(std::shared_ptr<Robot> robot, double dt, const Mat& W,
   dv_ = Vec::Zero(n);
 }
 
+void Controller::add_collision(std::unique_ptr<CollisionGroup> group) {
+  collisions_.push_back(std::move(group));
+  hierarchy_.reset();
+}
+
+void Controller::collision_rows_(double t) {
+  // Every group's rows at the step's kinematics, and the nearest pair of all
+  // (Controller._collision_rows).
+  inequalities_.clear();
+  min_distance_ = std::numeric_limits<double>::infinity();
+  min_group_ = min_pair_ = -1;
+  for (std::size_t g = 0; g < collisions_.size(); ++g) {
+    auto& grp = *collisions_[g];
+    const int m = grp.compute(*robot_, t);
+    if (m) inequalities_.push_back({grp.level(), &grp.G(), &grp.h(), m});
+    if (grp.min_pair() >= 0 && grp.min_distance() < min_distance_) {
+      min_distance_ = grp.min_distance();
+      min_group_ = static_cast<int>(g);
+      min_pair_ = grp.min_pair();
+    }
+  }
+}
+
 int Controller::add(std::unique_ptr<Task> task, int level, double weight) {
   entries_.push_back({std::move(task), level, weight, 0});
   hierarchy_.reset();
@@ -98,6 +121,10 @@ void Controller::finalize() {
     if (!uniform) weights_[static_cast<std::size_t>(k)] = w;
   }
   hierarchy_ = std::make_unique<Hierarchy>(n, dims, W_, params_);
+  int rows = 0;
+  for (const auto& g : collisions_) rows += g->max_rows();
+  hierarchy_->reserve_rows(rows);
+  inequalities_.reserve(collisions_.size());
   monitor_.resize(static_cast<std::size_t>(n_levels));
 }
 
@@ -114,13 +141,14 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
   if (limits_.enabled)
     velocity_bounds(q, limits_.q_min, limits_.q_max, limits_.v_max, dt_, limits_.gain,
                     limits_.margin, qdot_prev_, limits_.accel_max, lo_, up_);
+  if (!collisions_.empty()) collision_rows_(t);
   const auto t2 = Clock::now();
   bool finite = true;
   for (const auto& L : levels_) finite = finite && L.p.allFinite();
   if (!finite)
     nonfinite_();
   else
-    hierarchy_->solve(levels_, weights_, lo_, up_, result_);
+    hierarchy_->solve(levels_, weights_, lo_, up_, result_, inequalities_);
   monitor_.update(t, result_.level_status, levels_, result_.residuals);
   qdot_prev_ = result_.qdot;
   ++solves_;
@@ -143,6 +171,7 @@ void Controller::nonfinite_() {
   result_.method_used = params_.nullspace ? "nullspace" : "qp";
   result_.message = "non-finite task velocity at level(s) [" + bad + "]";
   result_.level_status.assign(levels_.size(), Status::failed);
+  result_.inequality_status.clear();
 }
 
 void Controller::step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> q_next) {

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "collision.hpp"
 #include "hierarchy.hpp"
 #include "tasks.hpp"
 
@@ -49,6 +50,14 @@ class Controller {
   // task's priority among the distinct priorities. Returns the task's index.
   int add(std::unique_ptr<Task> task, int level, double weight);
   Task& task(int i) { return *entries_[static_cast<std::size_t>(i)].task; }
+  // A collision-avoidance group (before finalize).
+  void add_collision(std::unique_ptr<CollisionGroup> group);
+  CollisionGroup& collision(int g) { return *collisions_.at(static_cast<std::size_t>(g)); }
+  // The nearest pair of the last solve over every group: distance (inf: no group),
+  // group and pair index (-1: none).
+  double min_distance() const { return min_distance_; }
+  int min_group() const { return min_group_; }
+  int min_pair() const { return min_pair_; }
   // Allocate the level buffers and the hierarchy (after the last add).
   void finalize();
 
@@ -92,6 +101,11 @@ class Controller {
   Timing timing_;
   StallMonitor monitor_;
   long solves_ = 0;
+  std::vector<std::unique_ptr<CollisionGroup>> collisions_;
+  std::vector<Inequality> inequalities_;
+  double min_distance_ = std::numeric_limits<double>::infinity();
+  int min_group_ = -1, min_pair_ = -1;
+  void collision_rows_(double t);
 };
 
 }  // namespace qpik

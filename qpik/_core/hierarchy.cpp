@@ -2,6 +2,7 @@
 #include "hierarchy.hpp"
 
 #include <cmath>
+#include <stdexcept>
 
 namespace qpik {
 
@@ -45,8 +46,20 @@ void Hierarchy::finish_(const std::vector<WeightedLevel>& lv, HierarchyResult& o
   }
 }
 
+void Hierarchy::take_cascade_(const std::vector<WeightedLevel>& lv, HierarchyResult& out) {
+  out.qdot = cres_.x;
+  out.status = cres_.status;
+  out.alpha = cres_.alpha;
+  out.solver = cres_.solver;
+  out.message = cres_.message;
+  out.level_status = cres_.level_status;
+  out.inequality_status = cres_.inequality_status;
+  finish_(lv, out);
+}
+
 void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Vec>& w,
-                      const Vec& lo, const Vec& up, HierarchyResult& out) {
+                      const Vec& lo, const Vec& up, HierarchyResult& out,
+                      const std::vector<Inequality>& inequalities) {
   for (std::size_t k = 0; k < lv.size(); ++k) {
     if (k < w.size() && w[k].size()) {
       sqrt_w_[k] = w[k].cwiseSqrt();
@@ -58,6 +71,17 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
     }
   }
   out.message.clear();
+  out.inequality_status.clear();
+  bool rows = false;
+  for (const auto& grp : inequalities) rows = rows || grp.m > 0;
+  if (rows) {  // (hierarchy.Hierarchy.solve_trusted)
+    if (p_.nullspace)
+      throw std::invalid_argument("method='nullspace' has no inequalities: use method='qp'");
+    out.method_used = "qp";
+    cascade_.solve(weighted_, lo, up, cres_, inequalities);
+    take_cascade_(lv, out);
+    return;
+  }
   if (p_.nullspace) {
     closed_.damped(weighted_, hard0_, x_);
     bool ok = true;
@@ -105,13 +129,7 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
     }
   }
   cascade_.solve(weighted_, lo, up, cres_);
-  out.qdot = cres_.x;
-  out.status = cres_.status;
-  out.alpha = cres_.alpha;
-  out.solver = cres_.solver;
-  out.message = cres_.message;
-  out.level_status = cres_.level_status;
-  finish_(lv, out);
+  take_cascade_(lv, out);
   if (!p_.nullspace) {
     bool active = false;
     for (int i = 0; i < n_ && !active; ++i) {

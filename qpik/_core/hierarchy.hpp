@@ -25,6 +25,7 @@ struct HierarchyResult {
   const char* method_used = "qp";
   std::string message;
   std::vector<Status> level_status;
+  std::vector<Status> inequality_status;
 };
 
 class Hierarchy {
@@ -32,13 +33,19 @@ class Hierarchy {
   // W: n x n (already validated); it is normalised here as in the reference.
   Hierarchy(int n, const std::vector<int>& dims, const Mat& W, const HierarchyParams& p);
   // lv: (J, ṗ) per level; w: row weights per level (empty: none). Residuals unweighted.
+  // inequalities: groups of rows G qdot <= h held from their level down (the cascade
+  // decides: no closed form knows them); reserve_rows() first.
   void solve(const std::vector<WeightedLevel>& lv, const std::vector<Vec>& w, const Vec& lo,
-             const Vec& up, HierarchyResult& out);
+             const Vec& up, HierarchyResult& out,
+             const std::vector<Inequality>& inequalities = {});
+  void reserve_rows(int rows) { cascade_.reserve_rows(rows); }
   bool bounds_were_active() const { return bounds_were_active_; }
   const Mat& W() const { return Wm_; }
 
  private:
   void finish_(const std::vector<WeightedLevel>& lv, HierarchyResult& out);
+  // The cascade's answer (cres_) into out, with the residuals.
+  void take_cascade_(const std::vector<WeightedLevel>& lv, HierarchyResult& out);
   bool met_(double residual, const Vec& p) const;
   int n_;
   std::vector<int> dims_;

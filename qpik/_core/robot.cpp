@@ -11,12 +11,9 @@
 #include <pinocchio/algorithm/model.hpp>
 #include <pinocchio/parsers/urdf.hpp>
 
-namespace qpik {
+#include "robot_impl.hpp"
 
-struct Robot::Impl {
-  pinocchio::Model model;
-  pinocchio::Data data;
-};
+namespace qpik {
 
 namespace {
 

@@ -58,6 +58,7 @@ class Robot {
                  Eigen::Ref<Vec> out) const;
 
  private:
+  friend class CollisionGroup;  // reads the model and data (collision.cpp)
   struct Impl;
   std::unique_ptr<Impl> impl_;
   std::vector<bool> revolute_;

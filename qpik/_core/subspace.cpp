@@ -13,6 +13,7 @@ const char* status_name(Status s) {
     case Status::least_squares: return "least_squares";
     case Status::failed: return "failed";
     case Status::singular: return "singular";
+    case Status::relaxed: return "relaxed";
   }
   return "failed";
 }
@@ -313,23 +314,61 @@ SubspaceQP::Work& SubspaceQP::work_(int d, int rows) {
   return *slot;
 }
 
+void SubspaceQP::set_rows(const Rows* rows) {
+  rows_ = rows;
+  if (rows && rows->G.rows() > GB_.rows()) {
+    // sized once for every QP of a step: at most n + 1 variables (the α-QP's)
+    GB_.resize(rows->G.rows(), n_ + 1);
+    Gx_.resize(rows->G.rows());
+  }
+}
+
+bool SubspaceQP::inside(const Vec& x, const Vec& lo, const Vec& up) const {
+  if (!qpik::inside(x, lo, up)) return false;
+  if (!rows_ || rows_->m == 0) return true;
+  for (int i = 0; i < rows_->m; ++i) {
+    const double h = rows_->h[i];
+    if (!(rows_->G.row(i).dot(x) <= h + ROW_SLACK * std::max(1.0, std::abs(h)))) return false;
+  }
+  return true;
+}
+
 bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar,
                        const Vec& lo, const Vec& up, Vec& c, const Vec* lb,
-                       const Vec* ub) {
+                       const Vec* ub, int inequality_rows, bool hold) {
   const int d = static_cast<int>(B.cols());
+  const int nb = static_cast<int>(B.rows());
+  const int m = rows_ ? rows_->m : 0;
+  // The inequality rows join the bounds' rows: G B c <= h − G x̄ (subspace.SubspaceQP).
+  auto GB = GB_.topLeftCorner(m, d);
+  auto Gx = Gx_.head(m);
+  if (m) {
+    GB.noalias() = rows_->G.topRows(m) * B;
+    Gx.noalias() = rows_->G.topRows(m) * xbar;
+  }
   // Rows of unit norm, a zero row (a joint this level cannot move) left out (see
   // subspace.SubspaceQP.solve).
   norm_ = B.rowwise().norm();
   int rows = 0;
-  for (int i = 0; i < n_; ++i)
+  for (int i = 0; i < nb; ++i)
     if (norm_[i] > 0.0) rows += std::isfinite(lo[i]) + std::isfinite(up[i]);
+  for (int i = 0; i < m; ++i) rows += GB.row(i).norm() > 0.0;
   if (lb)
     for (int j = 0; j < d; ++j) rows += std::isfinite((*lb)[j]) + std::isfinite((*ub)[j]);
   Work& w = work_(d, rows);
   int r = 0;
   // eiquadprog's rows read CI c + ci0 >= 0; each bound relaxed by RELAX·max(1, |b|)
   // against degenerate vertices (see subspace.RELAX).
-  for (int i = 0; i < n_; ++i) {
+  for (int i = 0; i < m; ++i) {
+    const double nrm = GB.row(i).norm();
+    if (!(nrm > 0.0)) continue;
+    const double h = rows_->h[i];
+    // held where x̄ is if x̄ violates it a little already (subspace.SubspaceQP.solve)
+    w.CI.row(r) = -(1.0 / nrm) * GB.row(i);
+    w.ci0[r++] = ((hold ? std::max(h - Gx[i], 0.0) : h - Gx[i]) +
+                  RELAX * std::max(1.0, std::abs(h))) / nrm;
+  }
+  for (int i = 0; i < nb; ++i) {
     if (!(norm_[i] > 0.0)) continue;
     const double s = 1.0 / norm_[i];
     if (std::isfinite(lo[i])) {
@@ -337,8 +376,12 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
       w.ci0[r++] = s * (xbar[i] - (lo[i] - RELAX * std::max(1.0, std::abs(lo[i]))));
     }
     if (std::isfinite(up[i])) {
+      // inequality rows (the last ones) held where x̄ is if it violates them already
+      const double slack =
+          RELAX * std::max(1.0, std::abs(up[i])) +
+          (hold && i >= nb - inequality_rows ? std::max(xbar[i] - up[i], 0.0) : 0.0);
       w.CI.row(r) = -s * B.row(i);
-      w.ci0[r++] = s * (up[i] + RELAX * std::max(1.0, std::abs(up[i])) - xbar[i]);
+      w.ci0[r++] = s * (up[i] + slack - xbar[i]);
     }
   }
   if (lb) {
@@ -481,7 +524,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     out.solver = "none";
     return out;
   }
-  if (inside(xn_, lo, up)) {
+  if (qp_.inside(xn_, lo, up)) {
     if (gamma == 1.0)
       x = xn_;
     else
@@ -576,7 +619,7 @@ Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
   }
   xn_ = x;
   xn_.noalias() -= Z * g_;
-  if (inside(xn_, lo, up)) {
+  if (qp_.inside(xn_, lo, up)) {
     if (gamma == 1.0)
       x = xn_;
     else
@@ -586,6 +629,84 @@ Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
   const int d = static_cast<int>(Z.cols());
   H_ = Mat::Identity(d, d);
   return bounded_step_(Z, x, lo, up, "tie-break: QP backend 'eiquadprog' failed", gamma);
+}
+
+LevelSolver::InequalityWork& LevelSolver::inequality_work_(int d, int mh, int m) {
+  auto& slot = ineq_work_[{d, mh, m}];
+  if (!slot) {
+    slot = std::make_unique<InequalityWork>();
+    auto& w = *slot;
+    const int rows = n_ + mh + m;
+    w.H = Mat::Zero(d + m, d + m);
+    w.H.diagonal().head(d).setConstant(INEQUALITY_MOTION_WEIGHT);
+    w.H.diagonal().tail(m).setOnes();
+    w.g = Vec::Zero(d + m);
+    w.B = Mat::Zero(rows, d + m);
+    w.B.block(n_, d, m, m) = -Mat::Identity(m, m);
+    w.xb.resize(rows);
+    w.lo = Vec::Constant(rows, -std::numeric_limits<double>::infinity());
+    w.up.resize(rows);
+    w.z.resize(d + m);
+    w.viol.resize(m);
+    w.reached.resize(m);
+  }
+  return *slot;
+}
+
+Step LevelSolver::inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<const Vec>& h,
+                             Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
+                             Eigen::Ref<Vec> h_kept, bool& moved) {
+  // See subspace.LevelSolver.inequality: keep the rows where x̄ satisfies them, else the
+  // smallest violation min ‖w‖² + ε‖c‖² s.t. G (x̄ + Z c) − w <= h, the rows above and
+  // the bounds.
+  Step out;
+  out.solver = "none";
+  moved = false;
+  const int m = static_cast<int>(h.size());
+  const int d = static_cast<int>(Z.cols());
+  const Rows* higher = qp_.rows();
+  const int mh = higher ? higher->m : 0;
+  InequalityWork& w = inequality_work_(d, mh, m);
+  w.viol.noalias() = G * x;
+  w.viol -= h;
+  bool holds = true;
+  for (int i = 0; i < m; ++i)
+    holds = holds && w.viol[i] <= ROW_SLACK * std::max(1.0, std::abs(h[i]));
+  h_kept = h;
+  if (holds) return out;
+  // rows: the bounds on x̄ + Z c, the own rows with their slack, then the higher rows
+  // (last: held where x̄ is, SubspaceQP::solve)
+  w.B.topLeftCorner(n_, d) = Z;
+  w.xb.head(n_) = x;
+  w.lo.head(n_) = lo;
+  w.up.head(n_) = up;
+  w.B.block(n_, 0, m, d).noalias() = G * Z;
+  w.xb.segment(n_, m).noalias() = G * x;
+  w.up.segment(n_, m) = h;
+  if (mh) {
+    w.B.block(n_ + m, 0, mh, d).noalias() = higher->G.topRows(mh) * Z;
+    w.xb.tail(mh).noalias() = higher->G.topRows(mh) * x;
+    w.up.tail(mh) = higher->h.head(mh);
+  }
+  qp_.set_rows(nullptr);  // this QP stacks the rows itself (with the slack columns)
+  const bool ok = qp_.solve(w.H, w.g, w.B, w.xb, w.lo, w.up, w.z, nullptr, nullptr, mh);
+  qp_.set_rows(higher);
+  out.solver = "eiquadprog";
+  if (!ok) {
+    out.status = Status::failed;
+    h_kept = h.cwiseMax(w.viol + h);
+    return out;
+  }
+  x.noalias() += Z * w.z.head(d);
+  clip(x, lo, up);
+  moved = true;
+  w.reached.noalias() = G * x;
+  bool relaxed = false;
+  for (int i = 0; i < m; ++i)
+    relaxed = relaxed || w.reached[i] - h[i] > ROW_SLACK * std::max(1.0, std::abs(h[i]));
+  out.status = relaxed ? Status::relaxed : Status::optimal;
+  h_kept = h.cwiseMax(w.reached);
+  return out;
 }
 
 }  // namespace qpik

@@ -21,6 +21,7 @@
 #include <map>
 #include <memory>
 #include <string>
+#include <tuple>
 #include <utility>
 
 #include <Eigen/Dense>
@@ -108,15 +109,38 @@ constexpr double GRAM_MIN = 1e-5;
 // residual is computed with A itself (corrected semi-normal equations).
 constexpr double GRAM_REFINED_MIN = 1e-12;
 
-// min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (2n one-sided rows for eiquadprog),
-// plus optional variable bounds; one solver per size, created on first use.
+// An inequality row holds when G x <= h + ROW_SLACK·max(1, |h|) (twin of subspace.ROW_SLACK).
+constexpr double ROW_SLACK = 1e-9;
+// Weight of the joint motion against the rows' violation (subspace.INEQUALITY_MOTION_WEIGHT).
+constexpr double INEQUALITY_MOTION_WEIGHT = 1e-6;
+
+// Inequality rows G x <= h that hold at every QP of the step from where they were added
+// (collision avoidance): the first m rows of G and h, in buffers sized once.
+struct Rows {
+  Mat G;
+  Vec h;
+  int m = 0;
+};
+
+// min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (one-sided rows for eiquadprog, one
+// pair per row of B), the inequality rows G (x̄ + B c) <= h of `rows` when set, and
+// optional variable bounds; one solver per size, created on first use.
 class SubspaceQP {
  public:
   explicit SubspaceQP(int n) : n_(n) {}
   // Returns false when eiquadprog finds no solution; status() says why.
+  // The last `inequality_rows` rows of B, and the rows of `rows`, are inequality rows,
+  // held where x̄ is if it violates them a little (`hold`: x̄ is the cascade's point, not
+  // an origin of the QP's own as the α-QP's 0).
   bool solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar, const Vec& lo,
-             const Vec& up, Vec& c, const Vec* lb = nullptr, const Vec* ub = nullptr);
+             const Vec& up, Vec& c, const Vec* lb = nullptr, const Vec* ub = nullptr,
+             int inequality_rows = 0, bool hold = true);
   const char* status() const { return status_; }
+  // The step's inequality rows (nullptr or m = 0: none); sizes the buffers once.
+  void set_rows(const Rows* rows);
+  const Rows* rows() const { return rows_; }
+  // x within the bounds and the inequality rows.
+  bool inside(const Vec& x, const Vec& lo, const Vec& up) const;
 
  private:
   struct Work {
@@ -127,6 +151,9 @@ class SubspaceQP {
   Work& work_(int d, int rows);
   int n_;
   Vec norm_;
+  Mat GB_;
+  Vec Gx_;
+  const Rows* rows_ = nullptr;
   std::map<std::pair<int, int>, std::unique_ptr<Work>> work_map_;
   const char* status_ = "";
 };
@@ -161,7 +188,8 @@ inline void mul_transpose(const Mat& Z, const V& v, bool diag, Out& out) {
 }
 
 // singular: the request was damped along near-singular directions (singular.hpp).
-enum class Status { optimal, scaled, least_squares, failed, singular };
+// relaxed: inequality rows held only at the smallest violation the levels above allow.
+enum class Status { optimal, scaled, least_squares, failed, singular, relaxed };
 const char* status_name(Status s);
 
 // A level's outcome: the new point, the directions left for the levels below, and
@@ -232,6 +260,15 @@ class LevelSolver {
                      const Gaps* gaps = nullptr);
   // The W-smallest point of x̄ + Z c within the bounds; x updated in place.
   Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up, const Gaps* gaps = nullptr);
+  // Make the rows G x <= h (m of them) hold from here down as well as the levels above,
+  // their rows (this solver's `rows`) and the bounds allow (subspace.LevelSolver
+  // .inequality): x moves within x̄ + Z c where they do not hold at x̄ (moved = true),
+  // h_kept receives the right-hand side kept from now on (h, or the violation reached).
+  Step inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<const Vec>& h, Vec& x,
+                  const Mat& Z, const Vec& lo, const Vec& up, Eigen::Ref<Vec> h_kept,
+                  bool& moved);
+  void set_rows(const Rows* rows) { qp_.set_rows(rows); }
+  const SubspaceQP& qp() const { return qp_; }
 
  private:
   Step bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up, const char* failure,
@@ -246,6 +283,13 @@ class LevelSolver {
   SubspaceQP qp_;
   LevelAlgebra alg_;
   BoundGap bound_gap_;
+  // The inequality stage's QP, one set of buffers per (d, higher rows, own rows).
+  struct InequalityWork {
+    Mat H, B;
+    Vec g, xb, lo, up, z, viol, reached;
+  };
+  InequalityWork& inequality_work_(int d, int mh, int m);
+  std::map<std::tuple<int, int, int>, std::unique_ptr<InequalityWork>> ineq_work_;
   Vec r_, w_, y_, c_, xn_, g_, Wx_, gain_;
   Mat A_, Q_, H_, B_, Bt_;
 };

@@ -12,9 +12,15 @@ VelocityQP::VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol,
       levels_(n, Wm, regularization, rank_tol, 0.0, step_damping),
       qp_(n), zero_(Vec::Zero(n)) {}
 
+void VelocityQP::set_rows(const Rows* rows) {
+  qp_.set_rows(rows);
+  levels_.set_rows(rows);
+}
+
 Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const Vec& up,
-                               Vec& x, Mat& Z) {
+                               Vec& x, Mat& Z, const Vec* start) {
   Level0 out;
+  start_point_ = start;
   mul_right(J, Z0_, z0_diag_, B_);
   const double p_norm = p.norm();
   // The fast paths prove every σ above the filter's floor: there it does not act.
@@ -44,7 +50,7 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
       return out;
     }
   }
-  if (inside(xp_, lo, up)) {
+  if (qp_.inside(xp_, lo, up)) {
     x = xp_;
   } else {
     const double y2 = coef_.squaredNorm();  // ‖x_p‖²_W
@@ -53,7 +59,9 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
     double eps = ALPHA_EPS / y2;
     if (h_ > 0 && achieved > 0)
       eps = std::max(eps, ALPHA_EPS_DAMPED * h_ * p_norm / (achieved * achieved));
-    const bool ok = y2 > 0 && scaled_(lo, up, eps, out, x, Z);
+    // (an overflowing ‖x_p‖ is left unscaled, as the reference does)
+    const bool ok =
+        y2 > 0 && scaled_(lo, up, eps, std::isfinite(y2) ? std::sqrt(y2) : 1.0, out, x, Z);
     if (!ok)
       least_squares_(J, p, lo, up, out, x, Z);
     else if (h_ > 0 && out.alpha < ALPHA_BLEND)
@@ -71,9 +79,14 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
 
 void VelocityQP::least_squares_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up,
                                 Level0& out, Vec& x, Mat& Z) {
-  // Bounded least squares from x̄ = clip(0) over the whole space.
-  x = zero_;
-  clip(x, lo, up);
+  // Bounded least squares from x̄ = clip(0) (or the caller's start: a point that
+  // satisfies inequality rows clip(0) does not) over the whole space.
+  if (start_point_) {
+    x = *start_point_;
+  } else {
+    x = zero_;
+    clip(x, lo, up);
+  }
   start_ = x;
   Step step = levels_.least_squares(J, p, x, Z0_, Z, lo, up, z0_diag_);
   out.solver = step.solver;
@@ -115,24 +128,25 @@ void VelocityQP::blend_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up
   out.message = "ṗ's direction is nearly blocked: the step blends in bounded least squares";
 }
 
-bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, Level0& out, Vec& x,
-                         Mat& Z) {
-  // min ½(α − 2)² + ½ε‖u‖²  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1.
+bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, double scale,
+                         Level0& out, Vec& x, Mat& Z) {
+  // min ½(α − 2)² + ½ε‖u‖²  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1, in v = u/scale
+  // (scale = ‖x_p‖_W: variables of one size; qp.VelocityQP._scaled).
   const int d = static_cast<int>(Z.cols());
   H_ = Mat::Zero(d + 1, d + 1);
-  H_.diagonal().head(d).setConstant(eps);
+  H_.diagonal().head(d).setConstant(eps * scale * scale);
   H_(d, d) = 1.0;
   g_ = Vec::Zero(d + 1);
   g_[d] = -2.0;
   C_.resize(n_, d + 1);
-  C_.leftCols(d) = Z;
+  C_.leftCols(d) = scale * Z;
   C_.col(d) = xp_;
   lb_ = Vec::Constant(d + 1, -std::numeric_limits<double>::infinity());
   ub_ = Vec::Constant(d + 1, std::numeric_limits<double>::infinity());
   lb_[d] = 0.0;
   ub_[d] = 1.0;
   z_.resize(d + 1);
-  if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_)) return false;
+  if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_, 0, false)) return false;
   double alpha = z_[d];
   if (alpha >= 1.0 - ALPHA_TOL) {
     alpha = 1.0;
@@ -145,7 +159,7 @@ bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, Level0& out, 
   out.alpha = alpha;
   out.solver = "eiquadprog";
   x = alpha * xp_;
-  x.noalias() += Z * z_.head(d);
+  x.noalias() += scale * (Z * z_.head(d));
   clip(x, lo, up);
   return true;
 }

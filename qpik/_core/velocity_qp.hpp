@@ -30,13 +30,17 @@ class VelocityQP {
   VelocityQP(int n, const Mat& Wm, const Mat& Z0, double rank_tol, double regularization,
              bool z0_diag, double step_damping = 0.0);
   // Steps 1-3 of qp.py's module doc; x and Z receive the point and the null basis.
+  // `start`: where the least-squares stage starts instead of clip(0) (nullptr: there).
   Level0 solve_level(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Vec& x,
-                     Mat& Z);
+                     Mat& Z, const Vec* start = nullptr);
+  // The step's inequality rows (subspace.hpp's Rows), for every QP of this level.
+  void set_rows(const Rows* rows);
   // The level's algebra (its smallest kept σ bounds the freeze of the levels below).
   LevelAlgebra& algebra() { return alg_; }
 
  private:
-  bool scaled_(const Vec& lo, const Vec& up, double eps, Level0& out, Vec& x, Mat& Z);
+  bool scaled_(const Vec& lo, const Vec& up, double eps, double scale, Level0& out, Vec& x,
+               Mat& Z);
   void least_squares_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up,
                       Level0& out, Vec& x, Mat& Z);
   void blend_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Level0& out, Vec& x,
@@ -45,6 +49,7 @@ class VelocityQP {
   Mat Z0_;
   double rank_tol_, h_;
   bool z0_diag_;
+  const Vec* start_point_ = nullptr;
   LevelSolver levels_;
   LevelAlgebra alg_;
   SubspaceQP qp_;

@@ -15,7 +15,10 @@ cmd                  fields                                                 rang
 ``set_solver``       ``value``: "compiled" (the compiled step) or a name
                      from ``available_solvers()`` (the reference engine
                      with that backend)
-``set_method``       ``value``: "qp" | "nullspace"
+``set_method``       ``value``: "qp" | "nullspace" (not with collision
+                     avoidance: the null-space method has no inequalities)
+``move_obstacle``    ``axis``: "x" | "y" | "z", ``value``: the obstacle's    ±0.5 m
+                     offset from where the scenario puts it [m]
 ===================  =====================================================  ============
 
 Anything else — not JSON, not an object, unknown ``cmd``, missing or extra field,
@@ -32,6 +35,7 @@ from dataclasses import dataclass
 from typing import Any
 
 OFFSET_LIMIT_M = 0.15
+OBSTACLE_LIMIT_M = 0.5
 SECONDARY_LIMITS = {"swivel": (-90.0, 90.0), "elbow": (-0.3, 0.3)}
 METHOD_NAMES = ("qp", "nullspace")
 MAX_MESSAGE = 4096
@@ -53,7 +57,7 @@ class Command:
 _FIELDS = {
     "pause": set(), "resume": set(), "reset": set(),
     "set_secondary": {"value"}, "set_offset": {"axis", "value"},
-    "set_solver": {"value"}, "set_method": {"value"},
+    "set_solver": {"value"}, "set_method": {"value"}, "move_obstacle": {"axis", "value"},
 }
 
 
@@ -71,10 +75,13 @@ def _number(msg: dict[str, Any], lo: float, hi: float, unit: str) -> float:
 
 
 def parse_command(text: str | bytes, secondary: str | None, solvers: list[str],
-                  offset_axes: str = "xyz") -> Command:
+                  offset_axes: str = "xyz", obstacle: str | None = None,
+                  inequalities: bool = False) -> Command:
     """Validate one message from the page. ``secondary`` is "swivel", "elbow" or None
     (the scenario has no secondary task for the slider); ``offset_axes`` are the axes of
-    the hand's target that its task controls ("" without a hand task)."""
+    the hand's target that its task controls ("" without a hand task); ``obstacle`` is
+    the obstacle the page moves (None: none); ``inequalities``: the scenario has
+    collision avoidance (no null-space method then)."""
     if isinstance(text, bytes):
         try:
             text = text.decode("utf-8")
@@ -128,7 +135,18 @@ def parse_command(text: str | bytes, secondary: str | None, solvers: list[str],
         if msg["value"] not in METHOD_NAMES:
             raise CommandError(f"set_method: {msg['value']!r} is not one of "
                                f"{list(METHOD_NAMES)}")
+        if inequalities and msg["value"] != "qp":
+            raise CommandError("set_method: this scenario avoids collisions, an inequality "
+                               "that only the 'qp' method has")
         return Command(name, value=msg["value"])
+    if name == "move_obstacle":
+        if obstacle is None:
+            raise CommandError("move_obstacle: this scenario has no obstacle to move")
+        axis = msg["axis"]
+        if axis not in ("x", "y", "z"):
+            raise CommandError(f"move_obstacle: axis must be 'x', 'y' or 'z', got {axis!r}")
+        return Command(name, axis=axis, value=_number(msg, -OBSTACLE_LIMIT_M,
+                                                      OBSTACLE_LIMIT_M, "m"))
     return Command(name)
 
 

@@ -63,12 +63,22 @@ class DashboardSession:
         self.secondary = "swivel" if self.swivel is not None else (
             "elbow" if self.elbow is not None else None)
         self._swivel0: float | None = None
+        # the obstacle the page moves: the scenario's first moving one, else its first
+        # that is not a half-space
+        groups = self.live.controller.collision_groups
+        self.inequalities = bool(groups)
+        movable = sorted((o for o in self.live.scenario.obstacles if o.shape != "halfspace"),
+                         key=lambda o: not o.moving)
+        self.obstacle = movable[0] if movable and groups else None
+        self.obstacle_offset = np.zeros(3)
 
     # -- from the page (server thread) ---------------------------------------------
     def handle_message(self, text: str | bytes) -> dict[str, Any]:
         try:
             cmd = protocol.parse_command(text, self.secondary, self.solvers,
-                                         self.offset_axes)
+                                         self.offset_axes,
+                                         None if self.obstacle is None else self.obstacle.name,
+                                         self.inequalities)
         except protocol.CommandError as exc:
             return {"type": "error", "message": str(exc)}
         except Exception as exc:  # never a traceback and a closed socket for the page
@@ -95,7 +105,7 @@ class DashboardSession:
         elif cmd.name == "reset":
             live.reset()
             self.offset[:] = 0.0
-            self._bind_tasks()
+            self._bind_tasks()  # (the obstacle's offset too: the reset put it back)
             self.epoch += 1
         elif cmd.name == "set_secondary":
             if self.swivel is not None and self.swivel.target is not None:
@@ -118,6 +128,11 @@ class DashboardSession:
                 c.set_engine("reference")
         elif cmd.name == "set_method":
             c.set_method(cmd.value)
+        elif cmd.name == "move_obstacle" and self.obstacle is not None:
+            self.obstacle_offset["xyz".index(cmd.axis)] = cmd.value
+            # the scenario's pose of it now, moved by the sliders' offset
+            base = self.obstacle.placement(c.time).translation
+            c.move_obstacle(self.obstacle.name, base + self.obstacle_offset)
 
     def snapshot(self, force: bool = False) -> None:
         now = time.perf_counter()
@@ -146,6 +161,12 @@ class DashboardSession:
             "viewer_restarts": getattr(live.viewer, "restarts", 0),
             # what the controls act on, as it is now (a sine or a circle moves them)
             "offset": self._hand_offset().tolist(), "secondary_value": self._secondary_value(),
+            # collision avoidance: the nearest pair now (m; None without), the obstacle's
+            # offset as the page set it
+            "min_distance": sol.min_distance if sol is not None and self.inequalities
+            else None,
+            "min_distance_pair": list(sol.min_distance_pair) if sol is not None else [],
+            "obstacle_offset": self.obstacle_offset.tolist(),
         }
         with self._snap_lock:
             self._snap = snap

@@ -49,6 +49,46 @@ def load_visuals(robot: Robot) -> tuple[pin.Model, pin.GeometryModel]:
     return geometry_model(robot, pin.GeometryType.VISUAL)
 
 
+def distance_color(d: float, d_s: float, d_i: float) -> tuple[float, float, float]:
+    """RGB in [0, 1]: red at d_s and below, yellow half-way, green at d_i."""
+    u = min(max((d - d_s) / (d_i - d_s), 0.0), 1.0)
+    return (1.0, 2 * u, 0.0) if u < 0.5 else (2 * (1 - u), 1.0, 0.0)
+
+
+def _draw_obstacle(node: Any, o: Any) -> None:
+    """An obstacle as MeshCat geometry (a half-space as a 2 m square plate under its plane;
+    a capsule as a cylinder with two spheres)."""
+    mat = g.MeshLambertMaterial(color=0x8D6E63, opacity=0.55, transparent=True)
+    s = o.size
+    if o.shape == "sphere":
+        node.set_object(g.Sphere(s[0]), mat)
+    elif o.shape == "box":
+        node.set_object(g.Box(2 * s), mat)
+    elif o.shape == "capsule":  # MeshCat's cylinder lies along y; coal's capsule along z
+        node["body"].set_object(g.Cylinder(s[1], s[0]), mat)
+        node["body"].set_transform(tf.rotation_matrix(np.pi / 2, [1, 0, 0]))
+        for k, z in (("top", s[1] / 2), ("bottom", -s[1] / 2)):
+            node[k].set_object(g.Sphere(s[0]), mat)
+            node[k].set_transform(tf.translation_matrix([0, 0, z]))
+    elif o.shape == "halfspace":  # a plate 1 cm thick below the plane, normal = z
+        z = np.array([0.0, 0.0, 1.0])
+        R = pin.Quaternion.FromTwoVectors(z, np.asarray(s, dtype=float)).toRotationMatrix()
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = R @ np.array([0.0, 0.0, -0.005])
+        node["plate"].set_object(g.Box([2.0, 2.0, 0.01]), mat)
+        node["plate"].set_transform(T)
+    else:  # mesh: the file as it is (the avoidance uses its convex hull)
+        suffix = Path(o.mesh).suffix.lower()
+        loader = {".stl": g.StlMeshGeometry, ".obj": g.ObjMeshGeometry,
+                  ".dae": g.DaeMeshGeometry}.get(suffix)
+        if loader is None:
+            node.set_object(g.Sphere(0.02), mat)  # no MeshCat loader for it: a marker
+        else:
+            node["mesh"].set_object(loader.from_file(o.mesh), mat)
+            node["mesh"].set_transform(np.diag([*s, 1.0]))
+
+
 class Viewer:
     """Shows ``robot`` in a MeshCat scene served by ``server`` (started if not given)."""
 
@@ -84,6 +124,9 @@ class Viewer:
         self.errors = 0
         self._recording: list[np.ndarray] | None = None
         self._last_record = -1.0
+        self._collisions: list[Any] = []
+        self._obstacle_nodes: list[str] = []
+        self._collision_data = robot.model.createData()  # the display thread's own
         if overlays:
             self._init_overlays()
 
@@ -124,6 +167,10 @@ class Viewer:
                 self._targets = []
                 if self.overlays:
                     self._init_overlays()
+                if self._collisions:
+                    for o in {o.name: o for grp in self._collisions
+                              for o in grp.obstacles}.values():
+                        _draw_obstacle(self.vis["qpik/obstacles"][o.name], o)
                 if self.view is not None:
                     self._apply_view(self.view)
                 self.mark_ready()
@@ -191,6 +238,45 @@ class Viewer:
             node.set_transform(np.asarray(T, dtype=float))
         self._targets = [np.asarray(T) for T in targets]
 
+    def set_collisions(self, groups: Sequence[Any]) -> None:
+        """Draw these collision groups' obstacles (moved to the time each frame's info
+        carries) and, per frame, a line between the witness points of every pair nearer
+        than its d_i, coloured from green (d_i) to red (d_s and below)."""
+        with self._io:
+            for name in self._obstacle_nodes:
+                self.vis["qpik/obstacles"][name].delete()
+            self.vis["qpik/pairs"].delete()
+            self._collisions = [grp.display_twin() for grp in groups]
+            self._obstacle_nodes = []
+            for grp in self._collisions:
+                for o in grp.obstacles:
+                    if o.name not in self._obstacle_nodes:
+                        _draw_obstacle(self.vis["qpik/obstacles"][o.name], o)
+                        self._obstacle_nodes.append(o.name)
+            self._draw_collisions(self.robot.home, 0.0)
+
+    def _draw_collisions(self, q: np.ndarray, t: float) -> None:
+        if not self._collisions:
+            return
+        data = self._collision_data
+        pin.forwardKinematics(self.robot.model, data, q)
+        points, colors = [], []
+        for grp in self._collisions:
+            for o in grp.obstacles:
+                self.vis["qpik/obstacles"][o.name].set_transform(o.placement(t).homogeneous)
+            for d in grp.distances(t, grp.d_i, data):
+                if d.distance >= grp.d_i:
+                    continue
+                points += [d.point_a, d.point_b]
+                colors += [distance_color(d.distance, grp.d_s, grp.d_i)] * 2
+        node = self.vis["qpik/pairs"]
+        if points:
+            node.set_object(g.LineSegments(
+                g.PointsGeometry(np.array(points).T, color=np.array(colors).T),
+                g.LineBasicMaterial(vertexColors=True, linewidth=3)))
+        else:
+            node.delete()
+
     def mark_ready(self) -> str:
         """Send a node carrying a fresh token, after everything else: a page that has it
         has the whole scene (the server replays the scene in order)."""
@@ -237,6 +323,7 @@ class Viewer:
             v["joints"][str(j)].set_transform(tf.translation_matrix(data.oMi[jid].translation))
         if "targets" in info:
             self.set_targets(info["targets"])
+        self._draw_collisions(q, info.get("time", 0.0))
 
     def _draw_swivel(self, data: pin.Data) -> None:
         r = self.robot
