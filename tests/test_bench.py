@@ -80,3 +80,21 @@ def test_placo_solves_the_same_problem_as_qpik_in_its_form():
     row = next(r for r in res["rows"] if r["system"] == "placo")
     assert row["max_velocity_difference"] <= 1e-6 and row["version"] == "0.10.2"
     assert "qpik compiled, PlaCo's form/placo" in res["ratios"]
+
+
+def test_the_collision_bench_runs_qpik_and_mink_on_one_scene():
+    """qpik.bench.collision on a short run: every row measured by the same watch; qpik
+    keeps d_s in both scenes and tracks the hand to the micrometre while it is free."""
+    from qpik.bench.collision import collision
+
+    res = collision(duration=0.6)
+    assert set(res["scenes"]) == {"moving ball, hand circle",
+                                  "static obstacles, hand pushed into the table"}
+    for rows in res["scenes"].values():
+        assert [r["name"].split()[0] for r in rows] == ["qpik", "qpik", "mink"]
+        for row in rows:
+            assert row["steps"] == 600 and np.isfinite(row["min_distance_m"])
+        for row in rows[:2]:
+            assert row["min_distance_m"] >= res["d_s"] - 1e-6
+    free = res["scenes"]["moving ball, hand circle"]
+    assert free[0]["hand_error_max_m"] < 1e-5 < free[2]["hand_error_max_m"]  # no feedforward

@@ -158,7 +158,7 @@ def aim(controllers, target):
         task.target = target
 
 
-def test_planar3r_middle_link_keeps_off_the_disc_while_the_tip_holds():
+def test_planar3r_middle_link_keeps_off_the_disc_while_the_tip_keeps_to_its_line():
     sc = load_task_file("planar3r_disc")
     watch = CollisionAvoidance(sc.robot, sc.dt, sc.obstacles, True)
     # without avoidance the sweep passes through the disc: the scene means something
@@ -168,17 +168,19 @@ def test_planar3r_middle_link_keeps_off_the_disc_while_the_tip_holds():
             c.add_task(_make_task(spec), k)
     q = sc.q0.copy()
     d_free = np.inf
-    for _ in range(2500):
+    for _ in range(sc.steps):
         q = c.step(q)
         sc.robot.update(q)
         d_free = min(d_free, min(d.distance for d in watch.distances()))
     assert d_free < -0.05
-    worst, d_ref, d_comp, _, (qa, qb) = lockstep(sc, sc.steps)
+    worst, d_ref, d_comp, (ref, loop), (qa, qb) = lockstep(sc, sc.steps)
     assert worst <= 1e-9
     assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
-    tip0 = sc.robot.frame_pose(sc.q0).translation
-    for q in (qa, qb):
-        assert np.linalg.norm(sc.robot.frame_pose(q).translation[:2] - tip0[:2]) < 1e-6
+    assert ref.last.min_distance_pair == ("link2", "disc")  # the middle link
+    end = sc.robot.frame_pose(sc.q0).translation[:2] + np.array([-0.3, 0.0])  # line end
+    for c, q in ((ref, qa), (loop, qb)):
+        assert np.linalg.norm(sc.robot.frame_pose(q).translation[:2] - end) < 1e-6
+        assert max(c.last.residuals) < 1e-6 or c.last.residuals[0] < 1e-6
 
 
 def test_random_targets_around_the_disc_never_penetrate():
@@ -357,3 +359,41 @@ def test_task_file_collision_keys_are_validated(tmp_path):
         f.write_text(text)
         with pytest.raises(TaskFileError, match=match):
             load_task_file(f)
+
+
+def test_a_mesh_obstacle_gives_the_same_rows_in_both_engines():
+    """A mesh obstacle (an STL of example-robot-data, as its convex hull) near the srs7's
+    hand: the compiled group's rows equal the reference's at random configurations, and
+    its distance matches Coal's on the hull directly."""
+    import coal
+
+    from qpik.engine import compiled_collision_group, compiled_robot
+    from qpik.paths import example_robot_data_share
+
+    stl = example_robot_data_share() / "robots/panda_description/meshes/collision/link0.stl"
+    r = qpik.load_robot("srs7")
+    hand = r.frame_pose(r.home).translation
+    mesh = qpik.Obstacle("block", "mesh", position=hand + np.array([0.12, 0.0, 0.0]),
+                         mesh=str(stl))
+    ref = CollisionAvoidance(r, 1e-3, [mesh], False, d_i=0.2)
+    twin = compiled_collision_group(ref, 0)
+    rng = np.random.default_rng(2)
+    rows = 0
+    for _ in range(20):
+        q = np.clip(r.home + rng.uniform(-0.2, 0.2, r.nq), r.q_min, r.q_max)
+        r.update(q)
+        G, h = ref.rows(0.0)
+        G2, h2 = twin.compute(compiled_robot(r), q, 0.0)
+        assert G.shape == G2.shape and np.abs(G - G2).max(initial=0) < 1e-12
+        assert np.abs(h - h2).max(initial=0) < 1e-12
+        rows += h.size
+    assert rows > 20
+    near = ref.closest()
+    hull = coal.MeshLoader().load(str(stl), np.ones(3))
+    hull.buildConvexHull(True, "Qt")
+    oMg = ref.gdata.oMg[ref.pairs[near.pair].a]
+    res = coal.DistanceResult()
+    d = coal.distance(ref.geom.geometryObjects[ref.pairs[near.pair].a].geometry,
+                      coal.Transform3s(oMg.rotation, oMg.translation), hull.convex,
+                      coal.Transform3s(np.eye(3), mesh.position), coal.DistanceRequest(), res)
+    assert d == pytest.approx(near.distance, abs=1e-6)

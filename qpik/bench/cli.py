@@ -9,7 +9,7 @@ from typing import Any
 
 from ..backends import available_solvers
 
-SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp")
+SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision")
 DEFAULT = ("peer", "seed", "scale", "overhead")
 PEER_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp")
 
@@ -64,6 +64,10 @@ def _run(args: argparse.Namespace) -> int:
         results["static"] = scenarios.static(solvers, steps=args.steps)
     if "qp" in chosen:
         results["qp"] = scenarios.qp(available_solvers())
+    if "collision" in chosen:
+        from .collision import collision
+
+        results["collision"] = collision()
     if args.json:
         print(json.dumps(results))
         return 0
@@ -97,6 +101,8 @@ def _run(args: argparse.Namespace) -> int:
                   f"{row['cpp_median_us']:6.2f} µs   overhead {row['overhead_us']:5.2f} µs")
     if "static" in results:
         _print_static(results["static"])
+    if "collision" in results:
+        _print_collision(results["collision"])
     if "qp" in results:
         print("\nvelocity QP, 6 x 7: reusable VelocityQP vs one-shot solve_velocity_qp "
               "(reference engine)")
@@ -122,6 +128,22 @@ def _print_peer(res: dict[str, Any]) -> None:
         print(f"  placo: {res['placo']}")
 
 
+def _print_collision(res: dict[str, Any]) -> None:
+    print(f"\ncollision scenario (tasks/{res['scene']}.toml: d_i {res['d_i']} m, d_s "
+          f"{res['d_s']} m, xi {res['xi']} m/s; distances by one watch, Coal)")
+    for scene, rows in res["scenes"].items():
+        print(f"  {scene}")
+        for row in rows:
+            if "error" in row:
+                print(f"    {row['name']:34s} {row['error']}")
+                continue
+            print(f"    {row['name']:34s} min distance {1e3 * row['min_distance_m']:7.2f} mm"
+                  f" ({' – '.join(row['min_distance_pair'])})   hand error max "
+                  f"{1e3 * row['hand_error_max_m']:7.3f} mm  rms "
+                  f"{1e3 * row['hand_error_rms_m']:7.3f} mm   {row['us_per_step']:7.1f} µs/step"
+                  f"   {row['steps']} steps")
+
+
 def _print_static(res: dict[str, Any]) -> None:
     print(f"\nstatic scenario (extra: a fixed target 10 cm away, {res['steps']} steps, "
           "dt 1 ms)")
@@ -137,7 +159,8 @@ def add_command(sub: argparse._SubParsersAction) -> None:
                        "step by step on the same configurations: the moving-target peer "
                        "problem with bounds inactive and binding (peer), the chapter's "
                        "problem with both methods (seed), growing chains (scale), the "
-                       "calling overhead (overhead); extras: static, qp. Joint velocities "
+                       "calling overhead (overhead); extras: static, qp, collision (qpik and mink "
+                       "avoiding a table and a moving ball). Joint velocities "
                        "are compared with qpik's first; a ratio is printed only where they "
                        "agree to 1e-6.")
     s.add_argument("scenario", nargs="*", metavar="SCENARIO",

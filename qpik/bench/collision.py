@@ -190,9 +190,16 @@ def static_variant(scenario):
     return sc
 
 
-def collision(solver: str = "daqp") -> dict[str, Any]:
+def collision(solver: str = "daqp", duration: float | None = None) -> dict[str, Any]:
+    """Both scenes, each run by qpik (two pair sets) and mink, for the task file's
+    duration (or ``duration`` s)."""
+    import copy
+
     out = {}
     base = load_task_file(SCENE)
+    if duration is not None:
+        base = copy.copy(base)
+        base.duration = duration
     for label, scenario in (("moving ball, hand circle", base),
                             ("static obstacles, hand pushed into the table",
                              static_variant(base))):
