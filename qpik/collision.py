@@ -89,9 +89,12 @@ class CollisionAvoidance:
                  xi: float = XI, priority: int = 0, pairs: Sequence[Sequence[str]] | None = None,
                  exclude: Sequence[Sequence[str]] = ()) -> None:
         self.robot, self.dt = robot, dt
-        self.d_i = checks.number(d_i, "d_i")
-        self.d_s = checks.number(d_s, "d_s")
-        self.xi = checks.number(xi, "xi", positive=True)
+        try:
+            self.d_i = checks.number(d_i, "d_i")
+            self.d_s = checks.number(d_s, "d_s")
+            self.xi = checks.number(xi, "xi", positive=True)
+        except ValueError as exc:
+            raise ObstacleError(f"collision avoidance: {exc}") from None
         if not 0 <= self.d_s < self.d_i:
             raise ObstacleError(f"collision avoidance: need 0 <= d_s < d_i, got d_s = {d_s}, "
                                 f"d_i = {d_i}")

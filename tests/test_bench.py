@@ -87,6 +87,7 @@ def test_the_collision_bench_runs_qpik_and_mink_on_one_scene():
     keeps d_s in both scenes and tracks the hand to the micrometre while it is free."""
     from qpik.bench.collision import collision
 
+    require_peers()
     res = collision(duration=0.6)
     assert set(res["scenes"]) == {"moving ball, hand circle",
                                   "static obstacles, hand pushed into the table"}

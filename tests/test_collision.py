@@ -349,6 +349,8 @@ def test_task_file_collision_keys_are_validated(tmp_path):
     cases = [
         (base.replace('shape = "capsule"', 'shape = "cone"'), r"obstacles\[0\]: .*shape"),
         (base.replace("xi = 0.5", "xi = 500.0"), r"collisions: .*xi·dt"),
+        (base.replace("xi = 0.5", "xi = 0"), r"collisions: .*xi must be a finite number > 0"),
+        (base.replace("xi = 0.5", "xi = -1"), r"collisions: .*xi must be"),
         (base.replace("priority = 0", "priority = 7"), r"collisions\.priority"),
         (base.replace("self = true", "self = 1"), r"collisions\.self: expected"),
         (base.replace('method = "qp"', 'method = "nullspace"'), "method = 'nullspace' has none"),
