@@ -49,6 +49,8 @@ GJK_TOLERANCE = 1e-9
 #: directions below); a vertex within VERTEX_SAME of the nearest point is that point.
 VERTEX_BAND = 0.02
 VERTEX_SAME = 1e-9
+#: Vertices this close (m) to the extreme along a tangent direction count as tied.
+VERTEX_TIE = 1e-9
 TANGENT_DIRECTIONS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))
 
 
@@ -337,9 +339,13 @@ class CollisionAvoidance:
         chosen = set()
         for a, b in TANGENT_DIRECTIONS:
             score = off[cand] @ (a * t1 + b * t2)
-            k = int(np.argmax(score))
-            if score[k] > VERTEX_SAME:
-                chosen.add(int(cand[k]))
+            best = float(score.max())
+            if best <= VERTEX_SAME:
+                continue
+            # vertices tied for the extreme (a box's corners are, up to round-off): the
+            # nearest along the normal, then the first; a round-off never decides
+            tied = cand[score >= best - VERTEX_TIE]
+            chosen.add(int(tied[np.argmin(dist[tied])]))
         return [(W[i], float(dist[i])) for i in sorted(chosen)]
 
     def obstacle(self, name: str) -> tuple[int, Obstacle] | None:

@@ -110,8 +110,10 @@ def lockstep(scenario, steps, targets=None, every=500):
     loop = scenario.controller(engine="compiled")
     # a second reference on another exact backend: where the two reference backends
     # differ by more than 1e-9 (a degenerate, ill-conditioned step), the compiled answer
-    # need only be as close to the reference as they are to each other
+    # need only be as close to the reference as they are to each other; its held
+    # targets are taken at q0 like the others'
     other = scenario.controller(engine="reference", solver="quadprog")
+    other.solve(scenario.q0)
     assert comp.engine == "compiled" and loop.engine == "compiled", comp.engine_reason
     r = scenario.robot
     watch = CollisionAvoidance(r, scenario.dt, scenario.obstacles, True)

@@ -92,6 +92,7 @@ Sphere bounding_sphere(coal::CollisionGeometry& g) {
 constexpr double VERTEX_BAND = 0.02;
 constexpr int MAX_VERTEX_ROWS = 8;  // one per tangent direction
 constexpr double VERTEX_SAME = 1e-9;
+constexpr double VERTEX_TIE = 1e-9;  // vertices this close to the extreme are tied
 constexpr int TANGENT_DIRECTIONS[8][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1},
                                           {1, 1}, {-1, -1}, {1, -1}, {-1, 1}};
 
@@ -344,17 +345,18 @@ int CollisionGroup::compute(const Robot& robot, double t) {
       int count = 0;
       for (const auto& ab : TANGENT_DIRECTIONS) {
         const Vec3 u = ab[0] * t1 + ab[1] * t2;
+        double top = -std::numeric_limits<double>::infinity();
+        for (int v : I.order)
+          top = std::max(top, (I.world[static_cast<std::size_t>(v)] - point).dot(u));
+        if (!(top > VERTEX_SAME)) continue;
+        // vertices tied for the extreme: the nearest along the normal, then the first
         int best = -1;
-        double score = -std::numeric_limits<double>::infinity();
         for (int v : I.order) {
-          const double s = (I.world[static_cast<std::size_t>(v)] - point).dot(u);
-          if (s > score) {
-            score = s;
-            best = v;
-          }
+          const auto vi = static_cast<std::size_t>(v);
+          if ((I.world[vi] - point).dot(u) < top - VERTEX_TIE) continue;
+          if (best < 0 || I.vdist[vi] < I.vdist[static_cast<std::size_t>(best)]) best = v;
         }
-        if (score > VERTEX_SAME && std::find(chosen, chosen + count, best) == chosen + count)
-          chosen[count++] = best;
+        if (std::find(chosen, chosen + count, best) == chosen + count) chosen[count++] = best;
       }
       std::sort(chosen, chosen + count);
       for (int j = 0; j < count; ++j) {
