@@ -108,30 +108,16 @@ def lockstep(scenario, steps, targets=None, every=500):
     ref = scenario.controller(engine="reference", solver="daqp")
     comp = scenario.controller(engine="compiled")
     loop = scenario.controller(engine="compiled")
-    # a second reference on another exact backend: where the two reference backends
-    # differ by more than 1e-9 (a degenerate, ill-conditioned step), the compiled answer
-    # need only be as close to the reference as they are to each other; its held
-    # targets are taken at q0 like the others'
-    other = scenario.controller(engine="reference", solver="quadprog")
-    other.solve(scenario.q0)
     assert comp.engine == "compiled" and loop.engine == "compiled", comp.engine_reason
     r = scenario.robot
     watch = CollisionAvoidance(r, scenario.dt, scenario.obstacles, True)
     qa, qb = scenario.q0.copy(), scenario.q0.copy()
     worst, d_ref, d_comp = 0.0, np.inf, np.inf
-    lockstep.spread = []
     for k in range(steps):
         if targets is not None and k % every == 0:
-            targets(k // every, (ref, comp, loop, other))
+            targets(k // every, (ref, comp, loop))
         a, b = ref.solve(qa), comp.solve(qa)
-        diff = float(np.abs(a.qdot - b.qdot).max())
-        if diff > 1e-9:
-            other.time = ref.time
-            spread = float(np.abs(other.solve(qa).qdot - a.qdot).max())
-            lockstep.spread.append((k, diff, spread))
-            assert diff <= 2 * spread, (k, diff, spread)
-        else:
-            worst = max(worst, diff)
+        worst = max(worst, float(np.abs(a.qdot - b.qdot).max()))
         assert a.status == b.status, (k, a.status, b.status, a.message, b.message)
         assert a.min_distance == pytest.approx(b.min_distance, abs=1e-9)
         assert a.min_distance_pair == b.min_distance_pair
