@@ -11,6 +11,11 @@ where x̄ is the answer so far and Z spans what the higher levels leave free
 construction. When freedom is left after the last level, the W-smallest qdot among the
 lexicographic optima is taken (eq. 3-49's choice). A level whose QP no backend solves
 keeps the higher levels' answer, with its own status ``failed``; the step goes on.
+
+Inequality rows G qdot <= h (collision avoidance, :mod:`qpik.collision`) sit between
+levels: a group at level k is met first (:meth:`qpik.subspace.LevelSolver.inequality`:
+x̄ moves within Z only where they do not hold at x̄, to the smallest violation), and
+from then on every QP of the levels below keeps them, as it keeps the bounds.
 """
 
 from __future__ import annotations
