@@ -4,6 +4,7 @@ import math
 import re
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -19,6 +20,8 @@ def serve(*args, process=False):
     line = p.stdout.readline()
     match = re.search(r"open (http://127\.0\.0\.1:\d+/)", line)
     assert match, line
+    # keep reading its status lines: a full pipe would block the demo (and its exit)
+    threading.Thread(target=lambda: [None for _ in p.stdout], daemon=True).start()
     yield (match.group(1), p) if process else match.group(1)
     p.terminate()
     p.wait(20)
@@ -306,39 +309,3 @@ def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_mov
     finally:
         page.close()
 
-
-def test_the_ball_can_be_dragged_in_the_3d_view(browser, collision_scene):
-    """Issue 14: pressing on the ball and dragging moves it (the page sends its offset)
-    while the camera stays where it is; a drag elsewhere still orbits the camera."""
-    from browser import HAS_NODE_JS, PROJECT_JS
-
-    page = open_page(browser, collision_scene)
-    try:
-        page.wait_for_function(f"() => ({HAS_NODE_JS})('meshcat/qpik/obstacles/ball')",
-                               timeout=60000)
-        page.click("#reset")  # the ball back at its start, in view
-        page.wait_for_timeout(500)
-        page.click("#pause")
-        page.wait_for_timeout(500)
-        camera = "() => viewer.camera.matrixWorld.elements.slice()"
-        cam0 = page.evaluate(camera)
-        offset0 = page.evaluate("() => qpikDashboard.last.obstacle_offset")
-        x, y = page.evaluate(f"({PROJECT_JS})('meshcat/qpik/obstacles/ball')")
-        page.mouse.move(x, y)
-        page.mouse.down()
-        for k in range(1, 11):
-            page.mouse.move(x + 8 * k, y + 3 * k)
-            page.wait_for_timeout(60)
-        page.mouse.up()
-        page.wait_for_function(f"() => qpikDashboard.last.obstacle_offset.some("
-                               f"(v, i) => Math.abs(v - {offset0}[i]) > 0.01)", timeout=20000)
-        assert page.evaluate(camera) == cam0  # the drag moved the ball, not the camera
-        page.mouse.move(200, 200)  # a drag on the empty scene orbits the camera as before
-        page.mouse.down()
-        page.mouse.move(260, 230, steps=5)
-        page.mouse.up()
-        page.wait_for_timeout(300)
-        assert page.evaluate(camera) != cam0
-        page.click("#resume")
-    finally:
-        page.close()

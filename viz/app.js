@@ -38,60 +38,8 @@
       }
     };
     ready();
-    dragObstacle();
   };
   document.head.appendChild(mc);
-
-  // --- the obstacle dragged in the 3-D view ---------------------------------------------
-  // A pointer pressed on the obstacle moves it on the plane through the grabbed point
-  // that faces the camera; the camera's orbit is held meanwhile (the pane's capturing
-  // listener takes the press before MeshCat's controls on the canvas). The page sends the
-  // same offsets as the sliders, in the scene's own axes (z up).
-  function dragObstacle() {
-    if (!cfg.obstacle) return;
-    const THREE = MeshCat.THREE, v = state.viewer, pane = $("meshcat-pane");
-    const ray = new THREE.Raycaster(), plane = new THREE.Plane(), hit = new THREE.Vector3();
-    let drag = null, lastSent = 0;
-    const node = () => {
-      const m = v.scene_tree.children.meshcat, q = m && m.children.qpik;
-      const o = q && q.children.obstacles;
-      return o && o.children[cfg.obstacle];
-    };
-    const aim = (e) => {
-      const r = v.renderer.domElement.getBoundingClientRect();
-      ray.setFromCamera(new THREE.Vector2(((e.clientX - r.left) / r.width) * 2 - 1,
-        -((e.clientY - r.top) / r.height) * 2 + 1), v.camera);
-    };
-    pane.addEventListener("pointerdown", (e) => {
-      const n = node();
-      if (!n) return;
-      aim(e);
-      const hits = ray.intersectObject(n.object, true);
-      if (!hits.length) return;
-      const frame = n.object.parent;  // the obstacles' node: the scene's axes
-      plane.setFromNormalAndCoplanarPoint(v.camera.getWorldDirection(new THREE.Vector3()),
-        hits[0].point);
-      drag = { frame: frame, from: frame.worldToLocal(hits[0].point.clone()),
-               offset: state.last ? [...state.last.obstacle_offset] : [0, 0, 0] };
-      state.dragging = true;
-      e.stopPropagation();
-    }, true);
-    window.addEventListener("pointermove", (e) => {
-      if (!drag || !ray) return;
-      aim(e);
-      if (!ray.ray.intersectPlane(plane, hit)) return;
-      const d = drag.frame.worldToLocal(hit.clone()).sub(drag.from);
-      const now = performance.now();
-      if (now - lastSent < 40) return;  // 25 Hz is enough for the controller
-      lastSent = now;
-      ["x", "y", "z"].forEach((axis, i) => {
-        const value = Math.max(-cfg.obstacle_limit, Math.min(cfg.obstacle_limit,
-          drag.offset[i] + d.getComponent(i)));
-        if (Math.abs(d.getComponent(i)) > 1e-6) send({ cmd: "move_obstacle", axis: axis, value: value });
-      });
-    });
-    window.addEventListener("pointerup", () => { drag = null; state.dragging = false; });
-  }
 
   // --- plots ---------------------------------------------------------------------------
   const colors = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04",
