@@ -12,6 +12,7 @@ from .collision import CollisionAvoidance as CollisionAvoidance
 from .controller import Controller as Controller
 from .controller import Solution as Solution
 from .errors import FrameNotFoundError as FrameNotFoundError
+from .errors import LockedFrameError as LockedFrameError
 from .errors import ObstacleError as ObstacleError
 from .errors import QpikError as QpikError
 from .errors import RobotLoadError as RobotLoadError
@@ -34,8 +35,12 @@ from .qp import solve_velocity_qp as solve_velocity_qp
 from .robot import Robot as Robot
 from .robot import list_robots as list_robots
 from .robot import load_robot as load_robot
+from .support import SupportPolygon as SupportPolygon
 from .taskfile import Scenario as Scenario
 from .taskfile import load_task_file as load_task_file
+from .tasks import BaseVelocityTask as BaseVelocityTask
+from .tasks import CenterOfMassTask as CenterOfMassTask
+from .tasks import ContactTask as ContactTask
 from .tasks import ElbowTask as ElbowTask
 from .tasks import JointLimitAvoidance as JointLimitAvoidance
 from .tasks import LinearTask as LinearTask

@@ -33,6 +33,7 @@ from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
 from .progress import STALLED, StallMonitor
 from .robot import Robot
+from .support import SupportPolygon
 from .tasks.base import Task
 
 
@@ -121,7 +122,7 @@ class Controller:
         if limit_gain > 1.0:
             raise ValueError(f"limit_gain must be in (0, 1], got {limit_gain}")
         margin = checks.number(margin, "margin")
-        if margin < 0 or np.any(2 * margin >= robot.q_max - robot.q_min):
+        if margin < 0 or np.any(2 * margin >= robot.tangent_q_max - robot.tangent_q_min):
             raise ValueError(f"margin must be >= 0 and below half of every joint range, "
                              f"got {margin}")
         if isinstance(fallback, str):
@@ -145,16 +146,19 @@ class Controller:
         self.accel_max = accel_max
         self.robot, self.dt = robot, float(dt)
         self.W = checks.weight(W, robot.nv)
+        if self.W is None and np.any(robot.weights != 1.0):
+            self.W = robot.weights.copy()  # the manifest's base_weight (eq. 3-43)
         self.solver, self.method, self.limits = solver, method, bool(limits)
         self.limit_gain, self.margin = limit_gain, margin
         self.fallback, self.options = tuple(fallback), options
         self._entries: list[_Entry] = []
         self._collisions: list[CollisionAvoidance] = []
+        self._supports: list[SupportPolygon] = []
         self._hierarchy: Hierarchy | None = None
         self.time = 0.0
         self._fast_step = None
         n = robot.nv
-        self._lo, self._up = np.empty(n), np.empty(n)
+        self._lo, self._up, self._qt = np.empty(n), np.empty(n), np.empty(n)
         self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
         self._q_shape = (robot.nq,)
         self._last: Solution | None = None
@@ -253,6 +257,25 @@ class Controller:
         self._invalidate()
         return group
 
+    def add_support_polygon(self, frames: Sequence[str], half_size: Any = (0.1, 0.05),
+                            margin: float = 0.02, gain: float = DEFAULT_GAIN,
+                            priority: int = 0) -> SupportPolygon:
+        """Keep the centre of mass over the convex hull of the contact frames' soles
+        (``half_size`` (m): half length and width of each sole in its frame's x-y plane),
+        ``margin`` (m) inside: the inequality of :mod:`qpik.support`, at ``priority`` as
+        collision avoidance's rows. Only the QP method has inequalities."""
+        if self.method != "qp":
+            raise ValueError("the support polygon is an inequality: method="
+                             f"{self.method!r} has none; use method='qp'")
+        group = SupportPolygon(self.robot, self.dt, frames, half_size, margin, gain, priority)
+        self._supports.append(group)
+        self._invalidate()
+        return group
+
+    @property
+    def support_polygons(self) -> list[SupportPolygon]:
+        return list(self._supports)
+
     @property
     def collision_groups(self) -> list[CollisionAvoidance]:
         return list(self._collisions)
@@ -327,7 +350,8 @@ class Controller:
     def _solve_reference(self, q: Any) -> Solution:
         t0 = time.perf_counter()
         if not (q.__class__ is np.ndarray and q.shape == self._q_shape
-                and q.dtype == np.float64 and np.isfinite(q).all()):
+                and q.dtype == np.float64 and np.isfinite(q).all()) or (
+                    not self.robot.euclidean and not self.robot.normalized(q)):
             q = self.robot.check_q(q)  # the slow path also explains what is wrong
         if self._hierarchy is None:
             self._build()
@@ -357,9 +381,10 @@ class Controller:
             prev = None
             if self.accel_max is not None:
                 prev = self._last.qdot if self._last is not None else np.zeros(r.nv)
-            lo, up = velocity_bounds(q, r.q_min, r.q_max, r.v_max, self.dt, self.limit_gain,
-                                     self.margin, prev, self.accel_max,
-                                     out=(self._lo, self._up))
+            np.take(q, r.tangent_index, out=self._qt)
+            lo, up = velocity_bounds(self._qt, r.tangent_q_min, r.tangent_q_max, r.v_max,
+                                     self.dt, self.limit_gain, self.margin, prev,
+                                     self.accel_max, out=(self._lo, self._up))
         else:
             lo, up = self._no_lo, self._no_up
         inequalities, closest = self._collision_rows(now)
@@ -387,9 +412,12 @@ class Controller:
         """The inequality rows of every collision group at the current kinematics, with
         the level each holds from, and the nearest pair of all groups."""
         rows, closest = [], None
-        if not self._collisions:
+        if not self._collisions and not self._supports:
             return rows, closest
         prios = sorted({e.priority for e in self._entries})
+        for support in self._supports:
+            G, h = support.rows(now)
+            rows.append((sum(1 for p in prios if p < support.priority), G, h))
         for group in self._collisions:
             G, h = group.rows(now)
             if h.size:
@@ -404,7 +432,7 @@ class Controller:
         if not any(flags):
             return ()
         return tuple(e.task.name for k, group in enumerate(self._groups()) if flags[k]
-                     for e in group)
+                     for e in group if e.task.can_stall)
 
     def _nonfinite(self, levels, lo: Array, up: Array) -> HierarchyResult:
         """A task produced NaN/inf (e.g. a singular task Jacobian): report, do not move."""
@@ -457,6 +485,9 @@ class Controller:
         if method != "qp" and self._collisions:
             raise ObstacleError("collision avoidance is an inequality: method="
                                 f"{method!r} has none; keep method='qp'")
+        if method != "qp" and self._supports:
+            raise ValueError("the support polygon is an inequality: method="
+                             f"{method!r} has none; keep method='qp'")
         self.method = method
         self._invalidate()
 

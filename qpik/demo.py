@@ -27,8 +27,9 @@ from .tasks.frame import _FrameTask
 #: The demo of every shipped robot.
 DEMO_FILES = {"planar2r": "planar2r_circle.toml", "planar3r": "planar3r_redundant.toml",
               "polar": "polar_circle.toml", "srs7": "elbow_swing.toml",
-              "ur5": "ur5_circle.toml", "panda": "panda_elbow.toml",
-              "baxter": "baxter_elbow.toml"}
+              "kinova": "kinova_wrist_turn.toml", "ur5": "ur5_circle.toml",
+              "panda": "panda_elbow.toml", "tiago": "tiago_reach.toml",
+              "baxter": "baxter_elbow.toml", "talos": "talos_reach.toml"}
 
 
 def demo_scenario(robot: str = "srs7") -> Scenario:
@@ -176,8 +177,13 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
     r, sc = live.controller.robot, live.scenario
     meshcat_port = viewer.server.web_port
     config = {
-        "robot": r.name, "description": sc.description, "joint_names": r.joint_names,
-        "v_max": r.v_max.tolist(), "q_min": r.q_min.tolist(), "q_max": r.q_max.tolist(),
+        # qdot's coordinates (nv; a base's velocity components by name), their speed
+        # limits (None: unbounded), and the bars: the joints that have position limits
+        "robot": r.name, "description": sc.description, "joint_names": r.velocity_names,
+        "v_max": [float(v) if np.isfinite(v) else None for v in r.v_max],
+        "bar_names": [r.velocity_names[i] for i in r.limited],
+        "q_min": r.tangent_q_min[r.limited].tolist(),
+        "q_max": r.tangent_q_max[r.limited].tolist(),
         "warn_margin": WARN_MARGIN,
         "levels": [", ".join(t.name for t in level) for level in live.controller.levels],
         # Only the controls that act: no secondary slider without a secondary task, a

@@ -29,6 +29,9 @@ from .errors import QpikError
 from .hierarchy import HierarchyResult
 from .progress import STALLED
 from .tasks import (
+    BaseVelocityTask,
+    CenterOfMassTask,
+    ContactTask,
     ElbowTask,
     JointLimitAvoidance,
     LinearTask,
@@ -53,7 +56,8 @@ HIERARCHY_OPTIONS = ("damping", "threshold", "regularization", "rank_tol", "tikh
 _DEFAULTS = {"damping": 1e-2, "threshold": 1e-3, "regularization": 1e-10,
              "rank_tol": 1e-9, "tikhonov": 0.0}
 BUILTIN_TASKS = (PoseTask, PositionTask, OrientationTask, ElbowTask, PostureTask,
-                 SwivelTask, JointLimitAvoidance, Manipulability, LinearTask)
+                 SwivelTask, JointLimitAvoidance, Manipulability, LinearTask, ContactTask,
+                 CenterOfMassTask, BaseVelocityTask)
 BUILTIN_TRAJECTORIES = (Trajectory, Offset, Line, Circle, Sine)
 #: The QP backend of the compiled step.
 COMPILED_SOLVER = "eiquadprog"
@@ -101,11 +105,13 @@ def compiled_robot(robot: Robot) -> Any:
     if robot.urdf_xml is None:
         raise EngineError(f"robot {robot.name!r} was not built from a URDF, which the "
                           "compiled step loads its model from")
-    twin = core().Robot(robot.urdf_xml, list(robot.locked_joints),
+    twin = core().Robot(robot.urdf_xml, robot.base, list(robot.locked_joints),
                         [float(v) for v in robot.locked_joints.values()])
     mismatch = []
     if twin.nq != robot.nq or twin.nv != robot.nv:
         mismatch.append(f"sizes {twin.nq}/{twin.nv} vs {robot.nq}/{robot.nv}")
+    elif not np.array_equal(twin.tangent_index(), robot.tangent_index):
+        mismatch.append("position limits' indices")
     elif twin.joint_names() != robot.joint_names:
         mismatch.append("joint names")
     elif twin.frame_names() != robot.frame_names:
@@ -189,8 +195,9 @@ class CompiledStep:
             setattr(params, key, float(c.options.get(key, _DEFAULTS[key])))
         params.step_damping = c.dt * c.curvature  # (as Controller._build)
         accel = np.zeros(0) if c.accel_max is None else c.accel_max
-        self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits, r.q_min,
-                                   r.q_max, r.v_max, c.limit_gain, c.margin, accel)
+        self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,
+                                   r.tangent_q_min, r.tangent_q_max, r.v_max, c.limit_gain,
+                                   c.margin, accel)
         self.tasks: list[Task] = []
         self._index: dict[int, int] = {}
         self._dirty = [True]
@@ -198,6 +205,9 @@ class CompiledStep:
         for e in c._entries:
             self._add(e.task, levels[e.priority], e.weight)
         prios = sorted(levels)
+        for sp in c._supports:
+            self.core.add_support(sum(1 for p in prios if p < sp.priority),
+                                  4 * len(sp.frames), sp.margin, sp.gain, c.dt)
         for group in c._collisions:
             level = sum(1 for p in prios if p < group.priority)  # as Controller does
             self.core.add_collision(compiled_collision_group(group, level))
@@ -215,6 +225,9 @@ class CompiledStep:
                                task.mask_axes == "local", R, p)
         elif isinstance(task, PostureTask):
             i = core.add_posture(level, weight, task.gain, mask, task.q_ref)
+        elif isinstance(task, CenterOfMassTask):
+            target = task._target if task._target is not None else np.zeros(3)
+            i = core.add_com(level, weight, task.gain, mask, target)
         elif isinstance(task, SwivelTask):
             ref = task._ref if task._ref is not None else np.zeros(3)
             target = task._target if task._target is not None else 0.0
@@ -258,6 +271,8 @@ class CompiledStep:
             core.set_frame_target(i, *_pose(t))
         elif isinstance(t, PostureTask):
             core.set_posture_target(i, t.q_ref)
+        elif isinstance(t, CenterOfMassTask):
+            core.set_com_target(i, t._target)
         elif isinstance(t, SwivelTask):
             core.set_swivel(i, t._target, t._ref)
         elif isinstance(t, LinearTask):
@@ -265,12 +280,19 @@ class CompiledStep:
         core.set_trajectory(i, *_trajectory(t.trajectory))
 
     def _refresh(self, q: np.ndarray) -> None:
-        """Resolve held targets at q and push every task's parameters."""
-        if any(t.hold_pending() for t in self.tasks):
+        """Resolve held targets and support polygons at q and push every task's
+        parameters and every polygon."""
+        supports = self.controller._supports
+        if any(t.hold_pending() for t in self.tasks) or any(s.pending() for s in supports):
             self.controller.robot.update(q)
             for t in self.tasks:
                 if t.hold_pending():
                     t.resolve_hold()
+            for sp in supports:
+                if sp.pending():
+                    sp.resolve()
+        for g, sp in enumerate(supports):
+            self.core.set_support_polygon(g, sp.A, sp.b)
         for i, t in enumerate(self.tasks):
             self._push(i, t)
         self._dirty[0] = False

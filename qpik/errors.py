@@ -33,6 +33,17 @@ class FrameNotFoundError(QpikError, KeyError):
         return str(self.args[0])
 
 
+class LockedFrameError(QpikError, ValueError):
+    """A task on a frame that only a locked joint moves (robot.toml's locked_joints)."""
+
+    def __init__(self, frame: str, joint: str, robot: str) -> None:
+        self.frame, self.joint = frame, joint
+        super().__init__(
+            f"frame {frame!r} of {robot} is moved by joint {joint!r}, which its robot.toml "
+            "locks (locked_joints); a task cannot move it: choose a frame above that joint "
+            "or unlock the joint")
+
+
 class SingularJacobianError(QpikError, ValueError):
     """J is rank deficient within tolerance; ``analysis`` says which directions are lost."""
 

@@ -10,22 +10,19 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import RobotLoadError
-from .robot import Robot
+from .robot import Robot, locked_configuration, root_joint
 
 
 def geometry_model(robot: Robot, kind: pin.GeometryType) -> tuple[pin.Model, pin.GeometryModel]:
     """The robot's model with the URDF's geometry of ``kind``, joints locked as in
     robot.model (the reduced model's joint ids are robot.model's)."""
-    full = pin.buildModelFromUrdf(str(robot.urdf_path))
-    geom = pin.buildGeomFromUrdf(full, str(robot.urdf_path), kind,
-                                 package_dirs=robot.package_dirs)
+    root = root_joint(robot.base)
+    path = str(robot.urdf_path)
+    full = pin.buildModelFromUrdf(path) if root is None else pin.buildModelFromUrdf(path, root)
+    geom = pin.buildGeomFromUrdf(full, path, kind, package_dirs=robot.package_dirs)
     if robot.locked_joints:
-        q_ref = pin.neutral(full)
-        ids = []
-        for name, value in robot.locked_joints.items():
-            jid = full.getJointId(name)
-            q_ref[full.joints[jid].idx_q] = value
-            ids.append(jid)
+        q_ref = locked_configuration(full, robot.locked_joints, path)
+        ids = [full.getJointId(name) for name in robot.locked_joints]
         full, geom = pin.buildReducedModel(full, geom, ids, q_ref)
     return full, geom
 

@@ -23,6 +23,11 @@ def joint_axis(joint: Any) -> tuple[str, Array]:
     """('revolute' | 'prismatic', unit axis b in the joint's own frame)."""
     short = joint.shortname()  # e.g. JointModelRZ, JointModelPY, JointModelRevoluteUnaligned
     kind = short.removeprefix("JointModel")
+    # A continuous joint (RUB{X,Y,Z}, RevoluteUnboundedUnaligned) turns about its axis as a
+    # revolute one does; only its configuration (cos θ, sin θ) differs.
+    kind = {"RevoluteUnboundedUnaligned": "RevoluteUnaligned"}.get(kind, kind)
+    if len(kind) == 4 and kind.startswith("RUB"):
+        kind = "R" + kind[3]
     if kind in ("RevoluteUnaligned", "PrismaticUnaligned"):
         axis = np.array(joint.axis, dtype=float)
         return ("revolute" if kind.startswith("R") else "prismatic"), axis / np.linalg.norm(axis)
@@ -31,11 +36,31 @@ def joint_axis(joint: Any) -> tuple[str, Array]:
     raise QpikError(f"axis_jacobian supports 1-DoF revolute/prismatic joints, not {short}")
 
 
+#: A mobile base as the joints its velocity coordinates are, in the base's own axes
+#: (Pinocchio's planar and free-flyer velocities are the base frame's twist): prismatic
+#: along its x, y (z) axes, then revolute about them, all at the base's origin.
+_BASE_AXES = {
+    "JointModelPlanar": [("prismatic", 0), ("prismatic", 1), ("revolute", 2)],
+    "JointModelFreeFlyer": [("prismatic", 0), ("prismatic", 1), ("prismatic", 2),
+                            ("revolute", 0), ("revolute", 1), ("revolute", 2)],
+}
+
+
+def joint_axes(joint: Any) -> list[tuple[str, Array]]:
+    """Per velocity coordinate of a joint, ('revolute' | 'prismatic', unit axis in the
+    joint's own frame): one for a 1-DoF joint, one per component for a mobile base."""
+    base = _BASE_AXES.get(joint.shortname())
+    if base is not None:
+        return [(kind, np.eye(3)[k]) for kind, k in base]
+    return [joint_axis(joint)]
+
+
 def axis_jacobian(robot: Robot, q: Any, frame: str | None = None) -> Array:
     """J of a frame from joint axes b_{i-1} and position vectors r_{i-1,e}.
 
     Column i is [b_{i-1}; 0] for a prismatic joint (eq. 3-26) and
-    [b_{i-1} × r_{i-1,e}; b_{i-1}] for a revolute joint (eq. 3-27), with b_{i-1} the
+    [b_{i-1} × r_{i-1,e}; b_{i-1}] for a revolute joint (eq. 3-27; a continuous joint is
+    one, a planar or floating base a few: :func:`joint_axes`), with b_{i-1} the
     joint axis in base coordinates (eq. 3-28) and r_{i-1,e} the vector from the joint
     origin to the frame origin (eq. 3-29). Rows: [linear; angular], base coordinates.
     """
@@ -48,13 +73,13 @@ def axis_jacobian(robot: Robot, q: Any, frame: str | None = None) -> Array:
     support = model.supports[model.frames[fid].parentJoint]
     J = np.zeros((6, model.nv))
     for jid in list(support)[1:]:
-        kind, axis = joint_axis(model.joints[jid])
         placement = data.oMi[jid]
-        b = placement.rotation @ axis
-        col = model.joints[jid].idx_v
-        if kind == "prismatic":
-            J[:3, col] = b
-        else:
-            J[:3, col] = np.cross(b, p_e - placement.translation)
-            J[3:, col] = b
+        for k, (kind, axis) in enumerate(joint_axes(model.joints[jid])):
+            b = placement.rotation @ axis
+            col = model.joints[jid].idx_v + k
+            if kind == "prismatic":
+                J[:3, col] = b
+            else:
+                J[:3, col] = np.cross(b, p_e - placement.translation)
+                J[3:, col] = b
     return J

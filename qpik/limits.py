@@ -15,6 +15,11 @@ that would empty the interval, the position and velocity limits win (the velocit
 inside them closest to qdot_prev is the whole interval), so braking never pushes a joint
 through its limit.
 
+Position limits live in the tangent space: one per velocity coordinate, taken from the
+joint's URDF limits for 1-DoF joints (nq = nv = 1) and ±inf for continuous joints, the
+base and other multi-DoF joints (:attr:`qpik.Robot.tangent_q_min`), so that q_min − q is
+read at ``q[robot.tangent_index]``; an unbounded coordinate is bounded by v_max alone.
+
 A configuration already outside its limits never yields an empty interval: both
 bounds then point back inside and both are capped at v_max, so the joint returns at
 a bounded speed (between gain·distance/dt and v_max) instead of the QP becoming
@@ -38,7 +43,8 @@ def velocity_bounds(q: Array, q_min: Array, q_max: Array, v_max: Array, dt: floa
                     gain: float = DEFAULT_GAIN, margin: float = 0.0,
                     qdot_prev: Array | None = None, accel_max: Array | None = None,
                     out: tuple[Array, Array] | None = None) -> tuple[Array, Array]:
-    """The array core of :func:`joint_velocity_bounds` (no validation, writes into ``out``)."""
+    """The array core of :func:`joint_velocity_bounds` (no validation, writes into ``out``);
+    every argument is in the tangent space (nv entries; q as ``q[robot.tangent_index]``)."""
     lo, up = out if out is not None else (np.empty_like(q), np.empty_like(q))
     k = gain / dt
     np.multiply(k, q_min + margin - q, out=lo)
@@ -69,7 +75,7 @@ def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT
     margin = checks.number(margin, "margin")
     if not (0.0 < gain <= 1.0):
         raise ValueError(f"gain must be in (0, 1], got {gain}")
-    if margin < 0 or np.any(2 * margin >= robot.q_max - robot.q_min):
+    if margin < 0 or np.any(2 * margin >= robot.tangent_q_max - robot.tangent_q_min):
         raise ValueError(f"margin must be >= 0 and smaller than half of every joint range, "
                          f"got {margin}")
     prev = None if qdot_prev is None else checks.vector(qdot_prev, "qdot_prev", robot.nv)
@@ -80,5 +86,5 @@ def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT
             raise ValueError("accel_max must be positive")
         if prev is None:
             raise ValueError("accel_max needs qdot_prev (the previous joint velocity)")
-    return velocity_bounds(q, robot.q_min, robot.q_max, robot.v_max, dt, gain, margin,
-                           prev, acc)
+    return velocity_bounds(q[robot.tangent_index], robot.tangent_q_min, robot.tangent_q_max,
+                           robot.v_max, dt, gain, margin, prev, acc)

@@ -58,9 +58,12 @@ def plot_run(log: RunLog, robot: Robot, filename: str, title: str = "",
     ax.set_ylabel("level-0 Jacobian")
     ax.legend(fontsize=8)
     ax = axes[4]
-    dist = np.minimum(q - robot.q_min, robot.q_max - q)
+    lim = robot.limited  # the joints that have position limits (per velocity coordinate)
+    qt = q[:, robot.tangent_index[lim]]
+    dist = np.minimum(qt - robot.tangent_q_min[lim], robot.tangent_q_max[lim] - qt)
+    names = robot.velocity_names
     for j in range(dist.shape[1]):
-        ax.plot(t, dist[:, j], lw=1, label=robot.joint_names[j])
+        ax.plot(t, dist[:, j], lw=1, label=names[lim[j]])
     ax.set_ylabel("distance to limit [rad or m]")
     ax.set_xlabel("time [s]")
     ax.set_ylim(bottom=0)

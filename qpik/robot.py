@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from . import checks
 from .checks import Array
-from .errors import FrameNotFoundError, RobotLoadError
+from .errors import FrameNotFoundError, LockedFrameError, RobotLoadError
 from .paths import data_dir, resolve_urdf
 
 if sys.version_info >= (3, 11):
@@ -30,8 +30,14 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _MANIFEST_KEYS = {
     "name": str, "description": str, "urdf": str, "end_effector": str, "elbow": str,
     "shoulder": str, "wrist": str, "home": list, "locked_joints": dict, "notes": str,
-    "parameters": dict, "source": str, "v_max": list, "collision": dict,
+    "parameters": dict, "source": str, "v_max": list, "collision": dict, "base": str,
+    "base_v_max": list, "base_weight": (int, float), "srdf": str, "reference_posture": str,
 }
+#: Root joints by base type: the model's root is a fixed weld, a planar joint (x, y, θ;
+#: nq = 4 with θ as cos θ, sin θ, nv = 3) or a free flyer (nq = 7 with a unit quaternion,
+#: nv = 6); the base's velocity is in its own frame (Pinocchio's convention).
+BASES = ("fixed", "planar", "floating")
+_BASE_NV = {"fixed": 0, "planar": 3, "floating": 6}
 _REQUIRED = ("name", "urdf", "end_effector")
 
 
@@ -73,33 +79,98 @@ class Robot:
     #: for links without collision geometry) and ``exclude`` (pairs of link names).
     collision: dict[str, Any] = field(default_factory=dict)
 
+    #: "fixed", "planar" or "floating" (:data:`BASES`): the model's root joint.
+    base: str = "fixed"
+    #: The base's velocity limit, in its own frame ((vx, vy, ω) planar, (v, ω) floating;
+    #: m/s and rad/s); None leaves the base's velocity unbounded.
+    base_v_max: Array | None = None
+    #: The weight of the base's velocities in the default W (eq. 3-43): above 1, the arm
+    #: moves first and the base takes what the arm alone cannot do.
+    base_weight: float = 1.0
+    #: Frames moved by a locked joint (frame name -> that joint): a task on one is an error.
+    locked_frames: dict[str, str] = field(default_factory=dict)
+
     def __post_init__(self) -> None:
         self.data = self.model.createData()
-        if self.model.nq != self.model.nv:
-            raise RobotLoadError(
-                f"{self.name}: nq = {self.model.nq} != nv = {self.model.nv}; qpik supports "
-                "models whose joints are all 1-DoF revolute or prismatic (no continuous, "
-                "spherical or floating joints)"
-            )
+        self._check_base()
         self._frame_ids: dict[str, int] = {}
         self._frame_names = [f.name for f in self.model.frames]
         for name in (self.end_effector, self.elbow, self.shoulder, self.wrist):
             if name is not None:
-                self.frame_id(name)
+                self.task_frame_id(name)
         self.q_min = np.array(self.model.lowerPositionLimit, dtype=float)
         self.q_max = np.array(self.model.upperPositionLimit, dtype=float)
+        self._tangent_limits()
+        self.v_max = self._velocity_limits()
+        self.weights = np.ones(self.nv)
+        self.weights[:self.base_nv] = checks.number(self.base_weight, "base_weight",
+                                                    positive=True)
+        if self.home.size == 0:
+            self.home = pin.neutral(self.model)
+            lim = self.limited
+            self.home[self.tangent_index[lim]] = np.clip(0.0, self.tangent_q_min[lim],
+                                                         self.tangent_q_max[lim])
+        self.home = self.check_q(self.home, f"{self.name}: home")
+
+    def _check_base(self) -> None:
+        if self.base not in BASES:
+            raise RobotLoadError(f"{self.name}: base must be one of {BASES}, got {self.base!r}")
+        root = self.model.joints[1].shortname() if self.model.njoints > 1 else ""
+        want = {"planar": "JointModelPlanar", "floating": "JointModelFreeFlyer"}.get(self.base)
+        if want is not None and root != want:
+            raise RobotLoadError(f"{self.name}: base = {self.base!r} needs a {want} root "
+                                 f"joint, the model's first joint is {root or 'none'}")
+        if self.base_v_max is not None and self.base == "fixed":
+            raise RobotLoadError(f"{self.name}: base_v_max is a limit on the base's velocity, "
+                                 "but this robot has a fixed base (base = \"fixed\"); set "
+                                 "base = \"planar\" or \"floating\" or drop base_v_max")
+
+    def _tangent_limits(self) -> None:
+        """Position limits per velocity coordinate: a 1-DoF joint (revolute or prismatic,
+        nq = nv = 1) has its URDF limits; continuous joints (cos θ, sin θ), the base and
+        every other multi-DoF joint have none (±inf)."""
+        m = self.model
+        self.tangent_index = np.zeros(self.nv, dtype=np.intp)
+        self.tangent_q_min = np.full(self.nv, -np.inf)
+        self.tangent_q_max = np.full(self.nv, np.inf)
+        for j in range(1, m.njoints):
+            joint = m.joints[j]
+            if joint.nq == 1 and joint.nv == 1:
+                self.tangent_index[joint.idx_v] = joint.idx_q
+                self.tangent_q_min[joint.idx_v] = self.q_min[joint.idx_q]
+                self.tangent_q_max[joint.idx_v] = self.q_max[joint.idx_q]
+        #: Velocity indices of the joints that have position limits.
+        self.limited = np.flatnonzero(np.isfinite(self.tangent_q_min)
+                                      | np.isfinite(self.tangent_q_max))
+
+    def _velocity_limits(self) -> Array:
         v = np.array(self.model.velocityLimit, dtype=float)
-        if self.v_max_override is not None:
-            v = checks.vector(self.v_max_override, f"{self.name}: v_max", self.nv)
+        v[:self.base_nv] = np.inf  # a root joint has no URDF limit (Pinocchio: max double)
+        try:
+            if self.v_max_override is not None:
+                v = checks.vector(self.v_max_override, f"{self.name}: v_max", self.nv)
+            if self.base_v_max is not None:
+                v[:self.base_nv] = checks.vector(self.base_v_max, f"{self.name}: base_v_max "
+                                                 f"(the {self.base} base's velocity)",
+                                                 self.base_nv)
+        except ValueError as exc:
+            raise RobotLoadError(str(exc)) from None
         if np.any(v <= 0):
             raise RobotLoadError(
                 f"{self.name}: velocity limits must be positive, got {v.tolist()} "
                 "(set v_max in robot.toml)"
             )
-        self.v_max = v
-        if self.home.size == 0:
-            self.home = np.clip(np.zeros(self.nq), self.q_min, self.q_max)
-        self.home = checks.vector(self.home, f"{self.name}: home", self.nq)
+        return v
+
+    @property
+    def base_nv(self) -> int:
+        """The number of velocity coordinates of the base (0, 3 or 6), first in qdot."""
+        return _BASE_NV[self.base]
+
+    @property
+    def euclidean(self) -> bool:
+        """Whether q and qdot live in the same space (every joint 1-DoF: nq = nv)."""
+        return self.nq == self.nv
 
     # -- sizes and names -------------------------------------------------------------
     @property
@@ -115,8 +186,30 @@ class Robot:
         return [self.model.names[i] for i in range(1, self.model.njoints)]
 
     @property
+    def velocity_names(self) -> list[str]:
+        """One name per velocity coordinate (nv): the joint's name, and for a joint of
+        several (the base) its component, e.g. ``root_joint.vx`` … ``root_joint.wz``."""
+        out = []
+        parts = {3: ("vx", "vy", "wz"), 6: ("vx", "vy", "vz", "wx", "wy", "wz")}
+        for j in range(1, self.model.njoints):
+            joint, name = self.model.joints[j], self.model.names[j]
+            if joint.nv == 1:
+                out.append(name)
+            else:
+                out += [f"{name}.{c}" for c in parts.get(joint.nv, range(joint.nv))]
+        return out
+
+    @property
     def frame_names(self) -> list[str]:
         return list(self._frame_names)
+
+    def task_frame_id(self, frame: str | None = None) -> int:
+        """:meth:`frame_id` of a frame a task may move: not one a locked joint moves."""
+        fid = self.frame_id(frame)
+        name = self.model.frames[fid].name
+        if name in self.locked_frames:
+            raise LockedFrameError(name, self.locked_frames[name], self.name)
+        return fid
 
     def frame_id(self, frame: str | None = None) -> int:
         """Id of a frame (default: the end effector); unknown names list the closest ones."""
@@ -139,10 +232,11 @@ class Robot:
         for frame in m.frames:
             length = float(np.linalg.norm(frame.placement.translation))
             j = frame.parentJoint
-            while j > 0:
+            while j > (1 if self.base != "fixed" else 0):  # from the base, not the world
                 length += float(np.linalg.norm(m.jointPlacements[j].translation))
                 kind = m.joints[j].shortname()
-                if kind.startswith("JointModelP"):  # JointModelP{X,Y,Z}, ...Prismatic...
+                # JointModelP{X,Y,Z}, JointModelPrismaticUnaligned (1-DoF; not Planar)
+                if kind.startswith("JointModelP") and m.joints[j].nq == 1:
                     i = m.joints[j].idx_q
                     travel = max(abs(self.q_min[i]), abs(self.q_max[i]))
                     length += float(travel) if np.isfinite(travel) else 0.0
@@ -151,8 +245,54 @@ class Robot:
         return best
 
     # -- kinematics ------------------------------------------------------------------
-    def check_q(self, q: Any) -> Array:
-        return checks.vector(q, "q", self.nq)
+    def check_q(self, q: Any, name: str = "q") -> Array:
+        """q as a configuration: nq entries (not nv), with unit quaternions and unit
+        (cos θ, sin θ) pairs where the model has them; errors say which size and why."""
+        try:
+            v = np.asarray(q, dtype=float)
+        except (TypeError, ValueError):
+            v = None
+        if v is not None and v.ndim == 1 and v.shape[0] == self.nv != self.nq:
+            raise ValueError(
+                f"{name} must be a configuration of nq = {self.nq} entries, got {self.nv}: "
+                f"that is nv, the size of a velocity; {self.name}'s {self._manifold_text()}")
+        v = checks.vector(q, name, self.nq)
+        if not self.euclidean and not self.normalized(v):
+            raise ValueError(f"{name} is not a valid configuration of {self.name}: "
+                             f"{self._manifold_text()}, and they must have norm 1 (got "
+                             f"{self._norms(v)}); pin.normalize(model, q) makes them so")
+        return v
+
+    def normalized(self, q: Array) -> bool:
+        """Whether q's unit quaternions and (cos θ, sin θ) pairs have norm 1 (1e-6)."""
+        return bool(pin.isNormalized(self.model, q, 1e-6))
+
+    def _manifold_text(self) -> str:
+        parts = []
+        for j in range(1, self.model.njoints):
+            joint = self.model.joints[j]
+            kind = joint.shortname()
+            if kind == "JointModelFreeFlyer":
+                parts.append(f"q[{joint.idx_q + 3}:{joint.idx_q + 7}] is the base's quaternion "
+                             "(x, y, z, w)")
+            elif joint.nq == joint.nv + 1:
+                parts.append(f"q[{joint.idx_q + joint.nq - 2}:{joint.idx_q + joint.nq}] is "
+                             f"(cos θ, sin θ) of {self.model.names[j]}")
+        return "; ".join(parts)
+
+    def _norms(self, q: Array) -> str:
+        out = []
+        for j in range(1, self.model.njoints):
+            joint = self.model.joints[j]
+            if joint.nq == joint.nv + 1:
+                k = 4 if joint.shortname() == "JointModelFreeFlyer" else 2
+                blk = q[joint.idx_q + joint.nq - k:joint.idx_q + joint.nq]
+                out.append(f"{self.model.names[j]}: {np.linalg.norm(blk):.6g}")
+        return ", ".join(out)
+
+    def difference(self, q0: Array, q1: Array) -> Array:
+        """q1 ⊖ q0: the velocity (nv) that moves q0 to q1 in unit time (pin.difference)."""
+        return pin.difference(self.model, q0, q1)
 
     def update(self, q: Array) -> None:
         """Joint Jacobians and frame placements at q, for the getters below (hot path)."""
@@ -177,10 +317,19 @@ class Robot:
         return pin.integrate(self.model, q, qdot * dt)
 
     def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> Array:
-        """A uniform configuration within [q_min + margin, q_max - margin]."""
-        lo = np.maximum(self.q_min, -np.pi) + margin
-        hi = np.minimum(self.q_max, np.pi) - margin
-        return rng.uniform(lo, hi)
+        """A uniform configuration: each limited joint within [q_min + margin, q_max −
+        margin] ∩ [−π, π], each continuous joint at a uniform angle, the base at home's."""
+        q = self.home.copy()
+        lim = self.limited
+        lo = np.maximum(self.tangent_q_min[lim], -np.pi) + margin
+        hi = np.minimum(self.tangent_q_max[lim], np.pi) - margin
+        q[self.tangent_index[lim]] = rng.uniform(lo, hi)
+        for j in range(1 if self.base == "fixed" else 2, self.model.njoints):
+            joint = self.model.joints[j]
+            if joint.nq == 2 and joint.nv == 1:  # continuous: (cos θ, sin θ)
+                theta = rng.uniform(-np.pi, np.pi)
+                q[joint.idx_q:joint.idx_q + 2] = np.cos(theta), np.sin(theta)
+        return q
 
 
 # -- loading ---------------------------------------------------------------------------
@@ -205,29 +354,74 @@ def read_manifest(path: Path) -> dict[str, Any]:
     for key, value in man.items():
         if key not in _MANIFEST_KEYS:
             raise RobotLoadError(f"{path}: unknown key {key!r}; known: {sorted(_MANIFEST_KEYS)}")
-        if not isinstance(value, _MANIFEST_KEYS[key]):
-            raise RobotLoadError(
-                f"{path}: key {key!r} must be {_MANIFEST_KEYS[key].__name__}, "
-                f"got {type(value).__name__}"
-            )
+        kind = _MANIFEST_KEYS[key]
+        if not isinstance(value, kind) or isinstance(value, bool):
+            want = " or ".join(k.__name__ for k in kind) if isinstance(kind, tuple) else (
+                kind.__name__)
+            raise RobotLoadError(f"{path}: key {key!r} must be {want}, "
+                                 f"got {type(value).__name__}")
     for key in _REQUIRED:
         if key not in man:
             raise RobotLoadError(f"{path}: missing required key {key!r}")
     return man
 
 
-def _lock(model: pin.Model, locked: dict[str, float], where: str) -> pin.Model:
-    if not locked:
-        return model
+def root_joint(base: str) -> pin.JointModel | None:
+    """The root joint Pinocchio adds for a base type (None: fixed)."""
+    return {"planar": pin.JointModelPlanar(), "floating": pin.JointModelFreeFlyer()}.get(base)
+
+
+def build_model(xml: str, base: str) -> pin.Model:
+    root = root_joint(base)
+    return pin.buildModelFromXML(xml) if root is None else pin.buildModelFromXML(xml, root)
+
+
+def locked_configuration(model: pin.Model, locked: dict[str, float], where: str) -> Array:
+    """The neutral configuration with each locked joint at its value: an angle for a
+    continuous joint becomes its (cos θ, sin θ)."""
     q_ref = pin.neutral(model)
-    ids = []
     for name, value in locked.items():
         if not model.existJointName(name):
             raise RobotLoadError(f"{where}: locked joint {name!r} is not in the model")
-        jid = model.getJointId(name)
-        q_ref[model.joints[jid].idx_q] = float(value)
-        ids.append(jid)
-    return pin.buildReducedModel(model, ids, q_ref)
+        joint = model.joints[model.getJointId(name)]
+        if joint.nq == 1:
+            q_ref[joint.idx_q] = float(value)
+        elif joint.nq == 2 and joint.nv == 1:
+            q_ref[joint.idx_q:joint.idx_q + 2] = np.cos(value), np.sin(value)
+        else:
+            raise RobotLoadError(f"{where}: locked joint {name!r} is a {joint.shortname()} "
+                                 "(only 1-DoF joints can be locked at one value)")
+    return q_ref
+
+
+def _lock(model: pin.Model, locked: dict[str, float], where: str
+          ) -> tuple[pin.Model, dict[str, str]]:
+    """The model with the locked joints removed, and the frames that only they moved
+    (frame -> the nearest locked joint above it)."""
+    if not locked:
+        return model, {}
+    q_ref = locked_configuration(model, locked, where)
+    ids = [model.getJointId(name) for name in locked]
+    moved: dict[str, str] = {}
+    for frame in model.frames:
+        j = frame.parentJoint
+        while j > 0:
+            if j in ids:
+                moved.setdefault(frame.name, model.names[j])
+                break
+            j = model.parents[j]
+    return pin.buildReducedModel(model, ids, q_ref), moved
+
+
+def _reference_posture(model: pin.Model, srdf: Path, name: str, where: str) -> Array:
+    """A group state of the SRDF as a configuration (Pinocchio converts continuous
+    joints' angles to (cos θ, sin θ) and reads the root joint's pose)."""
+    pin.loadReferenceConfigurations(model, str(srdf), False)
+    if name not in model.referenceConfigurations:
+        known = [k.key() for k in model.referenceConfigurations]
+        raise RobotLoadError(f"{where}: reference_posture {name!r} is not a group state "
+                             f"of {srdf.name}; it has {known}")
+    return np.array(model.referenceConfigurations[name], dtype=float)
 
 
 def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
@@ -270,15 +464,32 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
     urdf, package_dirs = resolve_urdf(man["urdf"], base)
     if not urdf.is_file():
         raise RobotLoadError(f"{where}: urdf file {urdf} does not exist")
+    base_type = man.get("base", "fixed")
+    if base_type not in BASES:
+        raise RobotLoadError(f"{where}: base must be one of {BASES}, got {base_type!r}")
     try:
         xml = urdf.read_text(encoding="utf-8")
-        model = pin.buildModelFromXML(xml)
+        model = build_model(xml, base_type)
     except (OSError, UnicodeDecodeError) as exc:
         raise RobotLoadError(f"{urdf}: cannot be read as a URDF: {exc}") from None
     except (RuntimeError, ValueError) as exc:
         raise RobotLoadError(f"{urdf}: Pinocchio could not parse the URDF: {exc}") from None
     locked = {str(k): float(v) for k, v in man.get("locked_joints", {}).items()}
-    model = _lock(model, locked, where)
+    model, locked_frames = _lock(model, locked, where)
+    home = np.asarray(man.get("home", []), dtype=float)
+    if home.ndim == 1 and home.size == model.nv != model.nq and base_type == "fixed":
+        # One angle per joint: continuous joints' angles become their (cos θ, sin θ).
+        home = pin.integrate(model, pin.neutral(model), home)
+    if "reference_posture" in man:
+        if "srdf" not in man:
+            raise RobotLoadError(f"{where}: reference_posture needs srdf (the SRDF file "
+                                 "whose group state it names)")
+        if "home" in man:
+            raise RobotLoadError(f"{where}: give home or reference_posture, not both")
+        srdf, _ = resolve_urdf(str(man["srdf"]), base)
+        if not srdf.is_file():
+            raise RobotLoadError(f"{where}: srdf: {srdf} does not exist")
+        home = _reference_posture(model, srdf, man["reference_posture"], where)
     return Robot(
         name=man["name"],
         model=model,
@@ -286,7 +497,7 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         elbow=man.get("elbow"),
         shoulder=man.get("shoulder"),
         wrist=man.get("wrist"),
-        home=np.asarray(man.get("home", []), dtype=float),
+        home=home,
         description=man.get("description", ""),
         source=man.get("source", "qpik" if not man["urdf"].startswith("package://") else
                        "example-robot-data"),
@@ -298,6 +509,11 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         v_max_override=None if "v_max" not in man else np.asarray(man["v_max"], dtype=float),
         urdf_xml=xml,
         collision=_collision_table(man.get("collision", {}), base, where),
+        base=base_type,
+        base_v_max=None if "base_v_max" not in man else np.asarray(man["base_v_max"],
+                                                                    dtype=float),
+        base_weight=float(man.get("base_weight", 1.0)),
+        locked_frames=locked_frames,
     )
 
 

@@ -18,7 +18,7 @@ from .controller import Controller, Solution
 from .taskfile import Scenario
 from .tasks import SwivelTask
 from .tasks.elbow import _reference, swivel_angle
-from .tasks.frame import _FrameTask
+from .tasks.frame import ContactTask, _FrameTask
 
 
 @dataclass
@@ -76,6 +76,12 @@ class Monitor:
         #: With collision avoidance: the smallest distance of any pair over the run (m)
         #: and its two names.
         self.min_distance, self.min_distance_pair = float("inf"), ()
+        #: Contacts: the largest drift of a contact frame from its held pose (m); with a
+        #: support polygon, the smallest distance of the centre of mass's projection
+        #: inside its edges over the run (m; negative: outside).
+        self.contacts = [t for lv in controller.levels for t in lv if isinstance(t, ContactTask)]
+        self.contact_drift = 0.0
+        self.com_margin = float("inf")
 
     def swivel(self) -> float:
         """The elbow's swivel angle (the swivel task's reference direction if there is one)."""
@@ -116,6 +122,13 @@ class Monitor:
             self.pos_drift = max(self.pos_drift, dp)
             self.rot_drift = max(self.rot_drift, dr)
         self.last_pos_drift = worst
+        for task in self.contacts:
+            if task.target is not None:
+                self.contact_drift = max(self.contact_drift, task.deviation()[0])
+        for sp in self.c.support_polygons:
+            if sp.A is not None:
+                c = pin.centerOfMass(r.model, r.data, q_next)
+                self.com_margin = min(self.com_margin, float(np.min(sp.b - sp.A @ c[:2])))
         if r.elbow:
             e = r.data.oMf[r.frame_id(r.elbow)].translation.copy()
             if self._elbow_prev is not None:
@@ -215,6 +228,8 @@ class Monitor:
             "solve_us_median": float(np.median(solve_us)) if solve_us else None,
             "solve_us_p99": float(np.percentile(solve_us, 99)) if solve_us else None,
             **collision,
+            **({"contact_drift_max_m": self.contact_drift} if self.contacts else {}),
+            **({"com_margin_min_m": self.com_margin} if self.c.support_polygons else {}),
         }
 
 

@@ -290,7 +290,10 @@ class LevelSolver:
         (status "relaxed" where w* > 0, "optimal" where the push restored them)."""
         viol = G @ x - h
         tol = ROW_SLACK * np.maximum(1.0, np.abs(h))
-        if (viol <= tol).all():
+        # Any violation, however small, is pushed back: the push is then continuous in x̄
+        # (it vanishes with the violation), where a threshold would make it jump by the
+        # threshold's size between two nearly equal steps.
+        if (viol <= 0.0).all():
             return x, h, "optimal", "none"
         d, m = Z.shape[1], h.size
         H = np.diag(np.concatenate([np.full(d, INEQUALITY_MOTION_WEIGHT), np.ones(m)]))

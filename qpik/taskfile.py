@@ -22,7 +22,11 @@ from .errors import FrameNotFoundError, ObstacleError, QpikError, TaskFileError
 from .hierarchy import METHODS
 from .obstacle import Obstacle
 from .robot import Robot, load_robot
+from .support import SupportPolygon
 from .tasks import (
+    BaseVelocityTask,
+    CenterOfMassTask,
+    ContactTask,
     ElbowTask,
     JointLimitAvoidance,
     Manipulability,
@@ -47,7 +51,8 @@ MAX_STEPS = 1e9
 MAX_GAIN_DT = 2.0
 _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method": str,
         "solver": str, "engine": str, "q0": list, "weights": dict, "limits": dict,
-        "levels": list, "obstacles": list, "collisions": dict}
+        "levels": list, "obstacles": list, "collisions": dict, "support": dict}
+_SUPPORT = {"frames": list, "half_size": list, "margin": _NUM, "gain": _NUM, "priority": int}
 _OBSTACLE = {"name": str, "shape": str, "size": list, "position": list, "rpy_deg": list,
              "velocity": list, "mesh": str}
 _COLLISIONS = {"self": bool, "d_i": _NUM, "d_s": _NUM, "xi": _NUM, "priority": int,
@@ -64,6 +69,9 @@ _TASK_KEYS: dict[str, dict[str, Any]] = {
     "swivel": {"target_deg": _NUM},
     "joint_limit_avoidance": {},
     "manipulability": {"frame": str, "rows": str},
+    "contact": {"frame": str},
+    "com": {"target": dict, "mask": list},
+    "base_velocity": {"components": list, "velocity": list},
 }
 _TARGET = {"position": list, "rpy_deg": list}
 _TRAJ = {
@@ -104,6 +112,8 @@ class Scenario:
     #: :meth:`Controller.add_collision_avoidance` (None: no collision avoidance).
     obstacles: list[Obstacle] = field(default_factory=list)
     collisions: dict[str, Any] | None = None
+    #: The ``[support]`` table's keyword arguments of :meth:`Controller.add_support_polygon`.
+    support: dict[str, Any] | None = None
 
     @property
     def steps(self) -> int:
@@ -120,6 +130,8 @@ class Scenario:
                 c.add_task(_make_task(spec), priority, spec.get("weight", 1.0))
         if self.collisions is not None:
             c.add_collision_avoidance(obstacles=self.obstacles, **self.collisions)
+        if self.support is not None:
+            c.add_support_polygon(**self.support)
         return c
 
 
@@ -246,6 +258,10 @@ def load_task_file(path: str | Path) -> Scenario:
             raise v.fail("solver", f"expected one of {available_solvers()}, got {solver!r}")
     robot = _load_robot(v, raw["robot"], path)
     q0 = robot.home.copy() if "q0" not in raw else v.numbers(raw["q0"], "q0", robot.nq)
+    try:
+        robot.check_q(q0, "q0")
+    except ValueError as exc:
+        raise v.fail("q0", str(exc)) from None
     W = _weights(v, raw.get("weights"), robot.nv)
     lim = v.table(raw.get("limits", {}), _LIMITS, "limits")
     limits = {"enabled": lim.get("enabled", True), "gain": float(lim.get("gain", 0.5)),
@@ -254,15 +270,16 @@ def load_task_file(path: str | Path) -> Scenario:
         raise v.fail("limits.gain", f"must be in (0, 1], got {limits['gain']}")
     if limits["margin"] < 0:
         raise v.fail("limits.margin", "must be >= 0")
-    half = (robot.q_max - robot.q_min) / 2
+    half = (robot.tangent_q_max - robot.tangent_q_min) / 2
     if np.any(limits["margin"] >= half):
         j = int(np.argmin(half))
         raise v.fail("limits.margin", f"{limits['margin']} must be below half of every "
-                     f"joint's range; {robot.joint_names[j]} spans only "
+                     f"joint's range; {robot.velocity_names[j]} spans only "
                      f"{2 * half[j]:.4g}")
     notes = []
-    outside = [robot.joint_names[i] for i in range(robot.nq)
-               if not robot.q_min[i] <= q0[i] <= robot.q_max[i]]
+    qt = q0[robot.tangent_index]
+    outside = [robot.velocity_names[i] for i in robot.limited
+               if not robot.tangent_q_min[i] <= qt[i] <= robot.tangent_q_max[i]]
     if outside:
         notes.append(f"{path}: q0 is outside the joint limits of {', '.join(outside)}: the "
                      "limit bounds bring it back inside, at the speed limit_gain allows")
@@ -276,10 +293,11 @@ def load_task_file(path: str | Path) -> Scenario:
                              "and the loop diverge; at most {:.4g} at dt = {} s".format(
                                  MAX_GAIN_DT / dt, dt))
     obstacles, collisions = _collisions(v, raw, robot, dt, method, len(levels))
+    support = _support(v, raw, robot, dt, method, len(levels), q0)
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
                         q0, W, limits, levels, engine,
                         [lv.get("name", "") for lv in raw["levels"]], notes, obstacles,
-                        collisions)
+                        collisions, support)
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:
@@ -309,7 +327,7 @@ def _far_trajectories(v: _Validator, levels: list[list[dict[str, Any]]], robot: 
             if not np.isfinite(extent):
                 raise v.fail(f"{spec['key']}.trajectory", "the target's path overflows "
                              "(its size is too large to compute with): give it in metres")
-            if extent > 2 * robot.reach:
+            if extent > 2 * robot.reach and robot.base == "fixed":
                 notes.append(f"{path}: {spec['key']}.trajectory moves the target {extent:.3g}"
                              f" m along an axis from its start, more than twice {robot.name}'s"
                              f" reach ({robot.reach:.3g} m): the task cannot be met and will "
@@ -349,10 +367,7 @@ def _collisions(v: _Validator, raw: dict[str, Any], robot: Robot, dt: float, met
         if k in table:
             kw[k] = float(table[k])
     if "priority" in table:
-        if not 0 <= table["priority"] <= n_levels:
-            raise v.fail("collisions.priority", f"expected an integer in 0..{n_levels} (a "
-                         "level's index: the rows hold above that level's tasks)")
-        kw["priority"] = table["priority"]
+        kw["priority"] = _row_priority(v, table["priority"], "collisions", n_levels)
     for k in ("pairs", "exclude"):
         if k in table:
             kw[k] = table[k]
@@ -363,6 +378,44 @@ def _collisions(v: _Validator, raw: dict[str, Any], robot: Robot, dt: float, met
     except ObstacleError as exc:
         raise v.fail("collisions", str(exc)) from None
     return obstacles, kw
+
+
+def _row_priority(v: _Validator, value: int, table: str, n_levels: int) -> int:
+    """An inequality group's ``priority``: a level's index (the rows hold above it)."""
+    if not 0 <= value <= n_levels:
+        raise v.fail(f"{table}.priority", f"expected an integer in 0..{n_levels} (a "
+                     "level's index: the rows hold above that level's tasks)")
+    return value
+
+
+def _support(v: _Validator, raw: dict[str, Any], robot: Robot, dt: float, method: str,
+             n_levels: int, q0: np.ndarray) -> dict[str, Any] | None:
+    """``[support]``: the support polygon's keyword arguments, validated by building it."""
+    if "support" not in raw:
+        return None
+    table = v.table(raw["support"], _SUPPORT, "support", ("frames",))
+    if method != "qp":
+        raise v.fail("support", f"the support polygon is an inequality: method = {method!r} "
+                     "has none; use method = \"qp\"")
+    if not all(isinstance(f, str) for f in table["frames"]) or not table["frames"]:
+        raise v.fail("support.frames", "expected a list of contact frame names")
+    kw: dict[str, Any] = {"frames": list(table["frames"])}
+    if "half_size" in table:
+        kw["half_size"] = v.numbers(table["half_size"], "support.half_size", 2)
+    for k in ("margin", "gain"):
+        if k in table:
+            kw[k] = float(table[k])
+    if "priority" in table:
+        kw["priority"] = _row_priority(v, table["priority"], "support", n_levels)
+    try:
+        polygon = SupportPolygon(robot, dt, **kw)
+        robot.update(q0)  # the contacts' soles where the run starts
+        polygon.resolve()
+    except FrameNotFoundError as exc:
+        raise v.fail("support.frames", str(exc)) from None
+    except (QpikError, ValueError) as exc:
+        raise v.fail("support", str(exc)) from None
+    return kw
 
 
 def _load_robot(v: _Validator, name: str, path: Path) -> Robot:
@@ -459,7 +512,8 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
         spec["weight"] = v.positive(t["weight"], f"{key}.weight")
     full = {"pose": 6, "position": 3, "orientation": 3, "elbow": 3, "swivel": 1,
             "posture": robot.nv, "joint_limit_avoidance": robot.nv,
-            "manipulability": robot.nv}[kind]
+            "manipulability": robot.nv, "contact": 6, "com": 3,
+            "base_velocity": len(t.get("components", range(robot.base_nv)))}[kind]
     for k in ("frame", "error", "mask_axes", "rows"):
         if k in t:
             spec[k] = t[k]
@@ -480,11 +534,18 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
         if "position" in tgt:
             spec["position"] = v.numbers(tgt["position"], f"{key}.target.position", 3)
         if "rpy_deg" in tgt:
-            if kind in ("position", "elbow"):
+            if kind in ("position", "elbow", "com"):
                 raise v.fail(f"{key}.target.rpy_deg", f"a {kind} task has no orientation")
             spec["rpy"] = np.radians(v.numbers(tgt["rpy_deg"], f"{key}.target.rpy_deg", 3))
     if "q_ref" in t:
         spec["q_ref"] = v.numbers(t["q_ref"], f"{key}.q_ref", robot.nq)
+        try:
+            robot.check_q(spec["q_ref"], "q_ref")
+        except ValueError as exc:
+            raise v.fail(f"{key}.q_ref", str(exc)) from None
+    for k in ("components", "velocity"):
+        if k in t:
+            spec[k] = v.numbers(t[k], f"{key}.{k}")
     if "target_deg" in t:
         spec["target"] = math.radians(t["target_deg"])
     if "trajectory" in t:
@@ -564,6 +625,14 @@ def _make_task(spec: dict[str, Any]) -> Task:
         task = SwivelTask(spec.get("target"), gain)
     elif kind == "joint_limit_avoidance":
         task = JointLimitAvoidance(gain)
+    elif kind == "contact":
+        task = ContactTask(spec.get("frame"), gain)
+    elif kind == "com":
+        task = CenterOfMassTask(spec.get("position"), gain, mask)
+    elif kind == "base_velocity":
+        comps = spec.get("components")
+        task = BaseVelocityTask(None if comps is None else [int(c) for c in comps],
+                                spec.get("velocity"))
     else:
         task = Manipulability(spec.get("frame"), gain, spec.get("rows", "all"))
     if "trajectory" in spec:

@@ -1,6 +1,11 @@
-"""Random problem generators shared by the resolution tests."""
+"""Random problem generators shared by the resolution tests, and the peers' guard."""
+
+import os
 
 import numpy as np
+import pytest
+
+from qpik.bench import peers
 
 
 def random_problem(rng: np.random.Generator, m: int = 6, n: int = 7):
@@ -16,3 +21,12 @@ def random_problem(rng: np.random.Generator, m: int = 6, n: int = 7):
 
 def w_norm(x, W):
     return float(x @ (W * x if W.ndim == 1 else W @ x))
+
+
+def require_peers():
+    missing = peers.missing()
+    if missing:
+        msg = f"peers not installed ({', '.join(missing)}): pip install -e '.[bench]'"
+        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":  # set by .ci/run, which installs them
+            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
+        pytest.skip(msg)

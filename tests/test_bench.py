@@ -8,18 +8,10 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import require_peers
 
 import qpik
-from qpik.bench import peers, scenarios
-
-
-def require_peers():
-    missing = peers.missing()
-    if missing:
-        msg = f"peers not installed ({', '.join(missing)}): pip install -e '.[bench]'"
-        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":  # set by .ci/run, which installs them
-            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
-        pytest.skip(msg)
+from qpik.bench import scenarios
 
 
 def test_qpik_equals_pink_and_mink_on_the_moving_target():

@@ -309,3 +309,34 @@ def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_mov
     finally:
         page.close()
 
+
+
+@pytest.fixture(scope="module")
+def humanoid():
+    yield from serve("run", "talos_reach", "--viz", "--steps", "10000000")
+
+
+def test_humanoid_scene_runs_on_the_page_and_its_swivel_moves(browser, humanoid):
+    """Issue 15: Talos (nq 35, nv 34) on the dashboard: one velocity plot series per
+    velocity coordinate (the base's six by name), a bar per limited joint, the swivel
+    slider moves the left arm's swivel while both feet stay (drift <= 1e-6 m), and only
+    the QP method is offered (the support polygon is an inequality)."""
+    page = open_page(browser, humanoid)
+    try:
+        cfg = page.evaluate("() => window.QPIK")
+        assert len(cfg["joint_names"]) == 34 and cfg["joint_names"][0] == "root_joint.vx"
+        assert cfg["v_max"][:6] == [None] * 6  # a free base: no speed limit
+        assert len(cfg["bar_names"]) == 28 == page.locator("#bars .bar").count()
+        assert len(state(page, "q")) == 35 and len(state(page, "qdot")) == 34
+        assert page.evaluate("() => [...document.getElementById('method').options]"
+                             ".map(o => o.value)") == ["qp"]
+        page.wait_for_function("() => qpikDashboard.last.t > 4.5", timeout=60000)
+        swivel0 = state(page, "swivel_deg")
+        page.fill("#secondary", "30")
+        page.wait_for_function(f"() => Math.abs(((qpikDashboard.last.swivel_deg - "
+                               f"({swivel0} + 30)) % 360 + 540) % 360 - 180) < 2",
+                               timeout=30000)  # (angles near ±180° wrap)
+        assert state(page, "hand_drift_max_m") <= 1e-6  # the feet: the level-0 frames
+        assert page.console_errors == []
+    finally:
+        page.close()

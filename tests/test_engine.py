@@ -65,6 +65,10 @@ def test_every_shipped_task_file(name, method):
         with pytest.raises(ObstacleError, match="use method='qp'"):
             sc.controller(method)
         return
+    if sc.support is not None and method == "nullspace":  # (the support polygon too)
+        with pytest.raises(ValueError, match="use method='qp'"):
+            sc.controller(method)
+        return
 
     def make(eng):
         c = sc.controller(method)
@@ -94,7 +98,7 @@ def test_every_robot_with_bounds_binding(name, method):
 
     worst, statuses = lockstep(make, r.home, 400)
     assert worst <= TOL
-    if method == "qp":
+    if method == "qp" and r.base != "floating":  # (a free base has no velocity bound)
         assert "bounds active" in statuses and statuses & {"scaled", "least_squares",
                                                            "singular"}
 

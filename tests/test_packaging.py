@@ -43,7 +43,7 @@ def test_wheel_carries_data_and_works_when_installed(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
                          capture_output=True, text=True, check=True).stdout
     lines = out.splitlines()
-    assert lines[0].split() == ["7", "7"]
+    assert lines[0].split() == [str(len(list((ROOT / "robots").glob("*/robot.toml")))), "7"]
     listed = {line.split()[0]: line for line in lines[1:-1]}
     assert set(listed) == {p.stem for p in (ROOT / "tasks").glob("*.toml")}
     assert "swivel angle swung" in listed["elbow_swing"]

@@ -52,12 +52,19 @@ def drive(r, target, mask, method, posture, engine, dt=1e-3, seconds=4.0, gain=1
 def assert_settled(r, qd, dist, limit=1e-2):
     big = np.abs(qd) > 1e-3 * r.v_max
     flips = (qd[1:] * qd[:-1] < 0) & big[1:] & big[:-1]
-    assert not flips.any(), f"{int(flips.sum())} sign flips of qdot in the last second"
+    # a shake reverses a joint again and again; one reversal (the Kinova's joint 5 as
+    # joint 1 reaches its 0.63 rad/s limit in the singular band) is a change of course
+    assert flips.sum(axis=0).max() <= 1, \
+        f"{int(flips.sum())} sign flips of qdot in the last second"
     assert np.diff(dist).max() <= 1e-9, "the distance to the target grew"
     assert np.max(np.abs(qd[-1]) / r.v_max) <= limit  # at rest, or a slow final descent
 
 
-@pytest.mark.parametrize("name", ALL_ROBOTS)
+#: A target beyond reach exists for a fixed base only (a mobile or free base goes there).
+FIXED = [n for n in ALL_ROBOTS if robot(n).base == "fixed"]
+
+
+@pytest.mark.parametrize("name", FIXED)
 @pytest.mark.parametrize("method", ["qp", "nullspace"])
 @pytest.mark.parametrize("posture", [False, True])
 def test_every_robot_settles_at_an_unreachable_target(name, method, posture):
@@ -82,7 +89,7 @@ def test_the_issue_case_settles_on_both_engines(method, posture, engine):
     assert status[-1] == "stalled"
 
 
-@pytest.mark.parametrize("name", ALL_ROBOTS)
+@pytest.mark.parametrize("name", FIXED)
 def test_engines_agree_near_the_stretched_arm(name):
     """The damped, frozen and blended steps of both engines, from a nearly settled pose."""
     r = robot(name)

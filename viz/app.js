@@ -86,7 +86,7 @@
   if (!collide) $("panel-distance").hidden = true;
 
   // --- joint bars ------------------------------------------------------------------------
-  const bars = cfg.joint_names.map((name) => {
+  const bars = cfg.bar_names.map((name) => {
     const row = document.createElement("div");
     row.className = "bar";
     row.innerHTML = `<span title="${name}">${name}</span><div class="track"><div class="dot"></div></div>`;
@@ -176,7 +176,9 @@
     });
     push(t, m.t);
     m.qdot.forEach((v, j) => push(qdot[j], v));
-    cfg.v_max.forEach((v, j) => { push(limitSeries[2 * j], v); push(limitSeries[2 * j + 1], -v); });
+    cfg.v_max.forEach((v, j) => {  // null: an unbounded coordinate (a free base)
+      push(limitSeries[2 * j], v); push(limitSeries[2 * j + 1], v === null ? null : -v);
+    });
     cfg.levels.forEach((_, k) => push(err[k], Math.max(m.residuals[k] ?? 1e-16, 1e-16)));
     push(manip, m.manipulability);
     push(sigma, m.sigma_min);
@@ -202,7 +204,7 @@
     $("swivel").textContent = m.swivel_deg === null ? "–" : `${fmt(m.swivel_deg, 1)}°`;
     if ($("solver").value !== m.solver && document.activeElement !== $("solver")) $("solver").value = m.solver;
     if ($("method").value !== m.method && document.activeElement !== $("method")) $("method").value = m.method;
-    m.q.forEach((q, j) => {
+    m.q_bars.forEach((q, j) => {
       const lo = cfg.q_min[j], hi = cfg.q_max[j];
       const frac = Math.min(1, Math.max(0, (q - lo) / (hi - lo)));
       bars[j].querySelector(".dot").style.left = `${100 * frac}%`;

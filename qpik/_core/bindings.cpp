@@ -28,10 +28,17 @@ std::vector<std::string> status_names(const std::vector<qpik::Status>& s) {
 // The configuration vector of a compiled step: float64, C-contiguous (no copy), size nq,
 // finite; the same messages as qpik.checks.vector.
 void check_q(const qpik::Robot& r, const Eigen::Ref<const qpik::Vec>& q) {
+  if (q.size() == r.nv() && r.nv() != r.nq())
+    throw std::invalid_argument("q must be a configuration of nq = " + std::to_string(r.nq()) +
+                                " entries, got " + std::to_string(q.size()) +
+                                ": that is nv, the size of a velocity");
   if (q.size() != r.nq())
     throw std::invalid_argument("q must have shape (" + std::to_string(r.nq()) +
                                 ",), got shape (" + std::to_string(q.size()) + ",)");
   if (!q.allFinite()) throw std::invalid_argument("q contains NaN or inf");
+  if (!r.normalized(q))
+    throw std::invalid_argument("q is not a valid configuration: its unit quaternions and "
+                                "(cos θ, sin θ) pairs must have norm 1");
 }
 
 qpik::Trajectory trajectory(const std::string& kind, const std::vector<int>& comps,
@@ -62,9 +69,10 @@ NB_MODULE(_compiled, m) {
   m.attr("pinocchio_version") = QPIK_PINOCCHIO_VERSION;
 
   nb::class_<qpik::Robot>(m, "Robot")  // held by std::shared_ptr (controllers share it)
-      .def(nb::init<const std::string&, const std::vector<std::string>&,
+      .def(nb::init<const std::string&, const std::string&, const std::vector<std::string>&,
                     const std::vector<double>&>(),
-           "urdf_xml"_a, "locked_names"_a, "locked_values"_a)
+           "urdf_xml"_a, "base"_a, "locked_names"_a, "locked_values"_a)
+      .def("tangent_index", [](const qpik::Robot& r) { return r.tangent_index(); })
       .def_prop_ro("nq", &qpik::Robot::nq)
       .def_prop_ro("nv", &qpik::Robot::nv)
       .def("joint_names", &qpik::Robot::joint_names)
@@ -225,6 +233,22 @@ NB_MODULE(_compiled, m) {
                                                                      first, rows),
                           level, weight);
            })
+      .def("add_com", [](Controller& c, int level, double weight, double gain,
+                         std::vector<int> mask, const qpik::Vec3& target) {
+             return c.add(std::make_unique<qpik::ComTask>(c.robot().nv(), gain,
+                                                          std::move(mask), target),
+                          level, weight);
+           })
+      .def("set_com_target", [](Controller& c, int i, const qpik::Vec3& target) {
+        dynamic_cast<qpik::ComTask&>(c.task(i)).set_target(target);
+      })
+      .def("add_support", [](Controller& c, int level, int corners, double margin,
+                             double gain, double dt) {
+             c.add_support(std::make_unique<qpik::SupportPolygon>(c.robot().nv(), level,
+                                                                  corners, margin, gain, dt));
+           }, "level"_a, "corners"_a, "margin"_a, "gain"_a, "dt"_a)
+      .def("set_support_polygon", [](Controller& c, int g, const qpik::Mat& A,
+                                     const qpik::Vec& b) { c.support(g).set_polygon(A, b); })
       .def("add_linear", [](Controller& c, int level, double weight, const qpik::Mat& J,
                             const qpik::Vec& pdot) {
              return c.add(std::make_unique<qpik::LinearTask>(c.robot().nv(), J, pdot), level,

@@ -34,24 +34,18 @@ GeometryPtr hull(const GeometryPtr& g) {
   return bvh->convex;
 }
 
-pinocchio::GeometryModel robot_geometry(const std::string& urdf_path,
+pinocchio::GeometryModel robot_geometry(const std::string& urdf_path, const std::string& base,
                                         const std::vector<std::string>& package_dirs,
                                         const std::vector<std::string>& locked_names,
                                         const std::vector<double>& locked_values) {
   // qpik.geometry.geometry_model: the full model and its collision geometry, then the
   // same reduction as the robot's model.
-  pinocchio::Model full;
-  pinocchio::urdf::buildModel(urdf_path, full);
+  pinocchio::Model full = full_model(urdf_path, true, base);
   pinocchio::GeometryModel geom;
   pinocchio::urdf::buildGeom(full, urdf_path, pinocchio::COLLISION, geom, package_dirs);
   if (!locked_names.empty()) {
-    Eigen::VectorXd q_ref = pinocchio::neutral(full);
     std::vector<pinocchio::JointIndex> ids;
-    for (std::size_t k = 0; k < locked_names.size(); ++k) {
-      const auto jid = full.getJointId(locked_names[k]);
-      q_ref[full.joints[jid].idx_q()] = locked_values[k];
-      ids.push_back(jid);
-    }
+    const Eigen::VectorXd q_ref = locked_configuration(full, locked_names, locked_values, ids);
     pinocchio::Model reduced;
     pinocchio::GeometryModel reduced_geom;
     pinocchio::buildReducedModel(full, geom, ids, q_ref, reduced, reduced_geom);
@@ -218,7 +212,7 @@ CollisionGroup::CollisionGroup(const Robot& robot, const std::string& urdf_path,
                                const CollisionSettings& settings)
     : impl_(std::make_unique<Impl>()) {
   auto& I = *impl_;
-  I.geom = robot_geometry(urdf_path, package_dirs, locked_names, locked_values);
+  I.geom = robot_geometry(urdf_path, robot.base(), package_dirs, locked_names, locked_values);
   for (const auto& c : capsules)
     I.geom.addGeometryObject(pinocchio::GeometryObject(
         c.name, static_cast<pinocchio::JointIndex>(c.joint),

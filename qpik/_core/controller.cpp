@@ -61,6 +61,7 @@ Controller::Controller(std::shared_ptr<Robot> robot, double dt, const Mat& W,
   up_ = Vec::Constant(n, std::numeric_limits<double>::infinity());
   qdot_prev_ = Vec::Zero(n);
   dv_ = Vec::Zero(n);
+  qt_ = Vec::Zero(n);
 }
 
 void Controller::add_collision(std::unique_ptr<CollisionGroup> group) {
@@ -68,10 +69,19 @@ void Controller::add_collision(std::unique_ptr<CollisionGroup> group) {
   hierarchy_.reset();
 }
 
-void Controller::collision_rows_(double t) {
+void Controller::add_support(std::unique_ptr<SupportPolygon> support) {
+  supports_.push_back(std::move(support));
+  hierarchy_.reset();
+}
+
+void Controller::inequality_rows_(double t) {
   // Every group's rows at the step's kinematics, and the nearest pair of all
-  // (Controller._collision_rows).
+  // (Controller._collision_rows): the support polygons first, then the collision groups.
   inequalities_.clear();
+  for (auto& s : supports_) {
+    const int m = s->compute(*robot_);
+    inequalities_.push_back({s->level(), &s->G(), &s->h(), m});
+  }
   min_distance_ = std::numeric_limits<double>::infinity();
   min_group_ = min_pair_ = -1;
   for (std::size_t g = 0; g < collisions_.size(); ++g) {
@@ -123,8 +133,9 @@ void Controller::finalize() {
   hierarchy_ = std::make_unique<Hierarchy>(n, dims, W_, params_);
   int rows = 0;
   for (const auto& g : collisions_) rows += g->max_rows();
+  for (const auto& g : supports_) rows += g->max_rows();
   hierarchy_->reserve_rows(rows);
-  inequalities_.reserve(collisions_.size());
+  inequalities_.reserve(collisions_.size() + supports_.size());
   monitor_.resize(static_cast<std::size_t>(n_levels));
 }
 
@@ -138,10 +149,12 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
     const int m = e.task->dim();
     e.task->compute(*robot_, q, t, L.J.middleRows(e.row, m), L.p.segment(e.row, m));
   }
-  if (limits_.enabled)
-    velocity_bounds(q, limits_.q_min, limits_.q_max, limits_.v_max, dt_, limits_.gain,
+  if (limits_.enabled) {
+    robot_->tangent(q, qt_);
+    velocity_bounds(qt_, limits_.q_min, limits_.q_max, limits_.v_max, dt_, limits_.gain,
                     limits_.margin, qdot_prev_, limits_.accel_max, lo_, up_);
-  if (!collisions_.empty()) collision_rows_(t);
+  }
+  if (!collisions_.empty() || !supports_.empty()) inequality_rows_(t);
   const auto t2 = Clock::now();
   bool finite = true;
   for (const auto& L : levels_) finite = finite && L.p.allFinite();

@@ -10,12 +10,14 @@
 
 #include "collision.hpp"
 #include "hierarchy.hpp"
+#include "support.hpp"
 #include "tasks.hpp"
 
 namespace qpik {
 
 struct ControllerLimits {
   bool enabled = true;
+  // q_min, q_max per velocity coordinate (±inf: none; qpik.Robot.tangent_q_min).
   Vec q_min, q_max, v_max, accel_max;  // accel_max empty: no acceleration bound
   double gain = 0.5, margin = 0.0;
 };
@@ -53,6 +55,9 @@ class Controller {
   // A collision-avoidance group (before finalize).
   void add_collision(std::unique_ptr<CollisionGroup> group);
   CollisionGroup& collision(int g) { return *collisions_.at(static_cast<std::size_t>(g)); }
+  // A support polygon (before finalize); its rows come before the collision groups'.
+  void add_support(std::unique_ptr<SupportPolygon> support);
+  SupportPolygon& support(int g) { return *supports_.at(static_cast<std::size_t>(g)); }
   // The nearest pair of the last solve over every group: distance (inf: no group),
   // group and pair index (-1: none).
   double min_distance() const { return min_distance_; }
@@ -97,15 +102,16 @@ class Controller {
   std::vector<Vec> weights_;
   std::unique_ptr<Hierarchy> hierarchy_;
   HierarchyResult result_;
-  Vec lo_, up_, qdot_prev_, dv_;
+  Vec lo_, up_, qdot_prev_, dv_, qt_;
   Timing timing_;
   StallMonitor monitor_;
   long solves_ = 0;
   std::vector<std::unique_ptr<CollisionGroup>> collisions_;
+  std::vector<std::unique_ptr<SupportPolygon>> supports_;
   std::vector<Inequality> inequalities_;
   double min_distance_ = std::numeric_limits<double>::infinity();
   int min_group_ = -1, min_pair_ = -1;
-  void collision_rows_(double t);
+  void inequality_rows_(double t);
 };
 
 }  // namespace qpik

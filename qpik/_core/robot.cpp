@@ -1,9 +1,11 @@
 // The compiled twin of qpik/robot.py; see robot.hpp.
 #include "robot.hpp"
 
+#include <cmath>
 #include <stdexcept>
 
 #include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/center-of-mass.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
@@ -15,24 +17,58 @@
 
 namespace qpik {
 
-namespace {
-
-pinocchio::Model build(const std::string& urdf_xml, const std::vector<std::string>& names,
-                       const std::vector<double>& values) {
+pinocchio::Model full_model(const std::string& urdf, bool is_path, const std::string& base) {
   pinocchio::Model full;
-  pinocchio::urdf::buildModelFromXML(urdf_xml, full);
-  if (names.empty()) return full;
-  // Same reduction as qpik.robot._lock: the neutral configuration with the locked joints
-  // set to their values.
+  if (base == "fixed") {
+    if (is_path) pinocchio::urdf::buildModel(urdf, full);
+    else pinocchio::urdf::buildModelFromXML(urdf, full);
+  } else if (base == "planar") {
+    if (is_path) pinocchio::urdf::buildModel(urdf, pinocchio::JointModelPlanar(), full);
+    else pinocchio::urdf::buildModelFromXML(urdf, pinocchio::JointModelPlanar(), full);
+  } else if (base == "floating") {
+    if (is_path) pinocchio::urdf::buildModel(urdf, pinocchio::JointModelFreeFlyer(), full);
+    else pinocchio::urdf::buildModelFromXML(urdf, pinocchio::JointModelFreeFlyer(), full);
+  } else {
+    throw std::invalid_argument("base must be 'fixed', 'planar' or 'floating', got '" + base +
+                                "'");
+  }
+  return full;
+}
+
+Vec locked_configuration(const pinocchio::Model& full, const std::vector<std::string>& names,
+                         const std::vector<double>& values,
+                         std::vector<pinocchio::JointIndex>& ids) {
+  // As qpik.robot.locked_configuration: the neutral configuration with the locked joints
+  // at their values (a continuous joint's angle as its cos, sin).
   Vec q_ref = pinocchio::neutral(full);
-  std::vector<pinocchio::JointIndex> ids;
+  ids.clear();
   for (std::size_t k = 0; k < names.size(); ++k) {
     if (!full.existJointName(names[k]))
       throw std::invalid_argument("locked joint '" + names[k] + "' is not in the model");
     const auto jid = full.getJointId(names[k]);
-    q_ref[full.joints[jid].idx_q()] = values[k];
+    const auto& joint = full.joints[jid];
+    if (joint.nq() == 1) {
+      q_ref[joint.idx_q()] = values[k];
+    } else if (joint.nq() == 2 && joint.nv() == 1) {
+      q_ref[joint.idx_q()] = std::cos(values[k]);
+      q_ref[joint.idx_q() + 1] = std::sin(values[k]);
+    } else {
+      throw std::invalid_argument("locked joint '" + names[k] + "' is not a 1-DoF joint");
+    }
     ids.push_back(jid);
   }
+  return q_ref;
+}
+
+namespace {
+
+pinocchio::Model build(const std::string& urdf_xml, const std::string& base,
+                       const std::vector<std::string>& names,
+                       const std::vector<double>& values) {
+  pinocchio::Model full = full_model(urdf_xml, false, base);
+  if (names.empty()) return full;
+  std::vector<pinocchio::JointIndex> ids;
+  const Vec q_ref = locked_configuration(full, names, values, ids);
   pinocchio::Model reduced;
   pinocchio::buildReducedModel(full, ids, q_ref, reduced);
   return reduced;
@@ -40,23 +76,39 @@ pinocchio::Model build(const std::string& urdf_xml, const std::vector<std::strin
 
 }  // namespace
 
-Robot::Robot(const std::string& urdf_xml, const std::vector<std::string>& locked_names,
+Robot::Robot(const std::string& urdf_xml, const std::string& base,
+             const std::vector<std::string>& locked_names,
              const std::vector<double>& locked_values)
-    : impl_(std::make_unique<Impl>()) {
+    : impl_(std::make_unique<Impl>()), base_(base) {
   if (locked_names.size() != locked_values.size())
     throw std::invalid_argument("locked joint names and values differ in length");
-  impl_->model = build(urdf_xml, locked_names, locked_values);
+  impl_->model = build(urdf_xml, base, locked_names, locked_values);
   const auto& m = impl_->model;
-  if (m.nq != m.nv)
-    throw std::invalid_argument("the compiled step supports 1-DoF joints only (nq == nv)");
   impl_->data = pinocchio::Data(m);
   revolute_.assign(static_cast<std::size_t>(m.nv), false);
+  tangent_index_ = Eigen::VectorXi::Zero(m.nv);
   for (pinocchio::JointIndex j = 1; j < m.joints.size(); ++j) {
-    const std::string kind = m.joints[j].shortname();
-    // JointModelR{X,Y,Z}, JointModelRevoluteUnaligned; prismatic otherwise.
-    const bool rev = kind.rfind("JointModelR", 0) == 0;
-    revolute_[static_cast<std::size_t>(m.joints[j].idx_v())] = rev;
+    const auto& joint = m.joints[j];
+    const std::string kind = joint.shortname();
+    // 1-DoF joints: JointModelR{X,Y,Z}, JointModelRevoluteUnaligned, the continuous
+    // JointModelRUB{X,Y,Z} (revolute); prismatic otherwise. The base is neither.
+    if (joint.nv() == 1)
+      revolute_[static_cast<std::size_t>(joint.idx_v())] = kind.rfind("JointModelR", 0) == 0;
+    if (joint.nq() == 1 && joint.nv() == 1) tangent_index_[joint.idx_v()] = joint.idx_q();
   }
+}
+
+void Robot::tangent(const Eigen::Ref<const Vec>& q, Eigen::Ref<Vec> out) const {
+  for (Eigen::Index i = 0; i < out.size(); ++i) out[i] = q[tangent_index_[i]];
+}
+
+bool Robot::normalized(const Eigen::Ref<const Vec>& q) const {
+  return impl_->model.nq == impl_->model.nv || pinocchio::isNormalized(impl_->model, q, 1e-6);
+}
+
+void Robot::difference(const Eigen::Ref<const Vec>& q0, const Eigen::Ref<const Vec>& q1,
+                       Eigen::Ref<Vec> out) const {
+  pinocchio::difference(impl_->model, q0, q1, out);
 }
 
 Robot::~Robot() = default;
@@ -104,6 +156,11 @@ const Mat3& Robot::rotation(int fid) const {
 
 const Vec3& Robot::translation(int fid) const {
   return impl_->data.oMf[static_cast<std::size_t>(fid)].translation();
+}
+
+void Robot::com_jacobian(Eigen::Ref<Mat> J, Vec3& c) const {
+  J = pinocchio::jacobianCenterOfMass(impl_->model, impl_->data, false);
+  c = impl_->data.com[0];
 }
 
 void Robot::frame_jacobian(int fid, Axes axes, Eigen::Ref<Mat6X> J) const {

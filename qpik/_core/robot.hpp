@@ -25,13 +25,17 @@ enum class Axes { base, local };
 
 class Robot {
  public:
-  // Build from URDF text and lock `locked_names` at `locked_values` (as qpik.robot._lock).
-  Robot(const std::string& urdf_xml, const std::vector<std::string>& locked_names,
-        const std::vector<double>& locked_values);
+  // Build from URDF text with the root joint of `base` ("fixed", "planar", "floating")
+  // and lock `locked_names` at `locked_values` (as qpik.robot._lock: a continuous joint's
+  // angle becomes its (cos, sin)).
+  Robot(const std::string& urdf_xml, const std::string& base,
+        const std::vector<std::string>& locked_names, const std::vector<double>& locked_values);
   ~Robot();
   Robot(const Robot&) = delete;
   Robot& operator=(const Robot&) = delete;
 
+  // "fixed", "planar" or "floating".
+  const std::string& base() const { return base_; }
   int nq() const;
   int nv() const;
   std::vector<std::string> joint_names() const;
@@ -45,23 +49,38 @@ class Robot {
   // and whether each joint of the model is revolute (else prismatic).
   std::vector<int> support(int fid) const;
   const std::vector<bool>& revolute() const { return revolute_; }
+  // Per velocity coordinate, the index of its joint's position in q for a 1-DoF joint
+  // (nq = nv = 1), else 0: the position limits' q is q[tangent_index] (qpik/limits.py).
+  const Eigen::VectorXi& tangent_index() const { return tangent_index_; }
+  // out = q[tangent_index] (no allocation).
+  void tangent(const Eigen::Ref<const Vec>& q, Eigen::Ref<Vec> out) const;
+  // Whether the unit quaternions and (cos, sin) pairs of q have norm 1 within 1e-6.
+  bool normalized(const Eigen::Ref<const Vec>& q) const;
 
   // Joint Jacobians and frame placements at q (the step's one kinematics pass).
   void update(const Eigen::Ref<const Vec>& q);
   // After update(): placement of a frame in the base frame.
   const Mat3& rotation(int fid) const;
   const Vec3& translation(int fid) const;
+  // After update(): the centre of mass c and its 3 x nv Jacobian (Pinocchio's
+  // jacobianCenterOfMass at the update's kinematics; twin of tasks/com.py).
+  void com_jacobian(Eigen::Ref<Mat> J, Vec3& c) const;
   // After update(): the 6 x nv Jacobian of a frame, rows [v; ω].
   void frame_jacobian(int fid, Axes axes, Eigen::Ref<Mat6X> J) const;
   // q ⊕ dq on the configuration manifold (dq = qdot·dt, computed by the caller).
   void integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& dq,
                  Eigen::Ref<Vec> out) const;
+  // q1 ⊖ q0: the velocity (nv) that moves q0 to q1 in unit time (pinocchio::difference).
+  void difference(const Eigen::Ref<const Vec>& q0, const Eigen::Ref<const Vec>& q1,
+                  Eigen::Ref<Vec> out) const;
 
  private:
   friend class CollisionGroup;  // reads the model and data (collision.cpp)
   struct Impl;
   std::unique_ptr<Impl> impl_;
+  std::string base_;
   std::vector<bool> revolute_;
+  Eigen::VectorXi tangent_index_;
 };
 
 }  // namespace qpik

@@ -2,11 +2,23 @@
 // units that need them (robot.cpp, collision.cpp); everyone else sees robot.hpp only.
 #pragma once
 
+#include <string>
+#include <vector>
+
 #include <pinocchio/multibody.hpp>
 
 #include "robot.hpp"
 
 namespace qpik {
+
+// The URDF's model (text, or a file with `is_path`) with the root joint of `base`.
+pinocchio::Model full_model(const std::string& urdf, bool is_path, const std::string& base);
+// The configuration of `full` that locks `names` at `values` (qpik.robot.
+// locked_configuration), and the locked joints' ids.
+Eigen::VectorXd locked_configuration(const pinocchio::Model& full,
+                                     const std::vector<std::string>& names,
+                                     const std::vector<double>& values,
+                                     std::vector<pinocchio::JointIndex>& ids);
 
 struct Robot::Impl {
   pinocchio::Model model;

@@ -310,6 +310,8 @@ SubspaceQP::Work& SubspaceQP::work_(int d, int rows) {
     slot->CI.resize(rows, d);
     slot->ci0.resize(rows);
     slot->x.resize(d);
+    slot->H.resize(d, d);
+    slot->g.resize(d);
   }
   return *slot;
 }
@@ -398,7 +400,16 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
       }
     }
   }
-  const auto st = w.qp.solve_quadprog(H, g, w.CE, w.ce0, w.CI, w.ci0, w.x);
+  // The objective scaled by QP_SCALE = 2⁻¹⁶ (exact; the same minimiser): eiquadprog
+  // takes a total violation below rows·ε·tr(H)·tr(L⁻ᵀ)·100 for none, a threshold ∝ √scale.
+  // With the null directions' small weights (NULL_WEIGHT, ε‖c‖²) L⁻ᵀ is large and, unscaled,
+  // that threshold reaches 1e-7: a bound or row violated by less would be left violated
+  // where the reference's backends hold it. Scaled, it is ~1e-10; much smaller, and the
+  // active set cycles at degenerate vertices (violations of round-off size).
+  constexpr double QP_SCALE = 1.52587890625e-05;
+  w.H.noalias() = QP_SCALE * H;
+  w.g.noalias() = QP_SCALE * g;
+  const auto st = w.qp.solve_quadprog(w.H, w.g, w.CE, w.ce0, w.CI, w.ci0, w.x);
   using eiquadprog::solvers::EiquadprogFast_status;
   switch (st) {
     case EiquadprogFast_status::EIQUADPROG_FAST_OPTIMAL:
@@ -669,9 +680,8 @@ Step LevelSolver::inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<co
   InequalityWork& w = inequality_work_(d, mh, m);
   w.viol.noalias() = G * x;
   w.viol -= h;
-  bool holds = true;
-  for (int i = 0; i < m; ++i)
-    holds = holds && w.viol[i] <= ROW_SLACK * std::max(1.0, std::abs(h[i]));
+  bool holds = true;  // any violation is pushed back: continuous in x̄ (subspace.py)
+  for (int i = 0; i < m; ++i) holds = holds && w.viol[i] <= 0.0;
   h_kept = h;
   if (holds) return out;
   // rows: the bounds on x̄ + Z c, the own rows with their slack, then the higher rows

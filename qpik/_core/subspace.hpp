@@ -145,8 +145,8 @@ class SubspaceQP {
  private:
   struct Work {
     eiquadprog::solvers::EiquadprogFast qp;
-    Mat CE, CI;
-    Vec ce0, ci0, x;
+    Mat CE, CI, H;
+    Vec ce0, ci0, x, g;  // H, g: the objective scaled by QP_SCALE (subspace.cpp)
   };
   Work& work_(int d, int rows);
   int n_;

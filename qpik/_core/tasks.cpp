@@ -123,19 +123,41 @@ void FrameTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, dou
   e_ = e6_.segment(first_, full_dim_);
 }
 
-// -- PostureTask -------------------------------------------------------------------------
-PostureTask::PostureTask(int nv, double gain_, std::vector<int> mask, const Vec& q_ref)
-    : Task(nv, nv, gain_, std::move(mask)), q_ref_(q_ref) {
-  J_.setIdentity();
-}
+// -- ComTask -----------------------------------------------------------------------------
+ComTask::ComTask(int nv, double gain_, std::vector<int> mask, const Vec3& target)
+    : Task(3, nv, gain_, std::move(mask)), c_t_(target), c_(Vec3::Zero()) {}
 
-void PostureTask::evaluate(const Robot&, const Eigen::Ref<const Vec>& q, double t) {
-  e_ = q_ref_ - q;
+void ComTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double t) {
+  robot.com_jacobian(J_, c_);
+  e_ = c_t_ - c_;
   if (trajectory.active()) {
     trajectory.eval(t, o_, v_);
     e_ += o_;
     ff_ = v_;
   }
+}
+
+// -- PostureTask -------------------------------------------------------------------------
+PostureTask::PostureTask(int nv, double gain_, std::vector<int> mask, const Vec& q_ref)
+    : Task(nv, nv, gain_, std::move(mask)), q_ref_(q_ref), target_(q_ref) {
+  J_.setIdentity();
+}
+
+void PostureTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) {
+  // q_ref ⊖ q in the tangent space; a trajectory moves the reference to q_ref ⊕ o(t)
+  // (tasks/posture.py), which for 1-DoF joints is q_ref + o(t).
+  const bool euclidean = robot.nq() == robot.nv();
+  if (trajectory.active()) trajectory.eval(t, o_, v_);
+  if (euclidean) {
+    e_ = q_ref_ - q;
+    if (trajectory.active()) e_ += o_;
+  } else if (trajectory.active()) {
+    robot.integrate(q_ref_, o_, target_);
+    robot.difference(q, target_, e_);
+  } else {
+    robot.difference(q, q_ref_, e_);
+  }
+  if (trajectory.active()) ff_ = v_;
 }
 
 // -- SwivelTask --------------------------------------------------------------------------
@@ -205,8 +227,9 @@ JointLimitTask::JointLimitTask(int nv, double gain_, const Vec& mid, const Vec& 
   J_.setIdentity();
 }
 
-void JointLimitTask::evaluate(const Robot&, const Eigen::Ref<const Vec>& q, double) {
-  e_ = -((q - mid_).cwiseProduct(inv_span2_));
+void JointLimitTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double) {
+  robot.tangent(q, e_);  // the joints' positions, per velocity coordinate
+  e_ = -((e_ - mid_).cwiseProduct(inv_span2_));
 }
 
 // -- ManipulabilityTask ------------------------------------------------------------------

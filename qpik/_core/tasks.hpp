@@ -72,7 +72,18 @@ class FrameTask : public Task {
   Eigen::Matrix<double, 6, 1> e6_, off6_, vel6_;
 };
 
-// Posture (twin of tasks/posture.py): e = q_ref − q (+ offset), J = I.
+// Centre of mass (twin of tasks/com.py): e = c_t − c (+ offset), J = J_c.
+class ComTask : public Task {
+ public:
+  ComTask(int nv, double gain, std::vector<int> mask, const Vec3& target);
+  void set_target(const Vec3& target) { c_t_ = target; }
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+
+ private:
+  Vec3 c_t_, c_;
+};
+
+// Posture (twin of tasks/posture.py): e = q_ref ⊖ q (+ offset), J = I.
 class PostureTask : public Task {
  public:
   PostureTask(int nv, double gain, std::vector<int> mask, const Vec& q_ref);
@@ -80,7 +91,7 @@ class PostureTask : public Task {
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
 
  private:
-  Vec q_ref_;
+  Vec q_ref_, target_;  // target_: q_ref ⊕ o(t) (nq)
 };
 
 // Swivel angle of the elbow about the shoulder–wrist axis (twin of tasks/elbow.py).

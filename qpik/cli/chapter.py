@@ -46,10 +46,11 @@ def _robots(args: argparse.Namespace) -> int:
     rows = []
     for name, r in robot_order():
         if isinstance(r, QpikError):
-            rows.append((name, "?", "-", "-", f"unavailable: {r}"))
+            rows.append((name, "?", "?", "?", "-", "-", f"unavailable: {r}"))
         else:
-            rows.append((name, str(r.nv), r.end_effector, r.elbow or "-", r.source))
-    head = ("name", "DoF", "end effector", "elbow", "source")
+            rows.append((name, str(r.nq), str(r.nv), r.base, r.end_effector, r.elbow or "-",
+                         r.source))
+    head = ("name", "nq", "nv", "base", "end effector", "elbow", "source")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     for row in [head, *rows]:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..analysis import analyze
 from ..backends import available_solvers
-from ..tasks import ElbowTask, SwivelTask
+from ..tasks import ContactTask, ElbowTask, SwivelTask
 from ..tasks.frame import _FrameTask
 from ..trajectory import Offset
 from . import protocol
@@ -45,18 +45,21 @@ class DashboardSession:
         self.sent = 0
 
     def _bind_tasks(self) -> None:
-        """The tasks the page's controls act on: the hand (the first frame task at
-        priority 0, offset along the axes it controls) and the secondary (a swivel or an
-        elbow task below it); None where the scenario has none, and then no control."""
+        """The tasks the page's controls act on: the hand (the first frame task from the
+        top priority down that is not a contact, offset along the axes it controls) and
+        the secondary (a swivel or an elbow task below it); None where the scenario has
+        none, and then no control."""
         levels = self.live.controller.levels
-        self.hand = next((t for t in levels[0] if isinstance(t, _FrameTask)
-                          and not isinstance(t, ElbowTask)), None)
+        hands = [(k, t) for k, level in enumerate(levels) for t in level
+                 if isinstance(t, _FrameTask) and not isinstance(t, (ElbowTask, ContactTask))]
+        self.hand = hands[0][1] if hands else None
+        first = hands[0][0] + 1 if hands else 1
         self.offset_axes = ""
         if self.hand is not None:
             comps = np.arange(6)[self.hand.rows][self.hand.mask]
             if self.hand.mask_axes == "base":  # offsets are along the base's axes
                 self.offset_axes = "".join("xyz"[i] for i in comps if i < 3)
-        below = [t for level in levels[1:] for t in level]
+        below = [t for level in levels[first:] for t in level]
         self.swivel = next((t for t in below if isinstance(t, SwivelTask)), None)
         self.elbow = next((t for t in below if isinstance(t, ElbowTask)
                            and 1 in np.arange(3)[t.mask]), None)
@@ -66,7 +69,8 @@ class DashboardSession:
         # the obstacle the page moves: the scenario's first moving one, else its first
         # that is not a half-space
         groups = self.live.controller.collision_groups
-        self.inequalities = bool(groups)
+        self.collides = bool(groups)
+        self.inequalities = self.collides or bool(self.live.controller.support_polygons)
         movable = sorted((o for o in self.live.scenario.obstacles if o.shape != "halfspace"),
                          key=lambda o: not o.moving)
         self.obstacle = movable[0] if movable and groups else None
@@ -152,6 +156,8 @@ class DashboardSession:
             "solver": "compiled" if c.engine == "compiled" else (c.solver or (sol.solver if sol
                                                                             else "")),
             "qdot": sol.qdot.tolist() if sol else [0.0] * r.nv, "q": live.q.tolist(),
+            # the limited joints' positions, for the bars (config's bar_names)
+            "q_bars": live.q[r.tangent_index[r.limited]].tolist(),
             "residuals": list(sol.residuals) if sol else [],
             "hand_drift_m": mon.last_pos_drift, "hand_drift_max_m": mon.pos_drift,
             "elbow": elbow, "swivel_deg": math.degrees(mon.swivel()) if mon._swivel_fids
@@ -163,7 +169,7 @@ class DashboardSession:
             "offset": self._hand_offset().tolist(), "secondary_value": self._secondary_value(),
             # collision avoidance: the nearest pair now (m; None without), the obstacle's
             # offset as the page set it
-            "min_distance": sol.min_distance if sol is not None and self.inequalities
+            "min_distance": sol.min_distance if sol is not None and self.collides
             else None,
             "min_distance_pair": list(sol.min_distance_pair) if sol is not None else [],
             "obstacle_offset": self.obstacle_offset.tolist(),

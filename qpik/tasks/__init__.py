@@ -7,13 +7,16 @@ updated at q.
 """
 
 from .base import Task as Task
+from .com import CenterOfMassTask as CenterOfMassTask
 from .elbow import ElbowTask as ElbowTask
 from .elbow import SwivelTask as SwivelTask
 from .elbow import swivel_angle as swivel_angle
+from .frame import ContactTask as ContactTask
 from .frame import OrientationTask as OrientationTask
 from .frame import PoseTask as PoseTask
 from .frame import PositionTask as PositionTask
 from .gradient import JointLimitAvoidance as JointLimitAvoidance
 from .gradient import Manipulability as Manipulability
+from .linear import BaseVelocityTask as BaseVelocityTask
 from .linear import LinearTask as LinearTask
 from .posture import PostureTask as PostureTask

@@ -29,6 +29,9 @@ class Task(abc.ABC):
     #: The task's type; assign an instance's ``name`` to tell tasks apart (task files name
     #: theirs), as in ``Solution.stalled`` and the run report's ``final_errors``.
     name: str = "task"
+    #: Whether the task has an error that should converge (qpik.progress reports it
+    #: stalled when it stops); a task that asks for a velocity has none.
+    can_stall: bool = True
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
         #: The compiled twins of this task (see :mod:`qpik.engine`): each is told of every

@@ -125,7 +125,7 @@ class SwivelTask(Task):
             raise QpikError(f"SwivelTask: robot {robot.name!r} must name shoulder, elbow "
                             "and wrist frames (robot.toml) or pass them")
         self.frames = names
-        self.fids = [robot.frame_id(n) for n in names]
+        self.fids = [robot.task_frame_id(n) for n in names]
         self._Jp = [np.zeros((6, robot.nv)) for _ in range(3)]
 
     @property

@@ -99,7 +99,7 @@ class _FrameTask(Task):
 
     def _setup(self, robot) -> None:
         self.frame = self.frame or robot.end_effector
-        self.fid = robot.frame_id(self.frame)
+        self.fid = robot.task_frame_id(self.frame)
         self._Jfull = np.zeros((6, robot.nv))
 
     @property
@@ -220,3 +220,15 @@ class OrientationTask(_SplitFrameTask):
 
     name = "orientation"
     rows = slice(3, 6)
+
+
+class ContactTask(PoseTask):
+    """A contact: the frame (a foot's sole, a hand on a table) held at the pose it has at
+    the first solve, all six components, as an equality at its priority (put contacts at
+    priority 0). The support polygon (:class:`qpik.SupportPolygon`) is built from the
+    contacts' frames."""
+
+    name = "contact"
+
+    def __init__(self, frame: str, gain: float = 1.0) -> None:
+        super().__init__(frame, None, gain)

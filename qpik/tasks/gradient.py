@@ -24,20 +24,26 @@ class JointLimitAvoidance(Task):
 
     def _setup(self, robot) -> None:
         self.full_dim = robot.nv
-        finite = np.isfinite(robot.q_min) & np.isfinite(robot.q_max)
-        self._mid = np.where(finite, 0.5 * (robot.q_min + robot.q_max), 0.0)
-        span = np.where(finite, robot.q_max - robot.q_min, np.inf)
+        # Per velocity coordinate; continuous joints and the base have no range (H ignores
+        # them), and their q is read at 0 (tangent_index) with weight 0.
+        lo, hi = robot.tangent_q_min, robot.tangent_q_max
+        finite = np.isfinite(lo) & np.isfinite(hi)
+        self._mid = np.where(finite, 0.5 * (np.where(finite, lo, 0) + np.where(finite, hi, 0)),
+                             0.0)
+        span = np.where(finite, hi - lo, np.inf)
         self._inv_span2 = 1.0 / span**2
+        self._index = robot.tangent_index
 
     def bind(self, robot) -> None:
         super().bind(robot)
         self._J[:] = np.eye(robot.nv)
 
     def cost(self, q: Array) -> float:
-        return 0.5 * float(np.sum((q - self._mid) ** 2 * self._inv_span2))
+        return 0.5 * float(np.sum((q[self._index] - self._mid) ** 2 * self._inv_span2))
 
     def gradient(self, q: Array) -> Array:
-        return (q - self._mid) * self._inv_span2
+        """∇H in the tangent space (nv)."""
+        return (q[self._index] - self._mid) * self._inv_span2
 
     def _evaluate(self, q: Array) -> None:
         self._e[:] = -self.gradient(q)
@@ -90,9 +96,14 @@ class Manipulability(Task):
         self._value = float("nan")
 
     def _setup(self, robot) -> None:
+        if robot.base != "fixed" or any(robot.model.joints[j].nv != 1
+                                        for j in range(1, robot.model.njoints)):
+            raise ValueError(f"manipulability: its gradient (∂J/∂q from the joint axes) "
+                             f"needs 1-DoF joints; {robot.name} has a {robot.base} base or "
+                             "multi-DoF joints")
         self.full_dim = robot.nv
         self.frame = self.frame or robot.end_effector
-        self.fid = robot.frame_id(self.frame)
+        self.fid = robot.task_frame_id(self.frame)
 
     def bind(self, robot) -> None:
         super().bind(robot)
@@ -105,7 +116,7 @@ class Manipulability(Task):
         M = J @ J.T
         w = float(np.sqrt(max(np.linalg.det(M), 0.0)))
         if w == 0.0:
-            return 0.0, np.zeros(len(q))
+            return 0.0, np.zeros(self.robot.nv)
         X = np.linalg.solve(M, J)  # (J Jᵀ)⁻¹ J
         grad = w * np.einsum("ij,kij->k", X, dJ)
         return w, grad

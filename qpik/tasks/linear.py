@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
+
+import numpy as np
 
 from .. import checks
 from ..checks import Array
@@ -39,3 +42,43 @@ class LinearTask(Task):
     def _evaluate(self, q: Array) -> None:
         self._J[:] = self.J
         self._e[:] = self.pdot
+
+
+class BaseVelocityTask(LinearTask):
+    """The base's velocity (in its own frame) asked to equal ``velocity`` (default 0) on
+    ``components`` (default all: (vx, vy, ω) planar, (v, ω) floating).
+
+    Two uses: ``BaseVelocityTask([1])`` above every other task is the differential
+    drive's non-holonomic constraint vy = 0 (the wheels cannot slide sideways); the
+    default below the hand's task holds the base still wherever the arm alone can do
+    the task, so the base drives only where the arm cannot reach.
+    """
+
+    name = "base_velocity"
+    can_stall = False  # a velocity asked for, not an error that converges
+
+    def __init__(self, components: Sequence[int] | None = None, velocity: Any = None
+                 ) -> None:
+        Task.__init__(self, gain=1.0)
+        self._components = None if components is None else [int(c) for c in components]
+        self._velocity = velocity
+        self.J = np.zeros((0, 0))
+        self.pdot = np.zeros(0)
+
+    def _setup(self, robot) -> None:
+        nb = robot.base_nv
+        if nb == 0:
+            raise ValueError(f"base_velocity: {robot.name} has a fixed base (base = "
+                             "\"fixed\" in its robot.toml); a base velocity task needs a "
+                             "planar or floating base")
+        comps = list(range(nb)) if self._components is None else self._components
+        if not comps or len(set(comps)) != len(comps) or min(comps) < 0 or max(comps) >= nb:
+            raise ValueError(f"base_velocity: components must be distinct indices in "
+                             f"0..{nb - 1} of the {robot.base} base's velocity, got {comps}")
+        self.full_dim = len(comps)
+        J = np.zeros((len(comps), robot.nv))
+        J[np.arange(len(comps)), comps] = 1.0
+        vel = np.zeros(len(comps)) if self._velocity is None else checks.vector(
+            self._velocity, "base_velocity: velocity", len(comps))
+        self.J, self.pdot = J, vel.copy()
+        self.J.flags.writeable = self.pdot.flags.writeable = False

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from .. import checks
 from ..checks import Array
@@ -12,7 +13,12 @@ from .base import Task
 
 
 class PostureTask(Task):
-    """e = q_ref ⊖ q (here q_ref − q: all joints are 1-DoF), J = I."""
+    """e = q_ref ⊖ q, J = I (nv x nv): the error lives in the tangent space.
+
+    q_ref ⊖ q is ``pin.difference(q, q_ref)``: q_ref − q for 1-DoF joints, the shortest
+    signed angle for a continuous joint (so its error passes ±π without a jump), and
+    the base's displacement in its own frame. Mask out the base's components (the
+    first :attr:`qpik.Robot.base_nv`) to leave a mobile base free."""
 
     name = "posture"
 
@@ -23,7 +29,7 @@ class PostureTask(Task):
     def _setup(self, robot) -> None:
         self.full_dim = robot.nv
         q_ref = robot.home if self._q_ref_arg is None else self._q_ref_arg
-        self._set_q_ref(checks.vector(q_ref, "q_ref", robot.nq))
+        self._set_q_ref(robot.check_q(q_ref, "q_ref"))
 
     def bind(self, robot) -> None:
         super().bind(robot)
@@ -35,11 +41,24 @@ class PostureTask(Task):
         self._changed()
 
     def set_target(self, q_ref: Any) -> None:
-        self._set_q_ref(checks.vector(q_ref, "q_ref", self.q_ref.size))
+        if self.robot is None:
+            self._set_q_ref(checks.vector(q_ref, "q_ref", self.q_ref.size))
+        else:
+            self._set_q_ref(self.robot.check_q(q_ref, "q_ref"))
 
     def _evaluate(self, q: Array) -> None:
         off, vel = self.reference_offset()
-        np.subtract(self.q_ref, q, out=self._e)
+        robot = self.robot
+        if robot.euclidean:
+            np.subtract(self.q_ref, q, out=self._e)
+            if off is not None:
+                self._e += off
+        else:
+            # the trajectory moves the reference on the manifold, q_ref ⊕ o(t): a
+            # continuous joint's reference can then turn any number of revolutions, its
+            # error (the shortest angle to it) staying continuous
+            target = self.q_ref if off is None else pin.integrate(robot.model, self.q_ref,
+                                                                  off)
+            self._e[:] = pin.difference(robot.model, q, target)
         if off is not None:
-            self._e += off
             self._ff[:] = vel

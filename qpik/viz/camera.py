@@ -61,31 +61,51 @@ def robot_points(robot: Robot, qs: list[Array]) -> Array:
 
 def sample_configurations(robot: Robot, q0: Array, spread: float = 0.1,
                           n: int = 12, seed: int = 0) -> list[Array]:
-    """q0 and configurations around it (±spread of each joint's range, within limits):
-    the region a demo moves in, seeded so the view is the same every time."""
+    """q0 and configurations around it (±spread of each joint's range, within limits; a
+    continuous joint's range is 2π, the base stays): the region a demo moves in, seeded
+    so the view is the same every time."""
     rng = np.random.default_rng(seed)
-    lo, hi = robot.q_min, robot.q_max
-    span = np.where(np.isfinite(hi - lo), hi - lo, 2 * np.pi)
-    qs = [np.asarray(q0, dtype=float)]
+    lo, hi = robot.tangent_q_min, robot.tangent_q_max
+    with np.errstate(invalid="ignore"):
+        span = np.where(np.isfinite(hi - lo), hi - lo, 2 * np.pi)
+    span[:robot.base_nv] = 0.0
+    q0 = np.asarray(q0, dtype=float)
+    lim = robot.limited
+    qs = [q0]
     for _ in range(n):
-        q = q0 + spread * span * rng.uniform(-0.5, 0.5, robot.nq)
-        qs.append(np.clip(q, lo, hi))
+        q = pin.integrate(robot.model, q0, spread * span * rng.uniform(-0.5, 0.5, robot.nv))
+        k = robot.tangent_index[lim]
+        q[k] = np.clip(q[k], lo[lim], hi[lim])
+        qs.append(q)
     return qs
 
 
 def frame_points(points: Array, aspect: float = 1.0, fov_deg: float = FOV_DEG) -> View:
     """The view that frames ``points`` (N x 3, base coordinates) on a camera of this
-    aspect ratio (width/height) and vertical field of view."""
+    aspect ratio (width/height) and vertical field of view: aimed at their bounding box's
+    centre from a fixed direction, at the nearest distance where every point, with the
+    margin for the links' thickness, projects inside FILL of the field of view (a tall
+    robot is framed by its height, not by the sphere around it)."""
     points = np.asarray(points, dtype=float)
     lo, hi = points.min(axis=0), points.max(axis=0)
     center = (lo + hi) / 2
-    radius = float(np.linalg.norm(points - center, axis=1).max())
+    rel = points - center
+    radius = float(np.linalg.norm(rel, axis=1).max())
     radius = radius * (1 + MARGIN_REL) + MARGIN_M
-    direction = _direction(points - center)
+    direction = _direction(rel)
     half_v = np.radians(fov_deg) / 2
     half_h = np.arctan(np.tan(half_v) * aspect)
-    half = min(half_v, half_h) * FILL
-    distance = radius / np.sin(half)
+    up = np.array([0.0, 0.0, 1.0]) - direction[2] * direction
+    if np.linalg.norm(up) < 1e-9:  # looking straight down: the image's up is +x
+        up = np.array([1.0, 0.0, 0.0]) - direction[0] * direction
+    up /= np.linalg.norm(up)
+    right = np.cross(up, direction)
+    pad = MARGIN_REL * float(np.linalg.norm(rel, axis=1).max()) + MARGIN_M
+    depth = rel @ direction  # toward the camera
+    need_v = (np.abs(rel @ up) + pad) / np.tan(half_v * FILL)
+    need_h = (np.abs(rel @ right) + pad) / np.tan(half_h * FILL)
+    distance = float(np.max(depth + np.maximum(need_v, need_h)))
+    distance = max(distance, float(np.max(depth)) + pad + 0.1)  # every point in front
     return View(center, direction * distance, radius)
 
 

@@ -188,7 +188,12 @@ class Viewer:
         if self.robot.elbow:
             v["markers/elbow"].set_object(g.Sphere(0.025),
                                           g.MeshLambertMaterial(color=0xFF8F00))
-        for j in range(self.robot.nv):  # a red halo, shown only near a limit
+        m = self.robot.model
+        # a red halo at each joint that has position limits, shown only near one; keyed by
+        # the joint's velocity coordinate
+        self._halos = {int(m.joints[jid].idx_v): jid for jid in range(1, m.njoints)
+                       if m.joints[jid].nv == 1 and m.joints[jid].idx_v in self.robot.limited}
+        for j in self._halos:
             self.vis["qpik/joints"][str(j)].set_object(
                 g.Sphere(0.095), g.MeshLambertMaterial(color=WARN_COLOR, opacity=0.45,
                                                        transparent=True))
@@ -316,9 +321,9 @@ class Viewer:
                                                    g.LineBasicMaterial(color=color)))
         if r.shoulder and r.elbow and r.wrist:
             self._draw_swivel(data)
-        dist = np.minimum(q - r.q_min, r.q_max - q)
-        for j in range(r.nv):
-            jid = j + 1
+        qt = q[r.tangent_index]
+        dist = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
+        for j, jid in self._halos.items():
             self._set_joint_color(j, bool(dist[j] < self.warn_margin))
             v["joints"][str(j)].set_transform(tf.translation_matrix(data.oMi[jid].translation))
         if "targets" in info:
