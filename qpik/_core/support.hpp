@@ -24,6 +24,7 @@ class SupportPolygon {
     b_ = b;
     G_ = Mat::Zero(A.rows(), nv_);
     h_ = Vec::Zero(A.rows());
+    Ac_ = Vec::Zero(A.rows());
   }
   int max_rows() const { return corners_; }  // a hull of k corners has at most k edges
   int level() const { return level_; }
@@ -31,7 +32,8 @@ class SupportPolygon {
   int compute(const Robot& robot) {
     robot.com_jacobian(Jc_, c_);
     G_.noalias() = A_ * Jc_.topRows<2>();
-    h_ = k_ * (b_.array() - margin_ - (A_ * c_.head<2>()).array()).matrix();
+    Ac_.noalias() = A_ * c_.head<2>();  // into its buffer: no allocation per step
+    h_ = k_ * (b_.array() - margin_ - Ac_.array()).matrix();
     return static_cast<int>(b_.size());
   }
   const Mat& G() const { return G_; }
@@ -42,7 +44,7 @@ class SupportPolygon {
   int level_, corners_;
   double margin_, k_;
   Mat A_, G_, Jc_;
-  Vec b_, h_;
+  Vec b_, h_, Ac_;
   Vec3 c_ = Vec3::Zero();
   int nv_;
 };

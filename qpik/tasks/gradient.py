@@ -28,8 +28,8 @@ class JointLimitAvoidance(Task):
         # them), and their q is read at 0 (tangent_index) with weight 0.
         lo, hi = robot.tangent_q_min, robot.tangent_q_max
         finite = np.isfinite(lo) & np.isfinite(hi)
-        self._mid = np.where(finite, 0.5 * (np.where(finite, lo, 0) + np.where(finite, hi, 0)),
-                             0.0)
+        self._mid = np.zeros(robot.nv)
+        self._mid[finite] = 0.5 * (lo[finite] + hi[finite])
         span = np.where(finite, hi - lo, np.inf)
         self._inv_span2 = 1.0 / span**2
         self._index = robot.tangent_index
