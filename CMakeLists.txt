@@ -39,6 +39,7 @@ nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/tasks.cpp
   qpik/_core/controller.cpp
   qpik/_core/collision.cpp
+  qpik/_core/ik.cpp
 )
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
 target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision

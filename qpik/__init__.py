@@ -8,6 +8,8 @@ from .analysis import DEFAULT_TOL as DEFAULT_TOL
 from .analysis import JacobianAnalysis as JacobianAnalysis
 from .analysis import analyze as analyze
 from .backends import available_solvers as available_solvers
+from .batch import ClusterError as ClusterError
+from .batch import ik_batch as ik_batch
 from .collision import CollisionAvoidance as CollisionAvoidance
 from .controller import Controller as Controller
 from .controller import Solution as Solution
@@ -29,9 +31,14 @@ from .inverse import weighted_pinv as weighted_pinv
 from .jacobian import axis_jacobian as axis_jacobian
 from .limits import joint_velocity_bounds as joint_velocity_bounds
 from .obstacle import Obstacle as Obstacle
+from .position_ik import IKResult as IKResult
+from .position_ik import IKSolver as IKSolver
+from .position_ik import ik as ik
 from .qp import VelocityQP as VelocityQP
 from .qp import VelocityResult as VelocityResult
 from .qp import solve_velocity_qp as solve_velocity_qp
+from .reach import ReachabilityMap as ReachabilityMap
+from .reach import reachability_map as reachability_map
 from .robot import Robot as Robot
 from .robot import list_robots as list_robots
 from .robot import load_robot as load_robot

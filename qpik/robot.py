@@ -112,6 +112,18 @@ class Robot:
                                                          self.tangent_q_max[lim])
         self.home = self.check_q(self.home, f"{self.name}: home")
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Picklable (a worker process of :func:`qpik.ik_batch` rebuilds from it): the
+        model and the manifest's fields; the Pinocchio data and the compiled twin and IK
+        solver built on them are made again where they are needed."""
+        state = {k: v for k, v in self.__dict__.items()
+                 if k not in ("data", "_twin", "_ik_solver")}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.data = self.model.createData()
+
     def _check_base(self) -> None:
         if self.base not in BASES:
             raise RobotLoadError(f"{self.name}: base must be one of {BASES}, got {self.base!r}")
@@ -316,21 +328,63 @@ class Robot:
         """q ⊕ qdot·dt on the configuration manifold."""
         return pin.integrate(self.model, q, qdot * dt)
 
-    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> Array:
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0,
+                             size: int | None = None) -> Array:
         """A uniform configuration: each limited joint within [q_min + margin, q_max −
-        margin] ∩ [−π, π], each continuous joint at a uniform angle, the base at home's."""
-        q = self.home.copy()
+        margin] ∩ [−π, π], each continuous joint at a uniform angle, the base at home's;
+        with ``size``, that many as the rows of a (size, nq) array (one draw)."""
+        k = 1 if size is None else int(size)
+        q = np.tile(self.home, (k, 1))
         lim = self.limited
         lo = np.maximum(self.tangent_q_min[lim], -np.pi) + margin
         hi = np.minimum(self.tangent_q_max[lim], np.pi) - margin
-        q[self.tangent_index[lim]] = rng.uniform(lo, hi)
+        q[:, self.tangent_index[lim]] = rng.uniform(lo, hi, size=(k, lim.size))
         for j in range(1 if self.base == "fixed" else 2, self.model.njoints):
             joint = self.model.joints[j]
             if joint.nq == 2 and joint.nv == 1:  # continuous: (cos θ, sin θ)
-                theta = rng.uniform(-np.pi, np.pi)
-                q[joint.idx_q:joint.idx_q + 2] = np.cos(theta), np.sin(theta)
-        return q
+                theta = rng.uniform(-np.pi, np.pi, size=k)
+                q[:, joint.idx_q] = np.cos(theta)
+                q[:, joint.idx_q + 1] = np.sin(theta)
+        return q[0] if size is None else q
 
+    def chain(self, frame: str | None = None) -> tuple[Robot, Array]:
+        """This robot with every joint that does not move ``frame`` (default: the end
+        effector) locked at home's values, and where its configuration's entries sit in
+        this robot's q: what position-level IK of that frame needs (a dual-arm robot's
+        other arm and its head do not move the hand). Returns (self, all indices) when
+        every joint moves the frame."""
+        m = self.model
+        fid = self.task_frame_id(frame)
+        keep = set(m.supports[m.frames[fid].parentJoint])
+        off = [j for j in range(1, m.njoints) if j not in keep]
+        if not off or any(m.joints[j].nv != 1 for j in off) or self.urdf_xml is None:
+            return self, np.arange(self.nq)
+        locked = dict(self.locked_joints)
+        for j in off:
+            i = m.joints[j].idx_q
+            locked[m.names[j]] = float(self.home[i] if m.joints[j].nq == 1 else
+                                       np.arctan2(self.home[i + 1], self.home[i]))
+        model, moved = _lock(build_model(self.urdf_xml, self.base), locked, self.name)
+        q_index = np.concatenate([np.arange(m.joints[m.getJointId(name)].idx_q,
+                                            m.joints[m.getJointId(name)].idx_q
+                                            + model.joints[k].nq)
+                                  for k, name in enumerate(model.names) if k > 0])
+        v_index = np.array([m.joints[m.getJointId(name)].idx_v + d
+                            for k, name in enumerate(model.names) if k > 0
+                            for d in range(model.joints[k].nv)], dtype=np.intp)
+        names = set(f.name for f in model.frames)
+        sub = Robot(name=f"{self.name}/{self.frame_names[fid]}", model=model,
+                    end_effector=self.frame_names[fid],
+                    **{k: getattr(self, k) if getattr(self, k) in names else None
+                       for k in ("elbow", "shoulder", "wrist")},
+                    home=self.home[q_index], description=self.description,
+                    source=self.source, urdf_path=self.urdf_path,
+                    package_dirs=list(self.package_dirs), locked_joints=locked,
+                    urdf_xml=self.urdf_xml,
+                    base=self.base, base_v_max=self.base_v_max, base_weight=self.base_weight,
+                    locked_frames={**self.locked_frames, **moved})
+        sub.v_max = self.v_max[v_index]  # this robot's, manifest overrides included
+        return sub, q_index
 
 # -- loading ---------------------------------------------------------------------------
 def robots_dir() -> Path:

@@ -12,6 +12,7 @@
 #include "collision.hpp"
 #include "controller.hpp"
 #include "hierarchy.hpp"
+#include "ik.hpp"
 #include "robot.hpp"
 
 namespace nb = nanobind;
@@ -337,4 +338,26 @@ NB_MODULE(_compiled, m) {
         return qpik::Mat(c.level_jacobian(k));
       })
       .def("level_pdot", [](const Controller& c, int k) { return qpik::Vec(c.level_pdot(k)); });
+
+  // One attempt of position-level IK (qpik/position_ik.py's _descend): returns (outcome,
+  // iterations, position error, orientation error) of the best iterate, written to out.
+  nb::class_<qpik::Descent>(m, "Descent")
+      .def(nb::init<int>(), "nq"_a)
+      .def("run", [](qpik::Descent& d, Controller& c, const Eigen::Ref<const qpik::Vec>& q0,
+                     int fid, const qpik::Mat3& R_t, const qpik::Vec3& p_t, double tol_position,
+                     double tol_orientation, int stall_iterations, double stall_progress,
+                     int settle_iterations, double settle_step, int max_iterations,
+                     double time_budget, Eigen::Ref<qpik::Vec> out) {
+             check_q(c.robot(), q0);
+             if (out.size() != q0.size()) throw std::invalid_argument("out must have q0's size");
+             qpik::DescentSettings s{fid, R_t, p_t, tol_position, tol_orientation,
+                                     stall_iterations, stall_progress, settle_iterations,
+                                     settle_step, max_iterations, time_budget};
+             const auto r = d.run(c, q0, s, out);
+             return nb::make_tuple(std::string(qpik::outcome_name(r.outcome)), r.iterations,
+                                   r.position_error, r.orientation_error);
+           }, "controller"_a, "q0"_a.noconvert(), "fid"_a, "R_t"_a, "p_t"_a, "tol_position"_a,
+           "tol_orientation"_a, "stall_iterations"_a, "stall_progress"_a,
+           "settle_iterations"_a, "settle_step"_a, "max_iterations"_a, "time_budget"_a,
+           "out"_a.noconvert());
 }

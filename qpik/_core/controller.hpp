@@ -77,6 +77,7 @@ class Controller {
   const Vec& level_pdot(int k) const { return levels_[static_cast<std::size_t>(k)].p; }
   int n_levels() const { return static_cast<int>(levels_.size()); }
   const Robot& robot() const { return *robot_; }
+  double dt() const { return dt_; }
   // Number of solves so far (the Python layer rebuilds its Solution when it changes).
   long solves() const { return solves_; }
   // Per level, whether it is stalled (qpik/progress.py); reset_progress() forgets.

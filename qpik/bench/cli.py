@@ -9,7 +9,7 @@ from typing import Any
 
 from ..backends import available_solvers
 
-SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision")
+SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision", "ik")
 DEFAULT = ("peer", "seed", "scale", "overhead")
 PEER_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp")
 
@@ -68,6 +68,12 @@ def _run(args: argparse.Namespace) -> int:
         from .collision import collision
 
         results["collision"] = collision()
+    if "ik" in chosen:
+        from .ik import ik_benchmark
+
+        results["ik"] = ik_benchmark(n=args.ik_targets, peer_targets=args.ik_peer_targets,
+                                     ikpy_targets=args.ik_ikpy_targets,
+                                     robots=tuple(args.ik_robots))
     if args.json:
         print(json.dumps(results))
         return 0
@@ -103,6 +109,10 @@ def _run(args: argparse.Namespace) -> int:
         _print_static(results["static"])
     if "collision" in results:
         _print_collision(results["collision"])
+    if "ik" in results:
+        from .ik import print_ik
+
+        print_ik(results["ik"])
     if "qp" in results:
         print("\nvelocity QP, 6 x 7: reusable VelocityQP vs one-shot solve_velocity_qp "
               "(reference engine)")
@@ -160,7 +170,9 @@ def add_command(sub: argparse._SubParsersAction) -> None:
                        "problem with bounds inactive and binding (peer), the chapter's "
                        "problem with both methods (seed), growing chains (scale), the "
                        "calling overhead (overhead); extras: static, qp, collision (qpik and mink "
-                       "avoiding a table and a moving ball). Joint velocities "
+                       "avoiding a table and a moving ball), ik (position-level IK on random "
+                       "reachable targets against TRAC-IK, ikpy and pink's loop, and "
+                       "ik_batch's throughput). Joint velocities "
                        "are compared with qpik's first; a ratio is printed only where they "
                        "agree to 1e-6.")
     s.add_argument("scenario", nargs="*", metavar="SCENARIO",
@@ -171,5 +183,13 @@ def add_command(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--placo-python", metavar="PYTHON",
                    help="the Python of an environment with placo installed (it pins pin "
                    "3.8, so it runs in a subprocess); default: $QPIK_PLACO_PYTHON")
+    s.add_argument("--ik-targets", type=int, default=10000,
+                   help="ik: random reachable targets per robot for qpik (default 10000)")
+    s.add_argument("--ik-peer-targets", type=int, default=1000,
+                   help="ik: how many of them TRAC-IK and pink's loop get (default 1000)")
+    s.add_argument("--ik-ikpy-targets", type=int, default=200,
+                   help="ik: how many of them ikpy gets (default 200: it is slow)")
+    s.add_argument("--ik-robots", nargs="+", default=["panda", "ur5", "srs7", "baxter"],
+                   help="ik: the robots (default panda ur5 srs7 baxter)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=run)

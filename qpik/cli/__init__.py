@@ -1,6 +1,7 @@
 """The ``qpik`` command line: one module per group of subcommands.
 
-``chapter`` (robots, jacobian, example, solve), ``scenario`` (run), ``live`` (demo) and
+``chapter`` (robots, jacobian, example, solve), ``scenario`` (run), ``ik`` (ik, reach),
+``live`` (demo) and
 ``qpik.bench.cli`` (bench).
 """
 
@@ -12,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import QpikError
-from . import chapter, live, scenario
+from . import chapter, ik, live, scenario
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(Asada & Slotine, ch. 3).")
     p.add_argument("--version", action="version", version=_version())
     sub = p.add_subparsers(dest="command", required=True)
-    for group in (chapter, scenario, live):
+    for group in (chapter, scenario, ik, live):
         group.add_commands(sub)
     bench.add_command(sub)
     return p
