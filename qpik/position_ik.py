@@ -65,7 +65,6 @@ import pinocchio as pin
 
 from . import checks
 from .checks import Array
-from .collision import D_I, D_S
 from .controller import Controller
 from .robot import Robot
 from .tasks import ElbowTask, PoseTask
@@ -191,11 +190,12 @@ class IKSolver:
     and reused: :func:`ik` keeps one per robot, :func:`qpik.ik_batch` one per worker.
 
     ``tasks`` are the levels below the target: a task file (path, shipped name or
-    :class:`qpik.Scenario` for the same robot: its levels, limits' margin, obstacles and
-    support polygon), or a sequence of tasks and ``(task, priority)`` pairs (priority 1 and
-    below; 0 is the target's). Every regulation task then asks for its whole error per
-    iteration (gain 1); the gradient tasks keep their gains; trajectories are read at
-    t = 0. ``engine`` is the controller's ("auto" runs the compiled loop).
+    :class:`qpik.Scenario` for the same robot: its levels, W and limits' margin; not its
+    obstacles or support polygon, a ValueError), or a sequence of tasks and
+    ``(task, priority)`` pairs (priority 1 and below; 0 is the target's). Every regulation
+    task then asks for its whole error per iteration (gain 1); the gradient tasks keep
+    their gains; trajectories are read at t = 0. ``engine`` is the controller's ("auto"
+    runs the compiled loop).
     """
 
     def __init__(self, robot: Robot, tasks: Any = None, engine: str = "auto") -> None:
@@ -203,9 +203,9 @@ class IKSolver:
             raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
                             f"{type(robot).__name__}")
         self.robot = robot
-        margin, W, pairs, rows = 0.0, None, [], None
+        margin, W, pairs = 0.0, None, []
         if tasks is not None:
-            margin, W, pairs, rows = _task_levels(robot, tasks)
+            margin, W, pairs = _task_levels(robot, tasks)
             chain, self._q_index = robot, None
         else:  # only the joints that move the end effector: the others keep q0's values
             chain, self._q_index = robot.chain()
@@ -216,8 +216,6 @@ class IKSolver:
         self.controller = Controller(chain, IK_DT, W, limit_gain=LIMIT_GAIN, margin=margin,
                                      engine=engine, curvature=curvature)
         self.task = self._levels(pairs)
-        if rows is not None:
-            rows(self.controller, 0 if self.task in [t for t, _ in pairs] else 1)
         #: The tasks below the target and their gains in the second phase.
         self._lower = [(t, t.gain) for t, _ in pairs if t is not self.task]
         self.lower_levels = bool(self._lower)
@@ -458,8 +456,8 @@ def _descend(c: Controller, q0: Array, spec: _Spec, budget: float):
 
 
 def _task_levels(robot: Robot, tasks: Any):
-    """(margin, W, [(task, priority)], rows) for ``tasks``, a task file or a sequence of
-    tasks and pairs; rows(controller, shift) adds a file's inequality rows."""
+    """(margin, W, [(task, priority)]) for ``tasks``, a task file or a sequence of tasks
+    and pairs."""
     from .taskfile import Scenario, _make_task, find_task_file, load_task_file
 
     if isinstance(tasks, (str, Path)):
@@ -471,20 +469,16 @@ def _task_levels(robot: Robot, tasks: Any):
                              f"{sc.robot.name!r}, not {robot.name!r}")
         pairs = [(_make_task(spec), k) for k, level in enumerate(sc.levels) for spec in level]
 
-        def rows(c: Controller, shift: int) -> None:
-            if sc.collisions is not None:
-                kw = dict(sc.collisions)
-                kw["priority"] = _shifted(kw.get("priority", 0), shift)
-                # One iteration may close half the gap to the security distance.
-                kw["xi"] = LIMIT_GAIN * (kw.get("d_i", D_I) - kw.get("d_s", D_S))
-                c.add_collision_avoidance(obstacles=sc.obstacles, **kw)
-            if sc.support is not None:
-                kw = dict(sc.support)
-                kw["priority"] = _shifted(kw.get("priority", 0), shift)
-                kw["gain"] = LIMIT_GAIN
-                c.add_support_polygon(**kw)
-
-        return float(sc.limits["margin"]), sc.W, pairs, rows
+        for table, present in (("[[obstacles]]", sc.collisions is not None),
+                               ("[support]", sc.support is not None)):
+            if present:
+                # Their rows bound a velocity over one control period (the damper's
+                # second-order margin grows with dt²): at IK's unit step they would not
+                # hold at a feasible configuration.
+                raise ValueError(f"tasks: {sc.path} has {table}; position-level IK takes "
+                                 "a task file's levels, weights and limits, not its "
+                                 "collision or support rows")
+        return float(sc.limits["margin"]), sc.W, pairs
     if isinstance(tasks, (Task, tuple)):
         tasks = [tasks]
     if not isinstance(tasks, Sequence):
@@ -499,7 +493,7 @@ def _task_levels(robot: Robot, tasks: Any):
                              f"{robot.end_effector!r}, whose pose the IK's target sets; "
                              "leave it out or give it another frame")
         pairs.append((task, prio - 1))  # the target's level goes on top: back to >= 1
-    return 0.0, None, pairs, None
+    return 0.0, None, pairs
 
 
 def _on_end_effector(task: Task, robot: Robot) -> bool:
@@ -507,12 +501,6 @@ def _on_end_effector(task: Task, robot: Robot) -> bool:
         return False
     default = robot.elbow if isinstance(task, ElbowTask) else robot.end_effector
     return (task.frame or default) == robot.end_effector
-
-
-def _shifted(priority: int, shift: int) -> int:
-    """A task file's row priority when the target's level goes on top (shift 1): 0
-    (above every task, for safety) stays above the target, level k's moves with it."""
-    return priority + shift if priority else 0
 
 
 def _pair(item: Any, k: int) -> tuple[Task, int]:

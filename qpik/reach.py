@@ -174,11 +174,12 @@ def show_voxels(rmap: ReachabilityMap, robot: Robot, host: str = "127.0.0.1",
     import meshcat.geometry as g
     from matplotlib import colormaps
 
+    from .viz.camera import frame_points, robot_points
     from .viz.server import MeshcatServer
     from .viz.viewer import Viewer
 
     viewer = Viewer(robot, server=MeshcatServer(port=port, host=host), overlays=False)
-    viewer.viz.display(robot.home)
+    viewer.show(robot.home)
     node = viewer.vis["qpik/reachability"]
     cmap = colormaps["RdYlGn"]
     for verts, faces, hi in voxel_meshes(rmap):
@@ -186,7 +187,12 @@ def show_voxels(rmap: ReachabilityMap, robot: Robot, host: str = "127.0.0.1",
         color = (int(255 * r) << 16) | (int(255 * gr) << 8) | int(255 * b)
         node[f"index_{hi:.1f}"].set_object(
             g.TriangularMeshGeometry(verts, faces),
-            g.MeshLambertMaterial(color=color, opacity=0.35 + 0.5 * hi, transparent=True))
+            g.MeshLambertMaterial(color=color, opacity=0.15 + 0.6 * hi * hi, transparent=True))
+    # The camera frames the robot and every reached cell.
+    points = np.vstack([robot_points(robot, [robot.home]),
+                        rmap.centres()[rmap.index > 0].reshape(-1, 3)])
+    viewer.view = frame_points(points)
+    viewer._apply_view(viewer.view)
     print(f"reachability map of {rmap.robot}: open {viewer.url}", flush=True)
     if hold:
         try:

@@ -190,6 +190,8 @@ def test_task_errors_name_the_task():
         qpik.ik(r, r.frame_pose(r.home), tasks=[(ElbowTask(), 0)])
     with pytest.raises(ValueError, match="is for robot 'srs7'"):
         qpik.ik(r, r.frame_pose(r.home), tasks="elbow_swing")
+    with pytest.raises(ValueError, match=r"panda_table.toml has \[\[obstacles\]\]"):
+        qpik.ik(r, r.frame_pose(r.home), tasks="panda_table")
 
 
 def test_ik_batch_in_processes_equals_ik_in_order():
@@ -317,3 +319,42 @@ def test_cli_reach(tmp_path, capsys):
                  str(tmp_path / "s.png")]) == 0
     assert "IK problems" in capsys.readouterr().out
     assert ReachabilityMap.load(out).solved.shape[-1] == 2
+
+
+def synthetic_map(r) -> ReachabilityMap:
+    """A map of known content (no IK): cells within 0.5 m of the shoulder reached in
+    every orientation, a shell out to 0.8 m in half of them."""
+    axis = np.arange(-1.0, 1.01, 0.2)
+    rmap = ReachabilityMap(r.name, r.end_effector, 0.2, axis, axis, axis + 0.4,
+                           np.stack([np.eye(3)] * 2), np.zeros((11, 11, 11, 2), dtype=bool),
+                           np.ones((11, 11, 11), dtype=bool))
+    d = np.linalg.norm(rmap.centres() - [0.0, 0.0, 0.333], axis=-1)
+    rmap.solved[d < 0.8, 0] = True
+    rmap.solved[d < 0.5, 1] = True
+    return rmap
+
+
+@pytest.mark.browser
+def test_reachability_voxels_are_drawn_in_meshcat(browser):
+    from browser import screenshot
+    from test_viz import wait_token
+
+    from qpik.reach import show_voxels
+
+    r = robot("panda")
+    viewer = show_voxels(synthetic_map(r), r)
+    try:
+        page = browser.page()
+        page.goto(viewer.url)
+        wait_token(page, viewer.mark_ready())
+        bands = page.evaluate("""() => Object.keys(viewer.scene_tree.children.meshcat
+                                     .children.qpik.children.reachability.children)""")
+        assert sorted(bands) == ["index_0.6", "index_1.0"]  # the 0.5 band and the full one
+        shown = screenshot(page)
+        viewer.vis["qpik/reachability"].set_property("visible", False)
+        wait_token(page, viewer.mark_ready())
+        hidden = screenshot(page)
+        changed = np.abs(shown - hidden).max(axis=2) > 30
+        assert changed.mean() > 0.05  # the voxels cover a good part of the view
+    finally:
+        viewer.close()
