@@ -31,6 +31,7 @@ from .inverse import weighted_pinv as weighted_pinv
 from .jacobian import axis_jacobian as axis_jacobian
 from .limits import joint_velocity_bounds as joint_velocity_bounds
 from .obstacle import Obstacle as Obstacle
+from .plant import MujocoPlant as MujocoPlant
 from .position_ik import IKResult as IKResult
 from .position_ik import IKSolver as IKSolver
 from .position_ik import ik as ik

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import xml.etree.ElementTree as ET
 from typing import Any
 
 import numpy as np
@@ -29,24 +28,11 @@ def peer_target(robot: Robot, q: np.ndarray) -> pin.SE3:
 
 
 def mujoco_panda(robot: Robot):
-    """The same URDF in MuJoCo: visual/collision geometry stripped, fingers fixed, and
-    static bodies kept (fusestatic=false) so that the flange body survives."""
-    import mujoco
+    """The same URDF in MuJoCo (:func:`qpik.plant.mujoco_model`: geometry stripped,
+    fingers fixed, static bodies kept so that the flange body survives)."""
+    from ..plant import mujoco_model
 
-    root = ET.parse(robot.urdf_path).getroot()
-    for link in root.findall("link"):
-        for tag in ("visual", "collision"):
-            for el in link.findall(tag):
-                link.remove(el)
-    for joint in root.findall("joint"):
-        if joint.get("name") in robot.locked_joints:
-            joint.set("type", "fixed")
-            for tag in ("limit", "axis", "mimic", "dynamics", "safety_controller"):
-                for el in joint.findall(tag):
-                    joint.remove(el)
-    ext = ET.SubElement(root, "mujoco")
-    ET.SubElement(ext, "compiler", {"fusestatic": "false", "discardvisual": "false"})
-    return mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    return mujoco_model(robot)
 
 
 class PinkPeer:

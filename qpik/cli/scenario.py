@@ -70,12 +70,55 @@ def _tasks(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sim(args: argparse.Namespace) -> int:
+    from ..sim import simulate
+    from ..taskfile import load_task_file
+
+    scenario = load_task_file(args.file)
+    m = simulate(scenario, mode=args.mode, latency_steps=args.latency_steps,
+                 friction=args.friction, torque_limits=not args.no_torque_limits,
+                 steps=args.steps, engine=args.engine)
+    if args.json:
+        print(json.dumps(m))
+        return 0
+    print(f"{scenario.path}: {scenario.description}")
+    print(f"  MuJoCo plant, {m['mode']} mode (joint PD), {m['steps']} steps of "
+          f"{m['dt'] * 1e3:g} ms, latency {m['latency_steps']} steps, friction "
+          f"{max(m['friction']):g} N·m, torque limits {'on' if m['torque_limits'] else 'off'}")
+    print(f"  tracking error max {m['tracking_error_max'] * 1e3:.3f} mm, rms "
+          f"{m['tracking_error_rms'] * 1e3:.3f} mm")
+    print(f"  limit violations {m['limit_violations']} steps; torque saturated on "
+          f"{100 * m['torque_saturation_fraction']:.1f}% of the steps")
+    return 0
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     t = sub.add_parser("tasks", help="list the shipped task files",
                        description="List the task files shipped with qpik, each with its "
                        "one-line description; `qpik run NAME` runs one from any folder.")
     t.add_argument("--paths", action="store_true", help="also print the folder they are in")
     t.set_defaults(func=_tasks)
+    m = sub.add_parser("sim", help="run a task file on a MuJoCo plant",
+                       description="Run a task file's controller on the robot's URDF in "
+                       "MuJoCo (qpik.MujocoPlant: inertias, torque motors limited by the "
+                       "URDF's efforts, optional latency and joint friction). Velocity mode: "
+                       "a computed-torque joint PD tracks the controller's configuration and "
+                       "joint velocity. Reports the tracking error of the level-0 frame "
+                       "tasks on the plant, limit violations and torque saturation.")
+    m.add_argument("file", help="a task file or the name of a shipped one")
+    m.add_argument("--mode", choices=["velocity"], default="velocity",
+                   help="how the controller drives the plant (velocity: joint PD)")
+    m.add_argument("--latency-steps", type=int, default=0, metavar="K",
+                   help="torques act K control periods after they are computed (default 0)")
+    m.add_argument("--friction", type=float, default=0.0, metavar="NM",
+                   help="dry friction of every joint [N·m] (default 0)")
+    m.add_argument("--no-torque-limits", action="store_true",
+                   help="run without the URDF's effort limits (for URDFs that give none)")
+    m.add_argument("--steps", type=int, help="number of control steps (default: duration/dt)")
+    m.add_argument("--engine", choices=["auto", "compiled", "reference"],
+                   help="the controller's engine (default: the file's)")
+    m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.set_defaults(func=_sim)
     s = sub.add_parser("run", help="run a task file (tasks/*.toml) and report",
                        description="Run a scenario file: robot, tasks and priorities, "
                        "limits, solver. Reports hand drift, elbow travel, limit "

@@ -1,0 +1,179 @@
+"""A MuJoCo plant: the robot's own URDF with its inertias, torque motors, a fixed
+control period, an optional latency and joint friction.
+
+qpik integrates its own joint velocities; a plant shows whether its answers hold on a
+body with inertia. :class:`MujocoPlant` loads the URDF into MuJoCo (visual and collision
+geometry stripped, the locked joints fixed, static bodies kept so that every frame's
+body survives), puts a torque motor on every joint with the URDF's effort limit as its
+range, sets the joints' dry friction (MuJoCo's ``frictionloss``, N·m: a soft constraint,
+so a joint pushed by less than it creeps rather than stops) and steps at the control
+period. ``latency_steps`` = k delays every torque by k periods: what
+:meth:`~MujocoPlant.apply` gets at step n acts during step n + k.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import xml.etree.ElementTree as ET
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import checks
+from .checks import Array
+from .errors import QpikError
+from .robot import Robot
+
+
+class PlantError(QpikError):
+    """The robot cannot be simulated as asked (says which link, joint or limit, and what
+    to do)."""
+
+
+def stripped_urdf(robot: Robot) -> str:
+    """The robot's URDF for MuJoCo: no visual or collision geometry, locked joints
+    fixed, and static bodies kept (fusestatic="false") so that every frame's body
+    survives the import."""
+    root = ET.parse(robot.urdf_path).getroot()
+    for link in root.findall("link"):
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                link.remove(el)
+    for joint in root.findall("joint"):
+        if joint.get("name") in robot.locked_joints:
+            joint.set("type", "fixed")
+            for tag in ("limit", "axis", "mimic", "dynamics", "safety_controller"):
+                for el in joint.findall(tag):
+                    joint.remove(el)
+    ext = ET.SubElement(root, "mujoco")
+    ET.SubElement(ext, "compiler", {"fusestatic": "false", "discardvisual": "false"})
+    return ET.tostring(root, encoding="unicode")
+
+
+def check_inertias(robot: Robot) -> None:
+    """Every link that a joint moves must carry an <inertial> with a positive mass, or
+    the plant has no dynamics to simulate: a PlantError naming the first that does not."""
+    root = ET.parse(robot.urdf_path).getroot()
+    links = {link.get("name"): link for link in root.findall("link")}
+    for joint in root.findall("joint"):
+        if joint.get("type") == "fixed" or joint.get("name") in robot.locked_joints:
+            continue
+        name = joint.find("child").get("link")
+        mass = links[name].find("inertial/mass") if name in links else None
+        if mass is None or float(mass.get("value", "0")) <= 0.0:
+            raise PlantError(f"{robot.urdf_path}: link {name!r} (moved by joint "
+                             f"{joint.get('name')!r}) has no inertia: the MuJoCo plant "
+                             "needs an <inertial> with a positive <mass> on every moving "
+                             "link (the chapter's kinematic robots have none)")
+
+
+def effort_limits(robot: Robot) -> Array:
+    """The URDF's effort limits (N·m or N), one per joint; a PlantError where one is zero
+    or missing (then MujocoPlant(..., torque_limits=False) runs without them)."""
+    tau = np.array(robot.model.effortLimit, dtype=float)
+    bad = [robot.velocity_names[i] for i in range(robot.nv)
+           if not (np.isfinite(tau[i]) and tau[i] > 0)]
+    if bad:
+        raise PlantError(f"{robot.name}: the URDF gives no effort limit (0 or missing) for "
+                         f"{bad}: give them as <limit effort=...>, or run without torque "
+                         "limits (MujocoPlant(..., torque_limits=False), qpik sim "
+                         "--no-torque-limits)")
+    return tau
+
+
+def mujoco_model(robot: Robot):  # -> mujoco.MjModel
+    """The robot in MuJoCo, without actuators (the peers' kinematic model)."""
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(stripped_urdf(robot))
+
+
+class MujocoPlant:
+    """The robot in MuJoCo, stepped at ``dt`` (s), driven by joint torques."""
+
+    def __init__(self, robot: Robot, dt: float, latency_steps: int = 0, friction: Any = 0.0,
+                 torque_limits: bool = True) -> None:
+        import mujoco
+
+        if robot.base != "fixed" or robot.nq != robot.nv:
+            raise PlantError(f"{robot.name}: the MuJoCo plant takes fixed-base robots with "
+                             f"1-DoF joints (nq = nv); this one has a {robot.base} base and "
+                             f"nq {robot.nq}, nv {robot.nv}")
+        self.dt = checks.number(dt, "dt", positive=True)
+        if isinstance(latency_steps, bool) or int(latency_steps) != latency_steps or \
+                latency_steps < 0:
+            raise ValueError(f"latency_steps must be a non-negative integer, got "
+                             f"{latency_steps!r}")
+        friction = checks.per_joint(friction, "friction", robot.nv)
+        if np.any(friction < 0):
+            raise ValueError(f"friction must be >= 0 (N·m), got {friction.tolist()}")
+        check_inertias(robot)
+        self.robot = robot
+        self.tau_max = effort_limits(robot) if torque_limits else None
+        self._mj = mujoco
+        base = mujoco.MjModel.from_xml_string(stripped_urdf(robot))
+        with tempfile.TemporaryDirectory() as tmp:
+            path = str(Path(tmp) / "plant.xml")
+            mujoco.mj_saveLastXML(path, base)
+            spec = mujoco.MjSpec.from_file(path)
+        names = [j.name for j in spec.joints]
+        if names != robot.velocity_names:
+            raise PlantError(f"{robot.name}: MuJoCo's joints {names} are not the robot's "
+                             f"{robot.velocity_names}")
+        for i, joint in enumerate(spec.joints):
+            joint.frictionloss = float(friction[i])
+            motor = spec.add_actuator()
+            motor.name, motor.target = joint.name, joint.name
+            motor.trntype = mujoco.mjtTrn.mjTRN_JOINT
+            if self.tau_max is not None:
+                motor.ctrllimited = True
+                motor.ctrlrange = [-self.tau_max[i], self.tau_max[i]]
+        spec.option.timestep = self.dt
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.latency_steps = int(latency_steps)
+        self.friction = friction
+        self._queue: deque[Array] = deque()
+        self._last = np.zeros(robot.nv)
+        #: Steps so far, and those on which some commanded torque reached its limit.
+        self.steps = 0
+        self.saturated_steps = 0
+        self.reset(robot.home, np.zeros(robot.nv))
+
+    def reset(self, q: Any, v: Any) -> None:
+        """Put the plant at (q, v), time 0, with no torque in flight."""
+        q = self.robot.check_q(q)
+        v = checks.vector(v, "v", self.robot.nv)
+        self._mj.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q
+        self.data.qvel[:] = v
+        self._mj.mj_forward(self.model, self.data)
+        self._queue = deque(np.zeros(self.robot.nv) for _ in range(self.latency_steps))
+        self._last = np.zeros(self.robot.nv)
+        self.steps = self.saturated_steps = 0
+
+    def apply(self, tau: Any) -> None:
+        """Command joint torques (N·m), acting latency_steps periods from now; beyond
+        the effort limits the motors saturate (counted in ``saturated_steps``)."""
+        tau = checks.vector(tau, "tau", self.robot.nv)
+        self._queue.append(tau.copy())
+
+    def step(self) -> None:
+        """Advance one control period with the torque due now."""
+        if self._queue:
+            self._last = self._queue.popleft()
+        if self.tau_max is not None and np.any(np.abs(self._last) >= self.tau_max):
+            self.saturated_steps += 1
+        self.data.ctrl[:] = self._last
+        self._mj.mj_step(self.model, self.data)
+        self.steps += 1
+
+    def state(self) -> tuple[Array, Array]:
+        """(q, v): the plant's joint positions and velocities now."""
+        return self.data.qpos.copy(), self.data.qvel.copy()
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
