@@ -95,7 +95,11 @@ class MujocoPlant:
 
     def __init__(self, robot: Robot, dt: float, latency_steps: int = 0, friction: Any = 0.0,
                  torque_limits: bool = True) -> None:
-        import mujoco
+        try:
+            import mujoco
+        except ImportError:
+            raise PlantError("the MuJoCo plant needs MuJoCo: pip install mujoco (or the "
+                             "bench extra, pip install -e '.[bench]')") from None
 
         if robot.base != "fixed" or robot.nq != robot.nv:
             raise PlantError(f"{robot.name}: the MuJoCo plant takes fixed-base robots with "
