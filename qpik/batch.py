@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from .errors import QpikError
-from .position_ik import IKResult, IKSolver, as_target
+from .position_ik import IKResult, IKSolver, as_target, check_seed
 from .robot import Robot
 
 _OPTIONS = ("q0", "tasks", "tol_position", "tol_orientation", "time_budget", "seed")
@@ -50,9 +50,8 @@ def ik_batch(robot: Robot, targets: Sequence[Any], processes: int | None = None,
         raise TypeError(f"ik_batch() got unknown options {unknown}; it takes {list(_OPTIONS)}")
     checked = [as_target(T, f"targets[{k}]") for k, T in enumerate(targets)]
     seed = ik_options.pop("seed", None)
+    check_seed(seed)
     base = 0 if seed is None else seed
-    if isinstance(base, bool) or int(base) != base or base < 0:
-        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
     if processes is not None and (isinstance(processes, bool) or int(processes) != processes
                                   or processes < 1):
         raise ValueError(f"processes must be a positive integer or None, got {processes!r}")

@@ -53,7 +53,9 @@ seed gives the same answer on both.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -169,6 +171,13 @@ def as_target(target: Any, name: str = "target") -> pin.SE3:
     return target.copy() if isinstance(target, pin.SE3) else pin.SE3(R.copy(), p.copy())
 
 
+def check_seed(seed: Any) -> None:
+    """A restart seed: None or a non-negative integer, else a ValueError naming it."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Real)
+                             or not math.isfinite(seed) or int(seed) != seed or seed < 0):
+        raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+
+
 def pose_errors(pose: pin.SE3, target: pin.SE3) -> tuple[float, float]:
     """(‖p − p_target‖ in m, angle of R_targetᵀR in rad)."""
     ep = float(np.linalg.norm(pose.translation - target.translation))
@@ -271,8 +280,7 @@ class IKSolver:
         tol_position = checks.number(tol_position, "tol_position", positive=True)
         tol_orientation = checks.number(tol_orientation, "tol_orientation", positive=True)
         time_budget = checks.number(time_budget, "time_budget", positive=True)
-        if seed is not None and (isinstance(seed, bool) or int(seed) != seed or seed < 0):
-            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
+        check_seed(seed)
         r = self.chain
         q_full = self._start(q0)
         q = q_full if self._q_index is None else q_full[self._q_index]
@@ -339,8 +347,7 @@ class IKSolver:
         tolerance kept (the budget left, at least SETTLE_ITERATIONS' worth of a chance)."""
         self._set_lower_gains(True)
         try:
-            settle = _Spec(spec.fid, spec.target, spec.tol_position, spec.tol_orientation,
-                           SETTLE_ITERATIONS)
+            settle = dataclasses.replace(spec, settle_iterations=SETTLE_ITERATIONS)
             outcome, n, q_s, ep, eo = self._attempt(q, settle, deadline - time.perf_counter())
         finally:
             self._set_lower_gains(False)

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..position_ik import IKSolver
+from ..position_ik import IKSolver, pose_errors
 from ..robot import Robot, load_robot
 
 #: The robots of the issue's table (Baxter: its left arm, the rest of it locked by
@@ -51,9 +51,8 @@ def check(chain: Robot, q: np.ndarray | None, T: pin.SE3, tol_p: float, tol_o: f
     qt = q[chain.tangent_index]
     if np.any(qt < chain.tangent_q_min - 1e-12) or np.any(qt > chain.tangent_q_max + 1e-12):
         return False
-    P = chain.frame_pose(q)
-    return bool(np.linalg.norm(P.translation - T.translation) <= tol_p
-                and np.linalg.norm(pin.log3(T.rotation.T @ P.rotation)) <= tol_o)
+    ep, eo = pose_errors(chain.frame_pose(q), T)
+    return ep <= tol_p and eo <= tol_o
 
 
 def _summary(name: str, ok: list[bool], seconds: list[float], **extra: Any) -> dict[str, Any]:
@@ -239,7 +238,8 @@ def ik_benchmark(n: int = 10000, peer_targets: int = 1000, ikpy_targets: int = 2
         chain, Ts = targets(robot, n, seed)
         rows = [run_qpik(robot, chain, Ts, tol_p, tol_o, budget)]
         sub = Ts[:peer_targets]
-        rows.append(_on(robot, chain, sub, tol_p, tol_o, budget, "qpik (same targets)"))
+        rows.append({**run_qpik(robot, chain, sub, tol_p, tol_o, budget),
+                     "system": "qpik (same targets)"})
         for peer, k in (("TRAC-IK", peer_targets), ("pink loop", peer_targets),
                         ("pink loop, 500 steps", ikpy_targets), ("ikpy", ikpy_targets)):
             try:
@@ -264,13 +264,6 @@ def _peer(peer: str, chain: Robot, base: str, tol_p: float, tol_o: float,
     if peer == "pink loop, 500 steps":
         return _pink_loop(chain, None, tol_p, tol_o, steps=500)
     return _ikpy(chain, base)
-
-
-def _on(robot: Robot, chain: Robot, Ts: list[pin.SE3], tol_p: float, tol_o: float,
-        budget: float, name: str) -> dict[str, Any]:
-    row = run_qpik(robot, chain, Ts, tol_p, tol_o, budget)
-    row["system"] = name
-    return row
 
 
 def print_ik(res: dict[str, Any]) -> None:
