@@ -22,7 +22,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
+from . import acceleration as acc_mod
 from . import checks
 from . import engine as engine_mod
 from .checks import Array
@@ -64,6 +66,10 @@ class Solution:
     #: smallest distance of any pair at this step's q (m) and its two names.
     min_distance: float = float("inf")
     min_distance_pair: tuple[str, ...] = ()
+    #: At acceleration level (``Controller(level="acceleration")``): q̈, and the torques
+    #: τ = M q̈ + h that realise it; ``qdot`` is then the next velocity q̇ + q̈ dt.
+    qddot: Array | None = None
+    tau: Array | None = None
 
     def __post_init__(self) -> None:
         if not self.solve_status:
@@ -82,6 +88,7 @@ class Solution:
 #: Keywords of Controller() besides the QP backend's settings.
 _CONTROLLER_KEYWORDS = ("robot", "dt", "W", "solver", "limits", "method", "limit_gain",
                         "margin", "fallback", "engine", "accel_max", "curvature",
+                        "level", "torque_limits",
                         *engine_mod.HIERARCHY_OPTIONS)
 
 
@@ -107,12 +114,18 @@ class Controller:
     ``fallback`` and backend settings in ``options`` choose the reference engine's QP
     backend, while ``damping``, ``threshold``, ``regularization``, ``rank_tol`` and
     ``tikhonov`` (see :class:`qpik.hierarchy.Hierarchy`) apply to both engines.
+
+    ``level="acceleration"`` resolves the same hierarchy in q̈ (:mod:`qpik.acceleration`):
+    ``solve(q, v)`` returns q̈ and the torques τ (``qddot``, ``tau``), ``step(q, v)``
+    returns (q, v); ``torque_limits`` holds |τ| <= the URDF's effort limits, and
+    ``W="inertia"`` weighs by M(q) (the kinetic-energy metric; at either level).
     """
 
     def __init__(self, robot: Robot, dt: float, W: Any = None, solver: str | None = None,
                  limits: bool = True, method: str = "qp", *, limit_gain: float = DEFAULT_GAIN,
                  margin: float = 0.0, fallback: Sequence[str] = (), engine: str = "auto",
                  accel_max: Any = None, curvature: float | None = None,
+                 level: str = "velocity", torque_limits: bool = True,
                  **options: Any) -> None:
         if not isinstance(robot, Robot):
             raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
@@ -145,8 +158,25 @@ class Controller:
             raise ValueError(f"curvature must be >= 0, got {curvature}")
         self.accel_max = accel_max
         self.robot, self.dt = robot, float(dt)
-        self.W = checks.weight(W, robot.nv)
-        if self.W is None and np.any(robot.weights != 1.0):
+        self.level = acc_mod.check_level(level)
+        #: W = M(q), recomputed at every step (``W="inertia"``).
+        self.inertia_weighted = isinstance(W, str) and W == "inertia"
+        if isinstance(W, str) and not self.inertia_weighted:
+            raise ValueError(f"W must be a weight (1-D diagonal or n x n) or 'inertia', "
+                             f"got {W!r}")
+        if self.inertia_weighted or self.level == "acceleration":
+            from .plant import check_inertias
+
+            check_inertias(robot, "the acceleration level" if self.level == "acceleration"
+                           else "W='inertia'")
+        self._tau_max = None
+        if self.level == "acceleration" and torque_limits:
+            from .plant import effort_limits
+
+            self._tau_max = effort_limits(robot, "Controller(..., torque_limits=False)")
+        self.torque_limits = self._tau_max is not None
+        self.W = None if self.inertia_weighted else checks.weight(W, robot.nv)
+        if self.W is None and not self.inertia_weighted and np.any(robot.weights != 1.0):
             self.W = robot.weights.copy()  # the manifest's base_weight (eq. 3-43)
         self.solver, self.method, self.limits = solver, method, bool(limits)
         self.limit_gain, self.margin = limit_gain, margin
@@ -162,6 +192,11 @@ class Controller:
         self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
         self._q_shape = (robot.nq,)
         self._last: Solution | None = None
+        if self.level == "acceleration" or self.inertia_weighted:
+            self._dyn = robot.model.createData()  # M and h, apart from the kinematics
+            self._M = np.zeros((n, n))
+            self._G, self._b = np.zeros((2 * n, n)), np.zeros(2 * n)
+            self._zero, self._h = np.zeros(n), np.zeros(n)
         self.engine_request = engine
         self._compiled: CompiledStep | None = None
         self._engine: tuple[str, str] | None = None  # (engine, reason) once chosen
@@ -231,6 +266,10 @@ class Controller:
             if reason:
                 raise engine_mod.EngineError(f"engine='compiled' cannot run this "
                                              f"controller: {reason}")
+        if self.level == "acceleration":
+            reason = task.acceleration_form()
+            if reason:
+                raise ValueError(f"add_task at level='acceleration': {reason}")
         task.bind(self.robot)
         self._entries.append(_Entry(task, int(priority), float(weight)))
         self._invalidate()
@@ -251,6 +290,9 @@ class Controller:
         if self.method != "qp":
             raise ObstacleError("collision avoidance is an inequality: method="
                                 f"{self.method!r} has none; use method='qp'")
+        if self.level != "velocity":
+            raise ObstacleError("collision avoidance's velocity damper bounds a velocity: "
+                                "it is not built at level='acceleration'")
         group = CollisionAvoidance(self.robot, self.dt, obstacles, self_collision, d_i, d_s,
                                    xi, priority, pairs, exclude)
         self._collisions.append(group)
@@ -267,6 +309,9 @@ class Controller:
         if self.method != "qp":
             raise ValueError("the support polygon is an inequality: method="
                              f"{self.method!r} has none; use method='qp'")
+        if self.level != "velocity":
+            raise ValueError("the support polygon's rows bound a velocity: they are not "
+                             "built at level='acceleration'")
         group = SupportPolygon(self.robot, self.dt, frames, half_size, margin, gain, priority)
         self._supports.append(group)
         self._invalidate()
@@ -318,6 +363,9 @@ class Controller:
         groups = self._groups()
         if not groups:
             raise ValueError("the controller has no task: add_task() first")
+        if self.level == "acceleration":
+            for e in self._entries:
+                acc_mod.check_gains(e.task.name, e.task.kp, e.task.kd, self.dt)
         n = self.robot.nv
         self._plan = []
         for group in groups:
@@ -327,13 +375,24 @@ class Controller:
             uniform = bool(np.all(weights == weights[0]))
             self._plan.append((group, J, p, None if uniform else weights))
         self._monitor = StallMonitor(len(self._plan))
+        # h = dt·κ prices a step's displacement dt·q̇ (qpik.singular); one derivative up
+        # the displacement of a step is dt²·q̈.
+        h = self.dt * self.curvature * (self.dt if self.level == "acceleration" else 1.0)
         self._hierarchy = Hierarchy(n, [len(p) for _, _, p, _ in self._plan], self.W,
                                     self.method, self.solver, self.fallback,
-                                    step_damping=self.dt * self.curvature, **self.options)
+                                    step_damping=h, **self.options)
 
     # -- control -------------------------------------------------------------------------
-    def solve(self, q: Any) -> Solution:
-        """Joint velocity at q for all tasks, their priorities and the limits."""
+    def solve(self, q: Any, v: Any = None) -> Solution:
+        """Joint velocity at q for all tasks, their priorities and the limits; at
+        acceleration level q̈ and τ at (q, v)."""
+        if self.level == "acceleration":
+            if self._engine is None:
+                self._choose()  # engine='compiled' is refused by name
+            return self._solve_reference(q, self._v(v))
+        if v is not None:
+            raise TypeError("solve(q, v): v is the acceleration level's; this controller "
+                            "is at level='velocity' (solve(q))")
         if self._engine is None:
             self._choose()
         if self._compiled is not None:
@@ -347,7 +406,13 @@ class Controller:
             return q  # the compiled step checks finiteness itself
         return self.robot.check_q(q).copy()  # the slow path also explains what is wrong
 
-    def _solve_reference(self, q: Any) -> Solution:
+    def _v(self, v: Any) -> np.ndarray:
+        if v is None:
+            raise TypeError("at level='acceleration' solve and step take (q, v): the joint "
+                            "velocities v are the state too")
+        return checks.vector(v, "v", self.robot.nv)
+
+    def _solve_reference(self, q: Any, v: Array | None = None) -> Solution:
         t0 = time.perf_counter()
         if not (q.__class__ is np.ndarray and q.shape == self._q_shape
                 and q.dtype == np.float64 and np.isfinite(q).all()) or (
@@ -355,8 +420,43 @@ class Controller:
             q = self.robot.check_q(q)  # the slow path also explains what is wrong
         if self._hierarchy is None:
             self._build()
-        self.robot.update(q)
+        if v is None:
+            self.robot.update(q)
+        else:
+            self.robot.update_motion(q, v)
         t1 = time.perf_counter()
+        levels = self._task_levels(q, v)
+        lo, up = self._bounds(q, v)
+        inequalities, closest = self._collision_rows(self.time)
+        if self.inertia_weighted or v is not None:
+            self._dynamics(q, v, inequalities)
+        t2 = time.perf_counter()
+        if not all(np.isfinite(p).all() for _, p, _ in levels):
+            res = self._nonfinite(levels, lo, up)
+        else:
+            res = self._hierarchy.solve_trusted(levels, lo, up, inequalities)
+        flags = self._monitor.update(self.time, res.level_status,
+                                     [float(np.sqrt(p @ p)) for _, p, _ in levels],
+                                     res.residuals)
+        stalled = self.stalled_tasks(flags)
+        qdot, qddot, tau = res.qdot, None, None
+        if v is not None:  # acceleration level: res.qdot is q̈
+            qddot, qdot = res.qdot, v + res.qdot * self.dt
+            tau = self._M @ qddot + self._h
+        t3 = time.perf_counter()
+        sol = Solution(qdot, STALLED if stalled else res.status, res.alpha,
+                       res.residuals, res.solve_time,
+                       {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
+                        "total": t3 - t0}, res.method_used, res.solver, res.message,
+                       res.level_status, res, stalled=stalled, solve_status=res.status,
+                       qddot=qddot, tau=tau)
+        if closest is not None:
+            sol.min_distance, sol.min_distance_pair = closest.distance, closest.names
+        self._last = sol
+        return sol
+
+    def _task_levels(self, q: Array, v: Array | None) -> list:
+        """Every level's (J, ṗ, row weights) at q, or (J, ẍ, row weights) at (q, v)."""
         levels = []
         now = self.time
         for group, J, p, w in self._plan:
@@ -364,49 +464,55 @@ class Controller:
                 task = group[0].task
                 if task.trajectory is not None:
                     task.set_time(now)
-                levels.append((*task.compute(q), w))
+                rows = task.compute(q) if v is None else task.compute_acceleration(q, v)
+                levels.append((*rows, w))
                 continue
             row = 0
             for e in group:
                 if e.task.trajectory is not None:
                     e.task.set_time(now)
-                Jt, pt = e.task.compute(q)
+                Jt, pt = (e.task.compute(q) if v is None
+                          else e.task.compute_acceleration(q, v))
                 m = len(pt)
                 J[row:row + m] = Jt
                 p[row:row + m] = pt
                 row += m
             levels.append((J, p, w))
-        if self.limits:
-            r = self.robot
-            prev = None
-            if self.accel_max is not None:
-                prev = self._last.qdot if self._last is not None else np.zeros(r.nv)
-            np.take(q, r.tangent_index, out=self._qt)
-            lo, up = velocity_bounds(self._qt, r.tangent_q_min, r.tangent_q_max, r.v_max,
-                                     self.dt, self.limit_gain, self.margin, prev,
-                                     self.accel_max, out=(self._lo, self._up))
-        else:
-            lo, up = self._no_lo, self._no_up
-        inequalities, closest = self._collision_rows(now)
-        t2 = time.perf_counter()
-        if not all(np.isfinite(p).all() for _, p, _ in levels):
-            res = self._nonfinite(levels, lo, up)
-        else:
-            res = self._hierarchy.solve_trusted(levels, lo, up, inequalities)
-        flags = self._monitor.update(now, res.level_status,
-                                     [float(np.sqrt(p @ p)) for _, p, _ in levels],
-                                     res.residuals)
-        stalled = self.stalled_tasks(flags)
-        t3 = time.perf_counter()
-        sol = Solution(res.qdot, STALLED if stalled else res.status, res.alpha,
-                       res.residuals, res.solve_time,
-                       {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
-                        "total": t3 - t0}, res.method_used, res.solver, res.message,
-                       res.level_status, res, stalled=stalled, solve_status=res.status)
-        if closest is not None:
-            sol.min_distance, sol.min_distance_pair = closest.distance, closest.names
-        self._last = sol
-        return sol
+        return levels
+
+    def _bounds(self, q: Array, v: Array | None) -> tuple[Array, Array]:
+        """The joint bounds on q̇ (velocity level) or q̈ (acceleration level)."""
+        if not self.limits:
+            return self._no_lo, self._no_up
+        r = self.robot
+        np.take(q, r.tangent_index, out=self._qt)
+        if v is not None:
+            return acc_mod.acceleration_bounds(self._qt, v, r.tangent_q_min, r.tangent_q_max,
+                                               r.v_max, self.dt, self.limit_gain,
+                                               self.margin, self.accel_max,
+                                               out=(self._lo, self._up))
+        prev = None
+        if self.accel_max is not None:
+            prev = self._last.qdot if self._last is not None else np.zeros(r.nv)
+        return velocity_bounds(self._qt, r.tangent_q_min, r.tangent_q_max, r.v_max,
+                               self.dt, self.limit_gain, self.margin, prev, self.accel_max,
+                               out=(self._lo, self._up))
+
+    def _dynamics(self, q: Array, v: Array | None, inequalities: list) -> None:
+        """M(q) and h(q, q̇) (CRBA and RNEA); W = M where asked, and the torque rows above
+        every level."""
+        model, dyn = self.robot.model, self._dyn
+        pin.crba(model, dyn, q)
+        M = self._M
+        M[:] = dyn.M
+        M.T[np.tril_indices_from(M, -1)] = M[np.tril_indices_from(M, -1)]  # CRBA fills
+        # the upper triangle only
+        self._h = pin.nonLinearEffects(model, dyn, q, self._zero if v is None else v)
+        if self.inertia_weighted:
+            self._hierarchy.set_weight(M)
+        if v is not None and self._tau_max is not None:
+            acc_mod.torque_rows(M, self._h, self._tau_max, self._G, self._b)
+            inequalities.insert(0, (0, self._G, self._b))
 
     def _collision_rows(self, now: float):
         """The inequality rows of every collision group at the current kinematics, with
@@ -442,9 +548,15 @@ class Controller:
                                self.method, f"non-finite task velocity at level(s) {bad}",
                                ["failed"] * len(levels), _lo=lo.copy(), _up=up.copy())
 
-    def step(self, q: Any) -> Array:
+    def step(self, q: Any, v: Any = None) -> Array | tuple[Array, Array]:
         """Solve at q, integrate qdot over dt on the configuration manifold, advance time;
-        the step's :class:`Solution` is ``last``."""
+        the step's :class:`Solution` is ``last``. At acceleration level: solve at (q, v)
+        and return (q ⊕ q̇⁺ dt, q̇⁺) with q̇⁺ = v + q̈ dt."""
+        if self.level == "acceleration":
+            sol = self.solve(q, v)
+            q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
+            self.time += self.dt
+            return q_next, sol.qdot
         fast = self._fast_step
         if fast is not None:
             try:

@@ -131,6 +131,10 @@ def compiled_robot(robot: Robot) -> Any:
 
 def why_not(controller: Controller) -> str | None:
     """Why ``controller`` cannot run compiled, or None when it can."""
+    if controller.level != "velocity":
+        return "the acceleration level runs on the reference engine"
+    if controller.inertia_weighted:
+        return "W='inertia' (W = M(q) at every step) runs on the reference engine"
     for entry in controller._entries:
         reason = task_reason(entry.task)
         if reason:
@@ -367,7 +371,8 @@ def _pose(task: _FrameTask) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _trajectory(tr: Trajectory | None) -> tuple:
-    """(kind, comps, values, duration, radius, period, amplitude, component) for C++."""
+    """(kind, comps, values, duration, radius, period, amplitude, component) for C++; a
+    circle's ramp travels as its duration."""
     base = [[], [], 1.0, 0.05, 4.0, 0.1, 0]
     if tr is None:
         return ("none", *base)
@@ -377,8 +382,8 @@ def _trajectory(tr: Trajectory | None) -> tuple:
         return ("line", list(tr.comps), [float(v) for v in tr.delta], float(tr.duration),
                 *base[3:])
     if isinstance(tr, Circle):
-        return ("circle", list(tr.comps), [], 1.0, float(tr.radius), float(tr.period),
-                *base[5:])
+        return ("circle", list(tr.comps), [], float(tr.ramp), float(tr.radius),
+                float(tr.period), *base[5:])
     if isinstance(tr, Sine):
         return ("sine", [], [], 1.0, 0.05, float(tr.period), float(tr.amplitude),
                 int(tr.component))

@@ -12,9 +12,10 @@ an algorithmic singularity:
     multiplier zero) and no QP is solved.
 ``method="nullspace"`` — the recursive closed form qdot = J₁⁺ṗ₁ + N₁(J₂N₁)⁺(ṗ₂ −
     J₂J₁⁺ṗ₁) with damping of σ(J_kN_{k−1}) below ``threshold``
-    (:func:`qpik.nullspace.damped_closed_form`). It has no inequalities: when its
-    solution would leave the bounds, that step is solved by the QP cascade instead
-    (``method_used`` says so), so the returned qdot always respects the bounds. Where
+    (:func:`qpik.nullspace.damped_closed_form`). It has no inequalities of its own: when
+    its solution would leave the bounds or break an inequality row (the torque limits of
+    :mod:`qpik.acceleration`), that step is solved by the QP cascade instead
+    (``method_used`` says so), so the returned qdot always respects them. Where
     the damping acts (σ < threshold) the two methods differ by design.
 
 Rows within a level can carry weights (weighted least squares between the tasks of
@@ -122,6 +123,18 @@ class Hierarchy:
         self._w_seen: Array | None = None
         self._w_sqrt: Array | None = None
 
+    def set_weight(self, W: Array) -> None:
+        """Replace W (validated, n x n or its diagonal) between solves: W = M(q) at every
+        step for the kinetic-energy metric. Normalised as in the constructor."""
+        n = self.n
+        self.W = W * (n / (W.sum() if W.ndim == 1 else np.trace(W)))
+        self.Z0 = full_space(self.W, n)
+        Wm = np.diag(self.W) if self.W.ndim == 1 else self.W
+        self._ls.Wm = self.cascade.levels.Wm = Wm
+        self.cascade.Z0 = self.Z0
+        if self.cascade.vqp is not None:
+            self.cascade.vqp.set_weight(self.W)  # normalising again changes nothing
+
     # -- validation ----------------------------------------------------------------------
     def _check_levels(self, levels: Sequence[Level]) -> list[tuple[Array, Array, Array | None]]:
         if len(levels) != len(self.dims):
@@ -165,8 +178,6 @@ class Hierarchy:
                                  f"0..{len(self.dims)}, got {k!r}")
             G = checks.matrix(G, f"inequalities[{i}] G", None, self.n)
             out.append((int(k), G, checks.vector(h, f"inequalities[{i}] h", G.shape[0])))
-        if out and self.method == "nullspace":
-            raise ValueError(NO_INEQUALITIES)
         return out
 
     def solve_trusted(self, lv, lo: Array, up: Array,
@@ -175,16 +186,15 @@ class Hierarchy:
         t0 = time.perf_counter()
         lo, up = lo.copy(), up.copy()  # callers reuse their buffers; results keep these
         weighted = [self._weighted(J, p, w) for J, p, w in lv]
-        if inequalities:  # no closed form knows them: the cascade decides
-            if self.method == "nullspace":
-                raise ValueError(NO_INEQUALITIES)
+        if inequalities and self.method != "nullspace":  # the cascade keeps them
             return self._cascade(lv, weighted, lo, up, t0, "qp", inequalities)
         if self.method == "nullspace":
             x, damped = damped_closed_form(weighted, self.Z0, self.rank_tol, self.damping,
                                            self.threshold, self.tikhonov, self.step_damping,
                                            self.hard0)
             slack_lo, slack_up = _slack(lo), _slack(up)
-            if (x >= lo - slack_lo).all() and (x <= up + slack_up).all():
+            if (x >= lo - slack_lo).all() and (x <= up + slack_up).all() and all(
+                    (G @ x <= h + _slack(h)).all() for _, G, h in inequalities):
                 fast_clip(x, lo, up, out=x)
                 res = _residuals(lv, x)
                 # A hard level 0 that is not met was only met in the least-squares sense;
@@ -196,9 +206,10 @@ class Hierarchy:
                     level_status[0] = LEAST_SQUARES
                 return HierarchyResult(x, level_status[0], 1.0, res, "closed form",
                                        time.perf_counter() - t0, "nullspace",
-                                       level_status=level_status, _lo=lo, _up=up)
+                                       level_status=level_status, _lo=lo, _up=up,
+                                       inequality_status=[OPTIMAL] * len(inequalities))
             return self._cascade(lv, weighted, lo, up, t0,
-                                 "qp (the nullspace solution left the bounds)")
+                                 "qp (the nullspace solution left the bounds)", inequalities)
         if not self._bounds_were_active:
             # Optimality certificate: the cascade's unconstrained answer, if it lies inside
             # the bounds, is the cascade's optimum too. Skipped while bounds keep being

@@ -54,15 +54,21 @@ def velocity_bounds(q: Array, q_min: Array, q_max: Array, v_max: Array, dt: floa
     fast_clip(lo, -v_max, v_max, out=lo)
     fast_clip(up, -v_max, v_max, out=up)
     if accel_max is not None and qdot_prev is not None:
-        # The velocity inside the position and velocity limits closest to qdot_prev: where
-        # the acceleration limit cannot be met, that one velocity is the interval.
-        closest = fast_clip(qdot_prev, lo, up)
-        np.maximum(lo, qdot_prev - accel_max * dt, out=lo)
-        np.minimum(up, qdot_prev + accel_max * dt, out=up)
-        bad = lo > up
-        if bad.any():
-            lo[bad] = up[bad] = closest[bad]
+        within_acceleration(lo, up, qdot_prev, accel_max, dt)
     return lo, up
+
+
+def within_acceleration(lo: Array, up: Array, qdot_prev: Array, accel_max: Array,
+                        dt: float) -> None:
+    """Intersect [lo, up] (in place) with qdot_prev ± accel_max·dt. Where that empties it,
+    the velocity inside [lo, up] closest to qdot_prev is the whole interval: the position
+    and velocity limits win over the acceleration limit."""
+    closest = fast_clip(qdot_prev, lo, up)
+    np.maximum(lo, qdot_prev - accel_max * dt, out=lo)
+    np.minimum(up, qdot_prev + accel_max * dt, out=up)
+    bad = lo > up
+    if bad.any():
+        lo[bad] = up[bad] = closest[bad]
 
 
 def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT_GAIN,

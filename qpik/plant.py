@@ -52,9 +52,10 @@ def stripped_urdf(robot: Robot) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def check_inertias(robot: Robot) -> None:
+def check_inertias(robot: Robot, needed_by: str = "the MuJoCo plant") -> None:
     """Every link that a joint moves must carry an <inertial> with a positive mass, or
-    the plant has no dynamics to simulate: a PlantError naming the first that does not."""
+    there are no dynamics to simulate or invert: a PlantError naming the first that does
+    not (``needed_by`` says what needs them)."""
     root = ET.parse(robot.urdf_path).getroot()
     links = {link.get("name"): link for link in root.findall("link")}
     for joint in root.findall("joint"):
@@ -64,22 +65,22 @@ def check_inertias(robot: Robot) -> None:
         mass = links[name].find("inertial/mass") if name in links else None
         if mass is None or float(mass.get("value", "0")) <= 0.0:
             raise PlantError(f"{robot.urdf_path}: link {name!r} (moved by joint "
-                             f"{joint.get('name')!r}) has no inertia: the MuJoCo plant "
-                             "needs an <inertial> with a positive <mass> on every moving "
-                             "link (the chapter's kinematic robots have none)")
+                             f"{joint.get('name')!r}) has no inertia: {needed_by} needs "
+                             "an <inertial> with a positive <mass> on every moving link "
+                             "(the chapter's kinematic robots have none)")
 
 
-def effort_limits(robot: Robot) -> Array:
+def effort_limits(robot: Robot, without: str = "MujocoPlant(..., torque_limits=False), "
+                  "qpik sim --no-torque-limits") -> Array:
     """The URDF's effort limits (N·m or N), one per joint; a PlantError where one is zero
-    or missing (then MujocoPlant(..., torque_limits=False) runs without them)."""
+    or missing, saying how to run ``without`` them."""
     tau = np.array(robot.model.effortLimit, dtype=float)
     bad = [robot.velocity_names[i] for i in range(robot.nv)
            if not (np.isfinite(tau[i]) and tau[i] > 0)]
     if bad:
         raise PlantError(f"{robot.name}: the URDF gives no effort limit (0 or missing) for "
                          f"{bad}: give them as <limit effort=...>, or run without torque "
-                         "limits (MujocoPlant(..., torque_limits=False), qpik sim "
-                         "--no-torque-limits)")
+                         f"limits ({without})")
     return tau
 
 

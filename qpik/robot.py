@@ -92,6 +92,7 @@ class Robot:
 
     def __post_init__(self) -> None:
         self.data = self.model.createData()
+        self._zero_v = np.zeros(self.model.nv)
         self._check_base()
         self._frame_ids: dict[str, int] = {}
         self._frame_names = [f.name for f in self.model.frames]
@@ -309,6 +310,13 @@ class Robot:
     def update(self, q: Array) -> None:
         """Joint Jacobians and frame placements at q, for the getters below (hot path)."""
         pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+
+    def update_motion(self, q: Array, v: Array) -> None:
+        """``update(q)``, and the joint velocities v with q̈ = 0, for the frames' velocities
+        and the drifts J̇ v of the acceleration level (hot path)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero_v)
         pin.updateFramePlacements(self.model, self.data)
 
     def frame_pose(self, q: Any, frame: str | None = None) -> pin.SE3:

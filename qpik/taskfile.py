@@ -57,9 +57,10 @@ _OBSTACLE = {"name": str, "shape": str, "size": list, "position": list, "rpy_deg
              "velocity": list, "mesh": str}
 _COLLISIONS = {"self": bool, "d_i": _NUM, "d_s": _NUM, "xi": _NUM, "priority": int,
                "pairs": list, "exclude": list}
-_LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM}
+_LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM, "accel_max": list}
 _WEIGHTS = {"diagonal": list, "full": list}
-_TASK_COMMON = {"type": str, "name": str, "gain": _NUM, "weight": _NUM, "trajectory": dict}
+_TASK_COMMON = {"type": str, "name": str, "gain": _NUM, "weight": _NUM, "trajectory": dict,
+                "kp": _NUM, "kd": _NUM}
 _TASK_KEYS: dict[str, dict[str, Any]] = {
     "pose": {"frame": str, "target": dict, "error": str, "mask": list, "mask_axes": str},
     "position": {"frame": str, "target": dict, "mask": list, "mask_axes": str},
@@ -78,7 +79,7 @@ _TRAJ = {
     "hold": {},
     "offset": {"components": list, "values": list},
     "line": {"components": list, "delta": list, "duration": _NUM},
-    "circle": {"components": list, "radius": _NUM, "period": _NUM},
+    "circle": {"components": list, "radius": _NUM, "period": _NUM, "ramp": _NUM},
     "sine": {"component": int, "amplitude": _NUM, "amplitude_deg": _NUM, "period": _NUM},
 }
 
@@ -120,11 +121,13 @@ class Scenario:
         return round(self.duration / self.dt)
 
     def controller(self, method: str | None = None, solver: str | None = None,
-                   engine: str | None = None) -> Controller:
+                   engine: str | None = None, level: str = "velocity",
+                   torque_limits: bool = True) -> Controller:
         c = Controller(self.robot, self.dt, self.W, solver or self.solver,
                        limits=self.limits["enabled"], method=method or self.method,
                        limit_gain=self.limits["gain"], margin=self.limits["margin"],
-                       engine=engine or self.engine)
+                       engine=engine or self.engine, accel_max=self.limits["accel_max"],
+                       level=level, torque_limits=torque_limits)
         for priority, level in enumerate(self.levels):
             for spec in level:
                 c.add_task(_make_task(spec), priority, spec.get("weight", 1.0))
@@ -265,7 +268,12 @@ def load_task_file(path: str | Path) -> Scenario:
     W = _weights(v, raw.get("weights"), robot.nv)
     lim = v.table(raw.get("limits", {}), _LIMITS, "limits")
     limits = {"enabled": lim.get("enabled", True), "gain": float(lim.get("gain", 0.5)),
-              "margin": float(lim.get("margin", 0.0))}
+              "margin": float(lim.get("margin", 0.0)), "accel_max": None}
+    if "accel_max" in lim:
+        acc = v.numbers(lim["accel_max"], "limits.accel_max", robot.nv)
+        if np.any(acc <= 0):
+            raise v.fail("limits.accel_max", f"must be positive (rad/s²), got {acc.tolist()}")
+        limits["accel_max"] = acc
     if not 0 < limits["gain"] <= 1:
         raise v.fail("limits.gain", f"must be in (0, 1], got {limits['gain']}")
     if limits["margin"] < 0:
@@ -510,6 +518,9 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
         raise v.fail(f"{key}.gain", "must be >= 0")
     if "weight" in t:
         spec["weight"] = v.positive(t["weight"], f"{key}.weight")
+    for k in ("kp", "kd"):  # the acceleration level's gains (qpik sim --mode acceleration)
+        if k in t:
+            spec[k] = _non_negative(v, t[k], f"{key}.{k}")
     full = {"pose": 6, "position": 3, "orientation": 3, "elbow": 3, "swivel": 1,
             "posture": robot.nv, "joint_limit_avoidance": robot.nv,
             "manipulability": robot.nv, "contact": 6, "com": 3,
@@ -586,7 +597,8 @@ def _trajectory(v: _Validator, t: dict, key: str, full: int) -> Trajectory:
     elif kind == "circle":
         traj = Circle(radius=v.positive(need("radius"), f"{key}.radius"),
                       comps=tuple(comps("components", 2)),
-                      period=v.positive(need("period"), f"{key}.period"))
+                      period=v.positive(need("period"), f"{key}.period"),
+                      ramp=_non_negative(v, t.get("ramp", 0.0), f"{key}.ramp"))
     else:
         if ("amplitude" in t) == ("amplitude_deg" in t):
             raise v.fail(f"{key}.amplitude", "give exactly one of amplitude, amplitude_deg")
@@ -598,6 +610,12 @@ def _trajectory(v: _Validator, t: dict, key: str, full: int) -> Trajectory:
                     period=v.positive(need("period"), f"{key}.period"))
     traj.resize(full)
     return traj
+
+
+def _non_negative(v: _Validator, value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, _NUM) or not value >= 0:
+        raise v.fail(key, f"must be a number >= 0, got {value!r}")
+    return float(value)
 
 
 def _make_task(spec: dict[str, Any]) -> Task:
@@ -641,4 +659,5 @@ def _make_task(spec: dict[str, Any]) -> Task:
         task.follow(copy.deepcopy(spec["trajectory"]))
     if "name" in spec:
         task.name = spec["name"]
+    task.kp, task.kd = spec.get("kp"), spec.get("kd")
     return task

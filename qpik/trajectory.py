@@ -3,7 +3,9 @@
 A trajectory moves a task's reference by an offset o(t) in the task's own coordinates
 (pose: [dx, dy, dz, rx, ry, rz] in base axes; position: [dx, dy, dz]; swivel: [ψ];
 posture: one entry per joint) and supplies its rate ȯ(t) as feedforward, so that the
-task asks for ṗ = ȯ(t) + K·e. Every trajectory starts at o(0) = 0.
+task asks for ṗ = ȯ(t) + K·e, and its second rate ö(t) (:meth:`Trajectory.acceleration`)
+for the acceleration level (:mod:`qpik.acceleration`). Every trajectory starts at
+o(0) = 0.
 """
 
 from __future__ import annotations
@@ -39,6 +41,11 @@ class Trajectory:
 
     def __call__(self, t: float) -> tuple[Array, Array]:
         return np.zeros(self.dim), np.zeros(self.dim)
+
+    def acceleration(self, t: float) -> Array:
+        """ö(t): zero for the piecewise-linear ones (their steps in ȯ are impulses that
+        the acceleration level's velocity feedback absorbs)."""
+        return np.zeros(self.dim)
 
 
 Hold = Trajectory
@@ -84,25 +91,49 @@ class Line(Trajectory):
 
 @dataclass
 class Circle(Trajectory):
-    """A circle of ``radius`` in the plane of two components, starting at the centre's edge."""
+    """A circle of ``radius`` in the plane of two components, starting at the centre's edge.
+
+    The phase φ(t) turns at 2π/period; with ``ramp`` > 0 (s) its rate rises from 0 to
+    that along a smoothstep, φ̇ = ω (3u² − 2u³) for u = t/ramp < 1, so that the reference
+    starts at rest with a continuous acceleration instead of a velocity step.
+    """
 
     radius: float = 0.05
     comps: Sequence[int] = (0, 1)
     period: float = 4.0
+    ramp: float = 0.0
     kind: str = field(default="circle", init=False)
 
     def components(self) -> Sequence[int]:
         return self.comps
 
+    def phase(self, t: float) -> tuple[float, float, float]:
+        """(φ, φ̇, φ̈) at t."""
+        w = 2 * np.pi / self.period
+        if self.ramp <= 0.0 or t >= self.ramp:
+            return w * (t - 0.5 * self.ramp), w, 0.0
+        u = max(t, 0.0) / self.ramp
+        return (w * self.ramp * (u**3 - 0.5 * u**4), w * (3 * u**2 - 2 * u**3),
+                w * (6 * u - 6 * u**2) / self.ramp)
+
     def __call__(self, t: float) -> tuple[Array, Array]:
         o, v = np.zeros(self.dim), np.zeros(self.dim)
-        w = 2 * np.pi / self.period
+        phi, rate, _ = self.phase(t)
         a, b = self.comps
-        o[a] = self.radius * (np.cos(w * t) - 1.0)
-        o[b] = self.radius * np.sin(w * t)
-        v[a] = -self.radius * w * np.sin(w * t)
-        v[b] = self.radius * w * np.cos(w * t)
+        o[a] = self.radius * (np.cos(phi) - 1.0)
+        o[b] = self.radius * np.sin(phi)
+        v[a] = -self.radius * rate * np.sin(phi)
+        v[b] = self.radius * rate * np.cos(phi)
         return o, v
+
+    def acceleration(self, t: float) -> Array:
+        acc = np.zeros(self.dim)
+        phi, rate, rate_dot = self.phase(t)
+        a, b = self.comps
+        c, s = np.cos(phi), np.sin(phi)
+        acc[a] = self.radius * (-rate_dot * s - rate**2 * c)
+        acc[b] = self.radius * (rate_dot * c - rate**2 * s)
+        return acc
 
 
 @dataclass
@@ -123,3 +154,9 @@ class Sine(Trajectory):
         o[self.component] = self.amplitude * np.sin(w * t)
         v[self.component] = self.amplitude * w * np.cos(w * t)
         return o, v
+
+    def acceleration(self, t: float) -> Array:
+        acc = np.zeros(self.dim)
+        w = 2 * np.pi / self.period
+        acc[self.component] = -self.amplitude * w * w * np.sin(w * t)
+        return acc

@@ -31,12 +31,13 @@ void Trajectory::eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const {
       return;
     }
     case Kind::circle: {
-      const double w = kTwoPi / period;
+      double phi, rate, rate_dot;
+      phase(t, phi, rate, rate_dot);
       const int a = comps[0], b = comps[1];
-      o[a] = radius * (std::cos(w * t) - 1.0);
-      o[b] = radius * std::sin(w * t);
-      v[a] = -radius * w * std::sin(w * t);
-      v[b] = radius * w * std::cos(w * t);
+      o[a] = radius * (std::cos(phi) - 1.0);
+      o[b] = radius * std::sin(phi);
+      v[a] = -radius * rate * std::sin(phi);
+      v[b] = radius * rate * std::cos(phi);
       return;
     }
     case Kind::sine: {
@@ -45,6 +46,34 @@ void Trajectory::eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const {
       v[component] = amplitude * w * std::cos(w * t);
       return;
     }
+  }
+}
+
+void Trajectory::phase(double t, double& phi, double& rate, double& rate_dot) const {
+  const double w = kTwoPi / period, ramp = duration;
+  if (ramp <= 0.0 || t >= ramp) {
+    phi = w * (t - 0.5 * std::max(ramp, 0.0));
+    rate = w;
+    rate_dot = 0.0;
+    return;
+  }
+  const double u = std::max(t, 0.0) / ramp;
+  phi = w * ramp * (u * u * u - 0.5 * u * u * u * u);
+  rate = w * (3.0 * u * u - 2.0 * u * u * u);
+  rate_dot = w * (6.0 * u - 6.0 * u * u) / ramp;
+}
+
+void Trajectory::acceleration(double t, Eigen::Ref<Vec> a) const {
+  a.setZero();
+  if (kind == Kind::circle) {
+    double phi, rate, rate_dot;
+    phase(t, phi, rate, rate_dot);
+    const double c = std::cos(phi), s = std::sin(phi);
+    a[comps[0]] = radius * (-rate_dot * s - rate * rate * c);
+    a[comps[1]] = radius * (rate_dot * c - rate * rate * s);
+  } else if (kind == Kind::sine) {
+    const double w = kTwoPi / period;
+    a[component] = -amplitude * w * w * std::sin(w * t);
   }
 }
 

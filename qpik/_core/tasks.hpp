@@ -22,10 +22,17 @@ struct Trajectory {
   Kind kind = Kind::none;
   std::vector<int> comps;      // offset, line, circle (two)
   std::vector<double> values;  // offset values, line delta
+  // duration: a line's; a circle's smoothstep ramp of its rate (0: none, trajectory.py)
   double duration = 1.0, radius = 0.05, period = 4.0, amplitude = 0.1;
   int component = 0;  // sine
   bool active() const { return kind != Kind::none; }
   void eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const;
+  // ö(t) (Trajectory.acceleration): zero for hold, offset and line.
+  void acceleration(double t, Eigen::Ref<Vec> a) const;
+
+ private:
+  // A circle's phase φ and its rates (Circle.phase).
+  void phase(double t, double& phi, double& rate, double& rate_dot) const;
 };
 
 class Task {

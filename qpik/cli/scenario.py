@@ -82,13 +82,16 @@ def _sim(args: argparse.Namespace) -> int:
         print(json.dumps(m))
         return 0
     print(f"{scenario.path}: {scenario.description}")
-    print(f"  MuJoCo plant, {m['mode']} mode (joint PD), {m['steps']} steps of "
+    how = "joint PD" if m["mode"] == "velocity" else "torques τ = M q̈ + h"
+    print(f"  MuJoCo plant, {m['mode']} mode ({how}), {m['steps']} steps of "
           f"{m['dt'] * 1e3:g} ms, latency {m['latency_steps']} steps, friction "
           f"{max(m['friction']):g} N·m, torque limits {'on' if m['torque_limits'] else 'off'}")
     print(f"  tracking error max {m['tracking_error_max'] * 1e3:.3f} mm, rms "
           f"{m['tracking_error_rms'] * 1e3:.3f} mm")
     print(f"  limit violations {m['limit_violations']} steps; torque saturated on "
           f"{100 * m['torque_saturation_fraction']:.1f}% of the steps")
+    worst = ", ".join(f"{name} {e:.3g}" for name, e in m["task_errors_max"].items())
+    print(f"  largest error of each task (m; rad for angles): {worst}")
     return 0
 
 
@@ -103,11 +106,14 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                        "MuJoCo (qpik.MujocoPlant: inertias, torque motors limited by the "
                        "URDF's efforts, optional latency and joint friction). Velocity mode: "
                        "a computed-torque joint PD tracks the controller's configuration and "
-                       "joint velocity. Reports the tracking error of the level-0 frame "
-                       "tasks on the plant, limit violations and torque saturation.")
+                       "joint velocity. Acceleration mode: the controller resolves q̈ on the "
+                       "plant's state and sends τ = M q̈ + h. Reports the tracking error of "
+                       "the level-0 frame tasks on the plant, each task's largest error, "
+                       "limit violations and torque saturation.")
     m.add_argument("file", help="a task file or the name of a shipped one")
-    m.add_argument("--mode", choices=["velocity"], default="velocity",
-                   help="how the controller drives the plant (velocity: joint PD)")
+    m.add_argument("--mode", choices=["velocity", "acceleration"], default="velocity",
+                   help="how the controller drives the plant (velocity: joint PD; "
+                   "acceleration: the hierarchy in q̈ and its torques)")
     m.add_argument("--latency-steps", type=int, default=0, metavar="K",
                    help="torques act K control periods after they are computed (default 0)")
     m.add_argument("--friction", type=float, default=0.0, metavar="NM",

@@ -32,6 +32,10 @@ class Task(abc.ABC):
     #: Whether the task has an error that should converge (qpik.progress reports it
     #: stalled when it stops); a task that asks for a velocity has none.
     can_stall: bool = True
+    #: Whether K·e is the velocity the task asks for (gradient and linear tasks) rather
+    #: than K times a position error: the acceleration level then drives J q̇ towards it,
+    #: ẍ = K_d (K·e − J q̇), instead of the PD on e (:meth:`compute_acceleration`).
+    asks_velocity: bool = False
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
         #: The compiled twins of this task (see :mod:`qpik.engine`): each is told of every
@@ -45,6 +49,8 @@ class Task(abc.ABC):
         self.robot: Robot | None = None
         self._time = 0.0
         self._ref_cache: tuple[float, Any, Any] = (float("nan"), None, None)
+        self._kp: float | None = None
+        self._kd: float | None = None
 
     def _changed(self) -> None:
         for twin in self._watchers:
@@ -64,6 +70,39 @@ class Task(abc.ABC):
             raise ValueError(f"gain must be >= 0, got {value}")
         self._gain = value
         self._changed()
+
+    @property
+    def kp(self) -> float:
+        """K_p of the acceleration level (1/s²); default K², so that the error decays as
+        at velocity level, critically damped with K_d = 2K."""
+        return self._gain**2 if self._kp is None else self._kp
+
+    @kp.setter
+    def kp(self, value: float | None) -> None:
+        self._kp = None if value is None else self._nonneg(value, "kp")
+        self._changed()
+
+    @property
+    def kd(self) -> float:
+        """K_d of the acceleration level (1/s); default 2√K_p (critical damping), and for
+        a task that asks a velocity (:attr:`asks_velocity`) K_d = 2K."""
+        if self._kd is not None:
+            return self._kd
+        return 2.0 * self._gain if self.asks_velocity else 2.0 * np.sqrt(self.kp)
+
+    @kd.setter
+    def kd(self, value: float | None) -> None:
+        self._kd = None if value is None else self._nonneg(value, "kd")
+        self._changed()
+
+    @staticmethod
+    def _nonneg(value: Any, name: str) -> float:
+        from ..checks import number
+
+        value = number(value, name)
+        if value < 0:
+            raise ValueError(f"{name} must be >= 0, got {value}")
+        return value
 
     @property
     def trajectory(self) -> Trajectory | None:
@@ -94,6 +133,9 @@ class Task(abc.ABC):
         self._e = np.zeros(full)
         self._ff = np.zeros(full)
         self._pdot = np.zeros(len(mask))
+        self._drift = np.zeros(full)  # J̇ q̇ (acceleration level)
+        self._acc = np.zeros(full)
+        self._xddot = np.zeros(len(mask))
         if self.trajectory is not None:
             self.trajectory.resize(full)
 
@@ -143,6 +185,51 @@ class Task(abc.ABC):
             self._pdot += self._ff
         return self._J, self._pdot
 
+    # -- acceleration level (qpik.acceleration) ------------------------------------------
+    def acceleration_form(self) -> str | None:
+        """Why this task cannot run at acceleration level, or None when it can."""
+        return None
+
+    def _evaluate_drift(self, q: Array, v: Array) -> None:
+        """Fill self._drift with J̇ q̇ at (q, v) after ``_evaluate`` (the robot's kinematics
+        updated with v and zero acceleration); default: a constant J, no drift."""
+        self._drift[:] = 0.0
+
+    def _feedforward_acceleration(self) -> Array:
+        """ö(t) of the trajectory in the task's coordinates (frame tasks in local axes
+        rotate it)."""
+        return self.trajectory.acceleration(self._time)
+
+    def compute_acceleration(self, q: Array, v: Array) -> tuple[Array, Array]:
+        """(J, ẍ) at (q, v), masked: the resolved-acceleration reference
+
+            ẍ = ö + K_d (ȯ − J q̇) + K_p e − J̇ q̇
+
+        (Luh, Walker and Paul), so that J q̈ = ẍ makes the error obey ë + K_d ė + K_p e
+        = 0; a task that asks a velocity (``asks_velocity``) gets ẍ = K_d (K e − J q̇) −
+        J̇ q̇. Requires the robot's kinematics at (q, v) (:meth:`qpik.Robot.update_motion`).
+        """
+        self._evaluate(q)
+        self._evaluate_drift(q, v)
+        acc = self._acc
+        np.dot(self._J, v, out=acc)
+        kd = self.kd
+        if self.asks_velocity:
+            acc *= -kd
+            acc += (kd * self.gain) * self._e
+        else:
+            acc *= -kd
+            acc += self.kp * self._e
+            if self.trajectory is not None:
+                acc += kd * self._ff
+                acc += self._feedforward_acceleration()
+        acc -= self._drift
+        if self._masked:
+            np.take(acc, self.mask, out=self._xddot)
+            return self._J[self.mask], self._xddot
+        self._xddot[:] = acc
+        return self._J, self._xddot
+
     def error(self, q: Array) -> Array:
         """e(q) of the controlled components (after the last compute's kinematics)."""
         return self._e[self.mask].copy()
@@ -157,4 +244,4 @@ class Task(abc.ABC):
 
     def describe(self) -> dict[str, Any]:
         return {"type": type(self).name, "name": self.name, "dim": self.dim,
-                "gain": self.gain}
+                "gain": self.gain, "kp": self.kp, "kd": self.kd}

@@ -70,6 +70,12 @@ class CenterOfMassTask(Task):
         pin.jacobianCenterOfMass(r.model, r.data, False)
         return r.data.com[0]
 
+    def _evaluate_drift(self, q: Array, v: Array) -> None:
+        # J̇_c q̇: the centre of mass's acceleration at q̈ = 0
+        r = self.robot
+        pin.centerOfMass(r.model, r.data, q, v, np.zeros(r.nv))
+        self._drift[:] = r.data.acom[0]
+
     def _evaluate(self, q: Array) -> None:
         r = self.robot
         self._J[:] = pin.jacobianCenterOfMass(r.model, r.data, False)

@@ -173,6 +173,28 @@ class SwivelTask(Task):
         if self._target is None:
             self._target = swivel_angle(s, e, w, self._ref)
 
+    def _evaluate_drift(self, q: Array, v: Array) -> None:
+        # ψ̈ at q̈ = 0: ∇ψ · p̈ (the three frames' classical accelerations) + ṗᵀ ∇²ψ ṗ, the
+        # curvature term as the central difference of the exact rate ∇ψ(p + hṗ) · ṗ along
+        # the straight line p + hṗ (h moves the points by 1e-7 m: near the arm's straight
+        # pose ψ curves sharply, and the rounding error, ~1e-16·|∇ψ·ṗ|/h, stays ~1e-9).
+        robot = self.robot
+        pts = self.points()
+        vel = [J[:3] @ v for J in self._Jp]
+        acc = [pin.getFrameClassicalAcceleration(robot.model, robot.data, f, LWA).linear
+               for f in self.fids]
+        col = [c[:, None] for c in acc]
+        drift = _swivel_jacobian(*pts, self._ref, *col)[1][0]
+        scale = max(float(np.linalg.norm(c)) for c in vel)
+        if scale > 1e-12:
+            h = 1e-7 / scale
+            cols = [c[:, None] for c in vel]
+            ahead = [p + h * c for p, c in zip(pts, vel, strict=True)]
+            behind = [p - h * c for p, c in zip(pts, vel, strict=True)]
+            drift += (_swivel_jacobian(*ahead, self._ref, *cols)[1][0]
+                      - _swivel_jacobian(*behind, self._ref, *cols)[1][0]) / (2 * h)
+        self._drift[0] = drift
+
     def points(self) -> list[Array]:
         return [self.robot.data.oMf[f].translation for f in self.fids]
 

@@ -173,6 +173,33 @@ class _FrameTask(Task):
             self._J[:] = J[self.rows]
             self._e[:] = e[self.rows]
 
+    def acceleration_form(self) -> str | None:
+        if self.convention == "log":
+            return (f"{self.name}: error='log' has no acceleration-level form here (the "
+                    "derivative of Jlog6 is not built); use error='split'")
+        return None
+
+    def _evaluate_drift(self, q: Array, v: Array) -> None:
+        # J̇ q̇: the frame's classical acceleration at zero q̈, rows [a; α] in base axes
+        # (the time derivative of J q̇ = [v; ω], eqs. 3-16 to 3-18).
+        robot = self.robot
+        a = pin.getFrameClassicalAcceleration(robot.model, robot.data, self.fid, LWA)
+        full = np.concatenate([a.linear, a.angular])
+        if self.mask_axes == "local":  # the components of that in the frame's axes
+            Rt = self.robot.data.oMf[self.fid].rotation.T
+            full[:3], full[3:] = Rt @ full[:3], Rt @ full[3:]
+        self._drift[:] = full[self.rows]
+
+    def _feedforward_acceleration(self) -> Array:
+        acc = super()._feedforward_acceleration()
+        if self.mask_axes != "local":
+            return acc
+        full = np.zeros(6)
+        full[self.rows] = acc
+        Rt = self.robot.data.oMf[self.fid].rotation.T
+        full[:3], full[3:] = Rt @ full[:3], Rt @ full[3:]
+        return full[self.rows]
+
     def deviation(self) -> tuple[float, float]:
         """(position, rotation) distance of the controlled components from the current
         target, at the robot's last frame placements (m, rad)."""

@@ -21,6 +21,7 @@ class JointLimitAvoidance(Task):
     """Descend H(q) = ½ Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², q̄ the middle of the range."""
 
     name = "joint_limit_avoidance"
+    asks_velocity = True  # K·e = −K∇H is a velocity (a descent direction)
 
     def _setup(self, robot) -> None:
         self.full_dim = robot.nv
@@ -85,6 +86,7 @@ class Manipulability(Task):
     """
 
     name = "manipulability"
+    asks_velocity = True
 
     def __init__(self, frame: str | None = None, gain: float = 1.0, rows: str = "all") -> None:
         super().__init__(gain)

@@ -16,6 +16,7 @@ class LinearTask(Task):
     """J qdot = ṗ with constant J (m x nv) and ṗ (its "error" is ṗ itself, gain 1)."""
 
     name = "linear"
+    asks_velocity = True  # ṗ itself is asked
 
     def __init__(self, J: Any, pdot: Any) -> None:
         super().__init__(gain=1.0)

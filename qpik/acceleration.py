@@ -1,0 +1,120 @@
+"""Resolved acceleration control: the hierarchy one derivative up (Luh, Walker and Paul,
+the extension of resolved motion rate control that the chapter closes with).
+
+At acceleration level the unknown is q̈. Each task asks J q̈ = ẍ with the reference of
+:meth:`qpik.tasks.base.Task.compute_acceleration`, ẍ = ö + K_d (ȯ − J q̇) + K_p e − J̇ q̇,
+J̇ q̇ from Pinocchio's classical frame acceleration at q̈ = 0; the levels, weights, strict
+priorities (both methods), α scaling and the least-squares fallback are those of
+:mod:`qpik.hierarchy`, with W weighing q̈ (eq. 3-43; W = M(q), the kinetic-energy
+metric, with ``W="inertia"``).
+
+The controller integrates semi-implicitly, q̇⁺ = q̇ + q̈ dt and q⁺ = q ⊕ q̇⁺ dt, so the
+bounds on q̈ are those of the next velocity q̇⁺ (:func:`acceleration_bounds`): the
+velocity level's position bound one step ahead and ±v_max, with an acceleration limit
+the braking speed that lets it stop the joint at its position limit, and q̇ ± a_max dt;
+where the acceleration limit cannot be met the position and velocity limits win
+(:func:`qpik.limits.within_acceleration`).
+
+Torques are τ = M(q) q̈ + h(q, q̇) (Pinocchio's RNEA); the torque limits |τ| <= τ_max are
+the inequality rows [M; −M] q̈ <= [τ_max − h; τ_max + h] (:func:`torque_rows`), held
+above every task. Where the bounds and the torque limits cannot both hold (a joint too
+fast near its limit for its motor), the bounds win and the rows' status is "relaxed".
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import checks
+from .checks import Array
+from .limits import DEFAULT_GAIN, velocity_bounds, within_acceleration
+from .robot import Robot
+
+LEVELS = ("velocity", "acceleration")
+
+
+def braking_speed(distance: Array, accel_max: Array, dt: float) -> Array:
+    """The largest next velocity q̇⁺ from which braking at accel_max, in steps of dt
+    (q⁺ = q + q̇⁺ dt, then q̇ falling by a dt a step), stops within ``distance``.
+
+    With x = q̇⁺/(a dt) and n = ⌊x⌋ more steps of braking, the travel is (n + 1)(x −
+    n/2)·a dt², continuous and increasing in x; inverting it at u = d/(a dt²) gives
+    n = ⌊(√(1 + 8u) − 1)/2⌋ and x = u/(n + 1) + n/2. On that curve every step brakes
+    by exactly a dt, and one step from the limit (n = 0) it is q̇⁺ = d/dt."""
+    u = np.maximum(distance, 0.0) / (accel_max * dt * dt)
+    n = np.floor(0.5 * (np.sqrt(1.0 + 8.0 * u) - 1.0))
+    return accel_max * dt * (u / (n + 1.0) + 0.5 * n)
+
+
+def acceleration_bounds(q: Array, v: Array, q_min: Array, q_max: Array, v_max: Array,
+                        dt: float, gain: float = DEFAULT_GAIN, margin: float = 0.0,
+                        accel_max: Array | None = None,
+                        out: tuple[Array, Array] | None = None) -> tuple[Array, Array]:
+    """Bounds on q̈ (no validation, tangent-space arrays as :func:`qpik.limits.velocity_bounds`)
+    that keep q and q̇ inside their limits after the step q̇⁺ = q̇ + q̈ dt."""
+    # With an acceleration limit the braking speed replaces the velocity level's gain
+    # line: following that line (the distance halving every step at gain 0.5) would
+    # brake at q̇/(2 dt), beyond a_max at any speed above 2 a_max dt.
+    lo, up = velocity_bounds(q, q_min, q_max, v_max, dt, gain if accel_max is None else 1.0,
+                             margin, out=out)
+    if accel_max is not None:
+        np.minimum(up, braking_speed(q_max - margin - q, accel_max, dt), out=up)
+        np.maximum(lo, -braking_speed(q - q_min - margin, accel_max, dt), out=lo)
+        within_acceleration(lo, up, v, accel_max, dt)
+    lo -= v
+    lo /= dt
+    up -= v
+    up /= dt
+    return lo, up
+
+
+def joint_acceleration_bounds(robot: Robot, q: Any, v: Any, dt: float,
+                              gain: float = DEFAULT_GAIN, margin: float = 0.0,
+                              accel_max: Any = None) -> tuple[Array, Array]:
+    """(lower, upper) bounds on q̈ that keep q and q̇ inside their limits after a step dt
+    (validated form of :func:`acceleration_bounds`)."""
+    q = robot.check_q(q)
+    v = checks.vector(v, "v", robot.nv)
+    dt = checks.number(dt, "dt", positive=True)
+    gain = checks.number(gain, "gain")
+    if not 0.0 < gain <= 1.0:
+        raise ValueError(f"gain must be in (0, 1], got {gain}")
+    margin = checks.number(margin, "margin")
+    if margin < 0:
+        raise ValueError(f"margin must be >= 0, got {margin}")
+    acc = None
+    if accel_max is not None:
+        acc = checks.per_joint(accel_max, "accel_max", robot.nv)
+        if np.any(acc <= 0):
+            raise ValueError(f"accel_max must be positive, got {acc.tolist()}")
+    return acceleration_bounds(q[robot.tangent_index], v, robot.tangent_q_min,
+                               robot.tangent_q_max, robot.v_max, dt, gain, margin, acc)
+
+
+def torque_rows(M: Array, h: Array, tau_max: Array, G: Array, b: Array) -> None:
+    """Fill G (2n x n) and b (2n) with |M q̈ + h| <= τ_max as G q̈ <= b."""
+    n = M.shape[0]
+    G[:n] = M
+    np.negative(M, out=G[n:])
+    np.subtract(tau_max, h, out=b[:n])
+    np.add(tau_max, h, out=b[n:])
+
+
+def check_gains(name: str, kp: float, kd: float, dt: float) -> None:
+    """The error dynamics ë + K_d ė + K_p e = 0, stepped as the controller integrates
+    (ė⁺ = ė + dt ë, e⁺ = e + dt ė⁺), are stable iff K_d dt < 2 and K_p dt² < 4 − 2 K_d dt
+    (Jury's test on their 2x2 step matrix: determinant 1 − K_d dt, trace 2 − K_d dt −
+    K_p dt²). Gains outside that region are refused by name instead of diverging."""
+    if kd * dt >= 2.0 or kp * dt * dt >= 4.0 - 2.0 * kd * dt:
+        raise ValueError(f"task {name!r}: kp = {kp:g}, kd = {kd:g} at dt = {dt:g} s make the "
+                         "acceleration level's error dynamics unstable (needs kd·dt < 2 and "
+                         "kp·dt² < 4 − 2·kd·dt); give the task smaller kp and kd (defaults: "
+                         "kp = gain², kd = 2·gain)")
+
+
+def check_level(level: str) -> str:
+    if level not in LEVELS:
+        raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
+    return level
