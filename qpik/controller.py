@@ -190,7 +190,7 @@ class Controller:
         n = robot.nv
         self._lo, self._up, self._qt = np.empty(n), np.empty(n), np.empty(n)
         self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
-        self._q_shape = (robot.nq,)
+        self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self._last: Solution | None = None
         if self.level == "acceleration" or self.inertia_weighted:
             self._dyn = robot.model.createData()  # M and h, apart from the kinematics
@@ -387,9 +387,13 @@ class Controller:
         """Joint velocity at q for all tasks, their priorities and the limits; at
         acceleration level q̈ and τ at (q, v)."""
         if self.level == "acceleration":
+            v = self._v(v)
             if self._engine is None:
-                self._choose()  # engine='compiled' is refused by name
-            return self._solve_reference(q, self._v(v))
+                self._choose()
+            if self._compiled is not None:
+                self._compiled.solve_acceleration(self._q(q), v, self.time)
+                return self._compiled.solution()
+            return self._solve_reference(q, v)
         if v is not None:
             raise TypeError("solve(q, v): v is the acceleration level's; this controller "
                             "is at level='velocity' (solve(q))")
@@ -410,7 +414,11 @@ class Controller:
         if v is None:
             raise TypeError("at level='acceleration' solve and step take (q, v): the joint "
                             "velocities v are the state too")
-        return checks.vector(v, "v", self.robot.nv)
+        if v.__class__ is np.ndarray and v.shape == self._v_shape and \
+                v.dtype == np.float64 and v.flags.c_contiguous:
+            return v  # the compiled step checks finiteness itself; the reference's bounds
+            # and checks.vector below would say what is wrong
+        return np.ascontiguousarray(checks.vector(v, "v", self.robot.nv), dtype=float)
 
     def _solve_reference(self, q: Any, v: Array | None = None) -> Solution:
         t0 = time.perf_counter()
@@ -418,6 +426,8 @@ class Controller:
                 and q.dtype == np.float64 and np.isfinite(q).all()) or (
                     not self.robot.euclidean and not self.robot.normalized(q)):
             q = self.robot.check_q(q)  # the slow path also explains what is wrong
+        if v is not None and not np.isfinite(v).all():
+            checks.vector(v, "v", self.robot.nv)  # says which entry is not finite
         if self._hierarchy is None:
             self._build()
         if v is None:
@@ -553,7 +563,14 @@ class Controller:
         the step's :class:`Solution` is ``last``. At acceleration level: solve at (q, v)
         and return (q ⊕ q̇⁺ dt, q̇⁺) with q̇⁺ = v + q̈ dt."""
         if self.level == "acceleration":
-            sol = self.solve(q, v)
+            v = self._v(v)
+            if self._engine is None:
+                self._choose()
+            if self._compiled is not None:
+                out = self._compiled.step_acceleration(self._q(q), v, self.time)
+                self.time += self.dt
+                return out
+            sol = self._solve_reference(q, v)
             q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
             self.time += self.dt
             return q_next, sol.qdot

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .acceleration import check_gains
 from .collision import GJK_TOLERANCE, CollisionAvoidance
 from .errors import QpikError
 from .hierarchy import HierarchyResult
@@ -131,8 +132,6 @@ def compiled_robot(robot: Robot) -> Any:
 
 def why_not(controller: Controller) -> str | None:
     """Why ``controller`` cannot run compiled, or None when it can."""
-    if controller.level != "velocity":
-        return "the acceleration level runs on the reference engine"
     if controller.inertia_weighted:
         return "W='inertia' (W = M(q) at every step) runs on the reference engine"
     for entry in controller._entries:
@@ -197,7 +196,8 @@ class CompiledStep:
         params.nullspace = c.method == "nullspace"
         for key in HIERARCHY_OPTIONS:
             setattr(params, key, float(c.options.get(key, _DEFAULTS[key])))
-        params.step_damping = c.dt * c.curvature  # (as Controller._build)
+        params.step_damping = c.dt * c.curvature * (c.dt if c.level == "acceleration"
+                                                    else 1.0)  # (as Controller._build)
         accel = np.zeros(0) if c.accel_max is None else c.accel_max
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,
                                    r.tangent_q_min, r.tangent_q_max, r.v_max, c.limit_gain,
@@ -215,6 +215,8 @@ class CompiledStep:
         for group in c._collisions:
             level = sum(1 for p in prios if p < group.priority)  # as Controller does
             self.core.add_collision(compiled_collision_group(group, level))
+        if c.level == "acceleration":
+            self.core.set_acceleration(np.zeros(0) if c._tau_max is None else c._tau_max)
         self.core.finalize()
         self._last: Solution | None = None
         self._last_solves = -1
@@ -271,6 +273,9 @@ class CompiledStep:
     def _push(self, i: int, t: Task) -> None:
         core = self.core
         core.set_gain(i, t.gain)
+        if self.controller.level == "acceleration":
+            check_gains(t.name, t.kp, t.kd, self.controller.dt)
+            core.set_acceleration_gains(i, t.kp, t.kd, t.asks_velocity)
         if isinstance(t, _FrameTask):
             core.set_frame_target(i, *_pose(t))
         elif isinstance(t, PostureTask):
@@ -314,6 +319,17 @@ class CompiledStep:
         self.core.step_into(q, t, out)
         return out
 
+    def solve_acceleration(self, q: np.ndarray, v: np.ndarray, t: float) -> None:
+        if self._dirty[0]:
+            self._refresh(q)
+        self._q_out, self._v_out = np.empty(q.shape[0]), np.empty(v.shape[0])
+        self.core.step_acceleration_into(q, v, t, self._q_out, self._v_out)
+
+    def step_acceleration(self, q: np.ndarray, v: np.ndarray,
+                          t: float) -> tuple[np.ndarray, np.ndarray]:
+        self.solve_acceleration(q, v, t)
+        return self._q_out, self._v_out
+
     def fast_step(self):
         """``Controller.step`` for this twin, as lean as Python allows: q goes to C++ as
         it is (float64, contiguous: else TypeError, and the caller takes the slow path
@@ -356,6 +372,8 @@ class CompiledStep:
                                   res.method_used, res.solver, res.message,
                                   res.level_status, res, engine="compiled",
                                   stalled=stalled, solve_status=res.status)
+            if self.controller.level == "acceleration":
+                self._last.qddot, self._last.tau = c.qddot, c.tau
             if c.min_group >= 0:
                 group = self.controller._collisions[c.min_group]
                 self._last.min_distance = c.min_distance

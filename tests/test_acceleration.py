@@ -232,15 +232,19 @@ def test_bad_input_at_acceleration_level():
     with pytest.raises(ValueError, match="v must"):
         c.solve(r.home, np.zeros(3))
     with pytest.raises(PlantError, match="link1"):
-        qpik.Controller(robot("srs7"), 1e-3, level="acceleration")
+        qpik.Controller(robot("planar3r"), 1e-3, level="acceleration")
     with pytest.raises(ValueError, match="unstable"):
         c2 = qpik.Controller(r, 1e-3, level="acceleration")
         c2.add_task(qpik.PoseTask(gain=1000.0))
         c2.solve(r.home, np.zeros(r.nv))
-    with pytest.raises(EngineError, match="acceleration level"):
-        c3 = qpik.Controller(r, 1e-3, level="acceleration", engine="compiled")
+    with pytest.raises(EngineError, match="W='inertia'"):
+        c3 = qpik.Controller(r, 1e-3, level="acceleration", engine="compiled", W="inertia")
         c3.add_task(qpik.PoseTask())
         c3.solve(r.home, np.zeros(r.nv))
+    with pytest.raises(ValueError, match="unstable"):  # the compiled step checks them too
+        c5 = qpik.Controller(r, 1e-3, level="acceleration", engine="compiled")
+        c5.add_task(qpik.PoseTask(gain=1000.0))
+        c5.solve(r.home, np.zeros(r.nv))
     with pytest.raises(TypeError, match="level='velocity'"):
         c4 = qpik.Controller(r, 1e-3)
         c4.add_task(qpik.PoseTask())
@@ -260,3 +264,53 @@ def test_the_panda_circle_on_the_plant(mode):
     assert m["limit_violations"] == 0
     assert m["torque_saturation_fraction"] == 0.0
     assert m["task_errors_max"]["elbow swivel"] < np.radians(1.0)
+
+
+def _loop(c, q, v, steps):
+    out = []
+    for _ in range(steps):
+        q, v = c.step(q, v)
+        sol = c.last
+        out.append(np.concatenate([q, v, sol.qddot, sol.tau]))
+    return np.array(out), sol
+
+
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_the_compiled_acceleration_step_equals_the_reference(method):
+    """Every task type at acceleration level, bounds and torque rows binding on some
+    steps: the compiled step's q, v, q̈ and τ equal the reference's along the loop."""
+    r = robot("panda")
+    runs = {}
+    for engine in ("compiled", "reference"):
+        c = qpik.Controller(r, 1e-3, level="acceleration", method=method, engine=engine,
+                            accel_max=np.full(r.nv, 30.0))
+        hand = c.add_task(qpik.PoseTask(mask=[0, 1, 2, 3, 4], mask_axes="local", gain=12.0))
+        hand.follow(Circle(radius=0.15, comps=(1, 2), period=0.8, ramp=0.2))
+        c.add_task(qpik.CenterOfMassTask(gain=2.0, mask=[0]), 0, weight=0.5)
+        c.add_task(qpik.SwivelTask(gain=6.0), 1)
+        posture = c.add_task(qpik.PostureTask(gain=3.0), 2)
+        posture.follow(Sine(amplitude=0.3, component=6, period=0.7))
+        c.add_task(qpik.JointLimitAvoidance(gain=1.0), 2, weight=0.1)
+        runs[engine] = _loop(c, r.home.copy(), np.zeros(r.nv), 600)
+        assert c.engine == engine
+    (a, sol_c), (b, sol_r) = runs["compiled"], runs["reference"]
+    # the QPs of steps with active bounds are solved by different backends (eiquadprog,
+    # the reference's own): they agree to ~1e-7 relative, not to the last digit
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
+    assert sol_c.status == sol_r.status
+
+
+def test_compiled_torque_rows_bind_as_the_reference():
+    r = robot("panda")
+    taus = {}
+    for engine in ("compiled", "reference"):
+        c = qpik.Controller(r, 1e-3, level="acceleration", engine=engine)
+        hand = c.add_task(qpik.PositionTask(gain=1.0))
+        hand.kp, hand.kd = 4e5, 0.0
+        hand.target = r.frame_pose(r.home).translation + np.array([0.3, 0.0, 0.0])
+        sol = c.solve(r.home, np.zeros(r.nv))
+        taus[engine] = (sol.tau, sol.status, sol.qddot)
+    np.testing.assert_allclose(taus["compiled"][0], taus["reference"][0], atol=1e-7)
+    np.testing.assert_allclose(taus["compiled"][2], taus["reference"][2], atol=1e-7)
+    assert taus["compiled"][1] == taus["reference"][1]
+    assert np.all(np.abs(taus["compiled"][0]) <= np.array(r.model.effortLimit) * (1 + 1e-9))

@@ -58,16 +58,21 @@ def test_synthetic_chain_kinematics():
     assert r.nv == 14 and r.elbow == "link7"
 
 
-def test_placo_solves_the_same_problem_as_qpik_in_its_form():
-    """PlaCo (its own environment, a subprocess) on the moving-target Panda: its joint
-    velocities equal qpik compiled's on PlaCo's formulation (split pose error, limits
-    without gain, the same weights and damping)."""
+def placo_python() -> str:
     python = os.environ.get("QPIK_PLACO_PYTHON")
     if not python:
         msg = "PlaCo's environment not given: set QPIK_PLACO_PYTHON (see the README)"
         if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
             pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
         pytest.skip(msg)
+    return python
+
+
+def test_placo_solves_the_same_problem_as_qpik_in_its_form():
+    """PlaCo (its own environment, a subprocess) on the moving-target Panda: its joint
+    velocities equal qpik compiled's on PlaCo's formulation (split pose error, limits
+    without gain, the same weights and damping)."""
+    python = placo_python()
     res = scenarios.peer("inactive", [], steps=100, warmup=5, placo_python=python)
     row = next(r for r in res["rows"] if r["system"] == "placo")
     assert row["max_velocity_difference"] <= 1e-6 and row["version"] == "0.10.2"
@@ -91,3 +96,17 @@ def test_the_collision_bench_runs_qpik_and_mink_on_one_scene():
             assert row["min_distance_m"] >= res["d_s"] - 1e-6
     free = res["scenes"]["moving ball, hand circle"]
     assert free[0]["hand_error_max_m"] < 1e-5 < free[2]["hand_error_max_m"]  # no feedforward
+
+
+def test_the_dynamics_bench_times_both_levels_and_placo():
+    """The acceleration-level bench: the reference replays the compiled step's q̈ (the
+    same recorded states), PlaCo's DynamicsSolver runs on them in its environment."""
+    from qpik.bench.dynamics import dynamics
+
+    res = dynamics(steps=60, warmup=10, placo_python=placo_python())
+    rows = {r["system"]: r for r in res["rows"]}
+    assert rows["qpik reference, acceleration"]["max_qdd_difference"] < 1e-8
+    assert rows["qpik compiled, acceleration"]["cpp_median_us"] > 0
+    assert rows["qpik compiled, velocity"]["median_us"] > 0
+    placo = rows["placo DynamicsSolver"]
+    assert placo["version"] == "0.10.2" and placo["median_us"] > 0

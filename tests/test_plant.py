@@ -107,7 +107,7 @@ def test_torque_limits_saturate_and_are_counted():
 
 def test_bad_robots_and_inputs_are_named(tmp_path):
     with pytest.raises(PlantError, match=r"link 'link1' .* has no inertia"):
-        MujocoPlant(robot("srs7"), 1e-3)
+        MujocoPlant(robot("planar3r"), 1e-3)
     with pytest.raises(PlantError, match="fixed-base"):
         MujocoPlant(robot("talos"), 1e-3)
     panda = robot("panda")
@@ -149,5 +149,5 @@ def test_cli_sim(capsys):
     for key in ("tracking_error_max", "tracking_error_rms", "limit_violations",
                 "torque_saturation_fraction"):
         assert key in m
-    assert main(["sim", "elbow_swing", "--steps", "10"]) == 2
+    assert main(["sim", "planar3r_redundant", "--steps", "10"]) == 2
     assert "has no inertia" in capsys.readouterr().err

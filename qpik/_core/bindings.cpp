@@ -309,6 +309,28 @@ NB_MODULE(_compiled, m) {
              c.step(q, t, out);
              return out;
            }, "q"_a.noconvert(), "t"_a)
+      .def("set_acceleration", &Controller::set_acceleration, "tau_max"_a)
+      .def("set_acceleration_gains", [](Controller& c, int i, double kp, double kd,
+                                        bool asks_velocity) {
+        auto& t = c.task(i);
+        t.kp = kp;
+        t.kd = kd;
+        t.asks_velocity = asks_velocity;
+      })
+      .def("step_acceleration_into", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q,
+                                        const Eigen::Ref<const qpik::Vec>& v, double t,
+                                        Eigen::Ref<qpik::Vec> q_out, Eigen::Ref<qpik::Vec> v_out) {
+             check_q(c.robot(), q);
+             if (v.size() != c.robot().nv() || !v.allFinite())
+               throw std::invalid_argument("v must be " + std::to_string(c.robot().nv()) +
+                                           " finite joint velocities");
+             if (q_out.size() != q.size() || v_out.size() != v.size())
+               throw std::invalid_argument("q_out and v_out must have q's and v's sizes");
+             c.step_acceleration(q, v, t, q_out, v_out);
+           }, "q"_a.noconvert(), "v"_a.noconvert(), "t"_a, "q_out"_a.noconvert(),
+           "v_out"_a.noconvert())
+      .def_prop_ro("qddot", [](const Controller& c) { return qpik::Vec(c.qddot()); })
+      .def_prop_ro("tau", [](const Controller& c) { return qpik::Vec(c.tau()); })
       .def_prop_ro("qdot", [](const Controller& c) { return qpik::Vec(c.result().qdot); })
       .def_prop_ro("status", [](const Controller& c) {
         return std::string(qpik::status_name(c.result().status));

@@ -134,8 +134,9 @@ void Controller::finalize() {
   int rows = 0;
   for (const auto& g : collisions_) rows += g->max_rows();
   for (const auto& g : supports_) rows += g->max_rows();
+  if (tau_max_.size()) rows += 2 * n;
   hierarchy_->reserve_rows(rows);
-  inequalities_.reserve(collisions_.size() + supports_.size());
+  inequalities_.reserve(collisions_.size() + supports_.size() + 1);
   monitor_.resize(static_cast<std::size_t>(n_levels));
 }
 
@@ -156,6 +157,14 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
   }
   if (!collisions_.empty() || !supports_.empty()) inequality_rows_(t);
   const auto t2 = Clock::now();
+  resolve_(t);
+  qdot_prev_ = result_.qdot;
+  const auto t3 = Clock::now();
+  timing_ = {seconds(t0, t1), seconds(t1, t2), seconds(t2, t3), seconds(t0, t3)};
+  return result_.qdot;
+}
+
+void Controller::resolve_(double t) {
   bool finite = true;
   for (const auto& L : levels_) finite = finite && L.p.allFinite();
   if (!finite)
@@ -163,11 +172,67 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
   else
     hierarchy_->solve(levels_, weights_, lo_, up_, result_, inequalities_);
   monitor_.update(t, result_.level_status, levels_, result_.residuals);
-  qdot_prev_ = result_.qdot;
   ++solves_;
+}
+
+void Controller::set_acceleration(const Vec& tau_max) {
+  const int n = robot_->nv();
+  acceleration_ = true;
+  tau_max_ = tau_max;
+  M_ = Mat::Zero(n, n);
+  h_ = qddot_ = tau_ = Vec::Zero(n);
+  if (tau_max_.size()) {
+    G_ = Mat::Zero(2 * n, n);
+    b_ = Vec::Zero(2 * n);
+  }
+  hierarchy_.reset();
+}
+
+const Vec& Controller::solve_acceleration(const Eigen::Ref<const Vec>& q,
+                                          const Eigen::Ref<const Vec>& v, double t) {
+  // (Controller._solve_reference at level="acceleration")
+  const auto t0 = Clock::now();
+  if (!hierarchy_) finalize();
+  const int n = robot_->nv();
+  robot_->update_motion(q, v);
+  const auto t1 = Clock::now();
+  for (auto& e : entries_) {
+    auto& L = levels_[static_cast<std::size_t>(e.level)];
+    const int m = e.task->dim();
+    e.task->compute_acceleration(*robot_, q, v, t, L.J.middleRows(e.row, m),
+                                 L.p.segment(e.row, m));
+  }
+  if (limits_.enabled) {
+    robot_->tangent(q, qt_);
+    acceleration_bounds(qt_, v, limits_.q_min, limits_.q_max, limits_.v_max, dt_,
+                        limits_.gain, limits_.margin, limits_.accel_max, lo_, up_);
+  }
+  robot_->dynamics(q, v, M_, h_);
+  inequalities_.clear();
+  if (tau_max_.size()) {  // |M q̈ + h| <= τ_max (acceleration.torque_rows)
+    G_.topRows(n) = M_;
+    G_.bottomRows(n) = -M_;
+    b_.head(n) = tau_max_ - h_;
+    b_.tail(n) = tau_max_ + h_;
+    inequalities_.push_back({0, &G_, &b_, 2 * n});
+  }
+  const auto t2 = Clock::now();
+  resolve_(t);
+  qddot_ = result_.qdot;
+  tau_.noalias() = M_ * qddot_;
+  tau_ += h_;
+  result_.qdot = v + qddot_ * dt_;
   const auto t3 = Clock::now();
   timing_ = {seconds(t0, t1), seconds(t1, t2), seconds(t2, t3), seconds(t0, t3)};
-  return result_.qdot;
+  return qddot_;
+}
+
+void Controller::step_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                                   double t, Eigen::Ref<Vec> q_next, Eigen::Ref<Vec> v_next) {
+  solve_acceleration(q, v, t);
+  v_next = result_.qdot;
+  dv_ = v_next * dt_;
+  robot_->integrate(q, dv_, q_next);
 }
 
 void Controller::nonfinite_() {

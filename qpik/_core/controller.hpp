@@ -69,6 +69,19 @@ class Controller {
   const Vec& solve(const Eigen::Ref<const Vec>& q, double t);
   void step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> q_next);
 
+  // The acceleration level (qpik/acceleration.py), set before finalize: the hierarchy
+  // in q̈ with τ = M q̈ + h, |τ| <= tau_max as rows above every level (empty: none).
+  void set_acceleration(const Vec& tau_max);
+  bool acceleration() const { return acceleration_; }
+  // q̈ at (q, v); result().qdot is then the next velocity v + q̈ dt.
+  const Vec& solve_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                                double t);
+  // solve_acceleration, then v_next = v + q̈ dt and q_next = q ⊕ v_next dt.
+  void step_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                         double t, Eigen::Ref<Vec> q_next, Eigen::Ref<Vec> v_next);
+  const Vec& qddot() const { return qddot_; }
+  const Vec& tau() const { return tau_; }
+
   const HierarchyResult& result() const { return result_; }
   const Vec& lower() const { return lo_; }
   const Vec& upper() const { return up_; }
@@ -92,6 +105,8 @@ class Controller {
     int row = 0;
   };
   void nonfinite_();
+  // The hierarchy on the filled levels and bounds, the progress record (both levels).
+  void resolve_(double t);
 
   std::shared_ptr<Robot> robot_;
   double dt_;
@@ -110,6 +125,10 @@ class Controller {
   std::vector<std::unique_ptr<CollisionGroup>> collisions_;
   std::vector<std::unique_ptr<SupportPolygon>> supports_;
   std::vector<Inequality> inequalities_;
+  bool acceleration_ = false;
+  Vec tau_max_, h_, qddot_, tau_;
+  Mat M_, G_;
+  Vec b_;
   double min_distance_ = std::numeric_limits<double>::infinity();
   int min_group_ = -1, min_pair_ = -1;
   void inequality_rows_(double t);

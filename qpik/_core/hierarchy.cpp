@@ -74,9 +74,7 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
   out.inequality_status.clear();
   bool rows = false;
   for (const auto& grp : inequalities) rows = rows || grp.m > 0;
-  if (rows) {  // (hierarchy.Hierarchy.solve_trusted)
-    if (p_.nullspace)
-      throw std::invalid_argument("method='nullspace' has no inequalities: use method='qp'");
+  if (rows && !p_.nullspace) {  // (hierarchy.Hierarchy.solve_trusted)
     out.method_used = "qp";
     cascade_.solve(weighted_, lo, up, cres_, inequalities);
     take_cascade_(lv, out);
@@ -90,7 +88,16 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
       const double su = 1e-12 * std::max(1.0, std::isfinite(up[i]) ? std::abs(up[i]) : 0.0);
       ok = x_[i] >= lo[i] - sl && x_[i] <= up[i] + su;
     }
+    // the closed form must keep the inequality rows too (the torque limits)
+    for (const auto& grp : inequalities) {
+      for (int r = 0; r < grp.m && ok; ++r) {
+        const double h = (*grp.h)[r];
+        const double sh = 1e-12 * std::max(1.0, std::isfinite(h) ? std::abs(h) : 0.0);
+        ok = grp.G->row(r).dot(x_) <= h + sh;
+      }
+    }
     if (ok) {
+      out.inequality_status.assign(inequalities.size(), Status::optimal);
       out.qdot = x_;
       clip(out.qdot, lo, up);
       finish_(lv, out);
@@ -108,6 +115,11 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
       return;
     }
     out.method_used = "qp (the nullspace solution left the bounds)";
+    if (rows) {
+      cascade_.solve(weighted_, lo, up, cres_, inequalities);
+      take_cascade_(lv, out);
+      return;
+    }
   } else {
     out.method_used = "qp";
     if (!bounds_were_active_) {

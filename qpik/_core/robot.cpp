@@ -6,11 +6,13 @@
 
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/center-of-mass.hpp>
+#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/model.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/parsers/urdf.hpp>
 
 #include "robot_impl.hpp"
@@ -85,6 +87,8 @@ Robot::Robot(const std::string& urdf_xml, const std::string& base,
   impl_->model = build(urdf_xml, base, locked_names, locked_values);
   const auto& m = impl_->model;
   impl_->data = pinocchio::Data(m);
+  impl_->dyn = pinocchio::Data(m);
+  impl_->zero = Eigen::VectorXd::Zero(m.nv);
   revolute_.assign(static_cast<std::size_t>(m.nv), false);
   tangent_index_ = Eigen::VectorXi::Zero(m.nv);
   for (pinocchio::JointIndex j = 1; j < m.joints.size(); ++j) {
@@ -148,6 +152,34 @@ std::vector<int> Robot::support(int fid) const {
 void Robot::update(const Eigen::Ref<const Vec>& q) {
   pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
   pinocchio::updateFramePlacements(impl_->model, impl_->data);
+}
+
+void Robot::update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v) {
+  pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
+  pinocchio::forwardKinematics(impl_->model, impl_->data, q, v, impl_->zero);
+  pinocchio::updateFramePlacements(impl_->model, impl_->data);
+}
+
+void Robot::frame_drift(int fid, Vec3& linear, Vec3& angular) const {
+  const pinocchio::Motion a = pinocchio::getFrameClassicalAcceleration(
+      impl_->model, impl_->data, static_cast<pinocchio::FrameIndex>(fid),
+      pinocchio::LOCAL_WORLD_ALIGNED);
+  linear = a.linear();
+  angular = a.angular();
+}
+
+void Robot::com_drift(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                      Vec3& a) {
+  pinocchio::centerOfMass(impl_->model, impl_->data, q, v, impl_->zero);
+  a = impl_->data.acom[0];
+}
+
+void Robot::dynamics(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                     Mat& M, Vec& h) {
+  pinocchio::crba(impl_->model, impl_->dyn, q);
+  M = impl_->dyn.M;
+  M.triangularView<Eigen::StrictlyLower>() = M.transpose();  // CRBA fills the upper part
+  h = pinocchio::nonLinearEffects(impl_->model, impl_->dyn, q, v);
 }
 
 const Mat3& Robot::rotation(int fid) const {

@@ -59,6 +59,19 @@ class Robot {
 
   // Joint Jacobians and frame placements at q (the step's one kinematics pass).
   void update(const Eigen::Ref<const Vec>& q);
+  // update(q), and the joint velocities v with zero acceleration (the acceleration
+  // level's kinematics: frame velocities and drifts J̇ v).
+  void update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v);
+  // After update_motion(): a frame's classical acceleration at q̈ = 0 in base axes,
+  // J̇ v = [a; α] (Pinocchio's getFrameClassicalAcceleration).
+  void frame_drift(int fid, Vec3& linear, Vec3& angular) const;
+  // The centre of mass's acceleration at q̈ = 0, J̇_c v (recomputes the kinematics at
+  // (q, v, 0), as tasks/com.py).
+  void com_drift(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v, Vec3& a);
+  // The joint-space inertia M(q) (symmetric) and h(q, v) = RNEA(q, v, 0), on data of
+  // their own (sized once: M nv x nv, h nv).
+  void dynamics(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v, Mat& M,
+                Vec& h);
   // After update(): placement of a frame in the base frame.
   const Mat3& rotation(int fid) const;
   const Vec3& translation(int fid) const;

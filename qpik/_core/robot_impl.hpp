@@ -23,6 +23,8 @@ Eigen::VectorXd locked_configuration(const pinocchio::Model& full,
 struct Robot::Impl {
   pinocchio::Model model;
   pinocchio::Data data;
+  pinocchio::Data dyn;  // M and h, apart from the kinematics (controller.py's _dyn)
+  Eigen::VectorXd zero;  // q̈ = 0 for the drifts J̇ q̇
 };
 
 }  // namespace qpik

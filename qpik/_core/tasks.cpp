@@ -81,7 +81,8 @@ void Trajectory::acceleration(double t, Eigen::Ref<Vec> a) const {
 Task::Task(int full_dim, int nv, double gain_, std::vector<int> mask)
     : gain(gain_), full_dim_(full_dim), nv_(nv), mask_(std::move(mask)),
       J_(Mat::Zero(full_dim, nv)), e_(Vec::Zero(full_dim)), ff_(Vec::Zero(full_dim)),
-      o_(Vec::Zero(full_dim)), v_(Vec::Zero(full_dim)) {
+      o_(Vec::Zero(full_dim)), v_(Vec::Zero(full_dim)), drift_(Vec::Zero(full_dim)),
+      acc_ff_(Vec::Zero(full_dim)), acc_(Vec::Zero(full_dim)) {
   if (mask_.empty())
     for (int i = 0; i < full_dim; ++i) mask_.push_back(i);
 }
@@ -96,6 +97,37 @@ void Task::compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
     const int r = mask_[i];
     J.row(static_cast<Eigen::Index>(i)) = J_.row(r);
     pdot[static_cast<Eigen::Index>(i)] = gain * e_[r] + (ff ? ff_[r] : 0.0);
+  }
+}
+
+void Task::evaluate_drift(Robot&, const Eigen::Ref<const Vec>&, const Eigen::Ref<const Vec>&) {
+  drift_.setZero();
+}
+
+void Task::feedforward_acceleration(const Robot&, double t) { trajectory.acceleration(t, acc_ff_); }
+
+void Task::compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
+                                const Eigen::Ref<const Vec>& v, double t, Eigen::Ref<Mat> J,
+                                Eigen::Ref<Vec> xdd) {
+  evaluate(robot, q, t);
+  evaluate_drift(robot, q, v);
+  acc_.noalias() = J_ * v;
+  acc_ *= -kd;
+  if (asks_velocity) {
+    acc_ += (kd * gain) * e_;
+  } else {
+    acc_ += kp * e_;
+    if (trajectory.active()) {
+      acc_ += kd * ff_;
+      feedforward_acceleration(robot, t);
+      acc_ += acc_ff_;
+    }
+  }
+  acc_ -= drift_;
+  for (std::size_t i = 0; i < mask_.size(); ++i) {
+    const int r = mask_[i];
+    J.row(static_cast<Eigen::Index>(i)) = J_.row(r);
+    xdd[static_cast<Eigen::Index>(i)] = acc_[r];
   }
 }
 
@@ -152,6 +184,31 @@ void FrameTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, dou
   e_ = e6_.segment(first_, full_dim_);
 }
 
+void FrameTask::task_rows(const Robot& robot, Eigen::Matrix<double, 6, 1>& x,
+                          Eigen::Ref<Vec> out) const {
+  if (local_) {  // the components in the frame's axes (tasks/frame.py)
+    const Mat3 Rtr = robot.rotation(fid_).transpose();
+    x.head<3>() = (Rtr * x.head<3>()).eval();
+    x.tail<3>() = (Rtr * x.tail<3>()).eval();
+  }
+  out = x.segment(first_, full_dim_);
+}
+
+void FrameTask::evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>&,
+                               const Eigen::Ref<const Vec>&) {
+  Vec3 lin, ang;
+  robot.frame_drift(fid_, lin, ang);  // J̇ v: the classical acceleration at q̈ = 0
+  e6_ << lin, ang;  // e6_ is free again once evaluate() has filled e_
+  task_rows(robot, e6_, drift_);
+}
+
+void FrameTask::feedforward_acceleration(const Robot& robot, double t) {
+  trajectory.acceleration(t, o_);
+  off6_.setZero();
+  off6_.segment(first_, full_dim_) = o_;
+  task_rows(robot, off6_, acc_ff_);
+}
+
 // -- ComTask -----------------------------------------------------------------------------
 ComTask::ComTask(int nv, double gain_, std::vector<int> mask, const Vec3& target)
     : Task(3, nv, gain_, std::move(mask)), c_t_(target), c_(Vec3::Zero()) {}
@@ -164,6 +221,12 @@ void ComTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double 
     e_ += o_;
     ff_ = v_;
   }
+}
+
+void ComTask::evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
+                             const Eigen::Ref<const Vec>& v) {
+  robot.com_drift(q, v, a_);
+  drift_ = a_;
 }
 
 // -- PostureTask -------------------------------------------------------------------------
@@ -190,6 +253,22 @@ void PostureTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, d
 }
 
 // -- SwivelTask --------------------------------------------------------------------------
+namespace {
+// The shoulder–wrist axis u (|w − s| = L), the elbow's offset b = e − s, its part d
+// normal to the axis and the reference's r: what ψ = atan2(u·(r × d), r·d) is made of.
+struct SwivelGeometry {
+  SwivelGeometry(const Vec3& s, const Vec3& el, const Vec3& w, const Vec3& ref)
+      : L((w - s).norm()), u((w - s) / L), b(el - s), ub(u.dot(b)), d(b - ub * u),
+        refu(ref.dot(u)), r(ref - refu * u) {}
+  double L;
+  Vec3 u, b;
+  double ub;
+  Vec3 d;
+  double refu;
+  Vec3 r;
+};
+}  // namespace
+
 SwivelTask::SwivelTask(int nv, double gain_, std::array<int, 3> fids, const Vec3& ref,
                        double target)
     : Task(1, nv, gain_, {}), fids_(fids), ref_(ref), target_(target),
@@ -203,14 +282,9 @@ void SwivelTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, doub
   const Vec3& el = robot.translation(fids_[1]);
   const Vec3& w = robot.translation(fids_[2]);
   // ψ = atan2(u·(r × d), r·d) and its gradient by the chain rule (tasks/elbow.py).
-  const Vec3 a = w - s;
-  const double L = a.norm();
-  const Vec3 u = a / L;
-  const Vec3 b = el - s;
-  const double ub = u.dot(b);
-  const Vec3 d = b - ub * u;
-  const double refu = ref_.dot(u);
-  const Vec3 r = ref_ - refu * u;
+  const SwivelGeometry g(s, el, w, ref_);
+  const Vec3 &u = g.u, &b = g.b, &d = g.d, &r = g.r;
+  const double L = g.L, ub = g.ub, refu = g.refu;
   da_ = Jp_[2].topRows<3>() - Jp_[0].topRows<3>();
   db_ = Jp_[1].topRows<3>() - Jp_[0].topRows<3>();
   row_.noalias() = u.transpose() * da_;  // du = (I − uuᵀ) da / L
@@ -248,6 +322,53 @@ void SwivelTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, doub
   }
   const double diff = goal - angle_;
   e_[0] = std::atan2(std::sin(diff), std::cos(diff));  // wrapped to (−π, π]
+}
+
+namespace {
+// ∇ψ · [ṡ; ė; ẇ]: the chain rule of SwivelTask::evaluate for one column of point rates
+// (tasks/elbow.py's _swivel_jacobian with 3 x 1 Jacobians).
+double swivel_rate(const Vec3& s, const Vec3& el, const Vec3& w, const Vec3& ref,
+                   const Vec3& vs, const Vec3& ve, const Vec3& vw) {
+  const SwivelGeometry g(s, el, w, ref);
+  const Vec3 &u = g.u, &b = g.b, &d = g.d, &r = g.r;
+  const double L = g.L, ub = g.ub, refu = g.refu;
+  const Vec3 da = vw - vs, db = ve - vs;
+  const Vec3 du = (da - u * u.dot(da)) / L;
+  const Vec3 dd = db - u * (u.dot(db) + b.dot(du)) - ub * du;
+  const Vec3 dr = -refu * du - u * ref.dot(du);
+  const Vec3 rxd = r.cross(d);
+  const double x = r.dot(d), y = u.dot(rxd);
+  const double rho2 = x * x + y * y;
+  if (rho2 < 1e-18 || L < 1e-9) return 0.0;
+  const double dx = d.dot(dr) + r.dot(dd);
+  const double dy = rxd.dot(du) + d.cross(u).dot(dr) + u.cross(r).dot(dd);
+  return (x * dy - y * dx) / rho2;
+}
+}  // namespace
+
+void SwivelTask::evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>&,
+                                const Eigen::Ref<const Vec>& v) {
+  // ψ̈ at q̈ = 0: ∇ψ · p̈ + ṗᵀ ∇²ψ ṗ, the curvature term a central difference of the
+  // rate along p + hṗ, h moving the points by 1e-7 m (tasks/elbow.py).
+  std::array<Vec3, 3> p, vel, acc;
+  Vec3 ang;
+  double scale = 0.0;
+  for (std::size_t i = 0; i < 3; ++i) {
+    p[i] = robot.translation(fids_[i]);
+    vel[i].noalias() = Jp_[i].topRows<3>() * v;
+    robot.frame_drift(fids_[i], acc[i], ang);
+    scale = std::max(scale, vel[i].norm());
+  }
+  double drift = swivel_rate(p[0], p[1], p[2], ref_, acc[0], acc[1], acc[2]);
+  if (scale > 1e-12) {
+    const double h = 1e-7 / scale;
+    const double ahead = swivel_rate(p[0] + h * vel[0], p[1] + h * vel[1], p[2] + h * vel[2],
+                                     ref_, vel[0], vel[1], vel[2]);
+    const double behind = swivel_rate(p[0] - h * vel[0], p[1] - h * vel[1],
+                                      p[2] - h * vel[2], ref_, vel[0], vel[1], vel[2]);
+    drift += (ahead - behind) / (2.0 * h);
+  }
+  drift_[0] = drift;
 }
 
 // -- JointLimitTask ----------------------------------------------------------------------

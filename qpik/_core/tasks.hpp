@@ -44,18 +44,34 @@ class Task {
   // The task's rows: J (dim x nv) and ṗ = (K·e + ṗ_ff)[mask].
   void compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot);
+  // The acceleration level's rows (Task.compute_acceleration): J and
+  // ẍ = (ö + K_d (ȯ − J v) + K_p e − J̇ v)[mask], or for a task that asks a velocity
+  // (K_d (K e − J v) − J̇ v)[mask]; the robot's kinematics from update_motion(q, v).
+  void compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
+                            const Eigen::Ref<const Vec>& v, double t, Eigen::Ref<Mat> J,
+                            Eigen::Ref<Vec> xdd);
   int dim() const { return static_cast<int>(mask_.size()); }
   // A scalar the task reports (swivel angle, manipulability); NaN otherwise.
   virtual double value() const;
 
   double gain;
   Trajectory trajectory;
+  // Acceleration-level gains (resolved by the Python layer: Task.kp, Task.kd) and
+  // whether K·e is a velocity asked for (Task.asks_velocity).
+  double kp = 0.0, kd = 0.0;
+  bool asks_velocity = false;
 
  protected:
+  // J̇ v into drift_, after evaluate(); default: a constant J.
+  virtual void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
+                              const Eigen::Ref<const Vec>& v);
+  // ö(t) in the task's coordinates into acc_ff_.
+  virtual void feedforward_acceleration(const Robot& robot, double t);
+
   int full_dim_, nv_;
   std::vector<int> mask_;
   Mat J_;
-  Vec e_, ff_, o_, v_;
+  Vec e_, ff_, o_, v_, drift_, acc_ff_, acc_;
 };
 
 // Frame tasks (twin of tasks/frame.py): rows [first, first + full_dim) of the pose.
@@ -69,7 +85,15 @@ class FrameTask : public Task {
   }
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
 
+ protected:
+  void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
+                      const Eigen::Ref<const Vec>& v) override;
+  void feedforward_acceleration(const Robot& robot, double t) override;
+
  private:
+  // The 6-vector x (rows [lin; ang], base axes) in the frame's axes when local, then
+  // rows [first, first + full_dim) into out.
+  void task_rows(const Robot& robot, Eigen::Matrix<double, 6, 1>& x, Eigen::Ref<Vec> out) const;
   int fid_, first_;
   bool log_, local_;
   Mat3 R_t = Mat3::Identity();
@@ -86,8 +110,12 @@ class ComTask : public Task {
   void set_target(const Vec3& target) { c_t_ = target; }
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
 
+ protected:
+  void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
+                      const Eigen::Ref<const Vec>& v) override;
+
  private:
-  Vec3 c_t_, c_;
+  Vec3 c_t_, c_, a_;
 };
 
 // Posture (twin of tasks/posture.py): e = q_ref ⊖ q (+ offset), J = I.
@@ -111,6 +139,10 @@ class SwivelTask : public Task {
   }
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
   double value() const override { return angle_; }
+
+ protected:
+  void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
+                      const Eigen::Ref<const Vec>& v) override;
 
  private:
   std::array<int, 3> fids_;

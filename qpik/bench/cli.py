@@ -9,7 +9,8 @@ from typing import Any
 
 from ..backends import available_solvers
 
-SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision", "ik")
+SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision", "ik",
+             "dynamics")
 DEFAULT = ("peer", "seed", "scale", "overhead")
 PEER_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp")
 
@@ -68,6 +69,10 @@ def _run(args: argparse.Namespace) -> int:
         from .collision import collision
 
         results["collision"] = collision()
+    if "dynamics" in chosen:
+        from .dynamics import dynamics
+
+        results["dynamics"] = dynamics(steps=args.steps, placo_python=placo)
     if "ik" in chosen:
         from .ik import ik_benchmark
 
@@ -109,6 +114,10 @@ def _run(args: argparse.Namespace) -> int:
         _print_static(results["static"])
     if "collision" in results:
         _print_collision(results["collision"])
+    if "dynamics" in results:
+        from .dynamics import print_dynamics
+
+        print_dynamics(results["dynamics"])
     if "ik" in results:
         from .ik import print_ik
 

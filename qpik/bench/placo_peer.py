@@ -66,13 +66,28 @@ def locked_urdf(robot: Robot) -> str:
 def run(python: str | None, robot: Robot, frame: str, qs: list[np.ndarray],
         targets: list[np.ndarray], dt: float, posture_cost: float) -> dict[str, Any]:
     """{"us": [...], "qdot": [[...], ...], "version": ...} from PlaCo, or PlacoUnavailable."""
+    return _worker(python, {"urdf": locked_urdf(robot), "frame": frame,
+                            "joints": robot.joint_names, "q": [q.tolist() for q in qs],
+                            "targets": [T.tolist() for T in targets], "dt": dt,
+                            "posture_cost": posture_cost, "q0": qs[0].tolist(),
+                            "v_max": robot.v_max.tolist()})
+
+
+def run_dynamics(python: str | None, robot: Robot, frame: str, qs: list[np.ndarray],
+                 vs: list[np.ndarray], targets: list[np.ndarray], dt: float,
+                 gains: dict[str, float]) -> dict[str, Any]:
+    """PlaCo's DynamicsSolver replayed at (q, v) with the frame task's targets (see the
+    worker's ``dynamics``): {"us", "qdd", "tau", "version"}, or PlacoUnavailable."""
+    return _worker(python, {"solver": "dynamics", "urdf": locked_urdf(robot), "frame": frame,
+                            "joints": robot.joint_names, "q": [q.tolist() for q in qs],
+                            "v": [v.tolist() for v in vs], "q0": qs[0].tolist(),
+                            "targets": [T.tolist() for T in targets], "dt": dt, **gains})
+
+
+def _worker(python: str | None, payload: dict[str, Any]) -> dict[str, Any]:
     if not python:
         raise PlacoUnavailable("not run: give --placo-python (or $QPIK_PLACO_PYTHON), the "
                                "Python of an environment with placo installed")
-    payload = {"urdf": locked_urdf(robot), "frame": frame, "joints": robot.joint_names,
-               "q": [q.tolist() for q in qs], "targets": [T.tolist() for T in targets],
-               "dt": dt, "posture_cost": posture_cost, "q0": qs[0].tolist(),
-               "v_max": robot.v_max.tolist()}
     try:
         p = subprocess.run([python, str(WORKER)], input=json.dumps(payload),
                            capture_output=True, text=True, timeout=600)

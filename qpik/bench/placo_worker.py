@@ -46,6 +46,9 @@ def main() -> None:
     index = [robot.model.joints[robot.model.getJointId(n)].idx_q for n in names]
     vindex = [robot.model.joints[robot.model.getJointId(n)].idx_v for n in names]
 
+    if job.get("solver") == "dynamics":
+        dynamics(placo, robot, job, index, vindex)
+        return
     solver = placo.KinematicsSolver(robot)
     solver.mask_fbase(True)
     solver.enable_joint_limits(True)
@@ -71,6 +74,45 @@ def main() -> None:
         us.append((t1 - t0) * 1e6)
         qdot.append((np.asarray(dq)[vindex] / job["dt"]).tolist())
     json.dump({"us": us, "qdot": qdot, "version": metadata.version("placo")}, sys.stdout)
+
+
+def dynamics(placo, robot, job: dict, index: list[int], vindex: list[int]) -> None:
+    """PlaCo's DynamicsSolver on the bench's acceleration-level problem: the frame task
+    (soft, weights 1, kp and kd) on a moving target, a joints task toward q0 (soft,
+    weight posture_weight, the same gains), joint, velocity and torque limits, the
+    floating base masked. Times ``update_kinematics()`` + ``solve(False)`` at each replayed
+    (q, v); prints {"us", "qdd", "tau", "version"}."""
+    names = job["joints"]
+    solver = placo.DynamicsSolver(robot)
+    solver.mask_fbase(True)
+    solver.dt = job["dt"]
+    solver.enable_joint_limits(True)
+    solver.enable_velocity_limits(True)
+    solver.enable_torque_limits(True)
+    frame = solver.add_frame_task(job["frame"], np.array(job["targets"][0]))
+    frame.configure("frame", "soft", 1.0, 1.0)
+    for task in (frame.position(), frame.orientation()):
+        task.kp, task.kd = job["kp"], job["kd"]
+    posture = solver.add_joints_task()
+    posture.set_joints({n: float(v) for n, v in zip(names, job["q0"], strict=True)})
+    posture.configure("posture", "soft", job["posture_weight"])
+    posture.kp, posture.kd = job["posture_kp"], job["posture_kd"]
+    q_state, v_state = robot.state.q.copy(), robot.state.qd.copy()
+    us, qdd, tau = [], [], []
+    for q, v, T in zip(job["q"], job["v"], job["targets"], strict=True):
+        q_state[index] = q
+        v_state[vindex] = v
+        robot.state.q, robot.state.qd = q_state, v_state
+        frame.T_world_frame = np.array(T)
+        t0 = time.perf_counter()
+        robot.update_kinematics()
+        res = solver.solve(False)
+        t1 = time.perf_counter()
+        us.append((t1 - t0) * 1e6)
+        qdd.append(np.asarray(res.qdd)[vindex].tolist())
+        tau.append(np.asarray(res.tau)[vindex].tolist())
+    json.dump({"us": us, "qdd": qdd, "tau": tau, "version": metadata.version("placo")},
+              sys.stdout)
 
 
 if __name__ == "__main__":
