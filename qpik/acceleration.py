@@ -15,6 +15,25 @@ the braking speed that lets it stop the joint at its position limit, and q̇ ± 
 where the acceleration limit cannot be met the position and velocity limits win
 (:func:`qpik.limits.within_acceleration`).
 
+Null-space braking. With the least-norm q̈ (eq. 3-49 one derivative up) the motion
+that the tasks leave free is not controlled at all: it coasts, and at an unreachable
+target, where the scaled or least-squares level 0 leaves the self-motion to itself, the
+arm wanders at speed without end (the internal-motion instability of resolved
+acceleration control). So the hierarchy is solved for y = q̈ − q̈₀, q̈₀ = −K_n q̇: each
+level asks J y = ẍ − J q̈₀, the bounds and rows are shifted by q̈₀, and q̈ = y + q̈₀. For
+one level this is q̈ = J⁺_W ẍ + (I − J⁺_W J)(−K_n q̇), eq. 3-42's general solution with
+z = −K_n q̇: free joint velocities decay at the rate K_n (``null_damping``, 0: the plain
+least-norm q̈), and the tasks' accelerations are unchanged.
+
+Step damping. Near a singularity, and at a target out of reach, the least-squares q̈
+in the direction the arm cannot move is huge; :mod:`qpik.singular`'s damping ρ = h‖r‖
+prices it. Its h = dt·κ weighs a velocity residual; the acceleration reference carries
+K_d times one, so the acceleration level takes h = dt·κ/K_d with the tasks' largest
+K_d (:meth:`qpik.Controller.step_damping`). With both this and the braking, an arm
+pulled toward an unreachable target stretches and comes to rest; without them it
+wanders at 2 rad/s without end (tests/test_acceleration.py). A larger h (dt·κ itself)
+over-damps a task with a large K_p e until it stalls.
+
 Torques are τ = M(q) q̈ + h(q, q̇) (Pinocchio's RNEA); the torque limits |τ| <= τ_max are
 the inequality rows [M; −M] q̈ <= [τ_max − h; τ_max + h] (:func:`torque_rows`), held
 above every task. Where the bounds and the torque limits cannot both hold (a joint too
@@ -33,6 +52,10 @@ from .limits import DEFAULT_GAIN, velocity_bounds, within_acceleration
 from .robot import Robot
 
 LEVELS = ("velocity", "acceleration")
+
+#: K_n (1/s) of the null-space braking q̈₀ = −K_n q̇: the hierarchy's W-norm tie-break
+#: is taken about q̈₀ instead of 0 (below).
+NULL_DAMPING = 10.0
 
 
 def braking_speed(distance: Array, accel_max: Array, dt: float) -> Array:

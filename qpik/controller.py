@@ -88,7 +88,7 @@ class Solution:
 #: Keywords of Controller() besides the QP backend's settings.
 _CONTROLLER_KEYWORDS = ("robot", "dt", "W", "solver", "limits", "method", "limit_gain",
                         "margin", "fallback", "engine", "accel_max", "curvature",
-                        "level", "torque_limits",
+                        "level", "torque_limits", "null_damping",
                         *engine_mod.HIERARCHY_OPTIONS)
 
 
@@ -117,8 +117,10 @@ class Controller:
 
     ``level="acceleration"`` resolves the same hierarchy in q̈ (:mod:`qpik.acceleration`):
     ``solve(q, v)`` returns q̈ and the torques τ (``qddot``, ``tau``), ``step(q, v)``
-    returns (q, v); ``torque_limits`` holds |τ| <= the URDF's effort limits, and
-    ``W="inertia"`` weighs by M(q) (the kinetic-energy metric; at either level).
+    returns (q, v); ``torque_limits`` holds |τ| <= the URDF's effort limits,
+    ``null_damping`` K_n (1/s) brakes what the tasks leave free (q̈ − (−K_n q̇) is the
+    W-smallest, eq. 3-42's z = −K_n q̇), and ``W="inertia"`` weighs by M(q) (the
+    kinetic-energy metric; at either level).
     """
 
     def __init__(self, robot: Robot, dt: float, W: Any = None, solver: str | None = None,
@@ -126,7 +128,7 @@ class Controller:
                  margin: float = 0.0, fallback: Sequence[str] = (), engine: str = "auto",
                  accel_max: Any = None, curvature: float | None = None,
                  level: str = "velocity", torque_limits: bool = True,
-                 **options: Any) -> None:
+                 null_damping: float = acc_mod.NULL_DAMPING, **options: Any) -> None:
         if not isinstance(robot, Robot):
             raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
                             f"{type(robot).__name__}")
@@ -159,6 +161,9 @@ class Controller:
         self.accel_max = accel_max
         self.robot, self.dt = robot, float(dt)
         self.level = acc_mod.check_level(level)
+        self.null_damping = checks.number(null_damping, "null_damping")
+        if self.null_damping < 0:
+            raise ValueError(f"null_damping must be >= 0 (1/s), got {null_damping}")
         #: W = M(q), recomputed at every step (``W="inertia"``).
         self.inertia_weighted = isinstance(W, str) and W == "inertia"
         if isinstance(W, str) and not self.inertia_weighted:
@@ -196,7 +201,7 @@ class Controller:
             self._dyn = robot.model.createData()  # M and h, apart from the kinematics
             self._M = np.zeros((n, n))
             self._G, self._b = np.zeros((2 * n, n)), np.zeros(2 * n)
-            self._zero, self._h = np.zeros(n), np.zeros(n)
+            self._zero, self._h, self._a0 = np.zeros(n), np.zeros(n), np.zeros(n)
         self.engine_request = engine
         self._compiled: CompiledStep | None = None
         self._engine: tuple[str, str] | None = None  # (engine, reason) once chosen
@@ -375,12 +380,20 @@ class Controller:
             uniform = bool(np.all(weights == weights[0]))
             self._plan.append((group, J, p, None if uniform else weights))
         self._monitor = StallMonitor(len(self._plan))
-        # h = dt·κ prices a step's displacement dt·q̇ (qpik.singular); one derivative up
-        # the displacement of a step is dt²·q̈.
-        h = self.dt * self.curvature * (self.dt if self.level == "acceleration" else 1.0)
         self._hierarchy = Hierarchy(n, [len(p) for _, _, p, _ in self._plan], self.W,
                                     self.method, self.solver, self.fallback,
-                                    step_damping=h, **self.options)
+                                    step_damping=self.step_damping(), **self.options)
+
+    def step_damping(self) -> float:
+        """h of :mod:`qpik.singular`'s ρ = h‖r‖: dt·κ, which prices a step's displacement
+        dt·q̇. At acceleration level r ≈ K_d × a velocity residual, so h = dt·κ/K_d with
+        the tasks' largest K_d (at least 1/s): the velocity level's damping of the
+        velocity residual that the reference carries (acceleration.py). Fixed when the
+        solver is built (the first solve)."""
+        h = self.dt * self.curvature
+        if self.level == "acceleration" and self._entries:
+            h /= max(1.0, max(e.task.kd for e in self._entries))
+        return h
 
     # -- control -------------------------------------------------------------------------
     def solve(self, q: Any, v: Any = None) -> Solution:
@@ -440,6 +453,8 @@ class Controller:
         inequalities, closest = self._collision_rows(self.time)
         if self.inertia_weighted or v is not None:
             self._dynamics(q, v, inequalities)
+        if v is not None:
+            lo, up = self._brake_null_space(v, levels, lo, up, inequalities)
         t2 = time.perf_counter()
         if not all(np.isfinite(p).all() for _, p, _ in levels):
             res = self._nonfinite(levels, lo, up)
@@ -450,8 +465,9 @@ class Controller:
                                      res.residuals)
         stalled = self.stalled_tasks(flags)
         qdot, qddot, tau = res.qdot, None, None
-        if v is not None:  # acceleration level: res.qdot is q̈
-            qddot, qdot = res.qdot, v + res.qdot * self.dt
+        if v is not None:  # acceleration level: res.qdot is q̈ − q̈₀
+            qddot = res.qdot + self._a0
+            qdot = v + qddot * self.dt
             tau = self._M @ qddot + self._h
         t3 = time.perf_counter()
         sol = Solution(qdot, STALLED if stalled else res.status, res.alpha,
@@ -507,6 +523,19 @@ class Controller:
         return velocity_bounds(self._qt, r.tangent_q_min, r.tangent_q_max, r.v_max,
                                self.dt, self.limit_gain, self.margin, prev, self.accel_max,
                                out=(self._lo, self._up))
+
+    def _brake_null_space(self, v: Array, levels: list, lo: Array, up: Array,
+                          inequalities: list) -> tuple[Array, Array]:
+        """Solve for y = q̈ − q̈₀ with q̈₀ = −K_n q̇ (qpik.acceleration, null-space braking): the
+        levels' ẍ − J q̈₀, the bounds and rows shifted by q̈₀ (in place where they are
+        this step's buffers)."""
+        a0 = self._a0
+        np.multiply(v, -self.null_damping, out=a0)
+        for J, p, _ in levels:
+            p -= J @ a0
+        for i, (k, G, h) in enumerate(inequalities):
+            inequalities[i] = (k, G, h - G @ a0)
+        return lo - a0, up - a0
 
     def _dynamics(self, q: Array, v: Array | None, inequalities: list) -> None:
         """M(q) and h(q, q̇) (CRBA and RNEA); W = M where asked, and the torque rows above

@@ -138,6 +138,58 @@ class LiveRun:
         return m
 
 
+class PlantRun(LiveRun):
+    """A :class:`LiveRun` on the MuJoCo plant (``qpik sim FILE --viz``): each step is a
+    period of :class:`qpik.sim.PlantLoop`, the view shows the plant's configuration and
+    the dashboard its tracking error and torques (:meth:`plant_state`)."""
+
+    def __init__(self, scenario: Scenario, viewer: Any = None, realtime: bool = True,
+                 plant: dict[str, Any] | None = None) -> None:
+        self._options = dict(plant or {})
+        super().__init__(scenario, viewer, realtime)
+        self._new_loop()
+
+    def _new_loop(self) -> None:
+        from .sim import PlantLoop
+
+        self.loop = PlantLoop(self.scenario, **self._options)
+        self.controller = self.loop.controller
+        self.monitor = Monitor(self.controller)
+        self.q = self.loop.q.copy()
+        self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
+
+    def reset(self) -> None:
+        """Back to the start: a new plant at q0 and rest, a new controller."""
+        self._new_loop()
+        self.solve_us.clear()
+        self._repace = True
+
+    def step(self) -> None:
+        t0 = time.perf_counter()
+        self.loop.step()
+        self.solve_us.append((time.perf_counter() - t0) * 1e6)
+        self.q = self.loop.q
+        self.monitor.after_step(self.q, self.controller.last)
+        if self.viewer is not None:
+            targets = [t.current_target().homogeneous for t in self._targets
+                       if t.target is not None]
+            self.viewer.push(self.q, {"targets": targets, "time": self.controller.time})
+
+    def plant_state(self) -> dict[str, Any]:
+        """What the dashboard plots of the plant: its tracking error (m, the level-0
+        frame tasks'), the largest torque as a share of its limit, the saturated steps."""
+        loop = self.loop
+        share = loop.torque_share()
+        return {"mode": loop.mode, "tracking_error_m": loop.tracking_error,
+                "tracking_error_max_m": loop.tracking_error_max,
+                "torque_share": None if share != share else share,
+                "saturated_steps": loop.plant.saturated_steps,
+                "limit_violations": loop.violations, "v": loop.v.tolist()}
+
+    def metrics(self) -> dict[str, Any]:
+        return self.loop.report()
+
+
 def _terminate_on_sigterm() -> None:
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -200,6 +252,8 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
         "obstacle_limit": OBSTACLE_LIMIT_M,
         "collisions": [{"d_s": g.d_s, "d_i": g.d_i}
                        for g in live.controller.collision_groups],
+        # on the MuJoCo plant (qpik sim --viz): its mode, and its tracking error to plot
+        "plant": live.loop.mode if isinstance(live, PlantRun) else None,
         # The page reaches the MeshCat server under the host name it was itself served
         # from (127.0.0.1, or the machine's name with --host).
         "meshcat_port": meshcat_port,
@@ -212,9 +266,10 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
 def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
              record: str | None = None, plot: str | None = None, json_out: bool = False,
              realtime: bool | None = None, fps: float = 30.0, host: str = "127.0.0.1",
-             port: int = 0) -> int:
-    """The body of ``qpik demo`` and ``qpik run FILE --viz``; the servers listen on
-    ``host`` (the dashboard on ``port``, 0: a free one)."""
+             port: int = 0, plant: dict[str, Any] | None = None) -> int:
+    """The body of ``qpik demo``, ``qpik run FILE --viz`` and, with ``plant`` (the
+    keywords of :class:`qpik.sim.PlantLoop`), ``qpik sim FILE --viz``; the servers listen
+    on ``host`` (the dashboard on ``port``, 0: a free one)."""
     if steps is not None and steps < 1:
         raise ValueError(f"--steps must be >= 1, got {steps}")
     _terminate_on_sigterm()  # before the URL is printed: a caller may stop us at once
@@ -232,8 +287,9 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
         viewer = Viewer(scenario.robot, fps=fps, host=host, allow_ports=allow)
         if record:
             viewer.start_recording()
-    live = LiveRun(scenario, viewer, realtime=viz if realtime is None else realtime,
-                   record_log=bool(plot))
+    realtime = viz if realtime is None else realtime
+    live = (LiveRun(scenario, viewer, realtime=realtime, record_log=bool(plot))
+            if plant is None else PlantRun(scenario, viewer, realtime, plant))
     session = server = None
     if viewer is not None:
         # Before the URL: a stop asked for right after it must not land in this start-up
@@ -275,6 +331,12 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
                  scenario.level_names)
         print(f"wrote {plot}")
     metrics = live.metrics()
+    if plant is not None:
+        from .sim import report_lines
+
+        print(json.dumps(metrics) if json_out else "\n".join(
+            report_lines(metrics, scenario.description)), flush=True)
+        return 0
     for line in metrics["warnings"]:
         print(line, file=sys.stderr)
     if json_out or not viz:

@@ -196,8 +196,7 @@ class CompiledStep:
         params.nullspace = c.method == "nullspace"
         for key in HIERARCHY_OPTIONS:
             setattr(params, key, float(c.options.get(key, _DEFAULTS[key])))
-        params.step_damping = c.dt * c.curvature * (c.dt if c.level == "acceleration"
-                                                    else 1.0)  # (as Controller._build)
+        params.step_damping = c.step_damping()  # (as Controller._build)
         accel = np.zeros(0) if c.accel_max is None else c.accel_max
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,
                                    r.tangent_q_min, r.tangent_q_max, r.v_max, c.limit_gain,
@@ -216,7 +215,8 @@ class CompiledStep:
             level = sum(1 for p in prios if p < group.priority)  # as Controller does
             self.core.add_collision(compiled_collision_group(group, level))
         if c.level == "acceleration":
-            self.core.set_acceleration(np.zeros(0) if c._tau_max is None else c._tau_max)
+            self.core.set_acceleration(np.zeros(0) if c._tau_max is None else c._tau_max,
+                                       c.null_damping)
         self.core.finalize()
         self._last: Solution | None = None
         self._last_solves = -1

@@ -122,9 +122,11 @@ def closed_form(J, xdd, W):
 @pytest.mark.parametrize("W", [None, "inertia"])
 def test_one_level_is_the_weighted_minimum_norm_acceleration(W):
     """Eq. 3-49 one derivative up: q̈ = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ẍ; with W = M the q̈ of least
-    kinetic energy; τ equals RNEA(q, q̇, q̈)."""
+    kinetic energy; τ equals RNEA(q, q̇, q̈). (No step damping, no null-space braking:
+    the plain least-norm acceleration.)"""
     r = robot("panda")
-    c = qpik.Controller(r, 1e-3, W=W, level="acceleration", limits=False)
+    c = qpik.Controller(r, 1e-3, W=W, level="acceleration", limits=False, null_damping=0.0,
+                        curvature=0.0)
     hand = c.add_task(qpik.PoseTask(gain=5.0))
     q, v = state(r, 3, speed=0.3)
     sol = c.solve(q, v)
@@ -145,7 +147,7 @@ def test_strict_priorities_at_acceleration_level(method):
     (eq. 3-42's projector), on both methods, without step damping (curvature 0)."""
     r = robot("panda")
     c = qpik.Controller(r, 1e-3, level="acceleration", limits=False, method=method,
-                        curvature=0.0)
+                        curvature=0.0, null_damping=0.0)
     hand = c.add_task(qpik.PoseTask(gain=5.0))
     elbow = c.add_task(qpik.SwivelTask(gain=4.0), 1)
     q, v = state(r, 4, speed=0.3)
@@ -161,6 +163,45 @@ def test_strict_priorities_at_acceleration_level(method):
     expect = P1 @ x1 + N1 @ np.linalg.pinv(J2 @ N1) @ (x2 - J2 @ P1 @ x1)
     np.testing.assert_allclose(sol.qddot, expect, atol=1e-7)
     assert np.linalg.norm(J1 @ sol.qddot - x1) < 1e-8
+
+
+def test_null_space_braking_is_eq_3_42_with_z_the_braking_acceleration():
+    """q̈ = J⁺ẍ + (I − J⁺J)(−K_n q̇): the task's acceleration unchanged, the free joint
+    velocities braked at the rate K_n."""
+    r = robot("panda")
+    c = qpik.Controller(r, 1e-3, level="acceleration", limits=False, null_damping=7.0,
+                        curvature=0.0)
+    hand = c.add_task(qpik.PoseTask(gain=5.0))
+    q, v = state(r, 6, speed=0.5)
+    sol = c.solve(q, v)
+    r.update_motion(q, v)
+    J, xdd = hand.compute_acceleration(q, v)
+    P = np.linalg.pinv(J)
+    expect = P @ xdd + (np.eye(r.nv) - P @ J) @ (-7.0 * v)
+    np.testing.assert_allclose(sol.qddot, expect, atol=1e-8)
+
+
+def test_an_unreachable_target_brings_the_arm_to_rest():
+    """The hand pulled 2 m away: the arm stretches toward it and stops, on both engines
+    (without the null-space braking and the step damping it wanders at joint speeds of
+    2 rad/s for ever); the limits hold on every step and the status says why."""
+    r = robot("panda")
+    for engine in ("compiled", "reference"):
+        c = qpik.Controller(r, 1e-3, level="acceleration", accel_max=np.full(r.nv, 10.0),
+                            engine=engine)
+        hand = c.add_task(qpik.PositionTask(gain=5.0))
+        c.add_task(qpik.PostureTask(gain=2.0), 1)
+        hand.target = np.array([2.0, 0.0, 0.5])
+        q, v = r.home.copy(), np.zeros(r.nv)
+        statuses = set()
+        for _ in range(6000):
+            q, v = c.step(q, v)
+            statuses.add(c.last.status)
+            assert np.all(q <= r.q_max + 1e-12) and np.all(q >= r.q_min - 1e-12)
+            assert np.all(np.abs(c.last.qddot) <= 10.0 + 1e-9)
+        assert np.abs(v).max() < 1e-3, (engine, v)
+        assert statuses & {"stalled", "singular", "least_squares", "scaled"}
+        assert np.linalg.norm(r.frame_pose(q).translation - hand.target.translation) > 1.0
 
 
 def test_bounds_keep_position_velocity_and_acceleration_limits_in_the_loop():
@@ -216,7 +257,7 @@ def test_torque_limits_hold_and_are_a_status_when_asked_too_much():
     tau_max = np.array(r.model.effortLimit)
     assert np.any(np.abs(out[False].tau) > tau_max)  # the pull needs more than the motors
     assert np.all(np.abs(out[True].tau) <= tau_max * (1 + 1e-9))
-    assert out[True].status in ("scaled", "least_squares")
+    assert out[True].status in ("scaled", "least_squares", "singular")
 
 
 def test_bad_input_at_acceleration_level():
@@ -314,3 +355,21 @@ def test_compiled_torque_rows_bind_as_the_reference():
     np.testing.assert_allclose(taus["compiled"][2], taus["reference"][2], atol=1e-7)
     assert taus["compiled"][1] == taus["reference"][1]
     assert np.all(np.abs(taus["compiled"][0]) <= np.array(r.model.effortLimit) * (1 + 1e-9))
+
+
+def test_a_stiff_lower_level_tracks_and_does_not_stall():
+    """The elbow swing with a stiff swivel (K_p 400, K_d 40): the step damping, scaled by
+    the tasks' K_d, leaves it free to follow its ±60° sine (with h = dt·κ it was damped
+    to a standstill 0.88 rad behind)."""
+    sc = qpik.load_task_file("elbow_swing")
+    sc.levels[1][0]["kp"], sc.levels[1][0]["kd"] = 400.0, 40.0
+    c = sc.controller(level="acceleration")
+    swivel = c.levels[1][0]
+    q, v = sc.q0.copy(), np.zeros(sc.robot.nv)
+    late = []
+    for k in range(3000):
+        q, v = c.step(q, v)
+        if k >= 500:
+            late.append(abs(float(swivel.error(q)[0])))
+    assert max(late) < 1e-2
+    assert c.last.level_status[0] == "optimal"

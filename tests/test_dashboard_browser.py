@@ -340,3 +340,32 @@ def test_humanoid_scene_runs_on_the_page_and_its_swivel_moves(browser, humanoid)
         assert page.console_errors == []
     finally:
         page.close()
+
+
+@pytest.fixture(scope="module")
+def plant_scene():
+    yield from serve("sim", "panda_circle", "--mode", "acceleration", "--viz", "--steps",
+                     "10000000")
+
+
+def test_the_plant_panel_shows_the_tracking_error_and_the_torques(browser, plant_scene):
+    """Issue 17: ``qpik sim FILE --viz`` serves the dashboard on the MuJoCo plant: its
+    panel plots the tracking error (under a millimetre on the Panda's circle at
+    acceleration level) and the largest torque's share of its limit, and the 3-D view
+    moves with the plant's configuration."""
+    page = open_page(browser, plant_scene)
+    try:
+        assert page.is_visible("#plot-plant")
+        assert page.inner_text("#plant-mode") == "acceleration"
+        page.wait_for_function("() => qpikDashboard.last.t > 1.0", timeout=60000)
+        plant = state(page, "plant")
+        assert plant["mode"] == "acceleration"
+        assert 0 < plant["tracking_error_max_m"] < 1e-3
+        assert 0 < plant["torque_share"] < 1 and plant["limit_violations"] == 0
+        q0 = state(page, "q")
+        page.wait_for_timeout(300)
+        assert np.abs(np.subtract(state(page, "q"), q0)).max() > 1e-3  # the circle runs
+        assert "saturated 0" in page.inner_text("#plant-counts")
+        assert page.console_errors == []
+    finally:
+        page.close()

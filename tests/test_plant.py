@@ -151,3 +151,22 @@ def test_cli_sim(capsys):
         assert key in m
     assert main(["sim", "planar3r_redundant", "--steps", "10"]) == 2
     assert "has no inertia" in capsys.readouterr().err
+
+
+def test_the_live_plant_run_steps_the_loop_and_reports_as_qpik_sim():
+    """PlantRun (qpik sim --viz) without a browser: its steps are the plant's, its
+    plant_state what the dashboard plots, its metrics simulate()'s report."""
+    from qpik.demo import PlantRun
+
+    sc = qpik.load_task_file(find_task_file("panda_circle"))
+    live = PlantRun(sc, realtime=False, plant={"mode": "acceleration"})
+    live.run(300)
+    state = live.plant_state()
+    assert state["mode"] == "acceleration" and 0 < state["tracking_error_m"] < 1e-3
+    assert 0 < state["torque_share"] < 1
+    np.testing.assert_allclose(live.q, live.loop.plant.state()[0])
+    m = simulate(sc, mode="acceleration", steps=300)
+    assert live.metrics()["tracking_error_rms"] == pytest.approx(m["tracking_error_rms"],
+                                                                 rel=1e-9)
+    live.reset()
+    assert live.loop.steps == 0 and np.allclose(live.q, sc.q0)

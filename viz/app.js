@@ -84,6 +84,16 @@
     { label: "d_s", stroke: "#6b7280", dash: [4, 4] }], { legend: { show: true, live: false } }),
   [t, dist, dS], $("plot-distance")) : null;
   if (!collide) $("panel-distance").hidden = true;
+  // on the MuJoCo plant (qpik sim --viz): its tracking error and its largest torque
+  const plantErr = [], plantTau = [];
+  const plantPlot = cfg.plant ? new uPlot(opts([{},
+    { label: "tracking error [mm]", stroke: colors[1], scale: "mm" },
+    { label: "largest |τ| [% of limit]", stroke: colors[0], scale: "pct" }], {
+    scales: { x: { time: false }, mm: {}, pct: { range: [0, 100] } },
+    axes: [{ size: 28 }, { scale: "mm", size: 48 }, { scale: "pct", side: 1, size: 36 }],
+    legend: { show: true, live: false } }), [t, plantErr, plantTau], $("plot-plant")) : null;
+  if (cfg.plant) $("plant-mode").textContent = cfg.plant;
+  else $("panel-plant").hidden = true;
 
   // --- joint bars ------------------------------------------------------------------------
   const bars = cfg.bar_names.map((name) => {
@@ -165,7 +175,8 @@
     if (m.epoch !== epoch || (t.length && m.t < t[t.length - 1])) {
       // a reset (or a page that joins a run): start the plots afresh, one time axis
       epoch = m.epoch;
-      for (const a of [t, ...qdot, ...err, manip, sigma, dist, dS, ...limitSeries]) a.length = 0;
+      for (const a of [t, ...qdot, ...err, manip, sigma, dist, dS, plantErr, plantTau,
+        ...limitSeries]) a.length = 0;
     }
     if (m.viewer === "restarting") $("view-status").textContent = "the 3-D view's server died: restarting it…";
     else if (m.viewer === "lost") $("view-status").textContent = "the 3-D view is lost (its server died repeatedly); the controller runs on";
@@ -187,6 +198,12 @@
       push(dS, dsMin);
       plotDist.setData([t, dist, dS]);
       $("closest-pair").textContent = m.min_distance_pair.length ? `${m.min_distance_pair.join(" – ")}: ${fmt(m.min_distance, 3)} m` : "";
+    }
+    if (plantPlot && m.plant) {
+      push(plantErr, 1e3 * m.plant.tracking_error_m);
+      push(plantTau, m.plant.torque_share === null ? null : 100 * m.plant.torque_share);
+      plantPlot.setData([t, plantErr, plantTau]);
+      $("plant-counts").textContent = `max ${fmt(1e3 * m.plant.tracking_error_max_m, 3)} mm, saturated ${m.plant.saturated_steps}, limit violations ${m.plant.limit_violations}`;
     }
     if (cfg.obstacle) {
       ["x", "y", "z"].forEach((axis, i) => showValue($(`obs-${axis}`), m.obstacle_offset[i], 3));
@@ -236,6 +253,8 @@
   }
   connect();
   window.addEventListener("resize", () => {
-    for (const p of [plotQdot, plotErr, plotManip]) p.setSize({ width: width(), height: 118 });
+    for (const p of [plotQdot, plotErr, plotManip, plotDist, plantPlot]) {
+      if (p) p.setSize({ width: width(), height: 118 });
+    }
   });
 })();

@@ -175,12 +175,13 @@ void Controller::resolve_(double t) {
   ++solves_;
 }
 
-void Controller::set_acceleration(const Vec& tau_max) {
+void Controller::set_acceleration(const Vec& tau_max, double null_damping) {
   const int n = robot_->nv();
   acceleration_ = true;
   tau_max_ = tau_max;
+  null_damping_ = null_damping;
   M_ = Mat::Zero(n, n);
-  h_ = qddot_ = tau_ = Vec::Zero(n);
+  h_ = qddot_ = tau_ = a0_ = Vec::Zero(n);
   if (tau_max_.size()) {
     G_ = Mat::Zero(2 * n, n);
     b_ = Vec::Zero(2 * n);
@@ -216,9 +217,16 @@ const Vec& Controller::solve_acceleration(const Eigen::Ref<const Vec>& q,
     b_.tail(n) = tau_max_ + h_;
     inequalities_.push_back({0, &G_, &b_, 2 * n});
   }
+  // Solve for y = q̈ − q̈₀, q̈₀ = −K_n v: the W-smallest y brakes what the tasks leave
+  // free (acceleration.py, Controller._brake_null_space).
+  a0_ = -null_damping_ * v;
+  for (auto& L : levels_) L.p.noalias() -= L.J * a0_;
+  lo_ -= a0_;
+  up_ -= a0_;
+  if (tau_max_.size()) b_.noalias() -= G_ * a0_;
   const auto t2 = Clock::now();
   resolve_(t);
-  qddot_ = result_.qdot;
+  qddot_ = result_.qdot + a0_;
   tau_.noalias() = M_ * qddot_;
   tau_ += h_;
   result_.qdot = v + qddot_ * dt_;

@@ -70,8 +70,9 @@ class Controller {
   void step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> q_next);
 
   // The acceleration level (qpik/acceleration.py), set before finalize: the hierarchy
-  // in q̈ with τ = M q̈ + h, |τ| <= tau_max as rows above every level (empty: none).
-  void set_acceleration(const Vec& tau_max);
+  // in q̈ with τ = M q̈ + h, |τ| <= tau_max as rows above every level (empty: none), its
+  // tie-break about the braking q̈₀ = −null_damping·v.
+  void set_acceleration(const Vec& tau_max, double null_damping);
   bool acceleration() const { return acceleration_; }
   // q̈ at (q, v); result().qdot is then the next velocity v + q̈ dt.
   const Vec& solve_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
@@ -126,7 +127,8 @@ class Controller {
   std::vector<std::unique_ptr<SupportPolygon>> supports_;
   std::vector<Inequality> inequalities_;
   bool acceleration_ = false;
-  Vec tau_max_, h_, qddot_, tau_;
+  Vec tau_max_, h_, qddot_, tau_, a0_;
+  double null_damping_ = 0.0;
   Mat M_, G_;
   Vec b_;
   double min_distance_ = std::numeric_limits<double>::infinity();

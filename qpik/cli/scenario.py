@@ -71,27 +71,25 @@ def _tasks(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from ..sim import simulate
+    from ..sim import report_lines, simulate
     from ..taskfile import load_task_file
 
     scenario = load_task_file(args.file)
+    if args.viz:
+        from ..demo import run_live
+
+        plant = {"mode": args.mode, "latency_steps": args.latency_steps,
+                 "friction": args.friction, "torque_limits": not args.no_torque_limits,
+                 "engine": args.engine}
+        return run_live(scenario, steps=args.steps or scenario.steps, json_out=args.json,
+                        host=args.host, port=args.port, plant=plant)
     m = simulate(scenario, mode=args.mode, latency_steps=args.latency_steps,
                  friction=args.friction, torque_limits=not args.no_torque_limits,
                  steps=args.steps, engine=args.engine)
     if args.json:
         print(json.dumps(m))
         return 0
-    print(f"{scenario.path}: {scenario.description}")
-    how = "joint PD" if m["mode"] == "velocity" else "torques τ = M q̈ + h"
-    print(f"  MuJoCo plant, {m['mode']} mode ({how}), {m['steps']} steps of "
-          f"{m['dt'] * 1e3:g} ms, latency {m['latency_steps']} steps, friction "
-          f"{max(m['friction']):g} N·m, torque limits {'on' if m['torque_limits'] else 'off'}")
-    print(f"  tracking error max {m['tracking_error_max'] * 1e3:.3f} mm, rms "
-          f"{m['tracking_error_rms'] * 1e3:.3f} mm")
-    print(f"  limit violations {m['limit_violations']} steps; torque saturated on "
-          f"{100 * m['torque_saturation_fraction']:.1f}% of the steps")
-    worst = ", ".join(f"{name} {e:.3g}" for name, e in m["task_errors_max"].items())
-    print(f"  largest error of each task (m; rad for angles): {worst}")
+    print("\n".join(report_lines(m, scenario.description)))
     return 0
 
 
@@ -124,6 +122,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--engine", choices=["auto", "compiled", "reference"],
                    help="the controller's engine (default: the file's)")
     m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.add_argument("--viz", action="store_true",
+                   help="show the plant live in the browser: the dashboard with the "
+                   "plant's state, its tracking error and torques, in real time")
+    from .live import add_server_options
+
+    add_server_options(m)
     m.set_defaults(func=_sim)
     s = sub.add_parser("run", help="run a task file (tasks/*.toml) and report",
                        description="Run a scenario file: robot, tasks and priorities, "
@@ -141,7 +145,5 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    "is built in)")
     s.add_argument("--viz", action="store_true", help="show it live in the browser")
     s.add_argument("--record", metavar="FILE.html", help="with --viz: save an HTML animation")
-    from .live import add_server_options
-
     add_server_options(s)
     s.set_defaults(func=_run)

@@ -178,6 +178,8 @@ def _finite(x: Any) -> Any:
         return x if math.isfinite(x) else None
     if isinstance(x, list):
         return [_finite(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
     return x
 
 

@@ -173,6 +173,8 @@ class DashboardSession:
             else None,
             "min_distance_pair": list(sol.min_distance_pair) if sol is not None else [],
             "obstacle_offset": self.obstacle_offset.tolist(),
+            # on the MuJoCo plant: its tracking error and torques (PlantRun.plant_state)
+            "plant": live.plant_state() if hasattr(live, "plant_state") else None,
         }
         with self._snap_lock:
             self._snap = snap
