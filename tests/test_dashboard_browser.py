@@ -5,6 +5,7 @@ import re
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -141,11 +142,14 @@ def test_reset_brings_the_page_back_in_step(page):
                            timeout=20000)
     page.wait_for_timeout(2000)  # the plots fill
     epoch = state(page, "epoch")
+    clicked = time.monotonic()
     page.click("#reset")
     page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=20000)
     page.wait_for_timeout(1500)
     m = page.evaluate("() => qpikDashboard.last")
-    assert m["offset"] == [0.0, 0.0, 0.0] and m["t"] < 3.0
+    # the clock restarted at the reset: no more run time than wall time since the click
+    # (on a loaded machine the page may see the new epoch seconds late)
+    assert m["offset"] == [0.0, 0.0, 0.0] and m["t"] < time.monotonic() - clicked + 0.5
     # the demo's own ±60° sine (period 5 s) again, not the 40° the slider had set
     assert abs(m["secondary_value"] - 60.0 * math.sin(2 * math.pi * m["t"] / 5.0)) < 0.5
     assert slider(page, "off-x") == 0.0
@@ -362,9 +366,9 @@ def test_the_plant_panel_shows_the_tracking_error_and_the_torques(browser, plant
         assert plant["mode"] == "acceleration"
         assert 0 < plant["tracking_error_max_m"] < 1e-3
         assert 0 < plant["torque_share"] < 1 and plant["limit_violations"] == 0
-        q0 = state(page, "q")
-        page.wait_for_timeout(300)
-        assert np.abs(np.subtract(state(page, "q"), q0)).max() > 1e-3  # the circle runs
+        q0 = state(page, "q")  # the circle runs: the view's configuration moves
+        page.wait_for_function(f"() => qpikDashboard.last.q.some((v, j) => Math.abs(v - "
+                               f"{q0}[j]) > 1e-3)", timeout=20000)
         assert "saturated 0" in page.inner_text("#plant-counts")
         assert page.console_errors == []
     finally:

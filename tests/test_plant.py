@@ -121,6 +121,12 @@ def test_bad_robots_and_inputs_are_named(tmp_path):
     with pytest.raises(PlantError, match=r"panda_joint3.*torque_limits=False"):
         MujocoPlant(r, 1e-3)
     MujocoPlant(r, 1e-3, torque_limits=False)  # the way out it names
+    named = r"panda_joint3.*Controller\(\.\.\., torque_limits=False\)"
+    with pytest.raises(PlantError, match=named):  # the acceleration level's torques
+        qpik.Controller(r, 1e-3, level="acceleration")
+    c = qpik.Controller(r, 1e-3, level="acceleration", torque_limits=False)
+    c.add_task(qpik.PoseTask(gain=5.0))
+    assert np.isfinite(c.solve(r.home, np.zeros(r.nv)).tau).all()
     plant = MujocoPlant(panda, 1e-3)
     with pytest.raises(ValueError, match="tau"):
         plant.apply(np.zeros(3))
