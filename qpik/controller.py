@@ -201,7 +201,8 @@ class Controller:
             self._dyn = robot.model.createData()  # M and h, apart from the kinematics
             self._M = np.zeros((n, n))
             self._G, self._b = np.zeros((2 * n, n)), np.zeros(2 * n)
-            self._zero, self._h, self._a0 = np.zeros(n), np.zeros(n), np.zeros(n)
+            self._h, self._a0 = np.zeros(n), np.zeros(n)
+            self._lower = np.tril_indices(n, -1)
         self.engine_request = engine
         self._compiled: CompiledStep | None = None
         self._engine: tuple[str, str] | None = None  # (engine, reason) once chosen
@@ -544,9 +545,10 @@ class Controller:
         pin.crba(model, dyn, q)
         M = self._M
         M[:] = dyn.M
-        M.T[np.tril_indices_from(M, -1)] = M[np.tril_indices_from(M, -1)]  # CRBA fills
-        # the upper triangle only
-        self._h = pin.nonLinearEffects(model, dyn, q, self._zero if v is None else v)
+        M[self._lower] = M.T[self._lower]  # the upper triangle mirrored, as the C++ twin
+        # (CRBA's own output is only the upper one)
+        if v is not None:  # h only for τ and the torque rows
+            self._h = pin.nonLinearEffects(model, dyn, q, v)
         if self.inertia_weighted:
             self._hierarchy.set_weight(M)
         if v is not None and self._tau_max is not None:
