@@ -10,6 +10,10 @@ from __future__ import annotations
 
 import io
 import os
+import re
+import subprocess
+import sys
+import threading
 
 import numpy as np
 import pytest
@@ -90,3 +94,39 @@ HAS_NODE_JS = """(path) => {
   }
   return true;
 }"""
+
+
+def serve(*args, process=False):
+    """Start ``qpik ARGS`` (a demo or ``run --viz``); yields the dashboard's URL (and the
+    process, with ``process=True``)."""
+    p = subprocess.Popen([sys.executable, "-m", "qpik.cli", *args], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    line = p.stdout.readline()
+    match = re.search(r"open (http://127\.0\.0\.1:\d+/)", line)
+    assert match, line
+    # keep reading its status lines: a full pipe would block the demo (and its exit)
+    threading.Thread(target=lambda: [None for _ in p.stdout], daemon=True).start()
+    yield (match.group(1), p) if process else match.group(1)
+    p.terminate()
+    p.wait(20)
+    p.stdout.close()
+
+
+def open_page(browser, url):
+    page = browser.page(1400, 900)
+    page.console_errors = []
+    page.requests = []
+    page.on("console", lambda m: m.type == "error" and page.console_errors.append(m.text))
+    page.on("pageerror", lambda e: page.console_errors.append(str(e)))
+    page.on("request", lambda r: page.requests.append(r.url))
+    # Software WebGL draws the 3-D view at a few frames a second on two cores, and
+    # Playwright's actionability checks wait on frames: a fill took 7-14 s here.
+    page.set_default_timeout(60000)
+    page.goto(url)
+    page.wait_for_function("() => window.qpikDashboard && qpikDashboard.received > 5",
+                           timeout=60000)
+    return page
+
+
+def state(page, key):
+    return page.evaluate(f"() => qpikDashboard.last.{key}")
