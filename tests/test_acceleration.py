@@ -373,3 +373,31 @@ def test_a_stiff_lower_level_tracks_and_does_not_stall():
             late.append(abs(float(swivel.error(q)[0])))
     assert max(late) < 1e-2
     assert c.last.level_status[0] == "optimal"
+
+
+def test_a_damped_weighted_level_is_told_apart_without_its_svd_as_the_reference_does():
+    """The bench's weighted level (the flange's pose and a posture at 1e-3): its step
+    damping ρ = h‖r‖ acts (status "singular", σ_min < 2√ρ) on about a third of the
+    replayed steps. The compiled step solves it on its Cholesky path and decides the
+    status by factorisations of G − (4ρ ± margin)I; the reference reads it off the SVD.
+    Both agree at every step on each level's status and on q̈."""
+    from qpik.bench import dynamics as bench
+
+    r = robot("panda")
+    qs, vs, targets = bench._record(r, 300)
+    runs = {}
+    for engine in ("compiled", "reference"):
+        c = bench.controller(r, "acceleration", engine=engine)
+        pose = c.levels[0][0]
+        out = []
+        for k, (q, v, T) in enumerate(zip(qs, vs, targets, strict=True)):
+            pose.target = T
+            c.time = k * bench.DT
+            s = c.solve(q, v)
+            out.append((tuple(s.level_status), s.qddot.copy()))
+        runs[engine] = out
+    statuses = [s for s, _ in runs["reference"]]
+    assert statuses == [s for s, _ in runs["compiled"]]
+    assert 30 < statuses.count(("singular",)) < 270  # both kinds of step occur
+    for (_, a), (_, b) in zip(runs["compiled"], runs["reference"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)

@@ -93,7 +93,10 @@ def test_q0_outside_the_limits_is_a_warning_and_is_brought_back(tmp_path):
     assert q[j] < sc.robot.q_min[j]
     for _ in range(sc.steps):
         q = c.step(q)
-    assert sc.robot.q_min[j] <= q[j] <= sc.robot.q_max[j]
+    # back at the limit: the bound's gain (0.5) halves the distance every step, so the
+    # joint reaches it to the rounding of q + dt·qdot (an ulp either side)
+    assert sc.robot.q_min[j] - 1e-12 <= q[j] <= sc.robot.q_max[j]
+    assert abs(q[j] - sc.robot.q_min[j]) < 1e-9
 
 
 def test_misspelt_options_are_rejected_with_what_is_accepted():

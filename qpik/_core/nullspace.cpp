@@ -32,28 +32,33 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
     w.r = L.p;
     w.r.noalias() -= L.J * x;
     const double r_norm = w.r.norm();
-    // The fast path also proves σ_min >= threshold, where the adaptive damping is zero,
-    // and σ_min above the step damping's floor, where it does not act.
-    w.alg.compute(w.A, rank_tol_, filter_floor(h_, r_norm), threshold_);
+    // The fast path also proves σ_min >= threshold, where the adaptive damping is zero;
+    // for the request filter, σ_min above its floor, where it does not act; for ρ, σ_min
+    // above 2σ_stop, where its stop ramp does not.
+    const bool filtered = k == 0 && hard0;
+    if (filtered)
+      w.alg.compute(w.A, rank_tol_, filter_floor(h_, r_norm), threshold_);
+    else
+      w.alg.compute(w.A, rank_tol_, threshold_, ls_floor(h_));
     if (w.alg.rank()) {
       double lam2 =
           tikhonov_ +
           (w.alg.fast() ? 0.0 : damping_for(w.alg.sigma_min_kept(), damping_, threshold_));
       w.c.resize(Z.cols());
       const int rank = w.alg.rank();
-      bool acted = false;
-      if (k == 0 && hard0) {  // the request filter, as the cascade's hard level 0
-        acted = !w.alg.fast() && h_ > 0 &&
-                request_gain(w.alg.singular_values().head(rank), r_norm, h_, w.alg.fro2(),
-                             lam2, gain_);
+      bool acted = false, gain = false;
+      if (filtered) {  // the request filter, as the cascade's hard level 0
+        acted = gain = !w.alg.fast() && h_ > 0 &&
+                       request_gain(w.alg.singular_values().head(rank), r_norm, h_,
+                                    w.alg.fro2(), lam2, gain_);
       } else {  // ρ = h‖r‖ and the stop ramp, as the cascade's least-squares levels
         const double rho = h_ * r_norm;
         lam2 += rho;
-        acted = !w.alg.fast() && h_ > 0 && rho_damped(w.alg.sigma_min_kept(), rho,
-                                                      w.alg.fro2());
-        if (acted) ramped_gain(w.alg.singular_values().head(rank), lam2, w.alg.fro2(), gain_);
+        acted = h_ > 0 && ls_damped(w.alg, rho);
+        gain = acted && !w.alg.fast();
+        if (gain) ramped_gain(w.alg.singular_values().head(rank), lam2, w.alg.fro2(), gain_);
       }
-      if (acted)
+      if (gain)
         w.alg.gain_apply(w.r, gain_, w.c);
       else
         w.alg.pinv_apply(w.r, lam2, w.c);

@@ -44,6 +44,10 @@ inline bool rho_damped(double s_min, double rho, double fro2) {
          s_min < 2.0 * STOP_RATIO * std::sqrt(fro2);
 }
 
+// A least-squares level's ρ is the same on every direction: its regularised inverse needs
+// no SVD, only the stop ramp below 2σ_stop does. The relative σ floor its fast paths prove.
+inline double ls_floor(double h) { return h > 0.0 ? 2.0 * STOP_RATIO : 0.0; }
+
 // gain_i = ramp(σᵢ)·σᵢ/(σᵢ² + lam2): a ρ-damped level's step in the band.
 template <class S, class G>
 void ramped_gain(const S& s, double lam2, double fro2, G& gain) {

@@ -143,6 +143,30 @@ double LevelAlgebra::sigma_min_exact() {
   return svd().singularValues()[rank_ - 1];  // rank = min(m, d) on the fast paths
 }
 
+bool LevelAlgebra::sigma_min_below(double s) {
+  if (rank_ == 0 || lb_ >= s) return false;
+  if (mode_ == Mode::svd) return sigma_min_ < s;
+  if (mode_ == Mode::cholesky) {
+    // G's rounding is ε‖A‖²_F per entry; beyond it a factorisation decides either way.
+    const double c = s * s;
+    const double margin = 1e-8 * c + 64.0 * std::numeric_limits<double>::epsilon() * fro2_;
+    Gt_ = G_;
+    Gt_.diagonal().array() -= c + margin;
+    llt_test_.compute(Gt_);
+    if (llt_test_.info() == Eigen::Success) {  // σ_min² > c + margin: a better bound
+      lb_ = s;
+      return false;
+    }
+    Gt_ = G_;
+    Gt_.diagonal().array() -= c - margin;
+    llt_test_.compute(Gt_);
+    if (llt_test_.info() != Eigen::Success) return true;  // σ_min² < c − margin
+  } else if (R_.diagonal().cwiseAbs().minCoeff() < s) {
+    return true;  // σ_min(R) <= |Rᵢᵢ|, the eigenvalues of a triangular R
+  }
+  return sigma_min_exact() < s;
+}
+
 void LevelAlgebra::gain_apply(const Eigen::Ref<const Vec>& y, const Vec& gain,
                               Eigen::Ref<Vec> c) {
   const auto& U = svd_solver_.matrixU();
@@ -280,9 +304,9 @@ void LevelAlgebra::null_basis(Mat& Q) {
     return;
   }
   if (mode_ == Mode::cholesky) {  // row form, rank = m < d: P = I − Aᵀ(AAᵀ)⁻¹A = I − XᵀX
-    Gl_ = A_;
-    llt_.matrixL().solveInPlace(Gl_);  // X = L⁻¹A (m x d)
-    P_.noalias() = -Gl_.transpose() * Gl_;
+    X_ = A_;  // (a buffer of its own: Gl_ keeps G's size, no reallocation per step)
+    llt_.matrixL().solveInPlace(X_);  // X = L⁻¹A (m x d)
+    P_.noalias() = -X_.transpose() * X_;
     P_.diagonal().array() += 1.0;
     projector_basis(P_, k, Q);
     return;
@@ -439,7 +463,7 @@ double Gaps::freeze(double bg, double request_norm, double h) const {
   const double threshold = 2.0 * FREEZE_RATIO * h * request_norm / bg;
   double sigma = std::numeric_limits<double>::infinity();
   for (LevelAlgebra* a : v_)
-    if (a->sigma_lower_bound() < threshold) sigma = std::min(sigma, a->sigma_min_exact());
+    if (a->sigma_min_below(threshold)) sigma = std::min(sigma, a->sigma_min_exact());
   return qpik::freeze(sigma * bg, request_norm, h);
 }
 
@@ -476,10 +500,10 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   r_ = p;
   r_.noalias() -= J * x;
   r_norm_ = r_.norm();
-  // ρ = h‖r‖ on every direction (subspace.LevelSolver.unconstrained); damped below
-  // σ₀ = 2√ρ or 2σ_stop, which the fast paths prove every σ above.
+  // ρ = h‖r‖ on every direction (subspace.LevelSolver.unconstrained): the regularised
+  // pseudo-inverse of every path; "damped" (status singular) below σ₀ = 2√ρ.
   rho_ = h_ * r_norm_;
-  alg_.compute(A_, rank_tol_, filter_floor(h_, r_norm_));
+  alg_.compute(A_, rank_tol_, 0.0, ls_floor(h_));
   damped_ = false;
   if (alg_.rank() == 0) {
     x_new = x;
@@ -500,8 +524,8 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
     c_ -= w_;
   } else {
     const double lam2 = regularization_ * alg_.fro2() + rho_;
-    damped_ = !alg_.fast() && h_ > 0 && rho_damped(alg_.sigma_min_kept(), rho_, alg_.fro2());
-    if (damped_) {  // the stop ramp on top of the damping
+    damped_ = h_ > 0 && ls_damped(alg_, rho_);
+    if (damped_ && !alg_.fast()) {  // the stop ramp on top of the damping
       ramped_gain(alg_.singular_values().head(alg_.rank()), lam2, alg_.fro2(), gain_);
       alg_.gain_apply(r_, gain_, c_);
     } else {

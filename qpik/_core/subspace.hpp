@@ -54,6 +54,11 @@ class LevelAlgebra {
   double sigma_lower_bound() const { return lb_; }
   // The smallest kept σ, exactly (an SVD on demand on the fast paths).
   double sigma_min_exact();
+  // Whether the smallest kept σ is below s: on the Cholesky path two factorisations of
+  // G − (s² ± margin)I bracket σ_min², on the QR path min |Rᵢᵢ| >= σ_min bounds it from
+  // above; the SVD only where neither decides (twin of `s[-1] < s` in the reference).
+  // A Cholesky proof that σ_min > s raises sigma_lower_bound() to s.
+  bool sigma_min_below(double s);
   // Every singular value, min(m, d) of them (SVD path only).
   const Vec& singular_values() const { return svd_solver_.singularValues(); }
   // c = V_k diag(gain) U_kᵀ y, k = gain.size() (SVD path only).
@@ -92,12 +97,19 @@ class LevelAlgebra {
   double fro2_ = 0.0, sigma_min_ = 0.0, lam2_ = -1.0, lb_ = 0.0;
   Mode mode_ = Mode::svd;
   bool row_form_ = false, have_svd_ = false, refine_ = false, gram_factored_ = false;
-  Mat A_, G_, Gl_, P_, R_, Rinv_, S_, Rt_;
-  Eigen::LLT<Mat> llt_, llt_damped_;
+  Mat A_, G_, Gl_, Gt_, X_, P_, R_, Rinv_, S_, Rt_;
+  Eigen::LLT<Mat> llt_, llt_damped_, llt_test_;
   Eigen::HouseholderQR<Mat> qr_solver_, qr2_;
   Eigen::JacobiSVD<Mat> svd_solver_;
   Vec t_, u_, e_;
 };
+
+// rho_damped on any path of A's algebra: on a fast path (computed with ls_floor, so every
+// σ >= 2σ_stop and the stop ramp is 1) only σ_min² < σ₀² = 4ρ is left to decide.
+inline bool ls_damped(LevelAlgebra& a, double rho) {
+  if (!a.fast()) return rho_damped(a.sigma_min_kept(), rho, a.fro2());
+  return rho > 0.0 && a.sigma_min_below(SIGMA0_RATIO * std::sqrt(rho));
+}
 
 // Relaxation of the bound rows against degenerate vertices (twin of subspace.RELAX).
 constexpr double RELAX = 1e-12;
