@@ -30,3 +30,15 @@ def require_peers():
         if os.environ.get("QPIK_REQUIRE_PEERS") == "1":  # set by .ci/run, which installs them
             pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
         pytest.skip(msg)
+
+
+def peer_python(env: str, peer: str) -> str:
+    """The Python of a peer's own environment ($env), or a skip saying how to make one
+    (a failure under QPIK_REQUIRE_PEERS=1, set by .ci/run, which makes them)."""
+    python = os.environ.get(env)
+    if not python:
+        msg = f"{peer}'s environment not given: set {env} (see the README)"
+        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
+            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
+        pytest.skip(msg)
+    return python

@@ -2,13 +2,11 @@
 asserted: speed is reported by ``qpik bench``, never tested)."""
 
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
-import pytest
-from helpers import require_peers
+from helpers import peer_python, require_peers
 
 import qpik
 from qpik.bench import scenarios
@@ -59,13 +57,7 @@ def test_synthetic_chain_kinematics():
 
 
 def placo_python() -> str:
-    python = os.environ.get("QPIK_PLACO_PYTHON")
-    if not python:
-        msg = "PlaCo's environment not given: set QPIK_PLACO_PYTHON (see the README)"
-        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
-            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
-        pytest.skip(msg)
-    return python
+    return peer_python("QPIK_PLACO_PYTHON", "PlaCo")
 
 
 def test_placo_solves_the_same_problem_as_qpik_in_its_form():
@@ -103,10 +95,16 @@ def test_the_dynamics_bench_times_both_levels_and_placo():
     same recorded states), PlaCo's DynamicsSolver runs on them in its environment."""
     from qpik.bench.dynamics import dynamics
 
-    res = dynamics(steps=60, warmup=10, placo_python=placo_python())
+    res = dynamics(steps=60, warmup=10, placo_python=placo_python(),
+                   tsid_python=peer_python("QPIK_TSID_PYTHON", "TSID"))
     rows = {r["system"]: r for r in res["rows"]}
     assert rows["qpik reference, acceleration"]["max_qdd_difference"] < 1e-8
     assert rows["qpik compiled, acceleration"]["cpp_median_us"] > 0
     assert rows["qpik compiled, velocity"]["median_us"] > 0
     placo = rows["placo DynamicsSolver"]
     assert placo["version"] == "0.10.2" and placo["median_us"] > 0
+    # TSID on the replay: the same weighted tasks without qpik's step damping, so close
+    # to qpik's q̈ but not equal (its equivalence at κ = 0: tests/test_tsid.py)
+    tsid = rows["tsid 1.7.1 (no limits)"]
+    assert tsid["median_us"] > 0 and np.isfinite(tsid["max_qdd_difference"])
+    assert [r["form"] for r in res["tsid"]["rows"]][:1] == ["weighted"]

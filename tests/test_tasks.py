@@ -131,6 +131,28 @@ def test_posture_elbow_linear_tasks():
         ElbowTask().bind(robot("polar"))
 
 
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_posture_target_and_q_ref_set_the_reference_on_both_engines(engine):
+    """``posture.target = q`` (as on every other task) and ``posture.q_ref = q`` move the
+    reference, before and after binding, on both engines: the step is gain·(q_ref − q).
+    (Assigning ``target`` used to add a plain attribute that nothing read.)"""
+    r = robot("srs7")
+    t = PostureTask(gain=2.0)
+    t.target = r.home + 0.2  # before binding: checked when bound
+    c = qpik.Controller(r, 0.01, engine=engine)
+    c.add_task(t)
+    np.testing.assert_allclose(c.solve(r.home).qdot, 2.0 * 0.2 * np.ones(7), atol=1e-9)
+    t.target = r.home - 0.1
+    np.testing.assert_allclose(c.solve(r.home).qdot, -2.0 * 0.1 * np.ones(7), atol=1e-9)
+    t.q_ref = r.home + 0.05
+    assert t.target is t.q_ref
+    np.testing.assert_allclose(c.solve(r.home).qdot, 2.0 * 0.05 * np.ones(7), atol=1e-9)
+    with pytest.raises(ValueError, match="q_ref"):
+        t.target = np.zeros(3)
+    with pytest.raises(ValueError, match="read-only"):
+        t.q_ref[0] = 1.0
+
+
 def test_joint_limit_avoidance_gradient(rng):
     r = robot("panda")
     t = JointLimitAvoidance(gain=1.0)

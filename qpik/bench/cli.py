@@ -72,7 +72,9 @@ def _run(args: argparse.Namespace) -> int:
     if "dynamics" in chosen:
         from .dynamics import dynamics
 
-        results["dynamics"] = dynamics(steps=args.steps, placo_python=placo)
+        results["dynamics"] = dynamics(steps=args.steps, placo_python=placo,
+                                       tsid_python=args.tsid_python
+                                       or os.environ.get("QPIK_TSID_PYTHON"))
     if "ik" in chosen:
         from .ik import ik_benchmark
 
@@ -192,6 +194,9 @@ def add_command(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--placo-python", metavar="PYTHON",
                    help="the Python of an environment with placo installed (it pins pin "
                    "3.8, so it runs in a subprocess); default: $QPIK_PLACO_PYTHON")
+    s.add_argument("--tsid-python", metavar="PYTHON",
+                   help="dynamics: the Python of an environment with tsid installed (its "
+                   "wheels pin pin 3.4); default: $QPIK_TSID_PYTHON")
     s.add_argument("--ik-targets", type=int, default=10000,
                    help="ik: random reachable targets per robot for qpik (default 10000)")
     s.add_argument("--ik-peer-targets", type=int, default=1000,

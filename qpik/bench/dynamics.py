@@ -11,7 +11,9 @@ recorded once — (q, v, target) at every step — and then replayed by each sys
 - qpik compiled at velocity level on the same tasks (gain 20, the pose's time constant);
 - qpik's reference engine at acceleration level;
 - PlaCo's ``DynamicsSolver`` in its own environment (``placo_peer.run_dynamics``): the
-  frame task and a joints task, soft, with the same weights and gains, the same limits.
+  frame task and a joints task, soft, with the same weights and gains, the same limits;
+- TSID in its own (``tsid_peer``): the same two tasks weighted at priority 1, without
+  limits; and its equivalence with qpik on random states (``tsid_peer.equivalence``).
 
 Only the step is timed: ``Controller.step`` from Python, and the compiled step's own
 C++ clock beside it; PlaCo's ``update_kinematics()`` + ``solve()``. PlaCo's formulation
@@ -99,8 +101,8 @@ def _time(c: Controller, qs, vs, targets, warmup: int) -> dict[str, Any]:
     return row, np.asarray(qdd)
 
 
-def dynamics(steps: int = 2000, warmup: int = 200,
-             placo_python: str | None = None) -> dict[str, Any]:
+def dynamics(steps: int = 2000, warmup: int = 200, placo_python: str | None = None,
+             tsid_python: str | None = None) -> dict[str, Any]:
     robot = load_robot("panda")
     qs, vs, targets = _record(robot, warmup + steps)
     rows = []
@@ -131,8 +133,23 @@ def dynamics(steps: int = 2000, warmup: int = 200,
                                                         - reference_qdd).max())})
     except placo_peer.PlacoUnavailable as exc:
         rows.append({"system": "placo DynamicsSolver", "skipped": str(exc)})
-    return {"scenario": "dynamics", "robot": "panda", "steps": steps, "dt": DT,
-            "rows": rows}
+    out = {"scenario": "dynamics", "robot": "panda", "steps": steps, "dt": DT, "rows": rows}
+    from . import tsid_peer
+
+    try:
+        cases = [{"q": q.tolist(), "v": v.tolist(), "target": T.homogeneous.tolist(),
+                  "q_ref": robot.home.tolist()} for q, v, T in zip(qs, vs, targets, strict=True)]
+        res = tsid_peer.run(tsid_python, robot, cases, pose_priority=1,
+                            posture_weight=POSTURE_WEIGHT, frame=peers.FRAME, gains=(KP, KD))
+        us = [c["us"] for c in res["cases"][warmup:]]
+        qdd = np.array([c["qdd"] for c in res["cases"][warmup:]])
+        rows.append({"system": f"tsid {res['version']} (no limits)",
+                     "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
+                     "max_qdd_difference": float(np.abs(qdd - reference_qdd).max())})
+        out["tsid"] = tsid_peer.equivalence(tsid_python)
+    except tsid_peer.TsidUnavailable as exc:
+        rows.append({"system": "tsid", "skipped": str(exc)})
+    return out
 
 
 def print_dynamics(res: dict[str, Any]) -> None:
@@ -147,3 +164,7 @@ def print_dynamics(res: dict[str, Any]) -> None:
                 if "max_qdd_difference" in row else "")
         print(f"  {row['system']:42s} median {row['median_us']:7.2f} µs   p99 "
               f"{row['p99_us']:7.2f} µs{cpp}{diff}")
+    if "tsid" in res:
+        from .tsid_peer import print_equivalence
+
+        print_equivalence(res["tsid"])

@@ -11,8 +11,6 @@ weights — and sends back its joint velocities and per-step times.
 
 from __future__ import annotations
 
-import json
-import subprocess
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
@@ -20,11 +18,12 @@ from typing import Any
 import numpy as np
 
 from ..robot import Robot
+from .worker import PeerUnavailable, run_worker
 
 WORKER = Path(__file__).with_name("placo_worker.py")
 
 
-class PlacoUnavailable(RuntimeError):
+class PlacoUnavailable(PeerUnavailable):
     """PlaCo cannot be run (no environment given, or the worker failed): says why."""
 
 
@@ -85,15 +84,5 @@ def run_dynamics(python: str | None, robot: Robot, frame: str, qs: list[np.ndarr
 
 
 def _worker(python: str | None, payload: dict[str, Any]) -> dict[str, Any]:
-    if not python:
-        raise PlacoUnavailable("not run: give --placo-python (or $QPIK_PLACO_PYTHON), the "
-                               "Python of an environment with placo installed")
-    try:
-        p = subprocess.run([python, str(WORKER)], input=json.dumps(payload),
-                           capture_output=True, text=True, timeout=600)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise PlacoUnavailable(f"the PlaCo worker could not run: {exc}") from None
-    if p.returncode != 0:
-        tail = (p.stderr.strip().splitlines() or ["no output"])[-1]
-        raise PlacoUnavailable(f"the PlaCo worker failed: {tail}")
-    return json.loads(p.stdout)
+    return run_worker(python, WORKER, payload, "PlaCo", "--placo-python", "QPIK_PLACO_PYTHON",
+                      PlacoUnavailable)

@@ -8,35 +8,25 @@ the floating base that PlaCo always adds masked, its regularisation set to the p
 1e-12 — and prints {"us": [...], "qdot": [[...], ...], "version": ...}. The timed call
 is ``update_kinematics()`` + ``solve(False)`` at a configuration set from outside.
 
-This file imports neither qpik nor anything beyond PlaCo's own environment.
+This file imports neither qpik nor anything beyond PlaCo's own environment but
+urdf_file, next to it.
 """
 
 import json
-import os
 import sys
-import tempfile
 import time
-import xml.etree.ElementTree as ET
 from importlib import metadata
 
 import numpy as np
+from urdf_file import meshless_urdf  # (next to this file)
 
 
 def main() -> None:
     job = json.load(sys.stdin)
     import placo
 
-    root = ET.fromstring(job["urdf"])
-    for link in root.findall("link"):  # kinematics only: no meshes to resolve
-        for tag in ("visual", "collision"):
-            for el in link.findall(tag):
-                link.remove(el)
-    with tempfile.NamedTemporaryFile("w", suffix=".urdf", delete=False) as f:
-        f.write(ET.tostring(root, encoding="unicode"))
-    try:
-        robot = placo.RobotWrapper(f.name, placo.Flags.ignore_collisions)
-    finally:
-        os.unlink(f.name)
+    with meshless_urdf(job["urdf"]) as path:  # kinematics only
+        robot = placo.RobotWrapper(path, placo.Flags.ignore_collisions)
     names = job["joints"]
     q0 = job["q0"]
     for name, v in zip(names, q0, strict=True):

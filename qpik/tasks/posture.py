@@ -36,13 +36,28 @@ class PostureTask(Task):
         self._J[:] = np.eye(robot.nv)
 
     def _set_q_ref(self, q_ref: Array) -> None:
-        self.q_ref = q_ref.copy()
-        self.q_ref.flags.writeable = False  # change it with set_target (compiled twin)
+        self._q_ref = q_ref.copy()
+        self._q_ref.flags.writeable = False  # changed only through set_target (compiled twin)
         self._changed()
+
+    @property
+    def q_ref(self) -> Array | None:
+        """The reference configuration (nq), None until the task is bound when none was
+        given; ``target`` is the same, as on the other tasks."""
+        return getattr(self, "_q_ref", None)
+
+    @q_ref.setter
+    def q_ref(self, q_ref: Any) -> None:
+        self.set_target(q_ref)
+
+    target = q_ref
 
     def set_target(self, q_ref: Any) -> None:
         if self.robot is None:
-            self._set_q_ref(checks.vector(q_ref, "q_ref", self.q_ref.size))
+            if self.q_ref is None:  # not bound yet: checked against the robot when it is
+                self._q_ref_arg = q_ref
+                return
+            self._set_q_ref(checks.vector(q_ref, "q_ref", self._q_ref.size))
         else:
             self._set_q_ref(self.robot.check_q(q_ref, "q_ref"))
 
