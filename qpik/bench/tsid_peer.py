@@ -13,8 +13,9 @@ compares q̈ and τ. Where the formulations differ:
 
 - qpik's step damping ρ = h‖r‖ (eq. 3-38's step-consistent damping; h = dt·κ/K_d) has no
   counterpart in TSID: the comparison sets κ = 0, and reports the default's difference;
-- TSID's solver adds a Hessian regularisation (1e-8 on q̈ and τ) that biases q̈ by
-  ~1e-6 here; the worker also solves TSID's own QP without it by its KKT system;
+- TSID's solver adds a Hessian regularisation (1e-8 on the diagonal of its QP, which on
+  a fixed base is over q̈ alone) that biases q̈ by ~1e-7 relative here; the worker also
+  solves TSID's own tasks without it, by their KKT system;
 - TSID's priority 0 is a hard equality and 1 a weighted cost, qpik's levels are strict
   and each is least squares in the null space of those above: with the pose hard and the
   posture filling that null space the two coincide;
