@@ -132,8 +132,6 @@ def compiled_robot(robot: Robot) -> Any:
 
 def why_not(controller: Controller) -> str | None:
     """Why ``controller`` cannot run compiled, or None when it can."""
-    if controller.inertia_weighted:
-        return "W='inertia' (W = M(q) at every step) runs on the reference engine"
     for entry in controller._entries:
         reason = task_reason(entry.task)
         if reason:
@@ -217,6 +215,8 @@ class CompiledStep:
         if c.level == "acceleration":
             self.core.set_acceleration(np.zeros(0) if c._tau_max is None else c._tau_max,
                                        c.null_damping)
+        if c.inertia_weighted:  # W = M(q) at every step, set by the step itself
+            self.core.set_inertia_weight()
         self.core.finalize()
         self._last: Solution | None = None
         self._last_solves = -1

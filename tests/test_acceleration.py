@@ -14,7 +14,6 @@ from helpers import require_peers
 
 import qpik
 from qpik.acceleration import braking_speed, joint_acceleration_bounds
-from qpik.engine import EngineError
 from qpik.plant import PlantError
 from qpik.trajectory import Circle, Sine
 
@@ -119,14 +118,15 @@ def closed_form(J, xdd, W):
     return Wi @ J.T @ np.linalg.solve(J @ Wi @ J.T, xdd)
 
 
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
 @pytest.mark.parametrize("W", [None, "inertia"])
-def test_one_level_is_the_weighted_minimum_norm_acceleration(W):
+def test_one_level_is_the_weighted_minimum_norm_acceleration(W, engine):
     """Eq. 3-49 one derivative up: q̈ = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ẍ; with W = M the q̈ of least
     kinetic energy; τ equals RNEA(q, q̇, q̈). (No step damping, no null-space braking:
     the plain least-norm acceleration.)"""
     r = robot("panda")
     c = qpik.Controller(r, 1e-3, W=W, level="acceleration", limits=False, null_damping=0.0,
-                        curvature=0.0)
+                        curvature=0.0, engine=engine)
     hand = c.add_task(qpik.PoseTask(gain=5.0))
     q, v = state(r, 3, speed=0.3)
     sol = c.solve(q, v)
@@ -278,10 +278,6 @@ def test_bad_input_at_acceleration_level():
         c2 = qpik.Controller(r, 1e-3, level="acceleration")
         c2.add_task(qpik.PoseTask(gain=1000.0))
         c2.solve(r.home, np.zeros(r.nv))
-    with pytest.raises(EngineError, match="W='inertia'"):
-        c3 = qpik.Controller(r, 1e-3, level="acceleration", engine="compiled", W="inertia")
-        c3.add_task(qpik.PoseTask())
-        c3.solve(r.home, np.zeros(r.nv))
     with pytest.raises(ValueError, match="unstable"):  # the compiled step checks them too
         c5 = qpik.Controller(r, 1e-3, level="acceleration", engine="compiled")
         c5.add_task(qpik.PoseTask(gain=1000.0))
@@ -339,6 +335,38 @@ def test_the_compiled_acceleration_step_equals_the_reference(method):
     # the reference's own): they agree to ~1e-7 relative, not to the last digit
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
     assert sol_c.status == sol_r.status
+
+
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+@pytest.mark.parametrize("level", ["velocity", "acceleration"])
+def test_the_compiled_step_weighs_by_the_inertia_as_the_reference(level, method):
+    """W="inertia" on the compiled step: W = M(q) set at every step (the kinetic-energy
+    metric), the hand on a circle, the swivel below it and the posture last (the W-norm
+    decides what they leave), bounds binding on some steps: q (and at acceleration level
+    v, q̈, τ) equal the reference's along the loop, and differ from W = I's."""
+    r = robot("panda")
+    runs = {}
+    for engine, W in (("compiled", "inertia"), ("reference", "inertia"), ("compiled", None)):
+        c = qpik.Controller(r, 1e-3, level=level, method=method, engine=engine, W=W,
+                            accel_max=np.full(r.nv, 30.0))
+        hand = c.add_task(qpik.PositionTask(gain=12.0))
+        hand.follow(Circle(radius=0.15, comps=(1, 2), period=0.8, ramp=0.2))
+        c.add_task(qpik.SwivelTask(gain=6.0), 1)
+        posture = c.add_task(qpik.PostureTask(gain=1.0), 2, weight=1e-2)
+        posture.follow(Sine(amplitude=0.3, component=6, period=0.7))
+        assert c.engine == engine
+        q, v, out = r.home.copy(), np.zeros(r.nv), []
+        for _ in range(400):
+            if level == "acceleration":
+                q, v = c.step(q, v)
+                out.append(np.concatenate([q, v, c.last.qddot, c.last.tau]))
+            else:
+                q = c.step(q)
+                out.append(q.copy())
+        runs[engine, W] = np.array(out)
+    np.testing.assert_allclose(runs["compiled", "inertia"], runs["reference", "inertia"],
+                               rtol=1e-6, atol=1e-8)
+    assert np.abs(runs["compiled", "inertia"] - runs["compiled", None]).max() > 1e-4
 
 
 def test_compiled_torque_rows_bind_as_the_reference():

@@ -20,6 +20,13 @@ Cascade::Cascade(int n, const std::vector<int>& dims, const Mat& Wm, const Mat& 
                                         step_damping);
 }
 
+void Cascade::set_weight(const Mat& Wm, const Mat& Z0, bool z0_diag) {
+  Z_[0] = Z0;
+  z0_diag_ = z0_diag;
+  for (auto& level : levels_) level->set_weight(Wm);
+  if (vqp_) vqp_->set_weight(Wm, Z0, z0_diag);
+}
+
 void Cascade::reserve_rows(int rows) {
   rows_.G = Mat::Zero(rows, n_);
   rows_.h = Vec::Zero(rows);

@@ -38,6 +38,8 @@ class Cascade {
           double step_damping = 0.0);
   void solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const Vec& up,
              CascadeResult& out, const std::vector<Inequality>& inequalities = {});
+  // W and Z₀ replaced between steps (Hierarchy::set_weight).
+  void set_weight(const Mat& Wm, const Mat& Z0, bool z0_diag);
   // Room for `rows` inequality rows in all (sized once; 0: none).
   void reserve_rows(int rows);
   // One least-squares solver per level (and one more for the tie-break); the closed-form

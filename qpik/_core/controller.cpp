@@ -156,6 +156,10 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
                     limits_.margin, qdot_prev_, limits_.accel_max, lo_, up_);
   }
   if (!collisions_.empty() || !supports_.empty()) inequality_rows_(t);
+  if (inertia_weight_) {  // W = M(q) (Controller._dynamics)
+    robot_->inertia(q, M_);
+    hierarchy_->set_weight(M_);
+  }
   const auto t2 = Clock::now();
   resolve_(t);
   qdot_prev_ = result_.qdot;
@@ -189,6 +193,12 @@ void Controller::set_acceleration(const Vec& tau_max, double null_damping) {
   hierarchy_.reset();
 }
 
+void Controller::set_inertia_weight() {
+  const int n = robot_->nv();
+  inertia_weight_ = true;
+  if (M_.rows() != n) M_ = Mat::Zero(n, n);
+}
+
 const Vec& Controller::solve_acceleration(const Eigen::Ref<const Vec>& q,
                                           const Eigen::Ref<const Vec>& v, double t) {
   // (Controller._solve_reference at level="acceleration")
@@ -209,6 +219,7 @@ const Vec& Controller::solve_acceleration(const Eigen::Ref<const Vec>& q,
                         limits_.gain, limits_.margin, limits_.accel_max, lo_, up_);
   }
   robot_->dynamics(q, v, M_, h_);
+  if (inertia_weight_) hierarchy_->set_weight(M_);
   inequalities_.clear();
   if (tau_max_.size()) {  // |M q̈ + h| <= τ_max (acceleration.torque_rows)
     G_.topRows(n) = M_;

@@ -74,6 +74,10 @@ class Controller {
   // tie-break about the braking q̈₀ = −null_damping·v.
   void set_acceleration(const Vec& tau_max, double null_damping);
   bool acceleration() const { return acceleration_; }
+  // W = M(q) at every step, at either level (W="inertia": the kinetic-energy metric of
+  // eq. 3-43), in place of the constructor's W.
+  void set_inertia_weight();
+  bool inertia_weight() const { return inertia_weight_; }
   // q̈ at (q, v); result().qdot is then the next velocity v + q̈ dt.
   const Vec& solve_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
                                 double t);
@@ -126,7 +130,7 @@ class Controller {
   std::vector<std::unique_ptr<CollisionGroup>> collisions_;
   std::vector<std::unique_ptr<SupportPolygon>> supports_;
   std::vector<Inequality> inequalities_;
-  bool acceleration_ = false;
+  bool acceleration_ = false, inertia_weight_ = false;
   Vec tau_max_, h_, qddot_, tau_, a0_;
   double null_damping_ = 0.0;
   Mat M_, G_;

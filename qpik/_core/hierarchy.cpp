@@ -33,6 +33,22 @@ Hierarchy::Hierarchy(int n, const std::vector<int>& dims, const Mat& W,
   res_.resize(dims.size());
 }
 
+void Hierarchy::set_weight(const Mat& W) {
+  Wm_ = W;
+  Wm_ *= static_cast<double>(n_) / W.trace();  // (normalised, in place)
+  const bool diag = Wm_.isDiagonal(0.0);
+  if (diag) {
+    Z0_.setZero();
+    Z0_.diagonal() = Wm_.diagonal().cwiseSqrt().cwiseInverse();
+  } else {
+    w_llt_.compute(Wm_);  // Z₀ = L⁻ᵀ (full_space)
+    Z0_.setIdentity();
+    w_llt_.matrixU().solveInPlace(Z0_);
+  }
+  cascade_.set_weight(Wm_, Z0_, diag);
+  closed_.set_weight(Z0_, diag);
+}
+
 bool Hierarchy::met_(double residual, const Vec& p) const {
   return residual <= RANGE_TOL * std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
 }

@@ -39,6 +39,10 @@ class Hierarchy {
              const Vec& up, HierarchyResult& out,
              const std::vector<Inequality>& inequalities = {});
   void reserve_rows(int rows) { cascade_.reserve_rows(rows); }
+  // Replace W (n x n, symmetric positive definite, validated by the caller) between
+  // solves, normalised as in the constructor: W = M(q) at every step (the kinetic-energy
+  // metric of eq. 3-43; hierarchy.Hierarchy.set_weight). No allocation after the first.
+  void set_weight(const Mat& W);
   bool bounds_were_active() const { return bounds_were_active_; }
   const Mat& W() const { return Wm_; }
 
@@ -52,6 +56,7 @@ class Hierarchy {
   HierarchyParams p_;
   bool hard0_;
   Mat Wm_, Z0_;
+  Eigen::LLT<Mat> w_llt_;  // (set_weight's factor of W, sized once)
   Cascade cascade_;
   ClosedForms closed_;
   std::vector<WeightedLevel> weighted_;

@@ -39,6 +39,11 @@ class ClosedForms {
   void exact(const std::vector<WeightedLevel>& levels, bool hard0,
              std::vector<std::unique_ptr<LevelSolver>>& ls, const Vec& lo, const Vec& up,
              Vec& x);
+  // Z₀ replaced between steps (Hierarchy::set_weight).
+  void set_weight(const Mat& Z0, bool z0_diag) {
+    Z_[0] = Z0;
+    z0_diag_ = z0_diag;
+  }
   // After either: whether the step damping acted on level k.
   bool level_damped(std::size_t k) const { return damped_[k] != 0; }
 

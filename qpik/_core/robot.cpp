@@ -174,11 +174,15 @@ void Robot::com_drift(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec
   a = impl_->data.acom[0];
 }
 
-void Robot::dynamics(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
-                     Mat& M, Vec& h) {
+void Robot::inertia(const Eigen::Ref<const Vec>& q, Mat& M) {
   pinocchio::crba(impl_->model, impl_->dyn, q);
   M = impl_->dyn.M;
   M.triangularView<Eigen::StrictlyLower>() = M.transpose();  // CRBA fills the upper part
+}
+
+void Robot::dynamics(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                     Mat& M, Vec& h) {
+  inertia(q, M);
   h = pinocchio::nonLinearEffects(impl_->model, impl_->dyn, q, v);
 }
 

@@ -68,8 +68,9 @@ class Robot {
   // The centre of mass's acceleration at q̈ = 0, J̇_c v (recomputes the kinematics at
   // (q, v, 0), as tasks/com.py).
   void com_drift(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v, Vec3& a);
-  // The joint-space inertia M(q) (symmetric) and h(q, v) = RNEA(q, v, 0), on data of
-  // their own (sized once: M nv x nv, h nv).
+  // The joint-space inertia M(q) (symmetric; CRBA, on data of its own, M sized nv x nv).
+  void inertia(const Eigen::Ref<const Vec>& q, Mat& M);
+  // inertia(q, M) and h(q, v) = RNEA(q, v, 0), on the same data (h sized nv).
   void dynamics(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v, Mat& M,
                 Vec& h);
   // After update(): placement of a frame in the base frame.

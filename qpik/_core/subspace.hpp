@@ -255,6 +255,8 @@ class LevelSolver {
   double rank_tol() const { return rank_tol_; }
   double step_damping() const { return h_; }
   const Mat& Wm() const { return Wm_; }
+  // W replaced between steps (same size: no allocation), as Hierarchy::set_weight.
+  void set_weight(const Mat& Wm) { Wm_ = Wm; }
 
   // The step without bounds: x_new = x̄ + B c, Znext = what is left below. Returns false
   // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z). Afterwards damped()

@@ -35,6 +35,12 @@ class VelocityQP {
                      Mat& Z, const Vec* start = nullptr);
   // The step's inequality rows (subspace.hpp's Rows), for every QP of this level.
   void set_rows(const Rows* rows);
+  // W and Z₀ replaced between steps (Hierarchy::set_weight).
+  void set_weight(const Mat& Wm, const Mat& Z0, bool z0_diag) {
+    Z0_ = Z0;
+    z0_diag_ = z0_diag;
+    levels_.set_weight(Wm);
+  }
   // The level's algebra (its smallest kept σ bounds the freeze of the levels below).
   LevelAlgebra& algebra() { return alg_; }
 
