@@ -23,22 +23,23 @@ def w_norm(x, W):
     return float(x @ (W * x if W.ndim == 1 else W @ x))
 
 
+def _not_here(msg: str) -> None:
+    """Skip with ``msg`` (how to install), or fail under QPIK_REQUIRE_PEERS=1, set by
+    .ci/run, which installs every peer."""
+    if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
+        pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
+    pytest.skip(msg)
+
+
 def require_peers():
     missing = peers.missing()
     if missing:
-        msg = f"peers not installed ({', '.join(missing)}): pip install -e '.[bench]'"
-        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":  # set by .ci/run, which installs them
-            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
-        pytest.skip(msg)
+        _not_here(f"peers not installed ({', '.join(missing)}): pip install -e '.[bench]'")
 
 
 def peer_python(env: str, peer: str) -> str:
-    """The Python of a peer's own environment ($env), or a skip saying how to make one
-    (a failure under QPIK_REQUIRE_PEERS=1, set by .ci/run, which makes them)."""
+    """The Python of a peer's own environment ($env), or a skip saying how to make one."""
     python = os.environ.get(env)
     if not python:
-        msg = f"{peer}'s environment not given: set {env} (see the README)"
-        if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
-            pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
-        pytest.skip(msg)
+        _not_here(f"{peer}'s environment not given: set {env} (see the README)")
     return python
