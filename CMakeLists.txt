@@ -1,5 +1,5 @@
 # qpik's compiled control step (qpik/_core/*.cpp) as the extension module qpik._compiled.
-# Built by scikit-build-core (pyproject.toml); Pinocchio, Coal, Eigen, urdfdom and eiquadprog come
+# Built by scikit-build-core (pyproject.toml); Pinocchio, Coal, Eigen and urdfdom come
 # from the cmeel wheels of the build environment, nanobind from its wheel.
 cmake_minimum_required(VERSION 3.18...3.30)
 project(qpik LANGUAGES CXX)
@@ -25,12 +25,12 @@ endif()
 list(PREPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}")
 
 find_package(pinocchio 4.1.0 EXACT REQUIRED)
-find_package(eiquadprog REQUIRED)
 find_package(nanobind CONFIG REQUIRED)
 
 nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/bindings.cpp
   qpik/_core/robot.cpp
+  qpik/_core/dual_qp.cpp
   qpik/_core/subspace.cpp
   qpik/_core/velocity_qp.cpp
   qpik/_core/nullspace.cpp
@@ -42,8 +42,7 @@ nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/ik.cpp
 )
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
-target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision
-                      eiquadprog::eiquadprog)
+target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision)
 # Find libpinocchio and friends in the installed environment's cmeel prefix, beside
 # site-packages/qpik, without LD_LIBRARY_PATH.
 set_target_properties(_compiled PROPERTIES

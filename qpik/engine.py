@@ -4,8 +4,9 @@ The C++ core in ``qpik/_core`` mirrors the Python layers one to one — ``robot.
 (kinematics), ``tasks.cpp``, ``subspace.cpp``, ``velocity_qp.cpp``, ``nullspace.cpp``,
 ``cascade.cpp``, ``hierarchy.cpp``, ``controller.cpp`` — and computes the same
 mathematics as the Python reference, which stays the readable version to check against
-the chapter. Its QPs are solved by eiquadprog (Goldfarb–Idnani, the algorithm of
-quadprog), whatever ``solver`` names: that choice applies to the reference engine.
+the chapter. Its QPs are solved by its own Goldfarb–Idnani solver (``dual_qp.cpp``, the
+algorithm of quadprog, with every loop capped), whatever ``solver`` names: that choice
+applies to the reference engine.
 
 This module is the thin layer between them: it decides whether a controller can be
 compiled (every task and trajectory built in, a robot loaded from a URDF), builds the
@@ -60,8 +61,9 @@ BUILTIN_TASKS = (PoseTask, PositionTask, OrientationTask, ElbowTask, PostureTask
                  SwivelTask, JointLimitAvoidance, Manipulability, LinearTask, ContactTask,
                  CenterOfMassTask, BaseVelocityTask)
 BUILTIN_TRAJECTORIES = (Trajectory, Offset, Line, Circle, Sine)
-#: The QP backend of the compiled step.
-COMPILED_SOLVER = "eiquadprog"
+#: The QP backend of the compiled step (its results' ``solver``; the extension's
+#: ``COMPILED_QP``, which a test holds this to).
+COMPILED_SOLVER = "goldfarb-idnani"
 
 
 class EngineError(QpikError):

@@ -331,8 +331,9 @@ def test_the_compiled_acceleration_step_equals_the_reference(method):
         runs[engine] = _loop(c, r.home.copy(), np.zeros(r.nv), 600)
         assert c.engine == engine
     (a, sol_c), (b, sol_r) = runs["compiled"], runs["reference"]
-    # the QPs of steps with active bounds are solved by different backends (eiquadprog,
-    # the reference's own): they agree to ~1e-7 relative, not to the last digit
+    # the QPs of steps with active bounds are solved by different backends (the compiled
+    # Goldfarb–Idnani solver, the reference's own): they agree to ~1e-7 relative, not to
+    # the last digit
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-8)
     assert sol_c.status == sol_r.status
 

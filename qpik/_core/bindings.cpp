@@ -68,6 +68,20 @@ qpik::Trajectory trajectory(const std::string& kind, const std::vector<int>& com
 
 NB_MODULE(_compiled, m) {
   m.attr("pinocchio_version") = QPIK_PINOCCHIO_VERSION;
+  m.attr("COMPILED_QP") = qpik::COMPILED_QP;
+  // The step's QP solver on its own (tests hold it to the Python backends).
+  m.def("dual_qp", [](const qpik::Mat& H, const qpik::Vec& g, const qpik::Mat& C,
+                      const qpik::Vec& c0, int max_iterations) {
+    if (H.rows() != H.cols() || g.size() != H.rows() || C.cols() != H.rows() ||
+        c0.size() != C.rows())
+      throw std::invalid_argument("dual_qp: H (n x n), g (n), C (m x n), c0 (m) expected");
+    qpik::DualActiveSetQP qp;
+    qp.reset(static_cast<int>(H.rows()), static_cast<int>(C.rows()));
+    if (max_iterations > 0) qp.set_max_iterations(max_iterations);
+    qpik::Vec x(H.rows());
+    const auto st = qp.solve(H, g, C, c0, x);
+    return nb::make_tuple(std::string(qpik::qp_status_name(st)), x, qp.iterations());
+  }, "H"_a, "g"_a, "C"_a, "c0"_a, "max_iterations"_a = 0);
 
   nb::class_<qpik::Robot>(m, "Robot")  // held by std::shared_ptr (controllers share it)
       .def(nb::init<const std::string&, const std::string&, const std::vector<std::string>&,

@@ -52,7 +52,7 @@ void Cascade::inequalities_(const std::vector<Inequality>& groups, int k, const 
         grp.G->topRows(grp.m), grp.h->head(grp.m), out.x, Z, lo, up, kept, pushed);
     moved = moved || pushed;
     out.inequality_status.push_back(st.status);
-    if (std::strcmp(st.solver, "eiquadprog") == 0) out.solver = st.solver;
+    if (std::strcmp(st.solver, COMPILED_QP) == 0) out.solver = st.solver;
     if (st.status != Status::optimal) {
       if (!out.message.empty()) out.message += "; ";
       out.message += "inequality rows before level " + std::to_string(k) + ": " +
@@ -120,7 +120,7 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
     gaps_.add(levels_[k]->algebra());
     Z = &Z_[k + 1];
     out.level_status.push_back(step.status);
-    if (std::strcmp(step.solver, "eiquadprog") == 0) out.solver = step.solver;
+    if (std::strcmp(step.solver, COMPILED_QP) == 0) out.solver = step.solver;
     note(step.message, k, true);
   }
   inequalities_(inequalities, static_cast<int>(lv.size()), *Z, lo, up, out, moved);

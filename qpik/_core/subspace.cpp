@@ -328,14 +328,10 @@ SubspaceQP::Work& SubspaceQP::work_(int d, int rows) {
   auto& slot = work_map_[{d, rows}];
   if (!slot) {
     slot = std::make_unique<Work>();
-    slot->qp.reset(static_cast<size_t>(d), 0, static_cast<size_t>(rows));
-    slot->CE.resize(0, d);
-    slot->ce0.resize(0);
+    slot->qp.reset(d, rows);
     slot->CI.resize(rows, d);
     slot->ci0.resize(rows);
     slot->x.resize(d);
-    slot->H.resize(d, d);
-    slot->g.resize(d);
   }
   return *slot;
 }
@@ -383,7 +379,7 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
     for (int j = 0; j < d; ++j) rows += std::isfinite((*lb)[j]) + std::isfinite((*ub)[j]);
   Work& w = work_(d, rows);
   int r = 0;
-  // eiquadprog's rows read CI c + ci0 >= 0; each bound relaxed by RELAX·max(1, |b|)
+  // The solver's rows read CI c + ci0 >= 0; each bound relaxed by RELAX·max(1, |b|)
   // against degenerate vertices (see subspace.RELAX).
   for (int i = 0; i < m; ++i) {
     const double nrm = GB.row(i).norm();
@@ -424,34 +420,14 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
       }
     }
   }
-  // The objective scaled by QP_SCALE = 2⁻¹⁶ (exact; the same minimiser): eiquadprog
-  // takes a total violation below rows·ε·tr(H)·tr(L⁻ᵀ)·100 for none, a threshold ∝ √scale.
-  // With the null directions' small weights (NULL_WEIGHT, ε‖c‖²) L⁻ᵀ is large and, unscaled,
-  // that threshold reaches 1e-7: a bound or row violated by less would be left violated
-  // where the reference's backends hold it. Scaled, it is ~1e-10; much smaller, and the
-  // active set cycles at degenerate vertices (violations of round-off size).
-  constexpr double QP_SCALE = 1.52587890625e-05;
-  w.H.noalias() = QP_SCALE * H;
-  w.g.noalias() = QP_SCALE * g;
-  const auto st = w.qp.solve_quadprog(w.H, w.g, w.CE, w.ce0, w.CI, w.ci0, w.x);
-  using eiquadprog::solvers::EiquadprogFast_status;
-  switch (st) {
-    case EiquadprogFast_status::EIQUADPROG_FAST_OPTIMAL:
-      if (!w.x.allFinite()) {
-        status_ = "non-finite solution";
-        return false;
-      }
-      c = w.x;
-      status_ = "";
-      return true;
-    case EiquadprogFast_status::EIQUADPROG_FAST_INFEASIBLE: status_ = "infeasible"; break;
-    case EiquadprogFast_status::EIQUADPROG_FAST_UNBOUNDED: status_ = "unbounded"; break;
-    case EiquadprogFast_status::EIQUADPROG_FAST_MAX_ITER_REACHED:
-      status_ = "max iterations";
-      break;
-    default: status_ = "redundant equalities"; break;
+  const QPStatus st = w.qp.solve(H, g, w.CI, w.ci0, w.x);
+  if (st != QPStatus::optimal) {
+    status_ = qp_status_name(st);
+    return false;
   }
-  return false;
+  c = w.x;
+  status_ = "";
+  return true;
 }
 
 // -- LevelSolver --------------------------------------------------------------------
@@ -618,7 +594,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     B_.noalias() = Z * V;
   }
   Step step = bounded_step_(
-      B_, x, lo, up, "level kept the higher levels' answer: QP backend 'eiquadprog' failed",
+      B_, x, lo, up, "level kept the higher levels' answer: compiled QP failed",
       gamma);
   if (step.status != Status::failed) step.status = out.status;
   return step;
@@ -629,7 +605,7 @@ Step LevelSolver::bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& 
   // x̄ + γ B c with c from the QP on H_, g_ (x kept, status failed, if it has no
   // solution); x̄ and x̄ + B c lie in the box, so does every point between them.
   Step out;
-  out.solver = "eiquadprog";
+  out.solver = COMPILED_QP;
   c_.resize(B.cols());
   if (!qp_.solve(H_, g_, B, x, lo, up, c_)) {
     out.status = Status::failed;
@@ -663,7 +639,7 @@ Step LevelSolver::w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
   }
   const int d = static_cast<int>(Z.cols());
   H_ = Mat::Identity(d, d);
-  return bounded_step_(Z, x, lo, up, "tie-break: QP backend 'eiquadprog' failed", gamma);
+  return bounded_step_(Z, x, lo, up, "tie-break: compiled QP failed", gamma);
 }
 
 LevelSolver::InequalityWork& LevelSolver::inequality_work_(int d, int mh, int m) {
@@ -725,7 +701,7 @@ Step LevelSolver::inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<co
   qp_.set_rows(nullptr);  // this QP stacks the rows itself (with the slack columns)
   const bool ok = qp_.solve(w.H, w.g, w.B, w.xb, w.lo, w.up, w.z, nullptr, nullptr, mh);
   qp_.set_rows(higher);
-  out.solver = "eiquadprog";
+  out.solver = COMPILED_QP;
   if (!ok) {
     out.status = Status::failed;
     h_kept = h.cwiseMax(w.viol + h);

@@ -25,8 +25,8 @@
 #include <utility>
 
 #include <Eigen/Dense>
-#include <eiquadprog/eiquadprog-fast.hpp>
 
+#include "dual_qp.hpp"
 #include "singular.hpp"
 
 namespace qpik {
@@ -134,13 +134,13 @@ struct Rows {
   int m = 0;
 };
 
-// min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (one-sided rows for eiquadprog, one
+// min ½cᵀHc + gᵀc  s.t.  lo − x̄ <= B c <= up − x̄  (one-sided rows for the solver, one
 // pair per row of B), the inequality rows G (x̄ + B c) <= h of `rows` when set, and
 // optional variable bounds; one solver per size, created on first use.
 class SubspaceQP {
  public:
   explicit SubspaceQP(int n) : n_(n) {}
-  // Returns false when eiquadprog finds no solution; status() says why.
+  // Returns false when the QP has no solution or the solver's cap is hit; status() says why.
   // The last `inequality_rows` rows of B, and the rows of `rows`, are inequality rows,
   // held where x̄ is if it violates them a little (`hold`: x̄ is the cascade's point, not
   // an origin of the QP's own as the α-QP's 0).
@@ -156,9 +156,9 @@ class SubspaceQP {
 
  private:
   struct Work {
-    eiquadprog::solvers::EiquadprogFast qp;
-    Mat CE, CI, H;
-    Vec ce0, ci0, x, g;  // H, g: the objective scaled by QP_SCALE (subspace.cpp)
+    DualActiveSetQP qp;
+    Mat CI;
+    Vec ci0, x;
   };
   Work& work_(int d, int rows);
   int n_;

@@ -157,7 +157,7 @@ bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, double scale,
     out.message = "ṗ scaled to fit the bounds";
   }
   out.alpha = alpha;
-  out.solver = "eiquadprog";
+  out.solver = COMPILED_QP;
   x = alpha * xp_;
   x.noalias() += scale * (Z * z_.head(d));
   clip(x, lo, up);

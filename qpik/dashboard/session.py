@@ -29,8 +29,8 @@ class DashboardSession:
         self.live = live
         self.rate = rate
         self.commands: queue.Queue[protocol.Command] = queue.Queue()
-        # "compiled" runs the compiled step (its QPs by eiquadprog); a backend name runs the
-        # reference engine with that backend.
+        # "compiled" runs the compiled step (its QPs by its own Goldfarb–Idnani solver); a
+        # backend name runs the reference engine with that backend.
         self.solvers = ["compiled", *available_solvers()]
         self.offset = np.zeros(3)
         self._snap: dict[str, Any] | None = None
