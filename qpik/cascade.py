@@ -29,7 +29,7 @@ import numpy as np
 from .checks import Array, fast_clip
 from .nullspace import WeightedLevel, ls_tie_break_needed
 from .qp import FAILED, LEAST_SQUARES, OPTIMAL, VelocityQP
-from .subspace import LevelSolver, SubspaceQP, full_space
+from .subspace import Curved, LevelSolver, SubspaceQP, full_space
 
 
 @dataclass
@@ -95,15 +95,18 @@ class Cascade:
         return x
 
     def solve(self, lv: list[WeightedLevel], lo: Array, up: Array,
-              inequalities: Sequence[Inequality] = ()) -> CascadeResult:
+              inequalities: Sequence[Inequality] = (), curved: list[Curved] | None = None
+              ) -> CascadeResult:
+        """``curved[k]``: level k's curved rows (:meth:`LevelSolver.unconstrained`)."""
         self._set_rows(None)
         try:
-            return self._solve(lv, lo, up, inequalities)
+            return self._solve(lv, lo, up, inequalities, curved)
         finally:
             self._set_rows(None)
 
     def _solve(self, lv: list[WeightedLevel], lo: Array, up: Array,
-               inequalities: Sequence[Inequality]) -> CascadeResult:
+               inequalities: Sequence[Inequality], curved: list[Curved] | None
+               ) -> CascadeResult:
         start = x = fast_clip(np.zeros(self.n), lo, up)
         Z, gap = self.Z0, float("inf")
         out = CascadeResult(x, OPTIMAL, 1.0, "closed form")
@@ -126,7 +129,8 @@ class Cascade:
                     out.level_status += [FAILED] * (len(lv) - 1)
                     break
                 continue
-            step = self.levels.least_squares(J, p, x, Z, lo, up, gap)
+            step = self.levels.least_squares(J, p, x, Z, lo, up, gap,
+                                             None if curved is None else curved[k])
             x, Z, gap = step.x, step.Z, step.sigma_gap
             out.level_status.append(step.status)
             if step.solver not in ("closed form", "none"):

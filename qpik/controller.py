@@ -33,7 +33,7 @@ from .engine import ENGINES, CompiledStep
 from .errors import ObstacleError
 from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
-from .progress import STALLED, StallMonitor
+from .progress import STALLED, StallMonitor, level_norms
 from .robot import Robot
 from .support import SupportPolygon
 from .tasks.base import Task
@@ -383,7 +383,17 @@ class Controller:
         self._monitor = StallMonitor(len(self._plan))
         self._hierarchy = Hierarchy(n, [len(p) for _, _, p, _ in self._plan], self.W,
                                     self.method, self.solver, self.fallback,
-                                    step_damping=self.step_damping(), **self.options)
+                                    step_damping=self.step_damping(),
+                                    curved=self.curved_rows(), **self.options)
+
+    def curved_rows(self) -> list[Array | None]:
+        """Per level, which of its rows belong to tasks with a curved map (None: all);
+        the step damping acts on those rows' singular directions only."""
+        out = []
+        for group in self._groups():
+            mask = np.concatenate([np.full(e.task.dim, e.task.curved) for e in group])
+            out.append(None if mask.all() else mask)
+        return out
 
     def step_damping(self) -> float:
         """h of :mod:`qpik.singular`'s ρ = h‖r‖: dt·κ, which prices a step's displacement
@@ -461,9 +471,9 @@ class Controller:
             res = self._nonfinite(levels, lo, up)
         else:
             res = self._hierarchy.solve_trusted(levels, lo, up, inequalities)
-        flags = self._monitor.update(self.time, res.level_status,
-                                     [float(np.sqrt(p @ p)) for _, p, _ in levels],
-                                     res.residuals)
+        norms = [level_norms(J, p, w, res.qdot) for J, p, w in levels]
+        flags = self._monitor.update(self.time, res.level_status, [a for a, _ in norms],
+                                     [b for _, b in norms])
         stalled = self.stalled_tasks(flags)
         qdot, qddot, tau = res.qdot, None, None
         if v is not None:  # acceleration level: res.qdot is q̈ − q̈₀

@@ -248,6 +248,7 @@ class CompiledStep:
         else:
             i = core.add_linear(level, weight, task.J, task.pdot)
         assert i == len(self.tasks)
+        core.set_curved(i, type(task).curved)
         self.tasks.append(task)
         self._index[id(task)] = i
         task._twin = (core, i)

@@ -36,7 +36,7 @@ from .cascade import Cascade, Inequality
 from .checks import Array, fast_clip
 from .nullspace import damped_closed_form, exact_closed_form
 from .qp import LEAST_SQUARES, OPTIMAL, RANGE_TOL, SINGULAR, ActiveBounds
-from .subspace import LevelSolver, SubspaceQP, full_space
+from .subspace import Curved, LevelSolver, SubspaceQP, full_space
 
 METHODS = ("qp", "nullspace")
 NO_INEQUALITIES = ("method='nullspace' has no inequalities (collision avoidance is one): "
@@ -75,21 +75,26 @@ class Hierarchy:
     tikhonov·‖qdot‖²_W of pink and mink; ``step_damping`` is the h = dt·κ of
     :mod:`qpik.singular` (0, the default here: every level exact at any σ; the
     controller sets it from its dt; tikhonov > 0 turns it off: that damping is then
-    the only one). Other keywords are backend settings.
+    the only one). ``curved`` (per level: a boolean mask of its rows, or None for all)
+    marks the rows whose task map is curved, the only ones whose near-singular
+    directions the step damping acts on (:func:`qpik.singular.curved_damping`; a
+    posture's rows are not). Other keywords are backend settings.
     """
 
     def __init__(self, n: int, dims: Sequence[int], W: Any = None, method: str = "qp",
                  solver: str | None = None, fallback: Sequence[str] = (),
                  damping: float = 1e-2, threshold: float = 1e-3,
                  regularization: float = 1e-10, rank_tol: float = 1e-9,
-                 tikhonov: float = 0.0, step_damping: float = 0.0, **options: Any) -> None:
+                 tikhonov: float = 0.0, step_damping: float = 0.0,
+                 curved: Sequence[Any] | None = None, **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         from .backends import check_options
 
         check_options(solver, options, ("n", "dims", "W", "method", "solver", "fallback",
                                         "damping", "threshold", "regularization", "rank_tol",
-                                        "tikhonov", "step_damping"), "Hierarchy()")
+                                        "tikhonov", "step_damping", "curved"),
+                      "Hierarchy()")
         for name, value in (("damping", damping), ("threshold", threshold),
                             ("regularization", regularization), ("rank_tol", rank_tol),
                             ("tikhonov", tikhonov), ("step_damping", step_damping)):
@@ -100,6 +105,7 @@ class Hierarchy:
         if not dims or any(d < 1 for d in dims):
             raise ValueError(f"every level needs at least one row, got dims={list(dims)}")
         self.n, self.dims, self.method = n, list(dims), method
+        self._curved_rows = _curved_rows(curved, self.dims)
         W = checks.weight(W, n)
         # Only W's shape matters (eq. 3-49 is invariant to its scale): normalise it to a
         # unit mean diagonal so that damping thresholds and tolerances mean the same for
@@ -186,12 +192,13 @@ class Hierarchy:
         t0 = time.perf_counter()
         lo, up = lo.copy(), up.copy()  # callers reuse their buffers; results keep these
         weighted = [self._weighted(J, p, w) for J, p, w in lv]
+        curved = self._curved(lv)
         if inequalities and self.method != "nullspace":  # the cascade keeps them
-            return self._cascade(lv, weighted, lo, up, t0, "qp", inequalities)
+            return self._cascade(lv, weighted, lo, up, t0, "qp", inequalities, curved)
         if self.method == "nullspace":
             x, damped = damped_closed_form(weighted, self.Z0, self.rank_tol, self.damping,
                                            self.threshold, self.tikhonov, self.step_damping,
-                                           self.hard0)
+                                           self.hard0, curved)
             slack_lo, slack_up = _slack(lo), _slack(up)
             if (x >= lo - slack_lo).all() and (x <= up + slack_up).all() and all(
                     (G @ x <= h + _slack(h)).all() for _, G, h in inequalities):
@@ -209,12 +216,14 @@ class Hierarchy:
                                        level_status=level_status, _lo=lo, _up=up,
                                        inequality_status=[OPTIMAL] * len(inequalities))
             return self._cascade(lv, weighted, lo, up, t0,
-                                 "qp (the nullspace solution left the bounds)", inequalities)
+                                 "qp (the nullspace solution left the bounds)", inequalities,
+                                 curved)
         if not self._bounds_were_active:
             # Optimality certificate: the cascade's unconstrained answer, if it lies inside
             # the bounds, is the cascade's optimum too. Skipped while bounds keep being
             # active.
-            x, damped = exact_closed_form(weighted, self.Z0, self.hard0, self._ls, lo, up)
+            x, damped = exact_closed_form(weighted, self.Z0, self.hard0, self._ls, lo, up,
+                                          curved)
             if (x >= lo).all() and (x <= up).all():
                 res = _residuals(lv, x)
                 if not self.hard0 or damped[0] or self._met(res[0], lv[0][1]):
@@ -223,19 +232,33 @@ class Hierarchy:
                                            time.perf_counter() - t0,
                                            "qp (no bound active: closed-form optimum)",
                                            level_status=level_status, _lo=lo, _up=up)
-        out = self._cascade(lv, weighted, lo, up, t0, "qp")
+        out = self._cascade(lv, weighted, lo, up, t0, "qp", (), curved)
         self._bounds_were_active = bool(out.active_lower.size or out.active_upper.size)
         return out
 
     def _cascade(self, lv, weighted, lo: Array, up: Array, t0: float,
-                 method_used: str, inequalities: Sequence[Inequality] = ()
-                 ) -> HierarchyResult:
-        c = self.cascade.solve(weighted, lo, up, inequalities)
+                 method_used: str, inequalities: Sequence[Inequality] = (),
+                 curved: list[Curved] | None = None) -> HierarchyResult:
+        c = self.cascade.solve(weighted, lo, up, inequalities, curved)
         return HierarchyResult(c.x, c.status, c.alpha, _residuals(lv, c.x), c.solver,
                                time.perf_counter() - t0, method_used, c.message,
                                c.level_status, _lo=lo, _up=up,
                                recovered_from=c.recovered_from,
                                inequality_status=c.inequality_status)
+
+    def _curved(self, lv) -> list[Curved] | None:
+        """Per level, its curved rows and their largest weight (None: all, weight 1)."""
+        if all(rows is None for rows in self._curved_rows) and all(w is None for *_, w in lv):
+            return None
+        out = []
+        for rows, (_, p, w) in zip(self._curved_rows, lv, strict=True):
+            if rows is None and w is None:
+                out.append(None)
+                continue
+            idx = np.arange(p.size) if rows is None else rows
+            omega = float(w[idx].max()) if w is not None and idx.size else 1.0
+            out.append((idx, omega))
+        return out
 
     @staticmethod
     def _met(residual: float, p: Array) -> bool:
@@ -248,6 +271,27 @@ class Hierarchy:
             self._w_seen, self._w_sqrt = w, np.sqrt(w)
         sw = self._w_sqrt
         return J * sw[:, None], p * sw
+
+
+def _curved_rows(curved: Sequence[Any] | None, dims: Sequence[int]) -> list[Array | None]:
+    """``curved`` checked against the levels' sizes: per level the curved rows' indices
+    (None: every row)."""
+    if curved is None:
+        return [None] * len(dims)
+    if len(curved) != len(dims):
+        raise ValueError(f"curved must have one entry per level ({len(dims)}), got "
+                         f"{len(curved)}")
+    out = []
+    for k, (mask, m) in enumerate(zip(curved, dims, strict=True)):
+        if mask is None:
+            out.append(None)
+            continue
+        mask = np.asarray(mask)
+        if mask.shape != (m,) or mask.dtype != bool:
+            raise ValueError(f"curved[{k}] must be a boolean mask of the level's {m} rows "
+                             f"or None, got {mask!r}")
+        out.append(None if mask.all() else np.flatnonzero(mask))
+    return out
 
 
 def _slack(b: Array) -> Array:

@@ -24,8 +24,16 @@ import numpy as np
 
 from .checks import Array
 from .inverse import damping_for
-from .singular import GAMMA_SKIP, freeze, request_gain, rho_damped, step_freeze, stop_ramp
-from .subspace import LevelSolver, decompose
+from .singular import (
+    GAMMA_SKIP,
+    curved_damping,
+    freeze,
+    in_stop_band,
+    request_gain,
+    step_freeze,
+    stop_ramp,
+)
+from .subspace import Curved, LevelSolver, curved_part, decompose
 
 #: One level as the hierarchy hands it over: row-weighted J and ṗ.
 WeightedLevel = tuple[Array, Array]
@@ -33,18 +41,20 @@ WeightedLevel = tuple[Array, Array]
 
 def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
                        damping: float, threshold: float, tikhonov: float,
-                       step_h: float = 0.0, hard0: bool = True) -> tuple[Array, list[bool]]:
+                       step_h: float = 0.0, hard0: bool = True,
+                       curved: list[Curved] | None = None) -> tuple[Array, list[bool]]:
     """The null-space method: the recursion with adaptive damping on every level, and
     the step damping of :mod:`qpik.singular` (h = ``step_h``) as the cascade has it: the
-    request filter on a hard level 0, ρ = h‖r‖ with the stop ramp on the levels below
-    (:meth:`qpik.subspace.LevelSolver.unconstrained`). Returns qdot and, per level,
-    whether the step damping acted."""
+    request filter on a hard level 0, ρ of the curved rows (``curved[k]``) with the stop
+    ramp on the levels below (:meth:`qpik.subspace.LevelSolver.unconstrained`). Returns
+    qdot and, per level, whether the step damping acted."""
     x = np.zeros(Z0.shape[0])
     Z, gap = Z0, float("inf")
     last = len(levels) - 1
     damped = []
     for k, (J, p) in enumerate(levels):
-        dec = decompose(J @ Z, rank_tol)
+        A = J @ Z
+        dec = decompose(A, rank_tol)
         r = dec.rank
         acted = False
         if r:
@@ -58,9 +68,10 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
                 if gain is None:
                     gain = s / (s * s + lam2)
             else:
-                rho = step_h * res_norm
+                ck = None if curved is None else curved[k]
+                rho = curved_damping(*curved_part(A, res, ck), step_h, rank_tol)
                 gain = s / (s * s + lam2 + rho)
-                acted = step_h > 0 and rho_damped(float(s[-1]), rho, dec.fro2)
+                acted = step_h > 0 and (rho > 0.0 or in_stop_band(float(s[-1]), dec.fro2))
                 if acted:
                     gain = gain * stop_ramp(s, dec.fro2)
             step = Z @ (dec.Vt[:r].T @ (gain * (dec.U[:, :r].T @ res)))
@@ -76,7 +87,8 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
 
 
 def exact_closed_form(levels: list[WeightedLevel], Z0: Array, hard0: bool,
-                      ls: LevelSolver, lo: Array, up: Array) -> tuple[Array, list[bool]]:
+                      ls: LevelSolver, lo: Array, up: Array,
+                      curved: list[Curved] | None = None) -> tuple[Array, list[bool]]:
     """The cascade's answer when no bound is active (its optimality certificate), and
     per level whether the step damping of :mod:`qpik.singular` acted (h = the level
     solver's ``step_damping``). The bounds enter as in the cascade: only through the
@@ -101,7 +113,7 @@ def exact_closed_form(levels: list[WeightedLevel], Z0: Array, hard0: bool,
             gap = float(dec.s[r - 1]) if r else gap
             damped.append(gain is not None)
         else:
-            step = ls.unconstrained(J, p, x, Z)
+            step = ls.unconstrained(J, p, x, Z, None if curved is None else curved[k])
             gamma = step_freeze(gap, step.r_norm, h, Z, x, lo, up)
             if gamma >= GAMMA_SKIP:
                 x = x + gamma * (step.x - x)

@@ -70,16 +70,50 @@ def request_gain(s: Array, request_norm: float, h: float, fro: float,
     return ramp * np.divide(s, denom, out=np.zeros_like(s), where=denom > 0.0)
 
 
-def rho_damped(s_min: float, rho: float, fro: float) -> bool:
-    """Whether a least-squares level damped by ρ = h‖r‖ is in the band where the stop
-    ramp applies too: σ_min < σ₀ = 2√ρ, or below 2σ_stop (status "singular")."""
-    return bool(s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho
-                or s_min < 2.0 * STOP_RATIO * np.sqrt(fro))
+def curved_damping(A_c: Array, r_c: Array, omega: float, h: float, rank_tol: float) -> float:
+    """ρ of a least-squares level: the damping ρ‖c‖² its step pays, 0 where it does not
+    act (status "singular" where it does).
+
+    The damping belongs to the rows whose task map is curved (``A_c``, ``r_c``: a frame's
+    pose, an elbow; not a posture, whose map q ↦ q has no second-order term, nor any
+    other joint-space row): only there does a long step along a weak direction promise a
+    motion that does not happen. Their singular values are read with the rows' weights
+    divided by the largest, ω (Â = A_c/√ω, r̂ = r_c/√ω: a level's overall weight does not
+    move its singularities), against σ₀ = 2√ρ̂, ρ̂ = h‖r̂‖, and
+
+        ρ = ω·β·ρ̂,   β = max(0, 1 − σ̂_min²/σ₀²),
+
+    on every direction of the level, its null space's too (where bounds couple the two, a
+    joint motion costs the same whichever part of Z it comes from). β is 0 wherever the
+    curved rows are not near-singular, so that the level is then solved exactly (eq.
+    3-49's least squares), whatever small-weight rows (a posture at 1e-3, pink's and
+    mink's regularisation) add beside them; it grows continuously to 1 as σ̂_min → 0, the
+    damped least squares of a stretched arm. σ̂_min is the smallest σ that Â keeps
+    (σ > rank_tol·‖Â‖_F)."""
+    if h <= 0.0 or A_c.size == 0:
+        return 0.0
+    scale = 1.0 / np.sqrt(omega)
+    rho = h * float(np.linalg.norm(r_c)) * scale
+    if rho <= 0.0:
+        return 0.0
+    s = np.linalg.svd(A_c * scale, compute_uv=False)
+    fro = float(s @ s)
+    s = s[s > rank_tol * np.sqrt(fro)]
+    if s.size == 0:
+        return 0.0
+    beta = 1.0 - float(s[-1]) ** 2 / (SIGMA0_RATIO * SIGMA0_RATIO * rho)
+    return omega * beta * rho if beta > 0.0 else 0.0
+
+
+def in_stop_band(s_min: float, fro: float) -> bool:
+    """Whether a level's smallest kept σ is below 2σ_stop, where the stop ramp acts
+    (status "singular" whatever the damping)."""
+    return bool(s_min < 2.0 * STOP_RATIO * np.sqrt(fro))
 
 
 def stop_ramp(s: Array, fro: float) -> Array:
     """ramp(σᵢ) of :func:`request_gain` alone (least-squares levels, whose damping is
-    their ρ)."""
+    :func:`curved_damping`)."""
     stop = STOP_RATIO * np.sqrt(fro)
     return np.clip(s / stop - 1.0, 0.0, 1.0) if stop > 0 else np.ones_like(s)
 

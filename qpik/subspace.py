@@ -31,7 +31,7 @@ import scipy.linalg
 from .backends import SolverChain, available_solvers
 from .checks import Array, fast_clip
 from .errors import SolverError
-from .singular import GAMMA_SKIP, rho_damped, step_freeze, stop_ramp
+from .singular import GAMMA_SKIP, curved_damping, in_stop_band, step_freeze, stop_ramp
 
 #: Exact active-set backends that take over a QP when the chosen backend fails on it.
 RECOVERY_SOLVERS = ("daqp", "quadprog")
@@ -46,11 +46,21 @@ RELAX = 1e-12
 #: Much smaller and the QP is so ill-conditioned that a 1e-14 change of J moves qdot by
 #: 1e-9; at 1e-6 the level's residual is optimal to ~1e-6 relative where bounds couple.
 NULL_WEIGHT = 1e-6
+#: A level's curved rows (:func:`qpik.singular.curved_damping`): their indices and their
+#: largest weight, or None for every row at weight 1.
+Curved = tuple[Array, float] | None
 #: Weight of the joint motion against the rows' violation where inequality rows do not
 #: hold at x̄ (:meth:`LevelSolver.inequality`): the violation first, then the least motion.
 INEQUALITY_MOTION_WEIGHT = 1e-6
 #: An inequality row holds when G x <= h + ROW_SLACK·max(1, |h|) (the QP's relaxation).
 ROW_SLACK = 1e-9
+
+
+def curved_part(A: Array, r: Array, curved: Curved) -> tuple[Array, Array, float]:
+    """(A_c, r_c, ω): a level's curved rows and their largest weight."""
+    if curved is None:
+        return A, r, 1.0
+    return A[curved[0]], r[curved[0]], curved[1]
 
 
 def full_space(W: Array | None, n: int) -> Array:
@@ -216,15 +226,18 @@ class LevelSolver:
         self.regularization, self.rank_tol, self.tikhonov = regularization, rank_tol, tikhonov
         self.step_damping = step_damping
 
-    def unconstrained(self, J: Array, p: Array, x: Array, Z: Array) -> Unconstrained:
+    def unconstrained(self, J: Array, p: Array, x: Array, Z: Array,
+                      curved: Curved = None) -> Unconstrained:
         """The level's step without bounds (see :class:`Unconstrained`).
 
         With step damping (h > 0) the level is the damped least-squares problem
-        min ‖A c − r‖² + ρ‖c‖², ρ = λ₀² = h‖r‖ (:mod:`qpik.singular`), with and without
-        active bounds alike: a level that bounds leave nearly singular then prices joint
-        speed against task speed instead of chasing a little residual at full speed, and
-        where no feasible direction reduces its residual it asks for no motion."""
-        dec = decompose(J @ Z, self.rank_tol)
+        min ‖A c − r‖² + ρ‖c‖², ρ of :func:`qpik.singular.curved_damping` (``curved``:
+        the rows it reads, None: every row at weight 1), with and without active bounds
+        alike: near a singularity of those rows the level then prices joint speed against
+        task speed instead of chasing a little residual at full speed, and where no
+        feasible direction reduces its residual it asks for no motion; elsewhere ρ = 0."""
+        A = J @ Z
+        dec = decompose(A, self.rank_tol)
         rank = dec.rank
         if rank == 0:  # A = 0: this level cannot move anything
             return Unconstrained(x, Z, None)
@@ -233,7 +246,7 @@ class LevelSolver:
         mu = self.tikhonov if self.tikhonov > 0 else self.regularization * dec.fro2
         r = p - J @ x
         r_norm = float(np.sqrt(r @ r))
-        rho = self.step_damping * r_norm
+        rho = curved_damping(*curved_part(A, r, curved), self.step_damping, self.rank_tol)
         # ρ on every direction, the null space's too: where bounds couple the two, a
         # joint motion costs the same whichever part of Z it comes from.
         h = np.full(d, (self.tikhonov if self.tikhonov > 0 else NULL_WEIGHT * dec.fro2) + rho)
@@ -242,7 +255,7 @@ class LevelSolver:
         b = dec.U[:, :rank].T @ r
         damped = False
         if self.step_damping > 0:
-            damped = rho_damped(float(s[-1]), rho, dec.fro2)
+            damped = rho > 0.0 or in_stop_band(float(s[-1]), dec.fro2)
             if damped:
                 b = b * stop_ramp(s, dec.fro2)
         g = np.zeros(d)
@@ -253,12 +266,13 @@ class LevelSolver:
                              float(s[-1]))
 
     def least_squares(self, J: Array, p: Array, x: Array, Z: Array, lo: Array,
-                      up: Array, sigma_gap: float = float("inf")) -> Step:
+                      up: Array, sigma_gap: float = float("inf"), curved: Curved = None
+                      ) -> Step:
         """min ‖J x − ṗ‖² over x̄ + Z c within the bounds (J, ṗ row-weighted); status
         "singular" when the request was damped (:mod:`qpik.singular`). ``sigma_gap`` is
         the smallest singular value kept by the levels above: near their singularities
         the step is shortened (:func:`qpik.singular.freeze`)."""
-        step = self.unconstrained(J, p, x, Z)
+        step = self.unconstrained(J, p, x, Z, curved)
         gap = min(sigma_gap, step.sigma_min)
         if step.qp is None:
             return Step(x, Z, "optimal", "none", sigma_gap=gap)

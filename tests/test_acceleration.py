@@ -342,9 +342,10 @@ def test_the_compiled_acceleration_step_equals_the_reference(method):
 @pytest.mark.parametrize("level", ["velocity", "acceleration"])
 def test_the_compiled_step_weighs_by_the_inertia_as_the_reference(level, method):
     """W="inertia" on the compiled step: W = M(q) set at every step (the kinetic-energy
-    metric), the hand on a circle, the swivel below it and the posture last (the W-norm
-    decides what they leave), bounds binding on some steps: q (and at acceleration level
-    v, q̈, τ) equal the reference's along the loop, and differ from W = I's."""
+    metric), the hand on a circle, the swivel below it and one joint's posture last (the
+    W-norm decides the two directions they leave), bounds binding on some steps: q (and at
+    acceleration level v, q̈, τ) equal the reference's along the loop, and differ from
+    W = I's."""
     r = robot("panda")
     runs = {}
     for engine, W in (("compiled", "inertia"), ("reference", "inertia"), ("compiled", None)):
@@ -353,7 +354,7 @@ def test_the_compiled_step_weighs_by_the_inertia_as_the_reference(level, method)
         hand = c.add_task(qpik.PositionTask(gain=12.0))
         hand.follow(Circle(radius=0.15, comps=(1, 2), period=0.8, ramp=0.2))
         c.add_task(qpik.SwivelTask(gain=6.0), 1)
-        posture = c.add_task(qpik.PostureTask(gain=1.0), 2, weight=1e-2)
+        posture = c.add_task(qpik.PostureTask(gain=1.0, mask=[6]), 2, weight=1e-2)
         posture.follow(Sine(amplitude=0.3, component=6, period=0.7))
         assert c.engine == engine
         q, v, out = r.home.copy(), np.zeros(r.nv), []
@@ -404,29 +405,51 @@ def test_a_stiff_lower_level_tracks_and_does_not_stall():
     assert c.last.level_status[0] == "optimal"
 
 
-def test_a_damped_weighted_level_is_told_apart_without_its_svd_as_the_reference_does():
-    """The bench's weighted level (the flange's pose and a posture at 1e-3): its step
-    damping ρ = h‖r‖ acts (status "singular", σ_min < 2√ρ) on about a third of the
-    replayed steps. The compiled step solves it on its Cholesky path and decides the
-    status by factorisations of G − (4ρ ± margin)I; the reference reads it off the SVD.
-    Both agree at every step on each level's status and on q̈."""
+def test_the_weighted_level_is_exact_away_from_singularities_and_damped_near_one():
+    """The bench's weighted level (the flange's pose and a posture at 1e-3, pink's and
+    mink's formulation), issue 28: the stacked level has a singular value √w in the
+    hand's null space, carried only by the posture rows, which once read as a singular
+    direction of the task (a third of the replayed steps "singular", the path changed).
+    The damping reads the pose rows only: every replayed step is optimal on both engines
+    and q̈ is the undamped one (curvature 0) to 1e-12. With the target 1 m beyond the
+    arm's reach, stretching it, the pose rows enter the damping band: both engines
+    agree there, on each step's status (decided by factorisations in C++, off the SVD in
+    the reference) and on q̈ to 1e-9."""
     from qpik.bench import dynamics as bench
 
     r = robot("panda")
     qs, vs, targets = bench._record(r, 300)
-    runs = {}
-    for engine in ("compiled", "reference"):
+
+    def replay(engine, states, goals, curvature=None):
         c = bench.controller(r, "acceleration", engine=engine)
-        pose = c.levels[0][0]
-        out = []
-        for k, (q, v, T) in enumerate(zip(qs, vs, targets, strict=True)):
+        if curvature is not None:
+            c.curvature = curvature  # (read when the step is built, at the first solve)
+        pose, out = c.levels[0][0], []
+        for k, ((q, v), T) in enumerate(zip(states, goals, strict=True)):
             pose.target = T
             c.time = k * bench.DT
             s = c.solve(q, v)
-            out.append((tuple(s.level_status), s.qddot.copy()))
-        runs[engine] = out
-    statuses = [s for s, _ in runs["reference"]]
-    assert statuses == [s for s, _ in runs["compiled"]]
-    assert 30 < statuses.count(("singular",)) < 270  # both kinds of step occur
-    for (_, a), (_, b) in zip(runs["compiled"], runs["reference"], strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+            out.append((s.level_status[0], s.qddot.copy()))
+        return out
+
+    far = [pin.SE3(T.rotation, T.translation + np.array([1.0, 0.0, 0.0])) for T in targets]
+    c = bench.controller(r, "acceleration")
+    q, v, stretching = r.home.copy(), np.zeros(r.nv), []
+    for T in far:  # the states of the loop stretching toward the far targets
+        stretching.append((q.copy(), v.copy()))
+        c.levels[0][0].target = T
+        q, v = c.step(q, v)
+    for case, states, goals in (("reachable", list(zip(qs, vs, strict=True)), targets),
+                                ("beyond reach", stretching, far)):
+        comp, ref = replay("compiled", states, goals), replay("reference", states, goals)
+        statuses = [s for s, _ in ref]
+        assert statuses == [s for s, _ in comp]
+        for (_, a), (_, b) in zip(comp, ref, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+        if case == "reachable":
+            assert set(statuses) == {"optimal"}
+            undamped = np.array([a for _, a in replay("compiled", states, goals, 0.0)])
+            damped = np.array([a for _, a in comp])
+            assert np.abs(damped - undamped).max() <= 1e-12 * np.abs(undamped).max()
+        else:
+            assert statuses.count("singular") > 30

@@ -160,23 +160,25 @@ def test_freeze_and_bound_gap():
 
 
 def test_stall_monitor():
+    """A blocked level (its task moving by less than a tenth of its request: here not at
+    all) is stalled once ‖ṗ‖ has stopped falling for the window."""
     m = StallMonitor(1)
     dt, t = 1e-3, 0.0
     norm = 1.0
     for _ in range(int(STALL_WINDOW / dt) + 5):  # falling fast: progress
         norm *= 0.99
-        assert m.update(t, ["least_squares"], [norm], [norm]) == [False]
+        assert m.update(t, ["least_squares"], [norm], [0.0]) == [False]
         t += dt
     flags = []
     for _ in range(int(STALL_WINDOW / dt) + 5):  # flat: stalled after the window
         norm *= 1.0 - STALL_PROGRESS / 1000
-        flags.append(m.update(t, ["singular"], [norm], [norm])[0])
+        flags.append(m.update(t, ["singular"], [norm], [0.0])[0])
         t += dt
     assert not any(flags[:int(STALL_WINDOW / dt) - 1]) and flags[-1]
-    assert m.update(t, ["optimal"], [norm], [norm]) == [False]  # unblocked: cleared
-    assert m.update(t + dt, ["singular"], [0.5 * norm], [norm]) == [False]
-    m.update(t + 2 * dt, ["singular"], [norm], [norm])
-    assert m.update(0.0, ["singular"], [norm], [norm]) == [False]  # clock went back: reset
+    assert m.update(t, ["optimal"], [norm], [0.0]) == [False]  # unblocked: cleared
+    assert m.update(t + dt, ["singular"], [0.5 * norm], [0.0]) == [False]
+    m.update(t + 2 * dt, ["singular"], [norm], [0.0])
+    assert m.update(0.0, ["singular"], [norm], [0.0]) == [False]  # clock went back: reset
 
 
 def test_qpik_run_warns_about_a_stalled_task(tmp_path):
@@ -200,12 +202,13 @@ def test_qpik_run_warns_about_a_stalled_task(tmp_path):
     assert m["stalled_at_end"] == ["position"] and m["status_counts"].get("stalled", 0) > 500
 
 
-def test_a_nearly_delivered_request_is_not_blocked():
-    """Tracking near a singular configuration, damped a little: the feedforward keeps ‖ṗ‖
-    flat, but 95 % of it is delivered — not a stall."""
+def test_a_moving_task_is_not_blocked():
+    """Tracking a moving target near a singular configuration, damped, or slowed by its
+    bounds: the lag keeps ‖ṗ‖ flat, but the task moves by a fifth of its request — not a
+    stall; a task that moves by a twentieth is."""
     m = StallMonitor(2)
     for k in range(int(3 * STALL_WINDOW / 1e-3)):
-        flags = m.update(k * 1e-3, ["singular", "scaled"], [1.0, 1.0], [0.05, 0.5])
+        flags = m.update(k * 1e-3, ["singular", "scaled"], [1.0, 1.0], [0.2, 0.05])
     assert flags == [False, True]
 
 

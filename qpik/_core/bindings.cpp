@@ -325,6 +325,7 @@ NB_MODULE(_compiled, m) {
            }, "q"_a.noconvert(), "t"_a)
       .def("set_acceleration", &Controller::set_acceleration, "tau_max"_a, "null_damping"_a)
       .def("set_inertia_weight", &Controller::set_inertia_weight)
+      .def("set_curved", [](Controller& c, int i, bool curved) { c.task(i).curved = curved; })
       .def("set_acceleration_gains", [](Controller& c, int i, double kp, double kd,
                                         bool asks_velocity) {
         auto& t = c.task(i);

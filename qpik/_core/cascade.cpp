@@ -116,7 +116,8 @@ void Cascade::solve(const std::vector<WeightedLevel>& lv, const Vec& lo, const V
       continue;
     }
     Step step = levels_[k]->least_squares(lv[k].J, lv[k].p, out.x, *Z, Z_[k + 1], lo, up,
-                                          k == 0 && z0_diag_, &gaps_);
+                                          k == 0 && z0_diag_, &gaps_, lv[k].curved,
+                                          lv[k].omega);
     gaps_.add(levels_[k]->algebra());
     Z = &Z_[k + 1];
     out.level_status.push_back(step.status);

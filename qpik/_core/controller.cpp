@@ -34,15 +34,25 @@ void StallMonitor::reset() {
 
 void StallMonitor::update(double t, const std::vector<Status>& level_status,
                           const std::vector<WeightedLevel>& levels,
-                          const std::vector<double>& residuals) {
+                          const std::vector<Vec>& weights, const Vec& x) {
   if (t < last_t_) reset();  // the controller's clock went back: a new run
   last_t_ = t;
+  jx_.resize(ref_.size());
   for (std::size_t k = 0; k < ref_.size(); ++k) {
-    const double norm = levels[k].p.norm();
+    jx_[k].noalias() = levels[k].J * x;
+    double norm, delivered;
+    if (k < weights.size() && weights[k].size()) {
+      const auto sw = weights[k].array().sqrt();
+      norm = (levels[k].p.array() * sw).matrix().norm();
+      delivered = (jx_[k].array() * sw).matrix().norm();
+    } else {
+      norm = levels[k].p.norm();
+      delivered = jx_[k].norm();
+    }
     const Status s = k < level_status.size() ? level_status[k] : Status::optimal;
     const bool blocked =
         (s == Status::scaled || s == Status::least_squares || s == Status::singular) &&
-        k < residuals.size() && residuals[k] > BLOCKED_SHARE * norm;
+        delivered < BLOCKED_SHARE * norm;
     if (!blocked || std::isnan(ref_[k]) || norm < ref_[k] * (1.0 - STALL_PROGRESS)) {
       ref_[k] = norm;
       since_[k] = t;
@@ -131,6 +141,14 @@ void Controller::finalize() {
     if (!uniform) weights_[static_cast<std::size_t>(k)] = w;
   }
   hierarchy_ = std::make_unique<Hierarchy>(n, dims, W_, params_);
+  for (int k = 0; k < n_levels; ++k) {  // the rows of curved tasks (Controller.curved_rows)
+    std::vector<int> rows;
+    for (const auto& e : entries_)
+      if (e.level == k && e.task->curved)
+        for (int i = 0; i < e.task->dim(); ++i) rows.push_back(e.row + i);
+    const bool all = static_cast<int>(rows.size()) == dims[static_cast<std::size_t>(k)];
+    hierarchy_->set_curved(static_cast<std::size_t>(k), all, all ? std::vector<int>() : rows);
+  }
   int rows = 0;
   for (const auto& g : collisions_) rows += g->max_rows();
   for (const auto& g : supports_) rows += g->max_rows();
@@ -175,7 +193,7 @@ void Controller::resolve_(double t) {
     nonfinite_();
   else
     hierarchy_->solve(levels_, weights_, lo_, up_, result_, inequalities_);
-  monitor_.update(t, result_.level_status, levels_, result_.residuals);
+  monitor_.update(t, result_.level_status, levels_, weights_, result_.qdot);
   ++solves_;
 }
 

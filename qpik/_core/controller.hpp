@@ -30,13 +30,17 @@ class StallMonitor {
  public:
   void resize(std::size_t n_levels);
   void reset();
+  // Per level: its status, its rows (J, ṗ) and row weights (empty: none); x is the
+  // hierarchy's answer. ‖ṗ‖ and ‖J x‖ in the row weights (progress.level_norms).
   void update(double t, const std::vector<Status>& level_status,
-              const std::vector<WeightedLevel>& levels, const std::vector<double>& residuals);
+              const std::vector<WeightedLevel>& levels, const std::vector<Vec>& weights,
+              const Vec& x);
   const std::vector<bool>& stalled() const { return stalled_; }
 
  private:
   std::vector<double> ref_, since_;
   std::vector<bool> stalled_;
+  std::vector<Vec> jx_;  // J x per level, sized once
   double last_t_ = -std::numeric_limits<double>::infinity();
 };
 

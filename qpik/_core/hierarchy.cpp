@@ -31,6 +31,16 @@ Hierarchy::Hierarchy(int n, const std::vector<int>& dims, const Mat& W,
   weighted_.resize(dims.size());
   sqrt_w_.resize(dims.size());
   res_.resize(dims.size());
+  curved_.resize(dims.size());
+  all_curved_.assign(dims.size(), 1);
+}
+
+void Hierarchy::set_curved(std::size_t k, bool all, const std::vector<int>& rows) {
+  if (k >= dims_.size()) throw std::invalid_argument("set_curved: no such level");
+  for (int r : rows)
+    if (r < 0 || r >= dims_[k]) throw std::invalid_argument("set_curved: row out of range");
+  all_curved_[k] = all;
+  curved_[k] = rows;
 }
 
 void Hierarchy::set_weight(const Mat& W) {
@@ -84,6 +94,18 @@ void Hierarchy::solve(const std::vector<WeightedLevel>& lv, const std::vector<Ve
     } else {
       weighted_[k].J = lv[k].J;
       weighted_[k].p = lv[k].p;
+    }
+    // The curved rows and their largest weight (hierarchy.Hierarchy._curved).
+    auto& L = weighted_[k];
+    L.curved = all_curved_[k] ? nullptr : &curved_[k];
+    L.omega = 1.0;
+    if (k < w.size() && w[k].size()) {
+      if (L.curved) {
+        if (!curved_[k].empty()) L.omega = 0.0;
+        for (int r : curved_[k]) L.omega = std::max(L.omega, w[k][r]);
+      } else {
+        L.omega = w[k].maxCoeff();
+      }
     }
   }
   out.message.clear();

@@ -39,6 +39,9 @@ class Hierarchy {
              const Vec& up, HierarchyResult& out,
              const std::vector<Inequality>& inequalities = {});
   void reserve_rows(int rows) { cascade_.reserve_rows(rows); }
+  // Level k's rows whose step damping acts (CurvedDamping), all by default; `all`: every
+  // row, else the indices in `rows` (hierarchy.Hierarchy's `curved`).
+  void set_curved(std::size_t k, bool all, const std::vector<int>& rows);
   // Replace W (n x n, symmetric positive definite, validated by the caller) between
   // solves, normalised as in the constructor: W = M(q) at every step (the kinetic-energy
   // metric of eq. 3-43; hierarchy.Hierarchy.set_weight). No allocation after the first.
@@ -61,6 +64,8 @@ class Hierarchy {
   ClosedForms closed_;
   std::vector<WeightedLevel> weighted_;
   std::vector<Vec> sqrt_w_, res_;
+  std::vector<std::vector<int>> curved_;
+  std::vector<char> all_curved_;
   CascadeResult cres_;
   bool bounds_were_active_ = false;
   Vec x_;

@@ -33,8 +33,8 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
     w.r.noalias() -= L.J * x;
     const double r_norm = w.r.norm();
     // The fast path also proves σ_min >= threshold, where the adaptive damping is zero;
-    // for the request filter, σ_min above its floor, where it does not act; for ρ, σ_min
-    // above 2σ_stop, where its stop ramp does not.
+    // for the request filter, σ_min above its floor, where it does not act; on a
+    // least-squares level, σ_min above 2σ_stop, where its stop ramp does not.
     const bool filtered = k == 0 && hard0;
     if (filtered)
       w.alg.compute(w.A, rank_tol_, filter_floor(h_, r_norm), threshold_);
@@ -51,10 +51,11 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
         acted = gain = !w.alg.fast() && h_ > 0 &&
                        request_gain(w.alg.singular_values().head(rank), r_norm, h_,
                                     w.alg.fro2(), lam2, gain_);
-      } else {  // ρ = h‖r‖ and the stop ramp, as the cascade's least-squares levels
-        const double rho = h_ * r_norm;
+      } else {  // ρ of the curved rows and the stop ramp, as the cascade's levels
+        const double rho = w.curved.compute(w.A, w.r, L.curved, L.omega, h_, rank_tol_, w.alg);
         lam2 += rho;
-        acted = h_ > 0 && ls_damped(w.alg, rho);
+        acted = h_ > 0 && (rho > 0.0 || (!w.alg.fast() && in_stop_band(w.alg.sigma_min_kept(),
+                                                                          w.alg.fro2())));
         gain = acted && !w.alg.fast();
         if (gain) ramped_gain(w.alg.singular_values().head(rank), lam2, w.alg.fro2(), gain_);
       }
@@ -113,7 +114,7 @@ void ClosedForms::exact(const std::vector<WeightedLevel>& levels, bool hard0,
       damped_[0] = acted;
     } else {
       LevelSolver& s = *ls[k];
-      s.unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1], diag);
+      s.unconstrained(L.J, L.p, x, Z, xn_, Z_[k + 1], diag, L.curved, L.omega);
       const double gamma = gamma_of(s.r_norm(), Z);
       if (gamma == 1.0)
         x.swap(xn_);

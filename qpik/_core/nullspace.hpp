@@ -9,10 +9,13 @@
 
 namespace qpik {
 
-// One level as the hierarchy hands it over: row-weighted J and ṗ.
+// One level as the hierarchy hands it over: row-weighted J and ṗ, and the rows whose
+// step damping acts (CurvedDamping: nullptr, every row) with their largest weight.
 struct WeightedLevel {
   Mat J;
   Vec p;
+  const std::vector<int>* curved = nullptr;
+  double omega = 1.0;
 };
 
 // λ² of the damped inverse (twin of qpik.inverse.damping_for with adaptive=True).
@@ -50,6 +53,7 @@ class ClosedForms {
  private:
   struct Work {
     LevelAlgebra alg;
+    CurvedDamping curved;
     Mat A, Q;
     Vec r, c;
   };

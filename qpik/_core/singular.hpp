@@ -37,18 +37,17 @@ inline double stop_ramp(double s, double fro2) {
   return std::min(std::max(s / stop - 1.0, 0.0), 1.0);
 }
 
-// Whether a least-squares level damped by ρ = h‖r‖ is in the band where the stop ramp
-// applies too (twin of singular.rho_damped).
-inline bool rho_damped(double s_min, double rho, double fro2) {
-  return s_min * s_min < SIGMA0_RATIO * SIGMA0_RATIO * rho ||
-         s_min < 2.0 * STOP_RATIO * std::sqrt(fro2);
+// Whether a level's smallest kept σ is below 2σ_stop, where the stop ramp acts (twin of
+// singular.in_stop_band).
+inline bool in_stop_band(double s_min, double fro2) {
+  return s_min < 2.0 * STOP_RATIO * std::sqrt(fro2);
 }
 
-// A least-squares level's ρ is the same on every direction: its regularised inverse needs
-// no SVD, only the stop ramp below 2σ_stop does. The relative σ floor its fast paths prove.
+// The relative σ floor a least-squares level's fast paths prove: above 2σ_stop its stop
+// ramp does not act, and only its curved rows' damping (CurvedDamping) is left to decide.
 inline double ls_floor(double h) { return h > 0.0 ? 2.0 * STOP_RATIO : 0.0; }
 
-// gain_i = ramp(σᵢ)·σᵢ/(σᵢ² + lam2): a ρ-damped level's step in the band.
+// gain_i = ramp(σᵢ)·σᵢ/(σᵢ² + lam2): a least-squares level's step in the stop band.
 template <class S, class G>
 void ramped_gain(const S& s, double lam2, double fro2, G& gain) {
   gain.resize(s.size());

@@ -470,16 +470,50 @@ LevelSolver::LevelSolver(int n, const Mat& Wm, double regularization, double ran
     : n_(n), Wm_(Wm), regularization_(regularization), rank_tol_(rank_tol),
       tikhonov_(tikhonov), h_(tikhonov > 0 ? 0.0 : step_damping), qp_(n) {}
 
+double CurvedDamping::compute(const Mat& A, const Vec& r, const std::vector<int>* rows,
+                              double omega, double h, double rank_tol, LevelAlgebra& alg) {
+  if (!(h > 0.0)) return 0.0;
+  const double scale = 1.0 / std::sqrt(omega);
+  double rho = 0.0, sigma0 = 0.0, smin = 0.0;
+  if (!rows) {  // Â = A/√ω: A's own algebra decides (σ̂ < σ₀ where σ < σ₀√ω)
+    rho = h * r.norm() * scale;
+    if (!(rho > 0.0) || alg.rank() == 0) return 0.0;
+    sigma0 = SIGMA0_RATIO * std::sqrt(rho);
+    if (!alg.sigma_min_below(sigma0 / scale)) return 0.0;
+    smin = alg.sigma_min_exact() * scale;
+  } else {
+    const int mc = static_cast<int>(rows->size());
+    if (mc == 0) return 0.0;
+    Ac_.resize(mc, A.cols());
+    rc_.resize(mc);
+    for (int i = 0; i < mc; ++i) {
+      const int row = (*rows)[static_cast<std::size_t>(i)];
+      Ac_.row(i) = scale * A.row(row);
+      rc_[i] = scale * r[row];
+    }
+    rho = h * rc_.norm();
+    if (!(rho > 0.0)) return 0.0;
+    sigma0 = SIGMA0_RATIO * std::sqrt(rho);
+    alg_c_.compute(Ac_, rank_tol, sigma0);  // a fast path proves every σ above σ₀
+    if (alg_c_.rank() == 0 || alg_c_.fast()) return 0.0;
+    smin = alg_c_.sigma_min_kept();
+  }
+  const double beta = 1.0 - smin * smin / (sigma0 * sigma0);
+  return beta > 0.0 ? omega * beta * rho : 0.0;
+}
+
 bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z,
-                                Vec& x_new, Mat& Znext, bool z_diag) {
+                                Vec& x_new, Mat& Znext, bool z_diag,
+                                const std::vector<int>* curved, double omega) {
   mul_right(J, Z, z_diag, A_);
   r_ = p;
   r_.noalias() -= J * x;
   r_norm_ = r_.norm();
-  // ρ = h‖r‖ on every direction (subspace.LevelSolver.unconstrained): the regularised
-  // pseudo-inverse of every path; "damped" (status singular) below σ₀ = 2√ρ.
-  rho_ = h_ * r_norm_;
+  // The fast paths prove σ > 2σ_stop, where the stop ramp does not act; ρ of the curved
+  // rows (CurvedDamping) on every direction, 0 away from their singularities
+  // (subspace.LevelSolver.unconstrained); "damped" (status singular) where it acts.
   alg_.compute(A_, rank_tol_, 0.0, ls_floor(h_));
+  rho_ = curved_.compute(A_, r_, curved, omega, h_, rank_tol_, alg_);
   damped_ = false;
   if (alg_.rank() == 0) {
     x_new = x;
@@ -500,7 +534,8 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
     c_ -= w_;
   } else {
     const double lam2 = regularization_ * alg_.fro2() + rho_;
-    damped_ = h_ > 0 && ls_damped(alg_, rho_);
+    damped_ = h_ > 0 && (rho_ > 0.0 || (!alg_.fast() && in_stop_band(alg_.sigma_min_kept(),
+                                                                      alg_.fro2())));
     if (damped_ && !alg_.fast()) {  // the stop ramp on top of the damping
       ramped_gain(alg_.singular_values().head(alg_.rank()), lam2, alg_.fro2(), gain_);
       alg_.gain_apply(r_, gain_, c_);
@@ -523,9 +558,10 @@ double LevelSolver::freeze_(const Gaps* gaps, double request_norm, const Mat& Z,
 
 Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z,
                                 Mat& Znext, const Vec& lo, const Vec& up, bool z_diag,
-                                const Gaps* gaps) {
+                                const Gaps* gaps, const std::vector<int>* curved,
+                                double omega) {
   Step out;
-  if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag)) {
+  if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag, curved, omega)) {
     out.solver = "none";
     return out;
   }
@@ -544,7 +580,8 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
   }
   const int d = static_cast<int>(Z.cols());
   const int rank = alg_.rank();
-  // ρ joins the floor μ on the range and the weight of the null space (the reference's H).
+  // ρ (CurvedDamping) joins the floor μ on the range and the weight of the null space (the
+  // reference's H).
   const double mu = (tikhonov_ > 0 ? tikhonov_ : regularization_ * alg_.fro2()) + rho_;
   // The QP in coordinates where its Hessian is well conditioned (the same QP as the
   // reference's, rotated or scaled: its solution does not depend on the basis).

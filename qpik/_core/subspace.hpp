@@ -20,6 +20,7 @@
 
 #include <map>
 #include <memory>
+#include <vector>
 #include <string>
 #include <tuple>
 #include <utility>
@@ -104,12 +105,21 @@ class LevelAlgebra {
   Vec t_, u_, e_;
 };
 
-// rho_damped on any path of A's algebra: on a fast path (computed with ls_floor, so every
-// σ >= 2σ_stop and the stop ramp is 1) only σ_min² < σ₀² = 4ρ is left to decide.
-inline bool ls_damped(LevelAlgebra& a, double rho) {
-  if (!a.fast()) return rho_damped(a.sigma_min_kept(), rho, a.fro2());
-  return rho > 0.0 && a.sigma_min_below(SIGMA0_RATIO * std::sqrt(rho));
-}
+// ρ of a least-squares level's step damping (twin of singular.curved_damping):
+// ω·β·ρ̂, β = max(0, 1 − σ̂_min²/σ₀²), σ₀ = 2√ρ̂, ρ̂ = h‖r̂‖, over its curved rows
+// Â = A_c/√ω; 0 where idle (proven by a factorisation: no SVD unless in the band).
+class CurvedDamping {
+ public:
+  // A, r: the level's (weighted) rows and request; rows: the curved ones (nullptr: all),
+  // omega: their largest weight; alg: A's algebra, computed (used when rows is nullptr).
+  double compute(const Mat& A, const Vec& r, const std::vector<int>* rows, double omega,
+                 double h, double rank_tol, LevelAlgebra& alg);
+
+ private:
+  LevelAlgebra alg_c_;
+  Mat Ac_;
+  Vec rc_;
+};
 
 // Relaxation of the bound rows against degenerate vertices (twin of subspace.RELAX).
 constexpr double RELAX = 1e-12;
@@ -261,8 +271,11 @@ class LevelSolver {
   // The step without bounds: x_new = x̄ + B c, Znext = what is left below. Returns false
   // when A = J Z is zero (nothing moves; x_new = x̄, Znext = Z). Afterwards damped()
   // says whether the request was damped, r_norm() is ‖ṗ − J x̄‖ and algebra() holds A's.
+  // `curved`: the level's rows whose step damping acts (CurvedDamping; nullptr: all),
+  // `omega` their largest weight.
   bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
-                     Mat& Znext, bool z_diag = false);
+                     Mat& Znext, bool z_diag = false, const std::vector<int>* curved = nullptr,
+                     double omega = 1.0);
   bool damped() const { return damped_; }
   double r_norm() const { return r_norm_; }
   LevelAlgebra& algebra() { return alg_; }
@@ -271,7 +284,8 @@ class LevelSolver {
   // singularities of the levels above (`gaps`, singular.freeze).
   Step least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z, Mat& Znext,
                      const Vec& lo, const Vec& up, bool z_diag = false,
-                     const Gaps* gaps = nullptr);
+                     const Gaps* gaps = nullptr, const std::vector<int>* curved = nullptr,
+                     double omega = 1.0);
   // The W-smallest point of x̄ + Z c within the bounds; x updated in place.
   Step w_min(Vec& x, const Mat& Z, const Vec& lo, const Vec& up, const Gaps* gaps = nullptr);
   // Make the rows G x <= h (m of them) hold from here down as well as the levels above,
@@ -296,6 +310,7 @@ class LevelSolver {
   double r_norm_ = 0.0, rho_ = 0.0;
   SubspaceQP qp_;
   LevelAlgebra alg_;
+  CurvedDamping curved_;
   BoundGap bound_gap_;
   // The inequality stage's QP, one set of buffers per (d, higher rows, own rows).
   struct InequalityWork {

@@ -60,6 +60,9 @@ class Task {
   // whether K·e is a velocity asked for (Task.asks_velocity).
   double kp = 0.0, kd = 0.0;
   bool asks_velocity = false;
+  // Whether the task's map is curved, so that the step damping acts on its rows
+  // (Task.curved, set by the Python layer; singular.curved_damping).
+  bool curved = true;
 
  protected:
   // J̇ v into drift_, after evaluate(); default: a constant J.

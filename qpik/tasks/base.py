@@ -36,6 +36,11 @@ class Task(abc.ABC):
     #: than K times a position error: the acceleration level then drives J q̇ towards it,
     #: ẍ = K_d (K·e − J q̇), instead of the PD on e (:meth:`compute_acceleration`).
     asks_velocity: bool = False
+    #: Whether the task's map q ↦ x is curved (a frame's pose, an elbow): only such rows
+    #: get the step damping of :mod:`qpik.singular` near their singular directions. A task
+    #: with a constant Jacobian (a posture, any joint-space row) has no second-order term
+    #: and none (:func:`qpik.singular.curved_damping`).
+    curved: bool = True
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
         #: The compiled twins of this task (see :mod:`qpik.engine`): each is told of every

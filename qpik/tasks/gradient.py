@@ -20,6 +20,8 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 class JointLimitAvoidance(Task):
     """Descend H(q) = ½ Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², q̄ the middle of the range."""
 
+    curved = False  # a constant Jacobian
+
     name = "joint_limit_avoidance"
     asks_velocity = True  # K·e = −K∇H is a velocity (a descent direction)
 
@@ -84,6 +86,8 @@ class Manipulability(Task):
 
     ∂w/∂q_k = w · tr((J Jᵀ)⁻¹ J ∂Jᵀ/∂q_k), with ∂J/∂q_k from ``jacobian_derivatives``.
     """
+
+    curved = False  # a constant Jacobian
 
     name = "manipulability"
     asks_velocity = True

@@ -15,6 +15,8 @@ from .base import Task
 class LinearTask(Task):
     """J qdot = ṗ with constant J (m x nv) and ṗ (its "error" is ṗ itself, gain 1)."""
 
+    curved = False  # a constant Jacobian
+
     name = "linear"
     asks_velocity = True  # ṗ itself is asked
 

@@ -20,6 +20,8 @@ class PostureTask(Task):
     the base's displacement in its own frame. Mask out the base's components (the
     first :attr:`qpik.Robot.base_nv`) to leave a mobile base free."""
 
+    curved = False  # a constant Jacobian
+
     name = "posture"
 
     def __init__(self, q_ref: Any = None, gain: float = 1.0, mask=None) -> None:
