@@ -137,6 +137,35 @@ def check_gains(name: str, kp: float, kd: float, dt: float) -> None:
                          "kp = gain², kd = 2·gain)")
 
 
+def delayed_spectral_radius(kp: float, kd: float, dt: float, latency_steps: int) -> float:
+    """The spectral radius of the error dynamics ë = −K_p e − K_d ė stepped as the plant
+    steps (ė⁺ = ė + dt·u, e⁺ = e + dt·ė⁺) when the acceleration u that a step commands acts
+    ``latency_steps`` periods later: the loop is stable iff it is below 1. Its state is
+    (e, ė, the k commands in flight); k = 0 is :func:`check_gains`' 2x2 matrix."""
+    k = int(latency_steps)
+    n = 2 + k
+    A = np.zeros((n, n))
+    if k == 0:
+        A[1, :2] = [-dt * kp, 1.0 - dt * kd]
+        A[0, :2] = [1.0 + dt * A[1, 0], dt * A[1, 1]]
+        return float(np.abs(np.linalg.eigvals(A)).max())
+    A[1, 1], A[1, n - 1] = 1.0, dt  # ė⁺ = ė + dt·u (the oldest command in flight)
+    A[0, 0], A[0, 1], A[0, n - 1] = 1.0, dt, dt * dt  # e⁺ = e + dt·ė⁺
+    A[2, 0], A[2, 1] = -kp, -kd  # the new command
+    for j in range(3, n):  # the others move one period on
+        A[j, j - 1] = 1.0
+    return float(np.abs(np.linalg.eigvals(A)).max())
+
+
+def max_stable_latency(kp: float, kd: float, dt: float, limit: int = 1000) -> int:
+    """The largest latency (periods) at which :func:`delayed_spectral_radius` < 1
+    (−1: unstable even without latency)."""
+    k = -1
+    while k + 1 <= limit and delayed_spectral_radius(kp, kd, dt, k + 1) < 1.0:
+        k += 1
+    return k
+
+
 def check_level(level: str) -> str:
     if level not in LEVELS:
         raise ValueError(f"level must be one of {LEVELS}, got {level!r}")

@@ -148,6 +148,8 @@ class PlantRun(LiveRun):
         self._options = dict(plant or {})
         super().__init__(scenario, viewer, realtime)
         self._new_loop()
+        for w in self.loop.warnings:  # (once: a reset builds the same loop again)
+            print(f"warning: {w}", file=sys.stderr, flush=True)
 
     def _new_loop(self) -> None:
         from .sim import PlantLoop

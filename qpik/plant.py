@@ -124,17 +124,25 @@ class MujocoPlant:
             mujoco.mj_saveLastXML(path, base)
             spec = mujoco.MjSpec.from_file(path)
         names = [j.name for j in spec.joints]
-        if names != robot.velocity_names:
+        if sorted(names) != sorted(robot.velocity_names):
             raise PlantError(f"{robot.name}: MuJoCo's joints {names} are not the robot's "
                              f"{robot.velocity_names}")
+        # MuJoCo orders the joints by its own tree walk (Baxter: the right arm first),
+        # Pinocchio by the URDF's: MuJoCo's joint i is the robot's _to_mj[i].
+        self._to_mj = np.array([robot.velocity_names.index(n) for n in names])
+        self._from_mj = np.argsort(self._to_mj)
         for i, joint in enumerate(spec.joints):
-            joint.frictionloss = float(friction[i])
+            joint.frictionloss = float(friction[self._to_mj[i]])
+            if self.tau_max is None:  # MuJoCo's URDF import limits a joint's force to its
+                # effort as well: off too, or torque_limits=False would change nothing
+                joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
             motor = spec.add_actuator()
             motor.name, motor.target = joint.name, joint.name
             motor.trntype = mujoco.mjtTrn.mjTRN_JOINT
             if self.tau_max is not None:
+                limit = self.tau_max[self._to_mj[i]]
                 motor.ctrllimited = True
-                motor.ctrlrange = [-self.tau_max[i], self.tau_max[i]]
+                motor.ctrlrange = [-limit, limit]
         spec.option.timestep = self.dt
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -152,8 +160,8 @@ class MujocoPlant:
         q = self.robot.check_q(q)
         v = checks.vector(v, "v", self.robot.nv)
         self._mj.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = q
-        self.data.qvel[:] = v
+        self.data.qpos[:] = q[self._to_mj]
+        self.data.qvel[:] = v[self._to_mj]
         self._mj.mj_forward(self.model, self.data)
         self._queue = deque(np.zeros(self.robot.nv) for _ in range(self.latency_steps))
         self._last = np.zeros(self.robot.nv)
@@ -171,13 +179,13 @@ class MujocoPlant:
             self._last = self._queue.popleft()
         if self.tau_max is not None and np.any(np.abs(self._last) >= self.tau_max):
             self.saturated_steps += 1
-        self.data.ctrl[:] = self._last
+        self.data.ctrl[:] = self._last[self._to_mj]
         self._mj.mj_step(self.model, self.data)
         self.steps += 1
 
     def state(self) -> tuple[Array, Array]:
-        """(q, v): the plant's joint positions and velocities now."""
-        return self.data.qpos.copy(), self.data.qvel.copy()
+        """(q, v): the plant's joint positions and velocities now, in the robot's order."""
+        return self.data.qpos[self._from_mj], self.data.qvel[self._from_mj]
 
     @property
     def time(self) -> float:

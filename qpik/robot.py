@@ -380,7 +380,10 @@ class Robot:
         v_index = np.array([m.joints[m.getJointId(name)].idx_v + d
                             for k, name in enumerate(model.names) if k > 0
                             for d in range(model.joints[k].nv)], dtype=np.intp)
-        names = set(f.name for f in model.frames)
+        locked_frames = {**self.locked_frames, **moved}
+        # the manifest's elbow, shoulder and wrist where the chain still moves them (a
+        # frame past the IK's frame is locked with the joints past it)
+        names = set(f.name for f in model.frames) - set(locked_frames)
         sub = Robot(name=f"{self.name}/{self.frame_names[fid]}", model=model,
                     end_effector=self.frame_names[fid],
                     **{k: getattr(self, k) if getattr(self, k) in names else None
@@ -390,7 +393,7 @@ class Robot:
                     package_dirs=list(self.package_dirs), locked_joints=locked,
                     urdf_xml=self.urdf_xml,
                     base=self.base, base_v_max=self.base_v_max, base_weight=self.base_weight,
-                    locked_frames={**self.locked_frames, **moved})
+                    locked_frames=locked_frames)
         sub.v_max = self.v_max[v_index]  # this robot's, manifest overrides included
         return sub, q_index
 

@@ -14,12 +14,28 @@ Acceleration mode: the controller runs at ``level="acceleration"`` on the plant'
 state (q, q̇) and its torques τ = M q̈ + h go to the motors: no joint PD, the task-space
 PD of :mod:`qpik.acceleration` closes the loop.
 
+The plant loop keeps the plant inside its limits where the robot can (issue 28). In
+velocity mode the PD is a velocity loop, a = q̈_r + K_d (q̇_d − q̇) with
+q̇_d = q̇_r + (K_p/K_d)(q_r ⊖ q) (the same PD while q̇_d is inside the joint velocity
+bounds at the plant's q, :func:`qpik.joint_velocity_bounds`), and q̇_d is clipped to
+them, as is the velocity q̇ + a·dt the step leads to: a plant behind its reference
+catches up at its joints' speed limits, not beyond them, and brakes before its position
+limits. Its acceleration is scaled down, its
+direction kept, where its torque would exceed the effort limits (``pd_scaled_steps``),
+rather than clipped joint by joint by the motors: a reference that jumps (a collision
+damper engaging) asks the PD for thousands of rad/s².
+
 What the plant does is measured on its own state: the level-0 frame tasks' position
 error against their targets at each step (``tracking_error_max``, ``tracking_error_rms``,
 m), every task's largest error (``task_errors_max``: m, or rad for orientations and
 swivel angles), the steps on which a joint is outside its position or velocity limits
-(``limit_violations``) and the share of steps on which a motor saturated
-(``torque_saturation_fraction``).
+by more than ``LIMIT_TOLERANCE`` (``limit_violations``, with the worst excess in
+``limit_excess_max``), the share of steps on which a motor saturated
+(``torque_saturation_fraction``) and the largest commanded torque's share of its limit
+(``torque_share_max``). ``warnings`` lists what is known at start to keep the plant from
+doing what the controller asks: a latency that the gains cannot be stable with, a joint
+whose motor cannot hold it against gravity at q0, a joint whose acceleration bound caps
+its torque below its friction.
 """
 
 from __future__ import annotations
@@ -30,6 +46,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from .acceleration import delayed_spectral_radius, max_stable_latency
+from .checks import Array
+from .limits import velocity_bounds
 from .plant import MujocoPlant
 from .taskfile import Scenario
 from .tasks.frame import _FrameTask
@@ -37,6 +56,10 @@ from .tasks.frame import _FrameTask
 KP = 400.0
 KD = 40.0
 MODES = ("velocity", "acceleration")
+#: A joint counts as outside its limits beyond q_min − 1e-4 rad / q_max + 1e-4 rad, or
+#: |q̇| > (1 + 1e-3)·v_max: what a plant tracking its reference at its limits overshoots
+#: by in a step is not a violation.
+LIMIT_TOLERANCE = {"position_rad": 1e-4, "velocity_share": 1e-3}
 
 
 class PlantLoop:
@@ -48,15 +71,24 @@ class PlantLoop:
 
     def __init__(self, scenario: Scenario, mode: str = "velocity", latency_steps: int = 0,
                  friction: Any = 0.0, torque_limits: bool = True,
-                 engine: str | None = None) -> None:
+                 engine: str | None = None, plant: MujocoPlant | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.scenario, self.mode = scenario, mode
         robot = self.robot = scenario.robot
+        if plant is None:
+            plant = MujocoPlant(robot, scenario.dt, latency_steps, friction, torque_limits)
+        elif not math.isclose(plant.dt, scenario.dt, rel_tol=1e-12):
+            raise ValueError(f"plant: its period dt = {plant.dt:g} s is not the controller's "
+                             f"{scenario.dt:g} s; a controller must run at its plant's "
+                             "period (a 1 ms controller on a 10 ms plant diverges)")
+        self.plant = plant
+        self._data = robot.model.createData()
+        self.warnings: list[str] = []
+        self.accel_max = scenario.limits["accel_max"]
         self.controller = c = scenario.controller(engine=engine, level=mode,
                                                   torque_limits=torque_limits)
-        self.plant = MujocoPlant(robot, scenario.dt, latency_steps, friction, torque_limits)
-        self._data = robot.model.createData()
+        self._check_start(c)
         self._q_ref, self._qdot_ref = scenario.q0.copy(), np.zeros(robot.nv)
         self.plant.reset(self._q_ref, np.zeros(robot.nv))
         self.q, self.v = self.plant.state()
@@ -68,6 +100,49 @@ class PlantLoop:
         self.tracking_error = 0.0
         self._squares, self.steps, self.violations = 0.0, 0, 0
         self.tracking_error_max = 0.0
+        self.pd_scaled_steps, self.stalled_steps = 0, 0
+        self.torque_share_max = 0.0
+        self.excess = {kind: {"joint": "", "excess": 0.0} for kind in ("position", "velocity")}
+
+    def _check_start(self, c) -> None:
+        """The warnings known before the first step (see the module doc)."""
+        dt, k = self.scenario.dt, self.plant.latency_steps
+        if self.mode == "velocity":
+            loops = [("the joint PD", KP, KD)]
+        else:
+            loops = [(t.name, t.kd * t.gain if t.asks_velocity else t.kp, t.kd)
+                     for level in c.levels for t in level]
+        self._check_gravity()
+        for name, kp, kd in loops:
+            if k and delayed_spectral_radius(kp, kd, dt, k) >= 1.0:
+                self.warnings.append(
+                    f"{name}: kp = {kp:g}, kd = {kd:g} cannot be stable with a latency of "
+                    f"{k} steps of {dt:g} s (at most {max_stable_latency(kp, kd, dt)} "
+                    "steps): lower the gains or the latency")
+        friction, accel = self.plant.friction, self.accel_max
+        if self.mode == "acceleration" and accel is not None and np.any(friction > 0):
+            M = np.diag(pin.crba(self.robot.model, self._data, self.scenario.q0))
+            capped = [f"{self.robot.velocity_names[i]} (a_max·M_ii = {accel[i] * M[i]:.3g} "
+                      f"< {friction[i]:g} N·m)" for i in range(self.robot.nv)
+                      if accel[i] * M[i] < friction[i]]
+            if capped:
+                self.warnings.append("accel_max caps the torque below the friction of "
+                                     + ", ".join(capped) + ": those joints cannot move; "
+                                     "raise limits.accel_max or lower the friction")
+
+    def _check_gravity(self) -> None:
+        """A warning naming the joints whose motors cannot hold the robot at q0."""
+        r, tau_max = self.robot, self.plant.tau_max
+        if tau_max is None:
+            return
+        g = pin.computeGeneralizedGravity(r.model, self._data, self.scenario.q0)
+        weak = [f"{r.velocity_names[i]} (|g| = {abs(g[i]):.3g} > {tau_max[i]:.3g} N·m)"
+                for i in range(r.nv) if abs(g[i]) > tau_max[i]]
+        if weak:
+            self.warnings.append("the motors cannot hold the robot against gravity at its "
+                                 "start: " + ", ".join(weak) + " (a real arm may have "
+                                 "springs the URDF does not model); its torques will "
+                                 "saturate (or run with --no-torque-limits)")
 
     def step(self) -> None:
         c, model, dt = self.controller, self.robot.model, self.scenario.dt
@@ -78,17 +153,26 @@ class PlantLoop:
         else:  # the kinematic reference tracked by a computed-torque joint PD
             q_next = c.step(self._q_ref)
             qdot = c.last.qdot
-            a = (qdot - self._qdot_ref) / dt + KP * pin.difference(model, q, q_next) + \
-                KD * (qdot - v)
-            self.tau = pin.rnea(model, self._data, q, v, a)
+            r = self.robot
+            lo, up = velocity_bounds(q[r.tangent_index], r.tangent_q_min, r.tangent_q_max,
+                                     r.v_max, dt)
+            wanted = qdot + (KP / KD) * pin.difference(model, q, q_next)
+            a = (qdot - self._qdot_ref) / dt + KD * (np.clip(wanted, lo, up) - v)
+            # and q̇ + a·dt within them too: a feedforward of a jumping reference does not
+            # carry the plant past its limits
+            a = np.clip(a, (lo - v) / dt, (up - v) / dt)
+            self.tau = self._pd_torque(q, v, a)
             self._q_ref, self._qdot_ref = q_next, qdot
+        self.stalled_steps += c.last.status == "stalled"
+        tau_max = self.plant.tau_max
+        if tau_max is not None:
+            self.torque_share_max = max(self.torque_share_max,
+                                        float(np.max(np.abs(self.tau) / tau_max)))
         self.plant.apply(self.tau)
         self.plant.step()
         self.q, self.v = q, v = self.plant.state()
+        self._count_violations(q, v)
         r = self.robot
-        if np.any(q < r.q_min - 1e-9) or np.any(q > r.q_max + 1e-9) or \
-                np.any(np.abs(v) > r.v_max + 1e-9):
-            self.violations += 1
         self.errors = _task_errors(r, q, c.time, self._watch)
         for name, e in self.errors.items():
             self.worst[name] = max(self.worst[name], e)
@@ -96,6 +180,37 @@ class PlantLoop:
         self.tracking_error_max = max(self.tracking_error_max, self.tracking_error)
         self._squares += self.tracking_error**2
         self.steps += 1
+
+    def _pd_torque(self, q: Array, v: Array, a: Array) -> Array:
+        """τ = M a + h, with a scaled by the largest s <= 1 that keeps every |τ_i| within
+        its effort (the direction of the PD's acceleration kept)."""
+        model, data = self.robot.model, self._data
+        h = pin.rnea(model, data, q, v, np.zeros(self.robot.nv))
+        tau = pin.rnea(model, data, q, v, a)
+        tau_max = self.plant.tau_max
+        if tau_max is None or np.all(np.abs(tau) <= tau_max):
+            return tau
+        Ma = tau - h
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(Ma > 0, (tau_max - h) / Ma, np.where(Ma < 0, (-tau_max - h) / Ma,
+                                                                   np.inf))
+        s = float(np.clip(np.min(room), 0.0, 1.0))
+        self.pd_scaled_steps += 1
+        return np.clip(h + s * Ma, -tau_max, tau_max)
+
+    def _count_violations(self, q: Array, v: Array) -> None:
+        """A step outside the limits beyond LIMIT_TOLERANCE, and the worst excess of each
+        kind so far (rad beyond a position limit, share of v_max beyond a velocity one)."""
+        r, tol = self.robot, LIMIT_TOLERANCE
+        beyond = {"position": np.maximum(r.q_min - q, q - r.q_max),
+                  "velocity": np.abs(v) / r.v_max - 1.0}
+        if (beyond["position"] > tol["position_rad"]).any() or \
+                (beyond["velocity"] > tol["velocity_share"]).any():
+            self.violations += 1
+        for kind, x in beyond.items():
+            i = int(np.argmax(x))
+            if x[i] > self.excess[kind]["excess"]:
+                self.excess[kind] = {"joint": r.velocity_names[i], "excess": float(x[i])}
 
     def torque_share(self) -> float:
         """max |τ_i| / τ_max,i of the last torque sent (nan without torque limits)."""
@@ -112,8 +227,15 @@ class PlantLoop:
                 "tracking_error_max": self.tracking_error_max,
                 "tracking_error_rms": math.sqrt(self._squares / n),
                 "limit_violations": self.violations,
+                "limit_tolerance": dict(LIMIT_TOLERANCE),
+                "limit_excess_max": {k: dict(e) for k, e in self.excess.items()},
                 "torque_saturation_fraction": plant.saturated_steps / n,
-                "task_errors_max": dict(self.worst)}
+                "torque_share_max": self.torque_share_max,
+                "pd_scaled_steps": self.pd_scaled_steps,
+                "stalled_steps": self.stalled_steps,
+                "accel_max": None if self.accel_max is None else
+                [float(a) for a in self.accel_max],
+                "task_errors_max": dict(self.worst), "warnings": list(self.warnings)}
 
 
 def simulate(scenario: Scenario, mode: str = "velocity", latency_steps: int = 0,
@@ -133,6 +255,7 @@ def simulate(scenario: Scenario, mode: str = "velocity", latency_steps: int = 0,
 def report_lines(m: dict[str, Any], description: str = "") -> list[str]:
     """The report as ``qpik sim`` prints it."""
     how = "joint PD" if m["mode"] == "velocity" else "torques τ = M q̈ + h"
+    pos, vel = m["limit_excess_max"]["position"], m["limit_excess_max"]["velocity"]
     worst = ", ".join(f"{name} {e:.3g}" for name, e in m["task_errors_max"].items())
     return [f"{m['file']}: {description}",
             f"  MuJoCo plant, {m['mode']} mode ({how}), {m['steps']} steps of "
@@ -140,9 +263,18 @@ def report_lines(m: dict[str, Any], description: str = "") -> list[str]:
             f"{max(m['friction']):g} N·m, torque limits {'on' if m['torque_limits'] else 'off'}",
             f"  tracking error max {m['tracking_error_max'] * 1e3:.3f} mm, rms "
             f"{m['tracking_error_rms'] * 1e3:.3f} mm",
-            f"  limit violations {m['limit_violations']} steps; torque saturated on "
-            f"{100 * m['torque_saturation_fraction']:.1f}% of the steps",
-            f"  largest error of each task (m; rad for angles): {worst}"]
+            f"  limit violations {m['limit_violations']} steps (beyond "
+            f"{m['limit_tolerance']['position_rad']:g} rad, "
+            f"{m['limit_tolerance']['velocity_share']:.1%} of v_max; worst "
+            f"{pos['excess']:.2g} rad{' at ' + pos['joint'] if pos['excess'] > 0 else ''}, "
+            f"{vel['excess']:.2%} of v_max{' at ' + vel['joint'] if vel['excess'] > 0 else ''})",
+            f"  torque saturated on {100 * m['torque_saturation_fraction']:.1f}% of the steps"
+            + (f", largest {m['torque_share_max']:.2f} of its limit" if m["torque_limits"]
+               else "")
+            + (f"; PD scaled to the limits on {m['pd_scaled_steps']} steps"
+               if m["torque_limits"] and m["mode"] == "velocity" else ""),
+            f"  largest error of each task (m; rad for angles): {worst}"
+            + (f"; stalled on {m['stalled_steps']} steps" if m["stalled_steps"] else "")]
 
 
 def _task_errors(robot, q: np.ndarray, t: float, tasks) -> dict[str, float]:

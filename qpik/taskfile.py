@@ -122,11 +122,13 @@ class Scenario:
 
     def controller(self, method: str | None = None, solver: str | None = None,
                    engine: str | None = None, level: str = "velocity",
-                   torque_limits: bool = True) -> Controller:
+                   torque_limits: bool = True, accel_max: Any = None) -> Controller:
+        """The file's controller; ``accel_max`` (rad/s²) in place of the file's own."""
+        accel = self.limits["accel_max"] if accel_max is None else accel_max
         c = Controller(self.robot, self.dt, self.W, solver or self.solver,
                        limits=self.limits["enabled"], method=method or self.method,
                        limit_gain=self.limits["gain"], margin=self.limits["margin"],
-                       engine=engine or self.engine, accel_max=self.limits["accel_max"],
+                       engine=engine or self.engine, accel_max=accel,
                        level=level, torque_limits=torque_limits)
         for priority, level in enumerate(self.levels):
             for spec in level:

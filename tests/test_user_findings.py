@@ -147,3 +147,139 @@ def test_the_weighted_formulation_is_not_singular_nor_stalled(name):
     if name != "baxter":
         undamped, *_ = weighted_lissajous(name, "compiled", 0.0, steps)
         np.testing.assert_allclose(paths["compiled"], undamped, rtol=0, atol=1e-12)
+
+
+# -- 3. errors that blocked what should work ---------------------------------------------
+def test_ik_of_a_frame_upstream_of_the_wrist():
+    """The chain to panda_link4 locks the joints past it, the manifest's wrist frame with
+    them: IK of that frame solves (it raised LockedFrameError)."""
+    r = qpik.load_robot("panda", end_effector="panda_link4")
+    q = r.random_configuration(np.random.default_rng(4))
+    target = r.frame_pose(q)
+    res = qpik.ik(r, target, time_budget=1.0)
+    assert res.status == "solved"
+    P = r.frame_pose(res.q)
+    assert np.linalg.norm(P.translation - target.translation) <= 1e-6
+    assert np.abs(res.q[4:] - r.home[4:]).max() == 0.0  # the joints past it keep q0's
+    p = target.translation
+    rpy = np.degrees(pin.rpy.matrixToRpy(target.rotation))
+    out = subprocess.run([sys.executable, "-m", "qpik.cli", "ik", "panda", "--frame",
+                          "panda_link4", "--position", *map(str, p), "--rpy-deg",
+                          *map(str, rpy), "--time-budget", "1"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "solved" in out.stdout
+
+
+def mujoco_needed():
+    from helpers import require_peers
+
+    require_peers()  # MuJoCo comes with the bench extra
+
+
+def test_the_plant_maps_mujocos_joint_order():
+    """Baxter's joints in MuJoCo's tree order start with the right arm: the plant maps
+    them (it refused). Gravity compensation in the robot's order holds it still, and the
+    plant's mass matrix, mapped back, is Pinocchio's."""
+    import mujoco
+
+    mujoco_needed()
+    r = robot("baxter")
+    plant = qpik.MujocoPlant(r, 1e-3)
+    q0 = r.random_configuration(np.random.default_rng(3), margin=0.2)
+    plant.reset(q0, np.zeros(r.nv))
+    data = r.model.createData()
+    M = np.zeros((r.nv, r.nv))
+    mujoco.mj_fullM(plant.model, plant.data, M)
+    order = [plant.model.joint(i).name for i in range(plant.model.njnt)]
+    assert order != r.velocity_names  # the case this is about
+    idx = [order.index(n) for n in r.velocity_names]
+    M_pin = pin.crba(r.model, data, q0)
+    M_pin = np.triu(M_pin) + np.triu(M_pin, 1).T
+    np.testing.assert_allclose(M[np.ix_(idx, idx)], M_pin, atol=1e-6)
+    for _ in range(300):
+        q, _ = plant.state()
+        plant.apply(pin.computeGeneralizedGravity(r.model, data, q))
+        plant.step()
+    q, v = plant.state()
+    assert np.abs(q - q0).max() < 1e-6 and np.abs(v).max() < 1e-4
+
+
+def test_qpik_sim_runs_baxter_and_says_its_motors_cannot_hold_it():
+    """baxter_elbow on the plant: at home its shoulders' gravity torque (50.2 N·m) exceeds
+    the URDF's effort (50 N·m; the real arm has springs), which the report says at start;
+    without torque limits it tracks (MuJoCo's own force limit from the URDF's effort is
+    lifted too, or --no-torque-limits changed nothing)."""
+    from qpik.sim import simulate
+
+    mujoco_needed()
+    sc = qpik.load_task_file("baxter_elbow")
+    on = simulate(sc, steps=20)
+    assert any("cannot hold the robot against gravity" in w and "left_s1" in w
+               for w in on["warnings"])
+    off = simulate(sc, torque_limits=False, steps=1500)
+    assert off["warnings"] == [] and off["limit_violations"] == 0
+    assert off["tracking_error_max"] < 5e-3
+
+
+# -- 4. the plant inside its limits --------------------------------------------------------
+def test_a_jumping_reference_keeps_the_plant_inside_its_limits(tmp_path):
+    """panda_table with the ball thrown at the elbow at 1 m/s: the collision damper makes
+    q̇_r jump. The joint PD once asked 20× the effort and drove the joints to 1.9× v_max
+    (850 steps over a limit); it now aims within the velocity bounds and scales its
+    torque to the limits, its direction kept: no step over a limit, no torque over one."""
+    from qpik.sim import LIMIT_TOLERANCE, PlantLoop
+
+    mujoco_needed()
+    text = qpik.paths.data_dir("tasks").joinpath("panda_table.toml").read_text()
+    text = text.replace("position = [-0.17, 0.6, 0.62]", "position = [0.0, 0.8, 0.66]")
+    text = text.replace("velocity = [0.0, -0.1, 0.0]", "velocity = [0.0, -1.0, 0.0]")
+    f = tmp_path / "ball.toml"
+    f.write_text(text)
+    loop = PlantLoop(qpik.load_task_file(f))
+    r, tau_max = loop.robot, loop.plant.tau_max
+    for _ in range(1500):
+        loop.step()
+        assert np.all(np.abs(loop.tau) <= tau_max * (1 + 1e-12))
+        assert np.all(np.abs(loop.v) <= r.v_max * (1 + LIMIT_TOLERANCE["velocity_share"]))
+    m = loop.report()
+    assert m["limit_violations"] == 0 and m["pd_scaled_steps"] > 0
+    assert m["limit_excess_max"]["velocity"]["excess"] <= LIMIT_TOLERANCE["velocity_share"]
+
+
+def test_the_delayed_loops_stability_is_what_stepping_it_shows():
+    """delayed_spectral_radius against the delayed loop itself, stepped: an error that
+    grows over 20 s iff the radius is >= 1; panda_circle's hand gains (2500, 100) at 1 ms
+    hold up to 12 steps of latency, as the issue measured (10 fine, 15 unstable)."""
+    from qpik.acceleration import delayed_spectral_radius, max_stable_latency
+
+    dt, kp, kd = 1e-3, 2500.0, 100.0
+    for k in (0, 5, 12, 13, 20):
+        e, v, flight = 1.0, 0.0, [0.0] * k
+        peak = []
+        for n in range(20000):
+            flight.append(-kp * e - kd * v)
+            v += dt * flight.pop(0)
+            e += dt * v
+            if n >= 19000:
+                peak.append(abs(e))
+        grows = max(peak) > 1.0
+        assert grows == (delayed_spectral_radius(kp, kd, dt, k) >= 1.0), k
+    assert max_stable_latency(kp, kd, dt) == 12
+
+
+def test_the_plant_loop_warns_of_what_it_cannot_do():
+    """A latency the gains cannot be stable with, and an acceleration bound that caps a
+    joint's torque below its friction (panda_circle's a_max: M₇₇·20 = 0.134 < 0.5 N·m),
+    are named at start; a plant of another period is refused."""
+    from qpik.sim import PlantLoop
+
+    mujoco_needed()
+    sc = qpik.load_task_file("panda_circle")
+    assert PlantLoop(sc, "acceleration", latency_steps=10).warnings == []
+    (w,) = PlantLoop(sc, "acceleration", latency_steps=15).warnings
+    assert "hand" in w and "latency of 15" in w and "at most 12" in w
+    (w,) = PlantLoop(sc, "acceleration", friction=0.5).warnings
+    assert "panda_joint7" in w and "friction" in w and "panda_joint6" not in w
+    with pytest.raises(ValueError, match=r"plant: its period dt = 0.01 s .* 0.001 s"):
+        PlantLoop(sc, "acceleration", plant=qpik.MujocoPlant(sc.robot, 1e-2))

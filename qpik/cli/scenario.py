@@ -86,6 +86,8 @@ def _sim(args: argparse.Namespace) -> int:
     m = simulate(scenario, mode=args.mode, latency_steps=args.latency_steps,
                  friction=args.friction, torque_limits=not args.no_torque_limits,
                  steps=args.steps, engine=args.engine)
+    for w in m["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
     if args.json:
         print(json.dumps(m))
         return 0
