@@ -21,7 +21,8 @@ from .errors import QpikError
 from .position_ik import IKResult, IKSolver, as_target, check_seed
 from .robot import Robot
 
-_OPTIONS = ("q0", "tasks", "tol_position", "tol_orientation", "time_budget", "seed")
+_OPTIONS = ("q0", "tasks", "tol_position", "tol_orientation", "time_budget", "seed",
+            "max_iterations")
 #: Chunks per worker: small enough to balance the load, large enough that a chunk's
 #: transfer costs little beside its solves.
 CHUNKS_PER_WORKER = 8
@@ -68,7 +69,8 @@ def ik_batch(robot: Robot, targets: Sequence[Any], processes: int | None = None,
     else:
         n = min(processes or os.cpu_count() or 1, len(problems))
         rows = _local(robot, problems, ik_options, n)
-    return [IKResult(row[0], row[1], row[2], row[3], row[4], row[5], row[6], T, row[7], robot)
+    return [IKResult(row[0], row[1], row[2], row[3], row[4], row[5], row[6], T, row[7], robot,
+                     row[8], row[9])
             for row, T in zip(rows, checked, strict=True)]
 
 
@@ -89,15 +91,15 @@ def _init(robot: Robot, options: dict[str, Any]) -> None:
 
 
 def _solve_chunk(chunk: list) -> list[tuple]:
-    """(q, status, errors, iterations, restarts, time, engine) per problem: the result
-    without its robot and target, which the caller has."""
+    """(q, status, errors, iterations, restarts, time, engine, task errors, budget) per
+    problem: the result without its robot and target, which the caller has."""
     import pinocchio as pin
 
     out = []
     for _, R, p, seed in chunk:
         r = _solver.solve(pin.SE3(R, p), seed=seed, **_options)
         out.append((r.q, r.status, r.position_error, r.orientation_error, r.iterations,
-                    r.restarts, r.time, r.engine))
+                    r.restarts, r.time, r.engine, r.task_errors, r.budget))
     return out
 
 

@@ -20,7 +20,10 @@ fast_clip = np.clip if not isinstance(getattr(np, "_core", None), type(np)) else
 
 
 def number(x: Any, name: str, positive: bool = False) -> float:
-    """A finite float (> 0 if ``positive``), or a ValueError naming the argument."""
+    """A finite float (> 0 if ``positive``), or a ValueError naming the argument (a bool
+    or a string is not a number: ``True`` is not 1 s, ``"0.06"`` not 6 cm)."""
+    if isinstance(x, (bool, np.bool_, str, bytes)):
+        raise ValueError(f"{name} must be a number, got {x!r}")
     try:
         v = float(x)
     except (TypeError, ValueError):
@@ -29,6 +32,13 @@ def number(x: Any, name: str, positive: bool = False) -> float:
         raise ValueError(f"{name} must be a finite number{' > 0' if positive else ''}, "
                          f"got {x!r}")
     return v
+
+
+def count(x: Any, name: str) -> int:
+    """A positive integer, or a ValueError naming the argument."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or x < 1:
+        raise ValueError(f"{name} must be a positive integer, got {x!r}")
+    return int(x)
 
 
 def vector(x: Any, name: str, size: int | None = None) -> Array:

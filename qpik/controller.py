@@ -410,10 +410,28 @@ class Controller:
     def solve(self, q: Any, v: Any = None) -> Solution:
         """Joint velocity at q for all tasks, their priorities and the limits; at
         acceleration level q̈ and τ at (q, v)."""
+        if self._engine is None:
+            return self._first(self._solve, q, v)
+        return self._solve(q, v)
+
+    def _first(self, call: Any, q: Any, v: Any) -> Any:
+        """The first solve or step: the engine chosen, then a warning where collision
+        avoidance starts with a pair inside each other."""
+        self._choose()
+        out = call(q, v)
+        sol = self.last
+        if self._collisions and sol is not None and sol.min_distance < 0.0:
+            import warnings
+
+            warnings.warn(f"collision avoidance: {' and '.join(sol.min_distance_pair)} start "
+                          f"{-1e3 * sol.min_distance:.1f} mm inside each other; the damper "
+                          "pushes them apart over the next steps (an obstacle placed "
+                          "inside the robot?)", stacklevel=3)
+        return out
+
+    def _solve(self, q: Any, v: Any) -> Solution:
         if self.level == "acceleration":
             v = self._v(v)
-            if self._engine is None:
-                self._choose()
             if self._compiled is not None:
                 self._compiled.solve_acceleration(self._q(q), v, self.time)
                 return self._compiled.solution()
@@ -421,8 +439,6 @@ class Controller:
         if v is not None:
             raise TypeError("solve(q, v): v is the acceleration level's; this controller "
                             "is at level='velocity' (solve(q))")
-        if self._engine is None:
-            self._choose()
         if self._compiled is not None:
             self._compiled.solve(self._q(q), self.time)
             return self._compiled.solution()
@@ -603,10 +619,10 @@ class Controller:
         """Solve at q, integrate qdot over dt on the configuration manifold, advance time;
         the step's :class:`Solution` is ``last``. At acceleration level: solve at (q, v)
         and return (q ⊕ q̇⁺ dt, q̇⁺) with q̇⁺ = v + q̈ dt."""
+        if self._engine is None:
+            return self._first(self.step, q, v)
         if self.level == "acceleration":
             v = self._v(v)
-            if self._engine is None:
-                self._choose()
             if self._compiled is not None:
                 out = self._compiled.step_acceleration(self._q(q), v, self.time)
                 self.time += self.dt
@@ -623,8 +639,6 @@ class Controller:
                 q_next = None
             if q_next is not None:
                 return q_next
-        if self._engine is None:
-            self._choose()
         if self._compiled is not None:
             q_next = self._compiled.step(self._q(q), self.time)
             self.time += self.dt

@@ -276,6 +276,7 @@ class CompiledStep:
     def _push(self, i: int, t: Task) -> None:
         core = self.core
         core.set_gain(i, t.gain)
+        core.set_error_limit(i, 0.0 if t.error_limit is None else t.error_limit)
         if self.controller.level == "acceleration":
             check_gains(t.name, t.kp, t.kd, self.controller.dt)
             core.set_acceleration_gains(i, t.kp, t.kd, t.asks_velocity)

@@ -16,7 +16,7 @@ from .errors import ObstacleError
 
 #: shape: what its ``size`` holds.
 SHAPES = {
-    "sphere": "[radius]",
+    "sphere": "a radius (a number, or [radius])",
     "box": "[half-extent x, y, z]",
     "capsule": "[radius, length] (along its z axis)",
     "halfspace": "the outward normal [nx, ny, nz] (free space on its side)",
@@ -63,16 +63,23 @@ class Obstacle:
         elif np.any(self.size <= 0):
             raise ObstacleError(f"obstacle {self.name!r}: size must be positive: "
                                 f"{SHAPES[self.shape]}, got {self.size.tolist()}")
-        if (self.shape == "mesh") != (self.mesh is not None):
-            raise ObstacleError(f"obstacle {self.name!r}: `mesh` (a file) is given with "
-                                "shape 'mesh', and only then")
+        if self.shape == "mesh" and self.mesh is None:
+            raise ObstacleError(f"obstacle {self.name!r}: shape 'mesh' needs `mesh`, the "
+                                "path of a mesh file (STL, OBJ, DAE, ...)")
+        if self.shape != "mesh" and self.mesh is not None:
+            raise ObstacleError(f"obstacle {self.name!r}: `mesh` is a file for shape 'mesh'; "
+                                f"this obstacle is a {self.shape}")
         self._geometry = self._build()
 
     def _vector(self, key: str, value: Any, n: int) -> Array:
-        try:
-            a = np.asarray(value, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            a = None
+        items = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
+        if any(isinstance(x, (str, bytes, bool, np.bool_)) for x in np.ravel(items)):
+            a = None  # "0.06" is not 6 cm, True not 1 m
+        else:
+            try:
+                a = np.asarray(value, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                a = None
         if a is None or a.size != n or not np.isfinite(a).all():
             what = SHAPES[self.shape] if key == "size" else f"{n} finite numbers"
             raise ObstacleError(f"obstacle {self.name!r}: {key} must be {what}, got "
@@ -90,13 +97,16 @@ class Obstacle:
         if self.shape == "halfspace":  # normal in the obstacle's own axes (rpy turns it)
             return coal.Halfspace(s, 0.0)
         path = Path(self.mesh)
+        if path.is_dir():
+            raise ObstacleError(f"obstacle {self.name!r}: mesh {path} is a directory; give "
+                                "the path of a mesh file")
         if not path.is_file():
             raise ObstacleError(f"obstacle {self.name!r}: mesh file {path} does not exist")
         try:
             bvh = coal.MeshLoader().load(str(path), s)
         except Exception as exc:  # assimp's errors come as bare RuntimeErrors
-            raise ObstacleError(f"obstacle {self.name!r}: mesh {path} cannot be read: "
-                                f"{exc}") from None
+            raise ObstacleError(f"obstacle {self.name!r}: mesh {path} cannot be read "
+                                f"({_loader_reason(str(exc))})") from None
         bvh.buildConvexHull(True, "Qt")
         return bvh.convex
 
@@ -118,6 +128,14 @@ class Obstacle:
         extra = f", moving at {self.velocity.tolist()} m/s" if self.moving else ""
         return (f"{self.name}: {self.shape} {np.round(self.size, 4).tolist()} at "
                 f"{np.round(self.position, 4).tolist()}{extra}")
+
+
+def _loader_reason(message: str) -> str:
+    """What Coal's loader says is wrong, without its own source file, function and line."""
+    lines = [ln.strip() for ln in message.splitlines() if ln.strip()]
+    text = [ln.removeprefix("message:").strip() for ln in lines
+            if not ln.startswith(("From file:", "in function:", "at line:", "Hint:"))]
+    return "; ".join(text) or "its loader gives no reason"
 
 
 def as_obstacle(spec: Obstacle | dict[str, Any], key: str = "obstacle") -> Obstacle:

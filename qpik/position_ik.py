@@ -95,7 +95,19 @@ SETTLE_STEP = 1e-6
 SETTLE_ITERATIONS = 50
 #: An attempt's iteration cap (a stall ends it much sooner).
 MAX_ITERATIONS = 1000
+#: The largest error a lower task asks for in one iteration (m, or rad; Task.error_limit):
+#: a far lower target is approached step by step, never frozen by the size of its request
+#: (singular.freeze scales with it), and stops where it can come no closer.
+LOWER_STEP = 0.1
+#: ... and the target of a robot with a mobile or floating base (m, or rad): a far target
+#: is then driven to at about half a metre per iteration, the base's heading steady, where
+#: one Newton step on the whole error swings it (tiago 30 m away stalled on that).
+BASE_STEP = 0.5
 STATUSES = ("solved", "unreachable", "timeout")
+#: A target farther than this from the base (m) is refused, not searched for.
+MAX_TARGET_DISTANCE = 1e6
+#: The time budget of a search without an iteration budget (s).
+DEFAULT_TIME_BUDGET = 5e-3
 _I3 = np.eye(3)
 
 
@@ -119,6 +131,12 @@ class IKResult:
     target: pin.SE3 = field(repr=False)
     engine: str = "compiled"
     robot: Robot | None = field(default=None, repr=False)
+    #: With tasks beside the target (``tasks``, ``above``): each one's error at ``q`` by
+    #: name (task units: m, rad; see :func:`qpik.runner.task_errors`).
+    task_errors: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: Which budget ended the search, "time" or "iterations" (None: it ended by itself,
+    #: solved or with agreeing stalls).
+    budget: str | None = None
 
     @property
     def pose(self) -> pin.SE3:
@@ -142,7 +160,8 @@ class IKResult:
                 "orientation_error": self.orientation_error, "iterations": self.iterations,
                 "restarts": self.restarts, "time": self.time, "engine": self.engine,
                 "position": self.pose.translation.tolist(),
-                "rotation": self.pose.rotation.tolist()}
+                "rotation": self.pose.rotation.tolist(), "task_errors": self.task_errors,
+                "budget": self.budget}
 
 
 def as_target(target: Any, name: str = "target") -> pin.SE3:
@@ -158,12 +177,18 @@ def as_target(target: Any, name: str = "target") -> pin.SE3:
         if T.shape != (4, 4):
             raise ValueError(f"{name} must be a pinocchio.SE3 or a 4x4 matrix, got shape "
                              f"{T.shape}")
-        if np.isfinite(T).all() and not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
+        if not np.isfinite(T).all():
+            raise ValueError(f"{name} contains NaN or inf")
+        if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
             raise ValueError(f"{name}: the last row of a homogeneous matrix must be "
                              f"[0, 0, 0, 1], got {T[3].tolist()}")
         R, p = T[:3, :3], T[:3, 3]
     if not (math.isfinite(R.sum()) and math.isfinite(p.sum())):
         raise ValueError(f"{name} contains NaN or inf")
+    if np.abs(p).max() > MAX_TARGET_DISTANCE:  # (its errors would overflow)
+        raise ValueError(f"{name}: position {p.tolist()} m is farther than "
+                         f"{MAX_TARGET_DISTANCE:g} m from the base, beyond any robot's reach; "
+                         "not a target")
     x, y, z = R.T  # columns: orthonormal and right-handed, z = x × y
     if np.abs(R.T @ R - _I3).max() > 1e-6 or np.abs(np.cross(x, y) - z).max() > 1e-6:
         raise ValueError(f"{name}: the rotation is not orthonormal with determinant +1 "
@@ -192,6 +217,10 @@ class _Spec:
     tol_position: float
     tol_orientation: float
     settle_iterations: int
+    #: The residual STALL_ITERATIONS iterations can remove at most (inf: all of it): the
+    #: progress an attempt must make is STALL_PROGRESS of the smaller of it and the
+    #: residual, so that a mobile base travelling at its bounded rate is not stalled.
+    span: float = math.inf
 
 
 class IKSolver:
@@ -202,19 +231,31 @@ class IKSolver:
     :class:`qpik.Scenario` for the same robot: its levels, W and limits' margin; not its
     obstacles or support polygon, a ValueError), or a sequence of tasks and
     ``(task, priority)`` pairs (priority 1 and below; 0 is the target's). Every regulation
-    task then asks for its whole error per iteration (gain 1); the gradient tasks keep
-    their gains; trajectories are read at t = 0. ``engine`` is the controller's ("auto"
-    runs the compiled loop).
+    task then asks for its whole error per iteration (gain 1) up to ``LOWER_STEP``; the
+    gradient tasks keep their gains; trajectories are read at t = 0. A lower task gets as
+    close to its target as the target's null space and the limits allow, and
+    ``IKResult.task_errors`` says how close. ``above`` are tasks held above the target
+    (a humanoid's feet as :class:`qpik.tasks.ContactTask`: the target is then reached,
+    or reported unreachable, without moving them), gain 1, in both phases. ``engine`` is
+    the controller's ("auto" runs the compiled loop).
+
+    On a robot with a mobile or floating base the target asks for at most ``BASE_STEP``
+    per iteration (``Task.error_limit``): a target 30 m away is driven to at that rate
+    rather than by one Newton step that swings the base's heading, and the progress an
+    attempt must show is measured against that rate (a steady travel is not a stall).
     """
 
-    def __init__(self, robot: Robot, tasks: Any = None, engine: str = "auto") -> None:
+    def __init__(self, robot: Robot, tasks: Any = None, engine: str = "auto",
+                 above: Sequence[Task] = ()) -> None:
         if not isinstance(robot, Robot):
             raise TypeError(f"robot must be a qpik.Robot (qpik.load_robot(...)), got "
                             f"{type(robot).__name__}")
         self.robot = robot
         margin, W, pairs = 0.0, None, []
-        if tasks is not None:
-            margin, W, pairs = _task_levels(robot, tasks)
+        above = _above_tasks(robot, above)
+        if tasks is not None or above:
+            if tasks is not None:
+                margin, W, pairs = _task_levels(robot, tasks)
             chain, self._q_index = robot, None
         else:  # only the joints that move the end effector: the others keep q0's values
             chain, self._q_index = robot.chain()
@@ -224,9 +265,13 @@ class IKSolver:
         curvature = IK_CURVATURE_TASKS if pairs else IK_CURVATURE
         self.controller = Controller(chain, IK_DT, W, limit_gain=LIMIT_GAIN, margin=margin,
                                      engine=engine, curvature=curvature)
-        self.task = self._levels(pairs)
+        self.task = self._levels(pairs, above)
+        if chain.base != "fixed" and self.task.error_limit is None:
+            self.task.error_limit = BASE_STEP
         #: The tasks below the target and their gains in the second phase.
         self._lower = [(t, t.gain) for t, _ in pairs if t is not self.task]
+        self._above = above
+        self._others = [*above, *(t for t, _ in self._lower)]
         self.lower_levels = bool(self._lower)
         self._set_lower_gains(False)
         self.fid = chain.task_frame_id()
@@ -245,9 +290,9 @@ class IKSolver:
         # the QP's workspace) outside any caller's time budget.
         self.solve(robot.frame_pose(robot.home), time_budget=1.0)
 
-    def _levels(self, pairs: list[tuple[Task, int]]) -> Task:
+    def _levels(self, pairs: list[tuple[Task, int]], above: list[Task]) -> Task:
         """Add the tasks and return the target's: a task file's full pose task on the end
-        effector, else a log-error PoseTask above them all."""
+        effector, else a log-error PoseTask above them all (but the ``above`` tasks)."""
         c, chain = self.controller, self.chain
         own = [t for t, _ in pairs if _on_end_effector(t, chain)]
         full = (None, list(range(6)))
@@ -256,12 +301,18 @@ class IKSolver:
                              f"{chain.end_effector!r} must be a pose task with every "
                              "component: the IK's target is a full pose")
         target = own[0] if own else PoseTask(target=chain.frame_pose(chain.home), error="log")
-        shift = 0 if own else 1
+        top = 1 if above else 0  # the target's priority
+        for task in above:
+            task.gain = 1.0 / IK_DT
+            c.add_task(task, 0)
+        shift = top if own else top + 1
         if not own:
-            c.add_task(target, 0)
+            c.add_task(target, top)
         for task, prio in pairs:
             if not isinstance(task, (JointLimitAvoidance, Manipulability)):
-                task.gain = 1.0 / IK_DT  # the whole error per iteration
+                task.gain = 1.0 / IK_DT  # the whole error per iteration, up to LOWER_STEP
+                if task is not target and task.error_limit is None:
+                    task.error_limit = LOWER_STEP
             c.add_task(task, prio + shift)
         if own:
             target.trajectory = None  # the target is the IK's, not the file's motion
@@ -272,40 +323,57 @@ class IKSolver:
         return self.controller.engine
 
     def solve(self, target: Any, q0: Any = None, tol_position: float = 1e-6,
-              tol_orientation: float = 1e-5, time_budget: float = 5e-3,
-              seed: int | None = None) -> IKResult:
+              tol_orientation: float = 1e-5, time_budget: float | None = None,
+              seed: int | None = None, max_iterations: int | None = None) -> IKResult:
         """See :func:`ik`."""
         t0 = time.perf_counter()
         T = as_target(target)
         tol_position = checks.number(tol_position, "tol_position", positive=True)
         tol_orientation = checks.number(tol_orientation, "tol_orientation", positive=True)
-        time_budget = checks.number(time_budget, "time_budget", positive=True)
+        if max_iterations is not None:
+            max_iterations = checks.count(max_iterations, "max_iterations")
+        if time_budget is not None:
+            time_budget = checks.number(time_budget, "time_budget", positive=True)
+        elif max_iterations is None:
+            time_budget = DEFAULT_TIME_BUDGET
+        else:
+            time_budget = math.inf  # the iteration budget alone: reproducible
+        left = math.inf if max_iterations is None else max_iterations
         check_seed(seed)
         r = self.chain
         q_full = self._start(q0)
         q = q_full if self._q_index is None else q_full[self._q_index]
         self._set_target(T)
-        spec = _Spec(self.fid, T, tol_position, tol_orientation, 0)
+        limit = self.task.error_limit
+        spec = _Spec(self.fid, T, tol_position, tol_orientation, 0,
+                     math.inf if limit is None else STALL_ITERATIONS * limit)
         rng = None
         beyond = self._beyond_reach(T)
         deadline = t0 + time_budget
-        best_q, best, best_e = q, (math.inf, math.inf), math.inf
+        best_q, best, best_e, best_held = q, (math.inf, math.inf), math.inf, False
+        tol_above = max(tol_position, tol_orientation)
         iterations, attempts, stalls = 0, 0, []
-        status = ""
+        status, budget = "", None
         while not status:
-            outcome, n, q_a, ep, eo = self._attempt(q, spec, deadline - time.perf_counter())
+            outcome, n, q_a, ep, eo = self._attempt(q, spec, deadline - time.perf_counter(),
+                                                    int(min(MAX_ITERATIONS, left)))
             attempts += 1
             iterations += n
+            left -= n
             e = math.hypot(ep, eo)
-            if outcome == "converged" or e < best_e:
-                best_q, best, best_e = q_a, (ep, eo), e
+            held = self._held(q_a, tol_above)
+            if outcome == "converged" and not held:
+                outcome = "stalled"  # at the target with a task above it broken: no answer
+            if outcome == "converged" or (held, -e) > (best_held, -best_e):
+                best_q, best, best_e, best_held = q_a, (ep, eo), e, held
             if outcome == "converged":
                 status = "solved"
             elif outcome == "stalled":
                 stalls.append(e)
             if not status and _agreeing(stalls, best_e) >= AGREE_EARLY:
                 status = "unreachable"
-            elif not status and time.perf_counter() >= deadline:
+            elif not status and (left <= 0 or time.perf_counter() >= deadline):
+                budget = "iterations" if left <= 0 else "time"
                 status = "unreachable" if beyond or len(stalls) >= AGREE else "timeout"
             elif not status:
                 if rng is None:
@@ -314,11 +382,49 @@ class IKSolver:
         if status == "solved" and self.lower_levels:
             best_q, best, n = self._settle(best_q, best, spec, deadline)
             iterations += n
+        elif status != "solved" and not best_held:
+            best_q, n = self._hold_above(best_q, tol_above)
+            best = pose_errors(self.chain.frame_pose(best_q), T)
+            iterations += n
         if self._q_index is not None:
             q_full[self._q_index] = best_q
             best_q = q_full
+        errors = {}
+        if self._others:
+            from .runner import task_errors
+
+            errors = task_errors(self.chain, self._others, best_q, 0.0)
         return IKResult(best_q, status, best[0], best[1], iterations, attempts - 1,
-                        time.perf_counter() - t0, T, self.controller.engine, self.robot)
+                        time.perf_counter() - t0, T, self.controller.engine, self.robot,
+                        errors, budget)
+
+    def _hold_above(self, q: Array, tol: float) -> tuple[Array, int]:
+        """The tasks above the target brought back within ``tol`` from q, the target and
+        the lower tasks silent (an unreachable target's long steps leave the contacts off
+        by their second-order drift): at most SETTLE_ITERATIONS steps."""
+        silent = [self.task, *(t for t, _ in self._lower)]
+        gains = [t.gain for t in silent]
+        c, n = self.controller, 0
+        try:
+            for t in silent:
+                t.gain = 0.0
+            while n < SETTLE_ITERATIONS and not self._held(q, tol):
+                c.time = 0.0
+                q = c.step(q)
+                n += 1
+        finally:
+            for t, g in zip(silent, gains, strict=True):
+                t.gain = g
+        return q, n
+
+    def _held(self, q: Array, tol: float) -> bool:
+        """Whether every task above the target is within ``tol`` at q (m or rad)."""
+        if not self._above:
+            return True
+        from .runner import task_errors
+
+        return all(e["error"] <= tol for e in
+                   task_errors(self.chain, self._above, q, 0.0).values())
 
     def _beyond_reach(self, T: pin.SE3) -> bool:
         """Whether the target's position is farther from the chain's first joint than the
@@ -367,7 +473,8 @@ class IKSolver:
             q[self._q_index] = chain
         return q
 
-    def _attempt(self, q: Array, spec: _Spec, budget: float):
+    def _attempt(self, q: Array, spec: _Spec, budget: float,
+                 max_iterations: int = MAX_ITERATIONS):
         c = self.controller
         if self._descent is not None:
             step = c._compiled
@@ -377,10 +484,10 @@ class IKSolver:
             T = spec.target
             outcome, n, ep, eo = self._descent.run(
                 step.core, q, spec.fid, T.rotation, T.translation, spec.tol_position,
-                spec.tol_orientation, STALL_ITERATIONS, STALL_PROGRESS,
-                spec.settle_iterations, SETTLE_STEP, MAX_ITERATIONS, max(budget, 0.0), out)
+                spec.tol_orientation, STALL_ITERATIONS, STALL_PROGRESS, spec.span,
+                spec.settle_iterations, SETTLE_STEP, max_iterations, max(budget, 0.0), out)
             return outcome, n, out, ep, eo
-        return _descend(c, q, spec, budget)
+        return _descend(c, q, spec, budget, max_iterations)
 
 
 def _chain_reach(robot: Robot, fid: int) -> tuple[Array, float] | None:
@@ -427,7 +534,8 @@ def _agreeing(stalls: list[float], best: float) -> int:
     return sum(e <= best * (1.0 + SAME_RESIDUAL) for e in stalls)
 
 
-def _descend(c: Controller, q0: Array, spec: _Spec, budget: float):
+def _descend(c: Controller, q0: Array, spec: _Spec, budget: float,
+             max_iterations: int = MAX_ITERATIONS):
     """One attempt on the reference engine (twin of ``Descent::run`` in ik.cpp):
     (outcome, iterations, best q, its position and orientation errors)."""
     deadline = time.perf_counter() + budget
@@ -435,7 +543,7 @@ def _descend(c: Controller, q0: Array, spec: _Spec, budget: float):
     best, ref, since, converged_at = math.inf, math.inf, 0, -1
     q, best_q, ep_best, eo_best = q0, q0, math.inf, math.inf
     n = 0
-    for it in range(MAX_ITERATIONS):
+    for it in range(max_iterations):
         c.time = 0.0  # a trajectory is read at t = 0: IK solves for one instant
         q_next = c.step(q)
         n = it + 1
@@ -451,7 +559,7 @@ def _descend(c: Controller, q0: Array, spec: _Spec, budget: float):
             if spec.settle_iterations == 0 or (within and step <= SETTLE_STEP) or \
                     it - converged_at >= spec.settle_iterations:
                 return "converged", n, best_q, ep_best, eo_best
-        elif e < ref * (1.0 - STALL_PROGRESS):
+        elif ref == math.inf or ref - e > STALL_PROGRESS * min(ref, spec.span):
             ref, since = e, it
         elif it - since >= STALL_ITERATIONS:
             return "stalled", n, best_q, ep_best, eo_best
@@ -503,6 +611,21 @@ def _task_levels(robot: Robot, tasks: Any):
     return 0.0, None, pairs
 
 
+def _above_tasks(robot: Robot, above: Any) -> list[Task]:
+    """``above`` checked: tasks (not on the end effector, whose pose is the target's)."""
+    if isinstance(above, Task):
+        above = [above]
+    out = []
+    for k, task in enumerate(above):
+        if not isinstance(task, Task):
+            raise TypeError(f"above[{k}] must be a qpik task, got {task!r}")
+        if _on_end_effector(task, robot):
+            raise ValueError(f"above[{k}]: task {task.name!r} is on the end effector "
+                             f"{robot.end_effector!r}, whose pose the IK's target sets")
+        out.append(task)
+    return out
+
+
 def _on_end_effector(task: Task, robot: Robot) -> bool:
     if not isinstance(task, _FrameTask):
         return False
@@ -523,20 +646,29 @@ def _pair(item: Any, k: int) -> tuple[Task, int]:
 
 def ik(robot: Robot, target: Any, q0: Any = None, tasks: Any = None,
        tol_position: float = 1e-6, tol_orientation: float = 1e-5,
-       time_budget: float = 5e-3, seed: int | None = None) -> IKResult:
+       time_budget: float | None = None, seed: int | None = None,
+       above: Sequence[Task] = (), max_iterations: int | None = None) -> IKResult:
     """A joint configuration inside the limits that puts the robot's end effector at
     ``target`` (a pinocchio.SE3 or a 4x4 matrix, base frame), starting from ``q0``
     (default: home), with restarts from random configurations drawn with ``seed``
-    (None: 0) until ``time_budget`` (s) runs out; see the module doc for the statuses.
+    (None: 0) until ``time_budget`` (s; default 5 ms) or ``max_iterations`` (control
+    steps over all attempts) runs out; see the module doc for the statuses. With
+    ``max_iterations`` alone the search does not look at the clock, so that the same
+    seed gives the same answer on any machine at any load (a batch's share of
+    timeouts then does not depend on how busy the machine is); ``IKResult.budget``
+    says which budget ended it.
 
-    ``tasks`` (see :class:`IKSolver`) are strictly below the target. Without them the
-    solver is built once per robot and kept; with them, build an :class:`IKSolver` once
-    and call its ``solve`` to avoid rebuilding it.
+    ``tasks`` (see :class:`IKSolver`) are strictly below the target, ``above`` strictly
+    above it (a humanoid's contacts). Without them the solver is built once per robot and
+    kept; with them, build an :class:`IKSolver` once and call its ``solve`` to avoid
+    rebuilding it.
     """
-    if tasks is not None:
-        return IKSolver(robot, tasks).solve(target, q0, tol_position, tol_orientation,
-                                            time_budget, seed)
+    if tasks is not None or above:
+        return IKSolver(robot, tasks, above=above).solve(target, q0, tol_position,
+                                                         tol_orientation, time_budget, seed,
+                                                         max_iterations)
     solver = getattr(robot, "_ik_solver", None)
     if solver is None:
         solver = robot._ik_solver = IKSolver(robot)
-    return solver.solve(target, q0, tol_position, tol_orientation, time_budget, seed)
+    return solver.solve(target, q0, tol_position, tol_orientation, time_budget, seed,
+                        max_iterations)

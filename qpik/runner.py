@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -14,9 +14,12 @@ import pinocchio as pin
 from . import engine
 from .analysis import analyze
 from .backends import default_solver
+from .checks import Array
 from .controller import Controller, Solution
+from .robot import Robot
 from .taskfile import Scenario
 from .tasks import SwivelTask
+from .tasks.base import Task
 from .tasks.elbow import _reference, swivel_angle
 from .tasks.frame import ContactTask, _FrameTask
 
@@ -161,33 +164,13 @@ class Monitor:
         return out
 
     def final_errors(self) -> dict[str, dict[str, float]]:
-        """Each task's error at the last configuration, by task name: ``error`` = ‖e‖ of
-        its controlled components (task units: m and rad, rad for a posture, the
-        gradient's norm for a null-space gradient task), and for frame tasks
-        ``position_m`` / ``rotation_rad`` where it controls them."""
+        """Each task's error at the last configuration, by task name (see
+        :func:`task_errors`)."""
         if self.q_last is None:
             return {}
-        c, q = self.c, self.q_last
-        self.robot.update(q)
-        out: dict[str, dict[str, float]] = {}
-        for level in c.levels:
-            for task in level:
-                task.set_time(c.time)
-                task.compute(q)
-                entry = {"error": float(np.linalg.norm(task.error(q)))}
-                if isinstance(task, _FrameTask):
-                    comps = np.arange(6)[task.rows][task.mask]
-                    dp, dr = task.deviation()
-                    if (comps < 3).any():
-                        entry["position_m"] = dp
-                    if (comps >= 3).any():
-                        entry["rotation_rad"] = dr
-                name, k = task.name, 1
-                while name in out:  # API-built controllers may repeat a name
-                    k += 1
-                    name = f"{task.name}_{k}"
-                out[name] = entry
-        return out
+        c = self.c
+        return task_errors(self.robot, [t for level in c.levels for t in level], self.q_last,
+                           c.time)
 
     def final_distance(self) -> None:
         """Take the configuration the last step reached into ``min_distance`` too."""
@@ -260,3 +243,30 @@ def run_scenario(scenario: Scenario, steps: int | None = None, method: str | Non
         sw = np.degrees(np.unwrap(mon.log.swivel))
         metrics["swivel_range_deg"] = [float(sw.min()), float(sw.max())]
     return RunReport(metrics, mon.log)
+
+
+def task_errors(robot: Robot, tasks: Sequence[Task], q: Array, t: float
+                ) -> dict[str, dict[str, float]]:
+    """Each task's error at q and time t, by task name: ``error`` = ‖e‖ of its controlled
+    components (task units: m and rad, rad for a posture, the gradient's norm for a
+    null-space gradient task), and for frame tasks ``position_m`` / ``rotation_rad`` where
+    it controls them. A repeated name gets a suffix (_2, _3, ...)."""
+    robot.update(q)
+    out: dict[str, dict[str, float]] = {}
+    for task in tasks:
+        task.set_time(t)
+        task.compute(q)
+        entry = {"error": float(np.linalg.norm(task.error(q)))}
+        if isinstance(task, _FrameTask):
+            comps = np.arange(6)[task.rows][task.mask]
+            dp, dr = task.deviation()
+            if (comps < 3).any():
+                entry["position_m"] = dp
+            if (comps >= 3).any():
+                entry["rotation_rad"] = dr
+        name, k = task.name, 1
+        while name in out:  # API-built controllers may repeat a name
+            k += 1
+            name = f"{task.name}_{k}"
+        out[name] = entry
+    return out

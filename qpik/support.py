@@ -52,6 +52,10 @@ class SupportPolygon:
                  half_size: Any = (0.1, 0.05), margin: float = 0.02,
                  gain: float = DEFAULT_GAIN, priority: int = 0) -> None:
         self.robot, self.dt = robot, dt
+        if robot.base != "floating":
+            raise ValueError(f"support polygon: it keeps a floating base's centre of mass over "
+                             f"its feet; robot {robot.name!r} has a {robot.base} base, which "
+                             "cannot fall over")
         if isinstance(frames, str) or len(frames) == 0:
             raise ValueError(f"support polygon: frames must be a list of contact frames, got "
                              f"{frames!r}")
@@ -79,21 +83,29 @@ class SupportPolygon:
         self._G = np.zeros((0, robot.nv))
         self._h = np.zeros(0)
         self._com = np.zeros(3)
+        # The polygon at home, now: a margin that leaves no room fails here, not at the
+        # first step (which builds it again from its own configuration).
+        data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, data, robot.home)
+        self._polygon(data, "at the robot's home")
 
     def pending(self) -> bool:
         """Whether the polygon waits for the first configuration."""
         return self.A is None
 
-    def resolve(self) -> None:
-        """Build the polygon from the contact frames at the robot's last update."""
-        data = self.robot.data
+    def _polygon(self, data: Any, where: str) -> tuple[Array, Array]:
         corners = np.vstack([sole_corners(data.oMf[f], s)
                              for f, s in zip(self.fids, self.half_size, strict=True)])
         A, b = polygon(corners[:, :2])
         inner = b - self.margin
         if np.any(inner <= A @ corners[:, :2].mean(axis=0)):
             raise ValueError(f"support polygon: margin {self.margin} m leaves no room inside "
-                             f"the hull of {self.frames}")
+                             f"the hull of {self.frames} {where}")
+        return A, b
+
+    def resolve(self) -> None:
+        """Build the polygon from the contact frames at the robot's last update."""
+        A, b = self._polygon(self.robot.data, "at the first configuration")
         self.A, self.b = A, b
         self._G = np.zeros((len(b), self.robot.nv))
         self._h = np.zeros(len(b))

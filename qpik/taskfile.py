@@ -53,8 +53,8 @@ _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method"
         "solver": str, "engine": str, "q0": list, "weights": dict, "limits": dict,
         "levels": list, "obstacles": list, "collisions": dict, "support": dict}
 _SUPPORT = {"frames": list, "half_size": list, "margin": _NUM, "gain": _NUM, "priority": int}
-_OBSTACLE = {"name": str, "shape": str, "size": list, "position": list, "rpy_deg": list,
-             "velocity": list, "mesh": str}
+_OBSTACLE = {"name": str, "shape": str, "size": (list, *_NUM), "position": list,
+             "rpy_deg": list, "velocity": list, "mesh": str}
 _COLLISIONS = {"self": bool, "d_i": _NUM, "d_s": _NUM, "xi": _NUM, "priority": int,
                "pairs": list, "exclude": list}
 _LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM, "accel_max": list}
@@ -85,7 +85,12 @@ _TRAJ = {
 
 
 def _tname(t: Any) -> str:
-    return "number" if t is _NUM else t.__name__
+    if t is _NUM:
+        return "number"
+    if isinstance(t, tuple):
+        return " or ".join(dict.fromkeys(_tname(x) if x is not int and x is not float
+                                         else "number" for x in t))
+    return t.__name__
 
 
 @dataclass
@@ -353,10 +358,12 @@ def _collisions(v: _Validator, raw: dict[str, Any], robot: Robot, dt: float, met
     for i, item in enumerate(items):
         key = f"obstacles[{i}]"
         v.table(item, _OBSTACLE, key, ("name", "shape"))
-        for k in ("size", "position", "rpy_deg", "velocity"):
-            if k in item:
-                v.numbers(item[k], f"{key}.{k}")
         spec = dict(item)
+        if isinstance(spec.get("size"), _NUM):  # a sphere's radius as a bare number
+            spec["size"] = [spec["size"]]
+        for k in ("size", "position", "rpy_deg", "velocity"):
+            if k in spec:
+                v.numbers(spec[k], f"{key}.{k}")
         if "mesh" in spec and not Path(spec["mesh"]).is_absolute():
             spec["mesh"] = str((v.path.parent / spec["mesh"]).resolve())
         try:

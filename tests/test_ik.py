@@ -309,7 +309,7 @@ def test_cli_ik_json_and_text(capsys):
     text = capsys.readouterr().out
     assert "status unreachable" in text and "closest pose found" in text
     assert main(["ik", "panda", "--position", "0.4", "0", "0.5", "--time-budget", "0"]) == 2
-    assert "time_budget" in capsys.readouterr().err
+    assert "--time-budget must be" in capsys.readouterr().err  # the flag, not the argument
 
 
 def test_cli_reach(tmp_path, capsys):

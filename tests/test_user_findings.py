@@ -283,3 +283,176 @@ def test_the_plant_loop_warns_of_what_it_cannot_do():
     assert "panda_joint7" in w and "friction" in w and "panda_joint6" not in w
     with pytest.raises(ValueError, match=r"plant: its period dt = 0.01 s .* 0.001 s"):
         PlantLoop(sc, "acceleration", plant=qpik.MujocoPlant(sc.robot, 1e-2))
+
+
+# -- 5. IK answers that say how good they are ----------------------------------------------
+def test_a_far_lower_task_gets_as_close_as_it_can_and_says_how_close():
+    """The Panda's elbow asked sideways below its hand's pose: beyond 0.30 m it cannot go
+    (the hand's null space is one self-motion); asked 0.5, 1, 2 or 5 m it ends at that
+    same closest point (asked 1 m and more it once stayed where it started, 0.009), and
+    task_errors gives its distance, checked by forward kinematics."""
+    from qpik.position_ik import IKSolver
+    from qpik.tasks import ElbowTask
+
+    r = robot("panda")
+    T = r.frame_pose(r.home)
+    reached = []
+    for y in (0.5, 1.0, 2.0, 5.0):
+        res = IKSolver(r, tasks=[(ElbowTask(target=[0, y, 0], mask=[1]), 1)]).solve(
+            T, max_iterations=2000)
+        assert res.status == "solved"
+        elbow = r.frame_pose(res.q, r.elbow).translation[1]
+        assert res.task_errors["elbow"]["error"] == pytest.approx(y - elbow, abs=1e-9)
+        reached.append(elbow)
+    assert min(reached) > 0.25 and max(reached) - min(reached) < 1e-3
+
+
+def test_contacts_above_the_target_hold_the_feet():
+    """Talos with its soles as contacts above the target (IKSolver(above=...)): a target
+    10 cm off is solved with the feet where they were; one 2 m off is unreachable, the
+    feet still where they were (plain IK 'solved' it by walking them 1.7 m)."""
+    from qpik.tasks import ContactTask
+
+    r = robot("talos")
+    h = r.frame_pose(r.home)
+    feet = ("left_sole_link", "right_sole_link")
+
+    def moved(q):
+        return max(np.linalg.norm(r.frame_pose(q, f).translation
+                                  - r.frame_pose(r.home, f).translation) for f in feet)
+
+    for dx, status in ((0.1, "solved"), (2.0, "unreachable")):
+        T = pin.SE3(h.rotation, h.translation + np.array([dx, 0.0, 0.0]))
+        res = qpik.ik(r, T, above=[ContactTask(f) for f in feet], max_iterations=3000)
+        assert res.status == status
+        assert moved(res.q) < 1e-5
+        assert set(res.task_errors) == {"contact", "contact_2"}
+    far = pin.SE3(h.rotation, h.translation + np.array([2.0, 0.0, 0.0]))
+    plain = qpik.ik(r, far, max_iterations=3000)
+    assert plain.status == "solved" and moved(plain.q) > 1.0  # what contacts are for
+
+
+def test_a_mobile_base_drives_to_a_far_target():
+    """tiago, targets 30-45 m ahead: the base drives there at BASE_STEP per iteration and
+    the search solves them (30 m was 'unreachable at 18.4 m': the progress rule counted
+    the base's steady travel as a stall); a budget that runs out on the way is a timeout,
+    never unreachable."""
+    r = robot("tiago")
+    h = r.frame_pose(r.home)
+    for x in (30.0, 35.0, 45.0):
+        T = pin.SE3(h.rotation, np.array([x, 0.0, 0.6]))
+        res = qpik.ik(r, T, max_iterations=2000)
+        assert res.status == "solved", (x, res.status)
+        short = qpik.ik(r, T, max_iterations=20)
+        assert short.status == "timeout" and short.budget == "iterations"
+        assert short.iterations == 20
+
+
+def test_an_iteration_budget_is_reproducible_and_named():
+    """max_iterations alone: the clock is not read, the same seed gives the same answer
+    whatever the machine's load, in one process or several; the result says which
+    budget ended the search."""
+    r = robot("panda")
+    rng = np.random.default_rng(7)
+    targets = [r.frame_pose(r.random_configuration(rng)) for _ in range(40)]
+    targets.append(pin.SE3(np.eye(3), np.array([2.0, 0.0, 0.5])))  # beyond reach
+    one = qpik.ik_batch(r, targets, processes=1, max_iterations=400)
+    two = qpik.ik_batch(r, targets, processes=2, max_iterations=400)
+    for a, b in zip(one, two, strict=True):
+        assert (a.status, a.iterations, a.restarts) == (b.status, b.iterations, b.restarts)
+        np.testing.assert_array_equal(a.q, b.q)
+    assert one[-1].status == "unreachable" and one[-1].budget in ("iterations", None)
+    assert all(res.budget != "time" for res in one)
+
+
+@pytest.mark.parametrize("bad, key", [
+    (pin.SE3(np.eye(3), np.array([1e300, 0.0, 0.0])), "beyond any robot's reach"),
+    (np.vstack([np.eye(4)[:3], [np.nan, 0.0, 0.0, 1.0]]), "NaN or inf"),
+])
+def test_targets_beyond_any_size_or_with_nan_are_named(bad, key):
+    with pytest.raises(ValueError, match=key):
+        qpik.ik(robot("panda"), bad)
+
+
+@pytest.mark.parametrize("budget", [True, "0.005"])
+def test_a_budget_must_be_a_number(budget):
+    with pytest.raises(ValueError, match="time_budget must be a number"):
+        qpik.ik(robot("panda"), robot("panda").frame_pose(robot("panda").home),
+                time_budget=budget)
+
+
+# -- 6. small things a user notices ----------------------------------------------------------
+def sphere_file(tmp_path, size: str):
+    f = tmp_path / "sphere.toml"
+    f.write_text('robot = "panda"\ndt = 0.01\nduration = 0.05\nmethod = "qp"\n'
+                 '[[levels]]\n[[levels.tasks]]\ntype = "pose"\n'
+                 f'[[obstacles]]\nname = "ball"\nshape = "sphere"\nsize = {size}\n'
+                 'position = [0.5, 0.5, 0.5]\n[collisions]\nself = false\n')
+    return f
+
+
+def test_a_spheres_radius_is_a_number_in_both_and_never_a_string(tmp_path):
+    from qpik.errors import ObstacleError, TaskFileError
+
+    assert qpik.Obstacle("b", "sphere", size=0.06).size.tolist() == [0.06]
+    assert qpik.load_task_file(sphere_file(tmp_path, "0.06")).obstacles[0].size[0] == 0.06
+    for bad in ("0.06", ["0.06"], True):
+        with pytest.raises(ObstacleError, match="size must be a radius"):
+            qpik.Obstacle("b", "sphere", size=bad)
+    with pytest.raises(TaskFileError, match=r"obstacles\[0\].size"):
+        qpik.load_task_file(sphere_file(tmp_path, '"0.06"'))
+
+
+def test_mesh_mistakes_are_named_plainly(tmp_path):
+    from qpik.errors import ObstacleError
+
+    with pytest.raises(ObstacleError, match="is a directory"):
+        qpik.Obstacle("m", "mesh", mesh=str(tmp_path))
+    bad = tmp_path / "bad.stl"
+    bad.write_text("solid x\n garbage\nendsolid\n")
+    with pytest.raises(ObstacleError, match="cannot be read") as err:
+        qpik.Obstacle("m", "mesh", mesh=str(bad))
+    assert "assimp.cpp" not in str(err.value) and "line:" not in str(err.value)
+    with pytest.raises(ObstacleError, match="shape 'mesh' needs `mesh`"):
+        qpik.Obstacle("m", "mesh")
+    with pytest.raises(ObstacleError, match="this obstacle is a box"):
+        qpik.Obstacle("m", "box", size=[0.1, 0.1, 0.1], mesh=str(bad))
+
+
+def test_qpik_run_prints_the_minimum_distance(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "qpik.cli", "run",
+                          str(sphere_file(tmp_path, "0.06"))], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    line = next(s for s in out.stdout.splitlines() if "minimum distance" in s)
+    assert "mm (" in line and "ball" in line
+
+
+def test_a_support_polygon_is_checked_when_it_is_added():
+    c = qpik.Controller(robot("talos"), 1e-3)
+    with pytest.raises(ValueError, match=r"margin 0\.2 m leaves no room"):
+        c.add_support_polygon(["left_sole_link", "right_sole_link"], margin=0.2)
+    with pytest.raises(ValueError, match="'panda' has a fixed base"):
+        qpik.Controller(robot("panda"), 1e-3).add_support_polygon(["panda_link0"])
+
+
+def test_an_obstacle_inside_the_robot_is_a_warning():
+    r = robot("panda")
+    c = qpik.Controller(r, 1e-3)
+    c.add_task(qpik.PoseTask(gain=10.0))
+    inside = r.frame_pose(r.home, "panda_link4").translation
+    c.add_collision_avoidance([qpik.Obstacle("ball", "sphere", size=0.05, position=inside)])
+    with pytest.warns(UserWarning, match=r"ball start .* mm inside each other"):
+        c.step(r.home)
+
+
+def test_baxter_reach_across_says_what_the_right_arm_does():
+    """Its header: the right arm, held only by the posture, gives way about 0.18 rad."""
+    sc = qpik.load_task_file("baxter_reach_across")
+    header = " ".join(sc.path.read_text().replace("#", " ").split())
+    assert "right_s0 turns about 0.18 rad" in header
+    c, q = sc.controller(), sc.q0.copy()
+    i = sc.robot.velocity_names.index("right_s0")
+    for _ in range(sc.steps):
+        q = c.step(q)
+    assert 0.1 < abs(q[i] - sc.q0[i]) < 0.25

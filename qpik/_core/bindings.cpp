@@ -326,6 +326,9 @@ NB_MODULE(_compiled, m) {
       .def("set_acceleration", &Controller::set_acceleration, "tau_max"_a, "null_damping"_a)
       .def("set_inertia_weight", &Controller::set_inertia_weight)
       .def("set_curved", [](Controller& c, int i, bool curved) { c.task(i).curved = curved; })
+      .def("set_error_limit", [](Controller& c, int i, double limit) {
+        c.task(i).error_limit = limit;
+      })
       .def("set_acceleration_gains", [](Controller& c, int i, double kp, double kd,
                                         bool asks_velocity) {
         auto& t = c.task(i);
@@ -384,18 +387,18 @@ NB_MODULE(_compiled, m) {
       .def("run", [](qpik::Descent& d, Controller& c, const Eigen::Ref<const qpik::Vec>& q0,
                      int fid, const qpik::Mat3& R_t, const qpik::Vec3& p_t, double tol_position,
                      double tol_orientation, int stall_iterations, double stall_progress,
-                     int settle_iterations, double settle_step, int max_iterations,
-                     double time_budget, Eigen::Ref<qpik::Vec> out) {
+                     double span, int settle_iterations, double settle_step,
+                     int max_iterations, double time_budget, Eigen::Ref<qpik::Vec> out) {
              check_q(c.robot(), q0);
              if (out.size() != q0.size()) throw std::invalid_argument("out must have q0's size");
              qpik::DescentSettings s{fid, R_t, p_t, tol_position, tol_orientation,
-                                     stall_iterations, stall_progress, settle_iterations,
+                                     stall_iterations, stall_progress, span, settle_iterations,
                                      settle_step, max_iterations, time_budget};
              const auto r = d.run(c, q0, s, out);
              return nb::make_tuple(std::string(qpik::outcome_name(r.outcome)), r.iterations,
                                    r.position_error, r.orientation_error);
            }, "controller"_a, "q0"_a.noconvert(), "fid"_a, "R_t"_a, "p_t"_a, "tol_position"_a,
-           "tol_orientation"_a, "stall_iterations"_a, "stall_progress"_a,
+           "tol_orientation"_a, "stall_iterations"_a, "stall_progress"_a, "span"_a,
            "settle_iterations"_a, "settle_step"_a, "max_iterations"_a, "time_budget"_a,
            "out"_a.noconvert());
 }

@@ -1,6 +1,7 @@
 // The compiled twin of qpik/position_ik.py's descent; see ik.hpp.
 #include "ik.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -25,9 +26,13 @@ double rotation_angle(const Mat3& R) {
 DescentResult Descent::run(Controller& c, const Eigen::Ref<const Vec>& q0,
                            const DescentSettings& s, Eigen::Ref<Vec> q_best) {
   using Clock = std::chrono::steady_clock;
+  // A budget beyond a few years (an iteration budget alone: inf) is no deadline; the
+  // conversion to the clock's integer ticks would overflow.
+  const bool timed = s.time_budget < 1e8;
   const auto deadline =
-      Clock::now() + std::chrono::duration_cast<Clock::duration>(
-                         std::chrono::duration<double>(s.time_budget));
+      Clock::now() + (timed ? std::chrono::duration_cast<Clock::duration>(
+                                  std::chrono::duration<double>(s.time_budget))
+                            : Clock::duration::zero());
   const Robot& robot = c.robot();
   DescentResult out;
   double best = std::numeric_limits<double>::infinity(), ref = best;
@@ -56,14 +61,14 @@ DescentResult Descent::run(Controller& c, const Eigen::Ref<const Vec>& q0,
         out.outcome = Outcome::converged;
         return out;
       }
-    } else if (e < ref * (1.0 - s.stall_progress)) {
+    } else if (std::isinf(ref) || ref - e > s.stall_progress * std::min(ref, s.span)) {
       ref = e;
       since = it;
     } else if (it - since >= s.stall_iterations) {
       out.outcome = Outcome::stalled;
       return out;
     }
-    if (Clock::now() >= deadline) {
+    if (timed && Clock::now() >= deadline) {
       out.outcome = converged_at >= 0 ? Outcome::converged : Outcome::timeout;
       return out;
     }

@@ -4,6 +4,8 @@
 // The restarts, the choice of the best attempt and the status stay in Python.
 #pragma once
 
+#include <limits>
+
 #include "controller.hpp"
 
 namespace qpik {
@@ -17,6 +19,11 @@ struct DescentSettings {
   // `stall_iterations` iterations (a local minimum, a limit lock).
   int stall_iterations = 6;
   double stall_progress = 0.1;
+  // The residual stall_iterations iterations can remove at most (the target's error limit
+  // times stall_iterations; inf: all of it): progress is stall_progress of the smaller of
+  // it and the residual, so that a mobile base travelling at its bounded rate is not
+  // stalled (position_ik._Spec.span).
+  double span = std::numeric_limits<double>::infinity();
   // With lower levels: once within tolerance, go on until a step moves no joint by more
   // than `settle_step` or for `settle_iterations` more (0: stop at once).
   int settle_iterations = 0;

@@ -89,14 +89,23 @@ Task::Task(int full_dim, int nv, double gain_, std::vector<int> mask)
 
 double Task::value() const { return std::numeric_limits<double>::quiet_NaN(); }
 
+double Task::error_scale() const {
+  if (!(error_limit > 0.0)) return 1.0;
+  double norm2 = 0.0;
+  for (int r : mask_) norm2 += e_[r] * e_[r];
+  const double norm = std::sqrt(norm2);
+  return norm > error_limit ? error_limit / norm : 1.0;
+}
+
 void Task::compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                    Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot) {
   evaluate(robot, q, t);
   const bool ff = trajectory.active();
+  const double k = gain * error_scale();
   for (std::size_t i = 0; i < mask_.size(); ++i) {
     const int r = mask_[i];
     J.row(static_cast<Eigen::Index>(i)) = J_.row(r);
-    pdot[static_cast<Eigen::Index>(i)] = gain * e_[r] + (ff ? ff_[r] : 0.0);
+    pdot[static_cast<Eigen::Index>(i)] = k * e_[r] + (ff ? ff_[r] : 0.0);
   }
 }
 
@@ -113,10 +122,11 @@ void Task::compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
   evaluate_drift(robot, q, v);
   acc_.noalias() = J_ * v;
   acc_ *= -kd;
+  const double scale = error_scale();
   if (asks_velocity) {
-    acc_ += (kd * gain) * e_;
+    acc_ += (kd * gain * scale) * e_;
   } else {
-    acc_ += kp * e_;
+    acc_ += (kp * scale) * e_;
     if (trajectory.active()) {
       acc_ += kd * ff_;
       feedforward_acceleration(robot, t);

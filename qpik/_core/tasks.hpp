@@ -51,6 +51,8 @@ class Task {
                             const Eigen::Ref<const Vec>& v, double t, Eigen::Ref<Mat> J,
                             Eigen::Ref<Vec> xdd);
   int dim() const { return static_cast<int>(mask_.size()); }
+  // min(1, error_limit/‖e‖) over the controlled components (after evaluate).
+  double error_scale() const;
   // A scalar the task reports (swivel angle, manipulability); NaN otherwise.
   virtual double value() const;
 
@@ -63,6 +65,8 @@ class Task {
   // Whether the task's map is curved, so that the step damping acts on its rows
   // (Task.curved, set by the Python layer; singular.curved_damping).
   bool curved = true;
+  // The largest ‖e‖ of the controlled components asked for at once (0: any; Task.error_limit).
+  double error_limit = 0.0;
 
  protected:
   // J̇ v into drift_, after evaluate(); default: a constant J.

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from collections.abc import Sequence
 
@@ -31,6 +32,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _flags(parser: argparse.ArgumentParser, args: argparse.Namespace, message: str) -> str:
+    """The message with the library's argument names (time_budget) as the command's flags
+    (--time-budget) where the command has that flag."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    options = sub.choices[args.command]._option_string_actions
+    for dest in vars(args):
+        flag = "--" + dest.replace("_", "-")
+        if flag in options:
+            message = re.sub(rf"(?<![\w-]){re.escape(dest)}(?!\w)", flag, message)
+    return message
+
+
 def _version() -> str:
     from .. import __version__
 
@@ -38,13 +51,14 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     try:
         code = args.func(args)
         sys.stdout.flush()  # here, where a closed pipe is caught, not at exit
         return code
     except (QpikError, ValueError, FileNotFoundError) as exc:
-        print(f"qpik: error: {exc}", file=sys.stderr)
+        print(f"qpik: error: {_flags(parser, args, str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

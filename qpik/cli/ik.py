@@ -16,7 +16,7 @@ def _ik(args: argparse.Namespace) -> int:
     target = as_se3({"position": args.position, "rpy_deg": args.rpy_deg}, "--position/--rpy-deg")
     solver = IKSolver(robot, args.tasks)
     res = solver.solve(target, args.q0, args.tol_position, args.tol_orientation,
-                       args.time_budget, args.seed)
+                       args.time_budget, args.seed, args.max_iterations)
     if args.json:
         print(json.dumps({"robot": robot.name, "frame": robot.end_effector,
                           "joint_names": robot.joint_names, **res.as_dict()}))
@@ -25,8 +25,11 @@ def _ik(args: argparse.Namespace) -> int:
               f"rpy {list(args.rpy_deg)} deg")
         print(f"  status {res.status}: position error {res.position_error:.3g} m, "
               f"orientation error {res.orientation_error:.3g} rad")
+        ended = f", ended by its {res.budget} budget" if res.budget else ""
         print(f"  {res.iterations} iterations, {res.restarts} restarts, "
-              f"{res.time * 1e3:.3f} ms ({res.engine})")
+              f"{res.time * 1e3:.3f} ms ({res.engine}){ended}")
+        for name, e in res.task_errors.items():
+            print(f"  task {name}: error {e['error']:.3g}")
         if res.status != "solved":
             p = res.pose.translation
             print(f"  closest pose found: position [{p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}] m, "
@@ -60,7 +63,8 @@ def _reach(args: argparse.Namespace) -> int:
     robot = _load_robot(args)
     rmap = reachability_map(robot, resolution=args.resolution,
                             orientations=args.orientations, processes=args.processes,
-                            time_budget=args.time_budget, seed=args.seed)
+                            time_budget=args.time_budget, seed=args.seed,
+                            max_iterations=args.max_iterations)
     rmap.save(args.out)
     share = float(np.mean(rmap.index > 0))
     k = rmap.orientations.shape[0]
@@ -86,8 +90,12 @@ def _robot_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("robot", help="a shipped robot's name (see `qpik robots`), a robot.toml or "
                    "a URDF file (then --frame names its end effector)")
     s.add_argument("--frame", help="the frame to place (default: the end effector)")
-    s.add_argument("--time-budget", type=float, default=5e-3, metavar="S",
-                   help="seconds per IK solve, restarts included (default 0.005)")
+    s.add_argument("--time-budget", type=float, default=None, metavar="S",
+                   help="seconds per IK solve, restarts included (default 0.005, or none "
+                   "with --max-iterations)")
+    s.add_argument("--max-iterations", type=int, default=None, metavar="N",
+                   help="control steps per IK solve, restarts included: with it alone the "
+                   "answers do not depend on the machine's speed or load")
     s.add_argument("--seed", type=int, default=None,
                    help="seed of the random restarts (default 0: reproducible)")
 

@@ -42,6 +42,9 @@ def _run(args: argparse.Namespace) -> int:
               f"{m['joint_limit_violations']}")
         print(f"  statuses {m['status_counts']}, final {m['final_status']}")
         print(f"  final errors: {format_errors(m['final_errors'])}")
+        if "min_distance" in m:
+            pair = " - ".join(m["min_distance_pair"])
+            print(f"  minimum distance {m['min_distance'] * 1e3:.2f} mm ({pair})")
         print(f"  solve time median {m['solve_us_median']:.1f} µs, p99 {m['solve_us_p99']:.1f} µs")
         if args.plot:
             print(f"  wrote {args.plot}")

@@ -56,6 +56,7 @@ class Task(abc.ABC):
         self._ref_cache: tuple[float, Any, Any] = (float("nan"), None, None)
         self._kp: float | None = None
         self._kd: float | None = None
+        self._error_limit: float | None = None
 
     def _changed(self) -> None:
         for twin in self._watchers:
@@ -75,6 +76,34 @@ class Task(abc.ABC):
             raise ValueError(f"gain must be >= 0, got {value}")
         self._gain = value
         self._changed()
+
+    @property
+    def error_limit(self) -> float | None:
+        """The largest error ‖e‖ (of the controlled components, in the task's units; 1 rad
+        counts as 1 m) that the task asks for at once, or None (any): a larger error is
+        asked for along its own direction at this size, so that a far target is
+        approached at a bounded rate (position-level IK's lower tasks and mobile bases)."""
+        return self._error_limit
+
+    @error_limit.setter
+    def error_limit(self, value: float | None) -> None:
+        if value is not None:
+            from ..checks import number
+
+            value = number(value, "error_limit")
+            if not value > 0:
+                raise ValueError(f"error_limit must be > 0 or None, got {value}")
+        self._error_limit = value
+        self._changed()
+
+    def _error_scale(self) -> float:
+        """min(1, error_limit/‖e‖) of the controlled components (after _evaluate)."""
+        limit = self._error_limit
+        if limit is None:
+            return 1.0
+        e = self._e[self.mask] if self._masked else self._e
+        norm = float(np.sqrt(e @ e))
+        return limit / norm if norm > limit else 1.0
 
     @property
     def kp(self) -> float:
@@ -179,13 +208,14 @@ class Task(abc.ABC):
     def compute(self, q: Array) -> tuple[Array, Array]:
         """(J, ṗ) at q, masked. Requires robot.update(q) to have been called."""
         self._evaluate(q)
+        gain = self.gain if self._error_limit is None else self.gain * self._error_scale()
         if self._masked:
-            full = self.gain * self._e
+            full = gain * self._e
             if self.trajectory is not None:
                 full += self._ff
             np.take(full, self.mask, out=self._pdot)
             return self._J[self.mask], self._pdot
-        np.multiply(self._e, self.gain, out=self._pdot)
+        np.multiply(self._e, gain, out=self._pdot)
         if self.trajectory is not None:
             self._pdot += self._ff
         return self._J, self._pdot
@@ -218,13 +248,13 @@ class Task(abc.ABC):
         self._evaluate_drift(q, v)
         acc = self._acc
         np.dot(self._J, v, out=acc)
-        kd = self.kd
+        kd, scale = self.kd, self._error_scale()
         if self.asks_velocity:
             acc *= -kd
-            acc += (kd * self.gain) * self._e
+            acc += (kd * self.gain * scale) * self._e
         else:
             acc *= -kd
-            acc += self.kp * self._e
+            acc += (self.kp * scale) * self._e
             if self.trajectory is not None:
                 acc += kd * self._ff
                 acc += self._feedforward_acceleration()
