@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 from typing import Any
 
@@ -97,14 +98,16 @@ def _run(args: argparse.Namespace) -> int:
             extra = (f"   max |Δqdot| vs compiled {row['max_velocity_difference']:.1e}"
                      if "max_velocity_difference" in row else "")
             print(f"  {row['method']:10s} {row['system']:24s} median {row['median_us']:7.2f} µs"
-                  f"   p99 {row['p99_us']:7.2f} µs{extra}")
+                  f"   p99 {row['p99_us']:7.2f} µs   max {row['max_us']:7.2f} µs{extra}"
+                  + _failed(row))
     if "scale" in results:
         print("\nscale scenario (the peer problem, 2 cm circle, on growing models)")
         for row in results["scale"]["rows"]:
             extra = (f"   max |Δqdot| vs compiled {row['max_velocity_difference']:.1e}"
                      if "max_velocity_difference" in row else "")
             print(f"  {row['system']:16s} {row['robot']:8s} n = {row['n']:3d}   median "
-                  f"{row['median_us']:8.2f} µs{extra}")
+                  f"{row['median_us']:8.2f} µs   p99 {row.get('p99_us', math.nan):8.2f} µs   "
+                  f"max {row.get('max_us', math.nan):8.2f} µs{extra}" + _failed(row))
         for name, k in results["scale"]["growth_exponent"].items():
             print(f"  growth exponent over the chains, {name}: {k:.2f}")
     if "overhead" in results:
@@ -138,15 +141,24 @@ def _print_peer(res: dict[str, Any]) -> None:
           f"limits, target on a 10 cm circle{' 1.5 m away' if res['variant'] == 'binding' else ''}"
           f", {res['steps']} steps, dt {res['dt'] * 1e3:g} ms; a bound active on "
           f"{100 * res['bound_active_fraction']:.0f}% of the steps)")
-    print(f"  {'system':26s} {'median µs':>10s} {'p99 µs':>10s}   max |Δqdot| vs compiled")
+    print(f"  {'system':26s} {'median µs':>10s} {'p99 µs':>10s} {'max µs':>10s}   "
+          "max |Δqdot| vs compiled")
     for row in res["rows"]:
         d = row.get("max_velocity_difference")
-        print(f"  {row['system']:26s} {row['median_us']:10.2f} {row['p99_us']:10.2f}   "
-              f"{'' if d is None else f'{d:.1e}'}")
+        print(f"  {row['system']:26s} {row['median_us']:10.2f} {row['p99_us']:10.2f} "
+              f"{row.get('max_us', math.nan):10.2f}   {'' if d is None else f'{d:.1e}'}"
+              + _failed(row))
     for key, ratio in res["ratios"].items():
         print(f"  ratio {key} = {ratio:.3f}")
     if "placo" in res:
         print(f"  placo: {res['placo']}")
+
+
+def _failed(row: dict[str, Any]) -> str:
+    """A row's failures, said (its ratio is left out)."""
+    if not row.get("failed_steps"):
+        return ""
+    return f"   failed on {row['failed_steps']} steps ({row['failure']}); no ratio"
 
 
 def _print_collision(res: dict[str, Any]) -> None:

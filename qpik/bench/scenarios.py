@@ -21,6 +21,7 @@ velocity can be compared with qpik's before any time is compared.
 
 from __future__ import annotations
 
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -43,9 +44,12 @@ FAR = np.array([1.5, 0.0, 0.0])  # the binding variant's circle: out of the Pand
 VARIANTS = ("inactive", "binding")
 
 
-def _stats(us: list[float]) -> tuple[float, float]:
+def _stats(us: list[float]) -> tuple[float, float, float]:
+    """(median, p99, max) of step times (µs); NaN where every step failed."""
     a = np.asarray(us)
-    return float(np.median(a)), float(np.percentile(a, 99))
+    if a.size == 0:
+        return math.nan, math.nan, math.nan
+    return float(np.median(a)), float(np.percentile(a, 99)), float(a.max())
 
 
 def circle_target(T0: pin.SE3, t: float, variant: str = "inactive",
@@ -106,13 +110,16 @@ BLOCK = 100  # steps per system and round: block-interleaved timing
 
 
 def _replay(systems: dict[str, tuple[Any, str, np.ndarray | None]], qs: list[np.ndarray],
-            targets: list[pin.SE3] | None, warmup: int) -> tuple[dict[str, list[float]],
-                                                                 dict[str, float]]:
+            targets: list[pin.SE3] | None, warmup: int
+            ) -> tuple[dict[str, list[float]], dict[str, float], dict[str, list]]:
     """Time every system on the recorded configurations, block-interleaved (each system
     runs BLOCK steps in turn, so that none pays for another's cache footprint), and its
-    joint velocities against the reference given with it (None: not compared)."""
+    joint velocities against the reference given with it (None: not compared). A step
+    that raises (pink's NoSolutionFound with proxqp, say) is not timed: it is counted in
+    ``failures[name]`` = [steps, the first error]; the bench goes on."""
     times = {k: [] for k in systems}
     diff = {k: 0.0 for k, (_, _, ref) in systems.items() if ref is not None}
+    failures: dict[str, list] = {}
     for start in range(0, len(qs), BLOCK):
         for name, (system, solver, ref) in systems.items():
             options = peers.PEER_OPTIONS.get(solver, {}) if name.startswith(("pink", "mink")) \
@@ -121,14 +128,19 @@ def _replay(systems: dict[str, tuple[Any, str, np.ndarray | None]], qs: list[np.
                 if targets is not None:
                     system.set_target(targets[k])
                 t0 = time.perf_counter()
-                v = system.solve(qs[k], solver, options)
+                try:
+                    v = system.solve(qs[k], solver, options)
+                except Exception as exc:  # a peer's failure is a row's, not the bench's
+                    fail = failures.setdefault(name, [0, f"{type(exc).__name__}: {exc}"])
+                    fail[0] += 1
+                    continue
                 t1 = time.perf_counter()
                 if k >= warmup:
                     times[name].append((t1 - t0) * 1e6)
                 if ref is not None:
                     v = system.velocity() if v is None else v
                     diff[name] = max(diff[name], float(np.abs(v - ref[k]).max()))
-    return times, diff
+    return times, diff, failures
 
 
 def _record(c: Controller, T0: pin.SE3, n: int, variant: str = "inactive",
@@ -177,8 +189,8 @@ def peer(variant: str, solvers: list[str], steps: int = 2000, warmup: int = 100,
         if not missing:
             systems[f"pink/{solver}"] = (peers.PinkPeer(robot, q0, target, DT), solver, qdot)
             systems[f"mink/{solver}"] = (peers.MinkPeer(robot, q0, target, DT), solver, qdot)
-    times, diff = _replay(systems, qs, targets, warmup)
-    rows = [_row(name, us, diff.get(name)) for name, us in times.items()]
+    times, diff, failures = _replay(systems, qs, targets, warmup)
+    rows = [_row(name, us, diff.get(name), failures.get(name)) for name, us in times.items()]
     out: dict[str, Any] = {"scenario": "peer", "variant": variant, "robot": "panda",
                            "steps": steps, "dt": DT, "rows": rows,
                            "bound_active_fraction": _active_fraction(comp, qs, targets,
@@ -205,11 +217,14 @@ def _velocities(c: Controller, qs: list[np.ndarray], targets: list[pin.SE3]) -> 
     return np.asarray(out)
 
 
-def _row(name: str, us: list[float], diff: float | None) -> dict[str, Any]:
-    med, p99 = _stats(us)
-    row = {"system": name, "median_us": med, "p99_us": p99}
+def _row(name: str, us: list[float], diff: float | None,
+         failure: list | None = None) -> dict[str, Any]:
+    med, p99, top = _stats(us)
+    row = {"system": name, "median_us": med, "p99_us": p99, "max_us": top}
     if diff is not None:
         row["max_velocity_difference"] = diff
+    if failure is not None:
+        row["failed_steps"], row["failure"] = failure
     return row
 
 
@@ -224,7 +239,8 @@ def _ratios(rows: list[dict[str, Any]]) -> dict[str, float]:
     out = {}
     for r in rows:
         name = r["system"]
-        if name.startswith("qpik compiled") or r.get("max_velocity_difference", 1.0) > 1e-6:
+        if name.startswith("qpik compiled") or r.get("max_velocity_difference", 1.0) > 1e-6 \
+                or r.get("failed_steps"):
             continue
         base = PLACO_FORM if name == "placo" else "qpik compiled"
         if base in med:
@@ -282,8 +298,8 @@ def seed(steps: int = 2000, warmup: int = 200, solver: str = "daqp") -> dict[str
         comp.time = 0.0
         systems = {"qpik compiled": (_Qpik(comp), "", None),
                    f"qpik reference/{solver}": (ref, solver, np.asarray(qdot))}
-        times, diff = _replay(systems, qs, None, warmup)
-        rows += [{**_row(name, us, diff.get(name)), "method": method}
+        times, diff, failures = _replay(systems, qs, None, warmup)
+        rows += [{**_row(name, us, diff.get(name), failures.get(name)), "method": method}
                  for name, us in times.items()]
     return {"scenario": "seed", "robot": "panda", "steps": steps, "dt": DT_FAST,
             "rows": rows}
@@ -339,17 +355,18 @@ def scale(steps: int = 500, warmup: int = 50, solver: str = "daqp",
         if have_pink:
             systems["pink"] = (peers.PinkPeer(robot, q0, T0, DT, frame=robot.end_effector),
                                solver, qdot)
-        times, diff = _replay(systems, qs, targets, warmup)
+        times, diff, failures = _replay(systems, qs, targets, warmup)
         for name, us in times.items():
-            rows.append({**_row(name, us, diff.get(name)), "robot": robot.name,
-                         "n": robot.nv})
+            rows.append({**_row(name, us, diff.get(name), failures.get(name)),
+                         "robot": robot.name, "n": robot.nv})
         placo = _placo(placo_python, robot, qs, targets, warmup,
                        _velocities(comp_placo, qs, targets), frame=robot.end_effector)
         if isinstance(placo, dict):
             rows.append({**placo, "robot": robot.name, "n": robot.nv})
     exponents = {}
     for name in ("qpik compiled", PLACO_FORM, "qpik reference", "pink", "placo"):
-        chains = [r for r in rows if r["system"] == name and r["robot"].startswith("chain")]
+        chains = [r for r in rows if r["system"] == name and r["robot"].startswith("chain")
+                  and math.isfinite(r["median_us"])]
         if len(chains) >= 2:
             exponents[name] = float(np.polyfit(np.log([r["n"] for r in chains]),
                                                np.log([r["median_us"] for r in chains]), 1)[0])

@@ -11,8 +11,10 @@ pose (K_p, K_d on all six components, a target off in position and orientation) 
 posture task, either weighted at one level or the pose strictly above the posture, and
 compares q̈ and τ. Where the formulations differ:
 
-- qpik's step damping ρ = h‖r‖ (eq. 3-38's step-consistent damping; h = dt·κ/K_d) has no
-  counterpart in TSID: the comparison sets κ = 0, and reports the default's difference;
+- qpik's step damping (eq. 3-38's step-consistent damping; h = dt·κ/K_d) has no
+  counterpart in TSID: the comparison sets κ = 0, and reports the default's difference,
+  which is none at these states (the pose rows far from their damping band: since issue
+  28 a small-weight posture beside them does not make them look singular);
 - TSID's solver adds a Hessian regularisation (1e-8 on the diagonal of its QP, which on
   a fixed base is over q̈ alone) that biases q̈ by ~1e-7 relative here; the worker also
   solves TSID's own tasks without it, by their KKT system;
