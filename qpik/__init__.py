@@ -12,7 +12,6 @@ from .batch import ClusterError as ClusterError
 from .batch import ik_batch as ik_batch
 from .collision import CollisionAvoidance as CollisionAvoidance
 from .controller import Controller as Controller
-from .controller import Solution as Solution
 from .errors import FrameNotFoundError as FrameNotFoundError
 from .errors import LockedFrameError as LockedFrameError
 from .errors import ObstacleError as ObstacleError
@@ -43,6 +42,7 @@ from .reach import reachability_map as reachability_map
 from .robot import Robot as Robot
 from .robot import list_robots as list_robots
 from .robot import load_robot as load_robot
+from .solution import Solution as Solution
 from .support import SupportPolygon as SupportPolygon
 from .taskfile import Scenario as Scenario
 from .taskfile import load_task_file as load_task_file

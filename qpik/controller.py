@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -35,55 +35,9 @@ from .hierarchy import METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
 from .progress import STALLED, StallMonitor, level_norms
 from .robot import Robot
+from .solution import Solution
 from .support import SupportPolygon
 from .tasks.base import Task
-
-
-@dataclass
-class Solution:
-    """One control step's outcome.
-
-    ``status`` is the step's own (``solve_status``: optimal, scaled, least_squares,
-    singular, failed) or "stalled" once a blocked level has stopped making progress
-    (:mod:`qpik.progress`); ``stalled`` then names its tasks.
-    """
-
-    qdot: Array
-    status: str
-    alpha: float
-    residuals: list[float]
-    solve_time: float
-    timing: dict[str, float]
-    method_used: str
-    solver: str
-    message: str = ""
-    level_status: list[str] = field(default_factory=list)
-    hierarchy: HierarchyResult | None = field(default=None, repr=False)
-    engine: str = "reference"
-    stalled: tuple[str, ...] = ()
-    solve_status: str = ""
-    #: With collision avoidance (:meth:`Controller.add_collision_avoidance`): the
-    #: smallest distance of any pair at this step's q (m) and its two names.
-    min_distance: float = float("inf")
-    min_distance_pair: tuple[str, ...] = ()
-    #: At acceleration level (``Controller(level="acceleration")``): q̈, and the torques
-    #: τ = M q̈ + h that realise it; ``qdot`` is then the next velocity q̇ + q̈ dt.
-    qddot: Array | None = None
-    tau: Array | None = None
-
-    def __post_init__(self) -> None:
-        if not self.solve_status:
-            self.solve_status = self.status
-
-    @property
-    def active_lower(self) -> Array:
-        """Indices of joints at their lower velocity bound."""
-        return self.hierarchy.active_lower
-
-    @property
-    def active_upper(self) -> Array:
-        return self.hierarchy.active_upper
-
 
 #: Keywords of Controller() besides the QP backend's settings.
 _CONTROLLER_KEYWORDS = ("robot", "dt", "W", "solver", "limits", "method", "limit_gain",
@@ -191,7 +145,7 @@ class Controller:
         self._supports: list[SupportPolygon] = []
         self._hierarchy: Hierarchy | None = None
         self.time = 0.0
-        self._fast_step = None
+        self._fast_step = self._fast_solve = None
         n = robot.nv
         self._lo, self._up, self._qt = np.empty(n), np.empty(n), np.empty(n)
         self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
@@ -224,7 +178,7 @@ class Controller:
         if self._compiled is not None:
             self._compiled.release()
             self._compiled = None
-        self._fast_step = None
+        self._fast_step = self._fast_solve = None
         if self.engine_request == "reference":
             self._engine = ("reference", "engine='reference' was asked for")
             return self._engine
@@ -235,6 +189,8 @@ class Controller:
         if reason is None:
             self._compiled = CompiledStep(self)
             self._fast_step = self._compiled.fast_step()
+            if self.level == "velocity":
+                self._fast_solve = self._compiled.fast_solve()
             backend = [k for k in self.options if k not in engine_mod.HIERARCHY_OPTIONS]
             note = (f"; solver={self.solver!r}, fallbacks and backend settings "
                     f"{backend or ''} apply to the reference engine only"
@@ -410,6 +366,14 @@ class Controller:
     def solve(self, q: Any, v: Any = None) -> Solution:
         """Joint velocity at q for all tasks, their priorities and the limits; at
         acceleration level q̈ and τ at (q, v)."""
+        fast = self._fast_solve
+        if fast is not None and v is None:
+            try:
+                sol = fast(q)
+            except TypeError:  # not a contiguous float64 array: the checked path below
+                sol = None
+            if sol is not None:
+                return sol
         if self._engine is None:
             return self._first(self._solve, q, v)
         return self._solve(q, v)
@@ -433,15 +397,13 @@ class Controller:
         if self.level == "acceleration":
             v = self._v(v)
             if self._compiled is not None:
-                self._compiled.solve_acceleration(self._q(q), v, self.time)
-                return self._compiled.solution()
+                return self._compiled.solve_acceleration(self._q(q), v, self.time)
             return self._solve_reference(q, v)
         if v is not None:
             raise TypeError("solve(q, v): v is the acceleration level's; this controller "
                             "is at level='velocity' (solve(q))")
         if self._compiled is not None:
-            self._compiled.solve(self._q(q), self.time)
-            return self._compiled.solution()
+            return self._compiled.solve(self._q(q), self.time)
         return self._solve_reference(q)
 
     def _q(self, q: Any) -> np.ndarray:
@@ -615,10 +577,23 @@ class Controller:
                                self.method, f"non-finite task velocity at level(s) {bad}",
                                ["failed"] * len(levels), _lo=lo.copy(), _up=up.copy())
 
-    def step(self, q: Any, v: Any = None) -> Array | tuple[Array, Array]:
+    def step(self, q: Any, v: Any = None, out: Array | None = None
+             ) -> Array | tuple[Array, Array]:
         """Solve at q, integrate qdot over dt on the configuration manifold, advance time;
-        the step's :class:`Solution` is ``last``. At acceleration level: solve at (q, v)
-        and return (q ⊕ q̇⁺ dt, q̇⁺) with q̇⁺ = v + q̈ dt."""
+        the step's :class:`Solution` is ``last``; returns the next configuration (nq),
+        in ``out`` when given (an array of nq floats the loop reuses: nothing allocated;
+        it must not be q itself). At acceleration level: solve at (q, v) and return
+        (q ⊕ q̇⁺ dt, q̇⁺) with q̇⁺ = v + q̈ dt."""
+        if out is not None:
+            fast = self._fast_step
+            if fast is not None and v is None and out is not q:
+                try:
+                    q_next = fast(q, out)
+                except TypeError:
+                    q_next = None
+                if q_next is not None:
+                    return q_next
+            return self._step_out(q, v, out)
         if self._engine is None:
             return self._first(self.step, q, v)
         if self.level == "acceleration":
@@ -647,6 +622,20 @@ class Controller:
         q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
         self.time += self.dt
         return q_next
+
+    def _step_out(self, q: Any, v: Any, out: Array) -> Array | tuple[Array, Array]:
+        """step() into ``out`` off the fast path (checked)."""
+        if not (isinstance(out, np.ndarray) and out.shape == (self.robot.nq,)
+                and out.dtype == np.float64 and out.flags.c_contiguous
+                and out.flags.writeable):
+            raise ValueError(f"out must be a writeable contiguous float64 array of shape "
+                             f"({self.robot.nq},)")
+        if out is q:
+            raise ValueError("out must not be q itself (the step reads q while it writes)")
+        res = self.step(q, v)
+        q_next = res[0] if isinstance(res, tuple) else res
+        out[:] = q_next
+        return (out, res[1]) if isinstance(res, tuple) else out
 
     def level_jacobian(self, k: int = 0) -> Array:
         """The stacked Jacobian of priority level k at the last step (unweighted rows)."""

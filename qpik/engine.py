@@ -19,6 +19,7 @@ engines hold the same target.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
@@ -28,8 +29,7 @@ import numpy as np
 from .acceleration import check_gains
 from .collision import GJK_TOLERANCE, CollisionAvoidance
 from .errors import QpikError
-from .hierarchy import HierarchyResult
-from .progress import STALLED
+from .solution import CompiledSolution, held_elsewhere
 from .tasks import (
     BaseVelocityTask,
     CenterOfMassTask,
@@ -49,7 +49,7 @@ from .tasks.frame import _FrameTask
 from .trajectory import Circle, Line, Offset, Sine, Trajectory
 
 if TYPE_CHECKING:
-    from .controller import Controller, Solution
+    from .controller import Controller
     from .robot import Robot
 
 ENGINES = ("auto", "compiled", "reference")
@@ -220,8 +220,8 @@ class CompiledStep:
         if c.inertia_weighted:  # W = M(q) at every step, set by the step itself
             self.core.set_inertia_weight()
         self.core.finalize()
-        self._last: Solution | None = None
-        self._last_solves = -1
+        self._last: CompiledSolution | None = None
+        self._spare: CompiledSolution | None = None
 
     # -- building and refreshing ------------------------------------------------------------
     def _add(self, task: Task, level: int, weight: float) -> None:
@@ -253,6 +253,9 @@ class CompiledStep:
         self._index[id(task)] = i
         task._twin = (core, i)
         task._watchers.append(self)
+        task._push_target = [functools.partial(core.set_target, i),
+                             functools.partial(core.set_stream, i), True] if \
+            len(task._watchers) == 1 and _has_target(task) else None
 
     def release(self) -> None:
         """Detach the Python tasks from this twin (the controller changed)."""
@@ -261,6 +264,7 @@ class CompiledStep:
                 task._watchers.remove(self)
             if task._twin is not None and task._twin[0] is self.core:
                 task._twin = None
+            task._push_target = None
 
     def changed(self, task: Task) -> None:
         """A task's gain, target or trajectory changed: push it at once (a target moved
@@ -273,6 +277,19 @@ class CompiledStep:
         else:
             self._push(i, task)
 
+    def target_changed(self, task: Task) -> None:
+        """A task's target (and its streamed feedforward) changed: straight into the twin,
+        nothing else (Task.set_target's fast path)."""
+        i = self._index.get(id(task))
+        if i is None:
+            return
+        if task.hold_pending():
+            self._dirty[0] = True
+            return
+        core = self.core
+        core.set_target(i, task._target_values())
+        core.set_stream(i, task._stream_v, task._stream_a)
+
     def _push(self, i: int, t: Task) -> None:
         core = self.core
         core.set_gain(i, t.gain)
@@ -280,16 +297,13 @@ class CompiledStep:
         if self.controller.level == "acceleration":
             check_gains(t.name, t.kp, t.kd, self.controller.dt)
             core.set_acceleration_gains(i, t.kp, t.kd, t.asks_velocity)
-        if isinstance(t, _FrameTask):
-            core.set_frame_target(i, *_pose(t))
-        elif isinstance(t, PostureTask):
-            core.set_posture_target(i, t.q_ref)
-        elif isinstance(t, CenterOfMassTask):
-            core.set_com_target(i, t._target)
-        elif isinstance(t, SwivelTask):
+        if isinstance(t, SwivelTask):  # (its reference direction with its angle)
             core.set_swivel(i, t._target, t._ref)
         elif isinstance(t, LinearTask):
             core.set_linear(i, t.J, t.pdot)
+        elif isinstance(t, (_FrameTask, PostureTask, CenterOfMassTask)):
+            core.set_target(i, t._target_values())
+        core.set_stream(i, t._stream_v, t._stream_a)
         core.set_trajectory(i, *_trajectory(t.trajectory))
 
     def _refresh(self, q: np.ndarray) -> None:
@@ -297,6 +311,7 @@ class CompiledStep:
         parameters and every polygon."""
         supports = self.controller._supports
         if any(t.hold_pending() for t in self.tasks) or any(s.pending() for s in supports):
+            q = self.controller.robot.check_q(q)  # a held target is never taken from NaN
             self.controller.robot.update(q)
             for t in self.tasks:
                 if t.hold_pending():
@@ -311,23 +326,50 @@ class CompiledStep:
         self._dirty[0] = False
 
     # -- the step -----------------------------------------------------------------------------
-    def solve(self, q: np.ndarray, t: float) -> np.ndarray:
-        if self._dirty[0]:
-            self._refresh(q)
-        return self.core.solve(q, t)
+    def _retire(self) -> None:
+        """Before the compiled controller overwrites its outcome: the last solution
+        keeps a copy of it if anything still holds it, else it is spare for reuse."""
+        last = self._last
+        if last is not None:
+            if held_elsewhere(last):
+                last.keep()
+            else:
+                self._spare = last
+            self._last = None
 
-    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+    def _solution(self, qdot: np.ndarray) -> CompiledSolution:
+        spare, solves = self._spare, self.core.solves
+        if spare is not None:
+            self._spare = None
+            spare._reset(qdot, solves)
+            self._last = spare
+        else:
+            self._last = CompiledSolution(self, qdot, solves)
+        return self._last
+
+    def solve(self, q: np.ndarray, t: float) -> CompiledSolution:
         if self._dirty[0]:
             self._refresh(q)
-        out = np.empty(q.shape[0])
+        self._retire()
+        return self._solution(self.core.solve(q, t))
+
+    def step(self, q: np.ndarray, t: float, out: np.ndarray | None = None) -> np.ndarray:
+        if self._dirty[0]:
+            self._refresh(q)
+        if self._last is not None:
+            self._retire()
+        if out is None:
+            out = np.empty(q.shape[0])
         self.core.step_into(q, t, out)
         return out
 
-    def solve_acceleration(self, q: np.ndarray, v: np.ndarray, t: float) -> None:
+    def solve_acceleration(self, q: np.ndarray, v: np.ndarray, t: float) -> CompiledSolution:
         if self._dirty[0]:
             self._refresh(q)
+        self._retire()
         self._q_out, self._v_out = np.empty(q.shape[0]), np.empty(v.shape[0])
         self.core.step_acceleration_into(q, v, t, self._q_out, self._v_out)
+        return self._solution(self._v_out)
 
     def step_acceleration(self, q: np.ndarray, v: np.ndarray,
                           t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -337,52 +379,57 @@ class CompiledStep:
     def fast_step(self):
         """``Controller.step`` for this twin, as lean as Python allows: q goes to C++ as
         it is (float64, contiguous: else TypeError, and the caller takes the slow path
-        that converts and explains), the next configuration comes back in a fresh array."""
+        that converts and explains), the next configuration comes back in a fresh array
+        or in ``out``."""
         into, empty, n, dirty = self.core.step_into, np.empty, self.controller.robot.nq, \
             self._dirty
-        c, dt = self.controller, self.controller.dt
+        c, dt, twin = self.controller, self.controller.dt, self
 
-        def step(q: np.ndarray) -> np.ndarray | None:
+        def step(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray | None:
             if dirty[0]:
                 return None
-            out = empty(n)
+            if twin._last is not None:
+                twin._retire()
+            if out is None:
+                out = empty(n)
             into(q, c.time, out)
             c.time += dt
             return out
 
         return step
 
-    def solution(self) -> Solution:
-        """The last step as a :class:`qpik.Solution` (built on first access after it)."""
+    def fast_solve(self):
+        """``Controller.solve`` at velocity level for this twin, as lean as Python allows
+        (as :meth:`fast_step`): the solution reuses the last one where nothing holds it."""
+        into, empty, n, dirty = self.core.solve_into, np.empty, self.controller.robot.nv, \
+            self._dirty
+        c, twin = self.controller, self
+
+        def solve(q: np.ndarray) -> CompiledSolution | None:
+            if dirty[0]:
+                return None
+            if twin._last is not None:
+                twin._retire()
+            out = empty(n)
+            into(q, c.time, out)
+            return twin._solution(out)
+
+        return solve
+
+    def solution(self) -> CompiledSolution | None:
+        """The last step as a :class:`qpik.Solution` (its fields read on first access)."""
         solves = self.core.solves
         if solves == 0:
             return None
-        if self._last is None or self._last_solves != solves:
-            self._last_solves = solves
-            from .controller import Solution
+        last = self._last
+        if last is not None and last._solves == solves:
+            return last
+        return self._solution(self.core.qdot)
 
-            c = self.core
-            qdot = c.qdot
-            tm = c.timing
-            res = HierarchyResult(qdot, c.status, c.alpha, list(c.residuals), c.solver,
-                                  tm.solve, c.method_used, c.message, list(c.level_status),
-                                  _lo=c.lower, _up=c.upper,
-                                  inequality_status=list(c.inequality_status))
-            stalled = self.controller.stalled_tasks(c.stalled)
-            self._last = Solution(qdot, STALLED if stalled else res.status, res.alpha,
-                                  res.residuals, tm.solve,
-                                  {"kinematics": tm.kinematics, "tasks": tm.tasks,
-                                   "solve": tm.solve, "total": tm.total},
-                                  res.method_used, res.solver, res.message,
-                                  res.level_status, res, engine="compiled",
-                                  stalled=stalled, solve_status=res.status)
-            if self.controller.level == "acceleration":
-                self._last.qddot, self._last.tau = c.qddot, c.tau
-            if c.min_group >= 0:
-                group = self.controller._collisions[c.min_group]
-                self._last.min_distance = c.min_distance
-                self._last.min_distance_pair = group.pairs[c.min_pair].names
-        return self._last
+
+def _has_target(task: Task) -> bool:
+    """Whether the twin takes the task's target by Controller.set_target."""
+    return isinstance(task, (_FrameTask, PostureTask, CenterOfMassTask, SwivelTask))
 
 
 def _pose(task: _FrameTask) -> tuple[np.ndarray, np.ndarray]:

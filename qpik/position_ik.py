@@ -446,7 +446,7 @@ class IKSolver:
         task._target = T
         twin = task._twin
         if twin is not None:
-            twin[0].set_frame_target(twin[1], T.rotation, T.translation)
+            twin[0].set_target(twin[1], T.homogeneous)
 
     def _settle(self, q: Array, errors: tuple[float, float], spec: _Spec, deadline: float):
         """Second phase from a solution: the lower tasks on, the last iterate within

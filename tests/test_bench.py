@@ -108,3 +108,36 @@ def test_the_dynamics_bench_times_both_levels_and_placo():
     tsid = rows["tsid 1.7.1 (no limits)"]
     assert tsid["median_us"] > 0 and np.isfinite(tsid["max_qdd_difference"])
     assert [r["form"] for r in res["tsid"]["rows"]][:1] == ["weighted"]
+
+
+def test_a_peers_failure_is_a_row_not_a_crash():
+    """A peer that raises on some steps (pink's NoSolutionFound with proxqp ended the
+    whole bench): _replay counts the steps and keeps the first error, the row says so, and
+    its ratio is left out."""
+    from qpik.bench import scenarios
+
+    class Flaky:
+        def __init__(self, every):
+            self.every, self.k = every, 0
+
+        def set_target(self, T):
+            pass
+
+        def solve(self, q, solver, options):
+            self.k += 1
+            if self.every and self.k % self.every == 0:
+                raise RuntimeError("NoSolutionFound")
+            return np.zeros(2)
+
+    qs = [np.zeros(2)] * 40
+    systems = {"qpik compiled": (Flaky(0), "", None),
+               "pink/proxqp": (Flaky(4), "proxqp", np.zeros((40, 2)))}
+    times, diff, failures = scenarios._replay(systems, qs, None, 0)
+    assert failures == {"pink/proxqp": [10, "RuntimeError: NoSolutionFound"]}
+    assert len(times["pink/proxqp"]) == 30 and len(times["qpik compiled"]) == 40
+    rows = [scenarios._row(n, us, diff.get(n), failures.get(n)) for n, us in times.items()]
+    pink = rows[1]
+    assert pink["failed_steps"] == 10 and "max_us" in pink
+    assert scenarios._ratios(rows) == {}
+    rows[1].pop("failed_steps")
+    assert "qpik compiled/pink/proxqp" in scenarios._ratios(rows)

@@ -1,12 +1,15 @@
 // nanobind module qpik._compiled: the compiled control step, seen from Python.
 #include <nanobind/nanobind.h>
 #include <nanobind/eigen/dense.h>
+#include <nanobind/ndarray.h>
 #include <nanobind/stl/array.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/unique_ptr.h>
 #include <nanobind/stl/vector.h>
 
+#include <cmath>
 #include <stdexcept>
 
 #include "collision.hpp"
@@ -40,6 +43,66 @@ void check_q(const qpik::Robot& r, const Eigen::Ref<const qpik::Vec>& q) {
   if (!r.normalized(q))
     throw std::invalid_argument("q is not a valid configuration: its unit quaternions and "
                                 "(cos θ, sin θ) pairs must have norm 1");
+}
+
+// The values of a float64 array of any layout (1-D, or 2-D read row by row) into buf:
+// what a task's generic target and stream setters take, without a copy on the Python side.
+using Values = nb::ndarray<const double, nb::device::cpu>;
+int values_into(const Values& a, std::vector<double>& buf, const char* name) {
+  if (a.ndim() == 0 || a.ndim() > 2)
+    throw std::invalid_argument(std::string(name) + " must be a 1-D or 2-D array");
+  const auto n = static_cast<int>(a.size());
+  if (static_cast<int>(buf.size()) < n) buf.resize(static_cast<std::size_t>(n));
+  const double* d = a.data();
+  if (a.ndim() == 1) {
+    for (int i = 0; i < n; ++i) buf[static_cast<std::size_t>(i)] = d[i * a.stride(0)];
+  } else {
+    const auto rows = static_cast<int>(a.shape(0)), cols = static_cast<int>(a.shape(1));
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c)
+        buf[static_cast<std::size_t>(r * cols + c)] = d[r * a.stride(0) + c * a.stride(1)];
+  }
+  for (int i = 0; i < n; ++i)
+    if (!std::isfinite(buf[static_cast<std::size_t>(i)]))
+      throw std::invalid_argument(std::string(name) + " contains NaN or inf");
+  return n;
+}
+
+// The outcome of the last solve, read alike off a Controller and off its ResultSnapshot
+// (qpik/solution.py reads either).
+template <class C, class Class>
+void result_properties(Class& cls) {
+  cls.def_prop_ro("qdot", [](const C& c) { return qpik::Vec(c.result().qdot); })
+      .def_prop_ro("qddot", [](const C& c) { return qpik::Vec(c.qddot()); })
+      .def_prop_ro("tau", [](const C& c) { return qpik::Vec(c.tau()); })
+      .def_prop_ro("status", [](const C& c) {
+        return std::string(qpik::status_name(c.result().status));
+      })
+      .def_prop_ro("alpha", [](const C& c) { return c.result().alpha; })
+      .def_prop_ro("residuals", [](const C& c) { return c.result().residuals; })
+      .def_prop_ro("level_status", [](const C& c) {
+        return status_names(c.result().level_status);
+      })
+      .def_prop_ro("inequality_status", [](const C& c) {
+        return status_names(c.result().inequality_status);
+      })
+      .def_prop_ro("solver", [](const C& c) { return std::string(c.result().solver); })
+      .def_prop_ro("method_used", [](const C& c) {
+        return std::string(c.result().method_used);
+      })
+      .def_prop_ro("message", [](const C& c) { return c.result().message; })
+      .def_prop_ro("lower", [](const C& c) { return qpik::Vec(c.lower()); })
+      .def_prop_ro("upper", [](const C& c) { return qpik::Vec(c.upper()); })
+      .def_prop_ro("timing", [](const C& c) { return c.timing(); })
+      .def_prop_ro("solves", [](const C& c) { return c.solves(); })
+      .def_prop_ro("min_distance", [](const C& c) { return c.min_distance(); })
+      .def_prop_ro("min_group", [](const C& c) { return c.min_group(); })
+      .def_prop_ro("min_pair", [](const C& c) { return c.min_pair(); })
+      .def_prop_ro("stalled", [](const C& c) {
+        nb::list out;
+        for (bool b : c.stalled()) out.append(b);
+        return out;
+      });
 }
 
 qpik::Trajectory trajectory(const std::string& kind, const std::vector<int>& comps,
@@ -205,7 +268,12 @@ NB_MODULE(_compiled, m) {
       .def_ro("solve", &qpik::Timing::solve)
       .def_ro("total", &qpik::Timing::total);
 
-  nb::class_<Controller>(m, "Controller")
+  auto snapshot = nb::class_<qpik::ResultSnapshot>(m, "ResultSnapshot");
+  result_properties<qpik::ResultSnapshot>(snapshot);
+
+  auto controller = nb::class_<Controller>(m, "Controller");
+  result_properties<Controller>(controller);
+  controller
       .def("__init__", [](Controller* self, std::shared_ptr<qpik::Robot> robot, double dt,
                           const qpik::Mat& W, const qpik::HierarchyParams& p, bool limits,
                           const qpik::Vec& q_min, const qpik::Vec& q_max,
@@ -297,24 +365,30 @@ NB_MODULE(_compiled, m) {
            }, "group"_a)
       .def("set_obstacle", [](Controller& c, int g, int o, const qpik::Vec3& p,
                               const qpik::Vec3& v) { c.collision(g).set_obstacle(o, p, v); })
-      .def_prop_ro("min_distance", &Controller::min_distance)
-      .def_prop_ro("min_group", &Controller::min_group)
-      .def_prop_ro("min_pair", &Controller::min_pair)
-      .def_prop_ro("inequality_status", [](const Controller& c) {
-        return status_names(c.result().inequality_status);
-      })
+      .def("snapshot", &Controller::snapshot)
       .def("value", [](Controller& c, int i) { return c.task(i).value(); })
       .def("finalize", &Controller::finalize)
       .def("solve", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t) {
              check_q(c.robot(), q);
              return qpik::Vec(c.solve(q, t));
            }, "q"_a.noconvert(), "t"_a)
+      // solve's hot path from Python: qdot written into an array the caller allocated
+      .def("solve_into", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t,
+                            Eigen::Ref<qpik::Vec> out) {
+             check_q(c.robot(), q);
+             if (out.size() != c.robot().nv())
+               throw std::invalid_argument("out must have shape (" +
+                                           std::to_string(c.robot().nv()) + ",)");
+             out = c.solve(q, t);
+           }, "q"_a.noconvert(), "t"_a, "out"_a.noconvert())
       // The hot path from Python: q_next written into an array the caller allocated
       // (numpy allocates a small array faster than a returned Eigen vector converts).
       .def("step_into", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t,
                            Eigen::Ref<qpik::Vec> out) {
              check_q(c.robot(), q);
-             if (out.size() != q.size()) throw std::invalid_argument("out must have q's size");
+             if (out.size() != q.size())
+               throw std::invalid_argument("out must be a writeable contiguous float64 array "
+                                           "of shape (" + std::to_string(q.size()) + ",)");
              c.step(q, t, out);
            }, "q"_a.noconvert(), "t"_a, "out"_a.noconvert())
       .def("step", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t) {
@@ -326,6 +400,25 @@ NB_MODULE(_compiled, m) {
       .def("set_acceleration", &Controller::set_acceleration, "tau_max"_a, "null_damping"_a)
       .def("set_inertia_weight", &Controller::set_inertia_weight)
       .def("set_curved", [](Controller& c, int i, bool curved) { c.task(i).curved = curved; })
+      // The generic target of a task (Task.set_target): the values as the task takes them.
+      .def("set_target", [](Controller& c, int i, const Values& target) {
+        static thread_local std::vector<double> buf;
+        const int n = values_into(target, buf, "target");
+        c.task(i).set_target_values(buf.data(), n);
+      }, "i"_a, "target"_a.noconvert())
+      // The streamed velocity and acceleration (None: zero; both None: none).
+      .def("set_stream", [](Controller& c, int i, std::optional<Values> v,
+                            std::optional<Values> a) {
+        static thread_local std::vector<double> bv, ba;
+        auto& task = c.task(i);
+        for (const auto* x : {&v, &a})
+          if (*x && static_cast<int>((*x)->size()) != task.full_dim())
+            throw std::invalid_argument("a streamed velocity or acceleration has the task's "
+                                        + std::to_string(task.full_dim()) + " components");
+        if (v) values_into(*v, bv, "velocity");
+        if (a) values_into(*a, ba, "acceleration");
+        task.set_stream(v ? bv.data() : nullptr, a ? ba.data() : nullptr);
+      }, "i"_a, "velocity"_a.none(), "acceleration"_a.none())
       .def("set_error_limit", [](Controller& c, int i, double limit) {
         c.task(i).error_limit = limit;
       })
@@ -348,32 +441,7 @@ NB_MODULE(_compiled, m) {
              c.step_acceleration(q, v, t, q_out, v_out);
            }, "q"_a.noconvert(), "v"_a.noconvert(), "t"_a, "q_out"_a.noconvert(),
            "v_out"_a.noconvert())
-      .def_prop_ro("qddot", [](const Controller& c) { return qpik::Vec(c.qddot()); })
-      .def_prop_ro("tau", [](const Controller& c) { return qpik::Vec(c.tau()); })
-      .def_prop_ro("qdot", [](const Controller& c) { return qpik::Vec(c.result().qdot); })
-      .def_prop_ro("status", [](const Controller& c) {
-        return std::string(qpik::status_name(c.result().status));
-      })
-      .def_prop_ro("alpha", [](const Controller& c) { return c.result().alpha; })
-      .def_prop_ro("residuals", [](const Controller& c) { return c.result().residuals; })
-      .def_prop_ro("level_status", [](const Controller& c) {
-        return status_names(c.result().level_status);
-      })
-      .def_prop_ro("solver", [](const Controller& c) { return std::string(c.result().solver); })
-      .def_prop_ro("method_used", [](const Controller& c) {
-        return std::string(c.result().method_used);
-      })
-      .def_prop_ro("message", [](const Controller& c) { return c.result().message; })
-      .def_prop_ro("lower", [](const Controller& c) { return qpik::Vec(c.lower()); })
-      .def_prop_ro("upper", [](const Controller& c) { return qpik::Vec(c.upper()); })
-      .def_prop_ro("timing", [](const Controller& c) { return c.timing(); })
       .def_prop_ro("n_levels", &Controller::n_levels)
-      .def_prop_ro("solves", &Controller::solves)
-      .def_prop_ro("stalled", [](const Controller& c) {
-        nb::list out;
-        for (bool b : c.stalled()) out.append(b);
-        return out;
-      })
       .def("reset_progress", &Controller::reset_progress)
       .def("level_jacobian", [](const Controller& c, int k) {
         return qpik::Mat(c.level_jacobian(k));

@@ -48,6 +48,29 @@ struct Timing {
   double kinematics = 0, tasks = 0, solve = 0, total = 0;  // seconds
 };
 
+// A copy of one solve's outcome, taken when a Python Solution must outlive the next
+// solve (qpik/solution.py): the same accessors as the Controller's.
+struct ResultSnapshot {
+  HierarchyResult result_;
+  Timing timing_;
+  Vec lower_, upper_, qddot_, tau_;
+  std::vector<bool> stalled_;
+  double min_distance_ = std::numeric_limits<double>::infinity();
+  int min_group_ = -1, min_pair_ = -1;
+  long solves_ = 0;
+  const HierarchyResult& result() const { return result_; }
+  const Timing& timing() const { return timing_; }
+  const Vec& lower() const { return lower_; }
+  const Vec& upper() const { return upper_; }
+  const Vec& qddot() const { return qddot_; }
+  const Vec& tau() const { return tau_; }
+  const std::vector<bool>& stalled() const { return stalled_; }
+  double min_distance() const { return min_distance_; }
+  int min_group() const { return min_group_; }
+  int min_pair() const { return min_pair_; }
+  long solves() const { return solves_; }
+};
+
 class Controller {
  public:
   Controller(std::shared_ptr<Robot> robot, double dt, const Mat& W, const HierarchyParams& p,
@@ -104,6 +127,12 @@ class Controller {
   long solves() const { return solves_; }
   // Per level, whether it is stalled (qpik/progress.py); reset_progress() forgets.
   const std::vector<bool>& stalled() const { return monitor_.stalled(); }
+  // The last solve's outcome, copied (not in the control step: a Python result that is
+  // kept past the next solve asks for it).
+  ResultSnapshot snapshot() const {
+    return {result_, timing_, lo_, up_, qddot_, tau_, monitor_.stalled(), min_distance_,
+            min_group_, min_pair_, solves_};
+  }
   void reset_progress() { monitor_.reset(); }
 
  private:

@@ -2,6 +2,7 @@
 #include "tasks.hpp"
 
 #include <cmath>
+#include <stdexcept>
 #include <limits>
 
 #include <pinocchio/spatial.hpp>
@@ -82,10 +83,25 @@ Task::Task(int full_dim, int nv, double gain_, std::vector<int> mask)
     : gain(gain_), full_dim_(full_dim), nv_(nv), mask_(std::move(mask)),
       J_(Mat::Zero(full_dim, nv)), e_(Vec::Zero(full_dim)), ff_(Vec::Zero(full_dim)),
       o_(Vec::Zero(full_dim)), v_(Vec::Zero(full_dim)), drift_(Vec::Zero(full_dim)),
-      acc_ff_(Vec::Zero(full_dim)), acc_(Vec::Zero(full_dim)) {
+      acc_ff_(Vec::Zero(full_dim)), acc_(Vec::Zero(full_dim)), sv_(Vec::Zero(full_dim)),
+      sa_(Vec::Zero(full_dim)), srow_(Vec::Zero(full_dim)) {
   if (mask_.empty())
     for (int i = 0; i < full_dim; ++i) mask_.push_back(i);
 }
+
+void Task::set_target_values(const double*, int) {
+  throw std::invalid_argument("this task has no target to set");
+}
+
+void Task::set_stream(const double* velocity, const double* acceleration) {
+  streamed_ = velocity != nullptr || acceleration != nullptr;
+  for (int i = 0; i < full_dim_; ++i) {
+    sv_[i] = velocity ? velocity[i] : 0.0;
+    sa_[i] = acceleration ? acceleration[i] : 0.0;
+  }
+}
+
+void Task::stream_rows(const Robot&, const Vec& x, bool, Vec& out) const { out = x; }
 
 double Task::value() const { return std::numeric_limits<double>::quiet_NaN(); }
 
@@ -100,7 +116,14 @@ double Task::error_scale() const {
 void Task::compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                    Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot) {
   evaluate(robot, q, t);
-  const bool ff = trajectory.active();
+  if (streamed_) {  // the streamed velocity joins (or is) the feedforward
+    stream_rows(robot, sv_, false, srow_);
+    if (trajectory.active())
+      ff_ += srow_;
+    else
+      ff_ = srow_;
+  }
+  const bool ff = trajectory.active() || streamed_;
   const double k = gain * error_scale();
   for (std::size_t i = 0; i < mask_.size(); ++i) {
     const int r = mask_[i];
@@ -120,6 +143,13 @@ void Task::compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
                                 Eigen::Ref<Vec> xdd) {
   evaluate(robot, q, t);
   evaluate_drift(robot, q, v);
+  if (streamed_) {
+    stream_rows(robot, sv_, false, srow_);
+    if (trajectory.active())
+      ff_ += srow_;
+    else
+      ff_ = srow_;
+  }
   acc_.noalias() = J_ * v;
   acc_ *= -kd;
   const double scale = error_scale();
@@ -127,10 +157,14 @@ void Task::compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
     acc_ += (kd * gain * scale) * e_;
   } else {
     acc_ += (kp * scale) * e_;
+    if (trajectory.active() || streamed_) acc_ += kd * ff_;
     if (trajectory.active()) {
-      acc_ += kd * ff_;
       feedforward_acceleration(robot, t);
       acc_ += acc_ff_;
+    }
+    if (streamed_) {
+      stream_rows(robot, sa_, true, srow_);
+      acc_ += srow_;
     }
   }
   acc_ -= drift_;
@@ -194,6 +228,28 @@ void FrameTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, dou
   e_ = e6_.segment(first_, full_dim_);
 }
 
+void FrameTask::set_target_values(const double* v, int n) {
+  if (n != 16) throw std::invalid_argument("a frame task's target is a 4x4 homogeneous matrix");
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) R_t(r, c) = v[4 * r + c];
+    p_t[r] = v[4 * r + 3];
+  }
+}
+
+void FrameTask::stream_rows(const Robot& robot, const Vec& x, bool acceleration,
+                            Vec& out) const {
+  // the trajectory's rule (evaluate, task_rows): a base velocity into the frame's axes
+  // where the task works in them (log error: velocity only; local axes: both)
+  Eigen::Matrix<double, 6, 1> full = Eigen::Matrix<double, 6, 1>::Zero();
+  full.segment(first_, full_dim_) = x;
+  if (local_ || (log_ && !acceleration)) {
+    const Mat3 Rtr = robot.rotation(fid_).transpose();
+    full.head<3>() = (Rtr * full.head<3>()).eval();
+    full.tail<3>() = (Rtr * full.tail<3>()).eval();
+  }
+  out = full.segment(first_, full_dim_);
+}
+
 void FrameTask::task_rows(const Robot& robot, Eigen::Matrix<double, 6, 1>& x,
                           Eigen::Ref<Vec> out) const {
   if (local_) {  // the components in the frame's axes (tasks/frame.py)
@@ -223,6 +279,11 @@ void FrameTask::feedforward_acceleration(const Robot& robot, double t) {
 ComTask::ComTask(int nv, double gain_, std::vector<int> mask, const Vec3& target)
     : Task(3, nv, gain_, std::move(mask)), c_t_(target), c_(Vec3::Zero()) {}
 
+void ComTask::set_target_values(const double* v, int n) {
+  if (n != 3) throw std::invalid_argument("a centre-of-mass task's target is 3 numbers");
+  c_t_ = Vec3(v[0], v[1], v[2]);
+}
+
 void ComTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double t) {
   robot.com_jacobian(J_, c_);
   e_ = c_t_ - c_;
@@ -243,6 +304,12 @@ void ComTask::evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
 PostureTask::PostureTask(int nv, double gain_, std::vector<int> mask, const Vec& q_ref)
     : Task(nv, nv, gain_, std::move(mask)), q_ref_(q_ref), target_(q_ref) {
   J_.setIdentity();
+}
+
+void PostureTask::set_target_values(const double* v, int n) {
+  if (n != q_ref_.size())
+    throw std::invalid_argument("a posture's target is a configuration of nq numbers");
+  for (int i = 0; i < n; ++i) q_ref_[i] = v[i];
 }
 
 void PostureTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) {
@@ -285,6 +352,11 @@ SwivelTask::SwivelTask(int nv, double gain_, std::array<int, 3> fids, const Vec3
       angle_(std::numeric_limits<double>::quiet_NaN()),
       Jp_{Mat6X(6, nv), Mat6X(6, nv), Mat6X(6, nv)}, da_(3, nv), db_(3, nv), du_(3, nv),
       dd_(3, nv), dr_(3, nv), row_(nv), dx_(nv), dy_(nv) {}
+
+void SwivelTask::set_target_values(const double* v, int n) {
+  if (n != 1) throw std::invalid_argument("a swivel task's target is one angle");
+  target_ = v[0];
+}
 
 void SwivelTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double t) {
   for (int i = 0; i < 3; ++i) robot.frame_jacobian(fids_[i], Axes::base, Jp_[i]);

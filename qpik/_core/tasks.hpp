@@ -51,8 +51,17 @@ class Task {
                             const Eigen::Ref<const Vec>& v, double t, Eigen::Ref<Mat> J,
                             Eigen::Ref<Vec> xdd);
   int dim() const { return static_cast<int>(mask_.size()); }
+  int full_dim() const { return full_dim_; }
   // min(1, error_limit/‖e‖) over the controlled components (after evaluate).
   double error_scale() const;
+  // The target from n values (Task.set_target): a frame task's 4x4 homogeneous matrix
+  // (16, row-major), a centre of mass's 3, a posture's nq, a swivel angle's 1. Throws
+  // std::invalid_argument for a task without a target or a wrong count.
+  virtual void set_target_values(const double* values, int n);
+  // The target's velocity and acceleration streamed with it (full_dim each, in the
+  // task's base coordinates: a frame task's twist rows [v; ω]); nullptr: zero. Both
+  // nullptr: no streamed feedforward.
+  void set_stream(const double* velocity, const double* acceleration);
   // A scalar the task reports (swivel angle, manipulability); NaN otherwise.
   virtual double value() const;
 
@@ -74,11 +83,17 @@ class Task {
                               const Eigen::Ref<const Vec>& v);
   // ö(t) in the task's coordinates into acc_ff_.
   virtual void feedforward_acceleration(const Robot& robot, double t);
+  // A reference's velocity or acceleration x (full_dim, base coordinates) in the task's
+  // own rows (a frame task in its frame's axes where it works in them); default: x.
+  virtual void stream_rows(const Robot& robot, const Vec& x, bool acceleration,
+                           Vec& out) const;
 
   int full_dim_, nv_;
   std::vector<int> mask_;
   Mat J_;
   Vec e_, ff_, o_, v_, drift_, acc_ff_, acc_;
+  bool streamed_ = false;
+  Vec sv_, sa_, srow_;  // the streamed velocity and acceleration, a row buffer
 };
 
 // Frame tasks (twin of tasks/frame.py): rows [first, first + full_dim) of the pose.
@@ -91,11 +106,14 @@ class FrameTask : public Task {
     p_t = p;
   }
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+  void set_target_values(const double* values, int n) override;
 
  protected:
   void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
                       const Eigen::Ref<const Vec>& v) override;
   void feedforward_acceleration(const Robot& robot, double t) override;
+  void stream_rows(const Robot& robot, const Vec& x, bool acceleration,
+                   Vec& out) const override;
 
  private:
   // The 6-vector x (rows [lin; ang], base axes) in the frame's axes when local, then
@@ -115,6 +133,7 @@ class ComTask : public Task {
  public:
   ComTask(int nv, double gain, std::vector<int> mask, const Vec3& target);
   void set_target(const Vec3& target) { c_t_ = target; }
+  void set_target_values(const double* values, int n) override;
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
 
  protected:
@@ -130,6 +149,7 @@ class PostureTask : public Task {
  public:
   PostureTask(int nv, double gain, std::vector<int> mask, const Vec& q_ref);
   void set_target(const Vec& q_ref) { q_ref_ = q_ref; }
+  void set_target_values(const double* values, int n) override;
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
 
  private:
@@ -144,6 +164,7 @@ class SwivelTask : public Task {
     target_ = target;
     ref_ = ref;
   }
+  void set_target_values(const double* values, int n) override;
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
   double value() const override { return angle_; }
 

@@ -11,8 +11,8 @@ from typing import Any
 from ..backends import available_solvers
 
 SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision", "ik",
-             "dynamics")
-DEFAULT = ("peer", "seed", "scale", "overhead")
+             "dynamics", "stream")
+DEFAULT = ("peer", "seed", "scale", "overhead", "stream")
 PEER_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp")
 
 
@@ -76,6 +76,10 @@ def _run(args: argparse.Namespace) -> int:
         results["dynamics"] = dynamics(steps=args.steps, placo_python=placo,
                                        tsid_python=args.tsid_python
                                        or os.environ.get("QPIK_TSID_PYTHON"))
+    if "stream" in chosen:
+        from .streaming import stream
+
+        results["stream"] = stream(steps=max(args.steps, 1000), placo_python=placo)
     if "ik" in chosen:
         from .ik import ik_benchmark
 
@@ -119,6 +123,10 @@ def _run(args: argparse.Namespace) -> int:
         _print_static(results["static"])
     if "collision" in results:
         _print_collision(results["collision"])
+    if "stream" in results:
+        from .streaming import print_stream
+
+        print_stream(results["stream"])
     if "dynamics" in results:
         from .dynamics import print_dynamics
 
@@ -192,7 +200,9 @@ def add_command(sub: argparse._SubParsersAction) -> None:
                        "step by step on the same configurations: the moving-target peer "
                        "problem with bounds inactive and binding (peer), the chapter's "
                        "problem with both methods (seed), growing chains (scale), the "
-                       "calling overhead (overhead); extras: static, qp, collision (qpik and mink "
+                       "calling overhead (overhead), a user's own loop: streamed targets, "
+                       "solve(q).qdot, the garbage collector's tail, a streamed feedforward "
+                       "on the plant (stream); extras: static, qp, collision (qpik and mink "
                        "avoiding a table and a moving ball), ik (position-level IK on random "
                        "reachable targets against TRAC-IK, ikpy and pink's loop, and "
                        "ik_batch's throughput). Joint velocities "

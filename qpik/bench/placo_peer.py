@@ -72,6 +72,17 @@ def run(python: str | None, robot: Robot, frame: str, qs: list[np.ndarray],
                             "v_max": robot.v_max.tolist()})
 
 
+def run_stream(python: str | None, robot: Robot, frame: str, q0: np.ndarray,
+               targets: list[np.ndarray], dt: float, posture_cost: float) -> dict[str, Any]:
+    """PlaCo's own closed loop on the streamed targets (the worker's ``stream``):
+    {"us": [...], "version": ...}, or PlacoUnavailable."""
+    return _worker(python, {"mode": "stream", "urdf": locked_urdf(robot), "frame": frame,
+                            "joints": robot.joint_names, "q": [q0.tolist()],
+                            "targets": [T.tolist() for T in targets], "dt": dt,
+                            "posture_cost": posture_cost, "q0": q0.tolist(),
+                            "v_max": robot.v_max.tolist()})
+
+
 def run_dynamics(python: str | None, robot: Robot, frame: str, qs: list[np.ndarray],
                  vs: list[np.ndarray], targets: list[np.ndarray], dt: float,
                  gains: dict[str, float]) -> dict[str, Any]:

@@ -51,6 +51,9 @@ def main() -> None:
     posture.set_joints({n: float(v) for n, v in zip(names, q0, strict=True)})
     posture.configure("posture", "soft", job["posture_cost"] ** 2)
 
+    if job.get("mode") == "stream":
+        stream(robot, solver, frame, job)
+        return
     state = robot.state.q.copy()
     us, qdot = [], []
     for q, T in zip(job["q"], job["targets"], strict=True):
@@ -64,6 +67,23 @@ def main() -> None:
         us.append((t1 - t0) * 1e6)
         qdot.append((np.asarray(dq)[vindex] / job["dt"]).tolist())
     json.dump({"us": us, "qdot": qdot, "version": metadata.version("placo")}, sys.stdout)
+
+
+def stream(robot, solver, frame, job: dict) -> None:
+    """PlaCo's own closed loop on streamed targets (made beforehand): each timed step
+    sets the frame task's target, updates the kinematics and solves, applying the
+    step to its own configuration, the garbage collector on (qpik bench stream). Prints
+    {"us": [...], "version": ...}."""
+    targets = [np.array(T) for T in job["targets"]]
+    us = []
+    for T in targets:
+        t0 = time.perf_counter()
+        frame.T_world_frame = T
+        robot.update_kinematics()
+        solver.solve(True)
+        t1 = time.perf_counter()
+        us.append((t1 - t0) * 1e6)
+    json.dump({"us": us, "version": metadata.version("placo")}, sys.stdout)
 
 
 def dynamics(placo, robot, job: dict, index: list[int], vindex: list[int]) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -13,6 +14,9 @@ from ..checks import Array
 if TYPE_CHECKING:
     from ..robot import Robot
     from ..trajectory import Trajectory
+
+
+_F64 = np.dtype(np.float64)
 
 
 class Task(abc.ABC):
@@ -48,6 +52,9 @@ class Task(abc.ABC):
         self._watchers: list[Any] = []
         #: (compiled controller, task index) while a compiled step runs this task.
         self._twin: tuple[Any, int] | None = None
+        #: [target setter, stream setter, stream set] of the only compiled twin, bound to
+        #: the task's index (Task.set_target's fast path); None otherwise.
+        self._push_target: Any = None
         self.gain = gain
         self._mask_arg = None if mask is None else [int(i) for i in mask]
         self._trajectory: Trajectory | None = None
@@ -57,6 +64,9 @@ class Task(abc.ABC):
         self._kp: float | None = None
         self._kd: float | None = None
         self._error_limit: float | None = None
+        #: The streamed reference velocity and acceleration (set_target), task coordinates.
+        self._stream_v: Array | None = None
+        self._stream_a: Array | None = None
 
     def _changed(self) -> None:
         for twin in self._watchers:
@@ -178,6 +188,71 @@ class Task(abc.ABC):
         self.trajectory = trajectory
         return self
 
+    def set_target(self, target: Any, velocity: Any = None, acceleration: Any = None) -> None:
+        """Move the task's reference to ``target`` (as the task takes it: see its class)
+        with the reference's ``velocity`` and ``acceleration`` as feedforward, each
+        ``full_dim`` numbers in the task's own coordinates (a frame task's twist rows
+        [v; ω] in base coordinates, as its split error's rows; m/s, rad/s and their
+        rates): ṗ = ṗ_ff + K·e at velocity level, ẍ = ẍ_d + K_d(ẋ_d − J q̇) + K_p e − J̇ q̇
+        at acceleration level. None is zero; a target set without them has none (a
+        teleoperation loop streams them with every target). A compiled twin gets the
+        target straight away, nothing else."""
+        self._set_reference(target)
+        streamed = velocity is not None or acceleration is not None
+        push = self._push_target  # the one compiled twin's setters, bound to the task
+        fast = push is not None and not self.hold_pending()
+        v = a = None
+        if streamed or self._stream_v is not None or self._stream_a is not None:
+            # (the twin checks finiteness itself on the fast path)
+            v = self._stream_vector(velocity, "velocity", not fast)
+            a = self._stream_vector(acceleration, "acceleration", not fast)
+        if fast:
+            push[0](self._target_values())
+            if streamed or push[2]:
+                push[1](v, a)
+                push[2] = streamed
+            self._stream_v, self._stream_a = v, a
+            return
+        self._stream_v, self._stream_a = v, a
+        for twin in self._watchers:
+            twin.target_changed(self)
+
+    def _set_reference(self, target: Any) -> None:
+        """Check and store the target (no push to a twin: set_target does that)."""
+        raise TypeError(f"task {self.name!r} ({type(self).__name__}) has no target to set")
+
+    def _target_values(self) -> Array:
+        """The target as the compiled twin takes it (Controller.set_target)."""
+        raise TypeError(f"task {self.name!r} ({type(self).__name__}) has no target")
+
+    def _stream_vector(self, x: Any, name: str, finite: bool = True) -> Array | None:
+        """A streamed velocity or acceleration: full_dim numbers, copied; their
+        finiteness checked here unless a compiled twin does (``finite=False``)."""
+        if x is None:
+            return None
+        full = self.full_dim
+        if x.__class__ is not np.ndarray or x.dtype is not _F64 or x.shape != (full,):
+            from ..checks import vector
+
+            return vector(x, f"{self.name}: {name}", full).copy()
+        if finite and not math.isfinite(x.dot(x)):  # (a reduction costs 1 µs, a dot 0.3)
+            raise ValueError(f"{self.name}: {name} contains NaN or inf: {x}")
+        return x.copy()
+
+    def _stream_rows(self, x: Array, acceleration: bool) -> Array:
+        """A streamed velocity or acceleration (base coordinates) in the task's own rows;
+        a frame task turns it into its frame's axes where it works in them."""
+        return x
+
+    def _feedforward(self) -> Array | None:
+        """ṗ_ff in the task's rows: the trajectory's velocity (``_ff``, filled by
+        _evaluate) and the streamed one; None when there is none."""
+        traj = self.trajectory is not None
+        if self._stream_v is None:
+            return self._ff if traj else None
+        rows = self._stream_rows(self._stream_v, False)
+        return self._ff + rows if traj else rows
+
     def hold_pending(self) -> bool:
         """Whether the task still has to take its target from the first configuration."""
         return False
@@ -209,15 +284,16 @@ class Task(abc.ABC):
         """(J, ṗ) at q, masked. Requires robot.update(q) to have been called."""
         self._evaluate(q)
         gain = self.gain if self._error_limit is None else self.gain * self._error_scale()
+        ff = self._feedforward()
         if self._masked:
             full = gain * self._e
-            if self.trajectory is not None:
-                full += self._ff
+            if ff is not None:
+                full += ff
             np.take(full, self.mask, out=self._pdot)
             return self._J[self.mask], self._pdot
         np.multiply(self._e, gain, out=self._pdot)
-        if self.trajectory is not None:
-            self._pdot += self._ff
+        if ff is not None:
+            self._pdot += ff
         return self._J, self._pdot
 
     # -- acceleration level (qpik.acceleration) ------------------------------------------
@@ -255,9 +331,13 @@ class Task(abc.ABC):
         else:
             acc *= -kd
             acc += (self.kp * scale) * self._e
+            ff = self._feedforward()
+            if ff is not None:
+                acc += kd * ff
             if self.trajectory is not None:
-                acc += kd * self._ff
                 acc += self._feedforward_acceleration()
+            if self._stream_a is not None:
+                acc += self._stream_rows(self._stream_a, True)
         acc -= self._drift
         if self._masked:
             np.take(acc, self.mask, out=self._xddot)

@@ -51,11 +51,14 @@ class CenterOfMassTask(Task):
 
     @target.setter
     def target(self, value: Any) -> None:
-        self._target = None if value is None else _target(value)
-        self._changed()
+        self.set_target(value)
 
-    def set_target(self, value: Any) -> None:
-        self.target = value
+    def _set_reference(self, value: Any) -> None:
+        """The target (3 numbers, m); None holds the next solve's centre of mass."""
+        self._target = None if value is None else _target(value)
+
+    def _target_values(self) -> Array:
+        return self._target
 
     def hold_pending(self) -> bool:
         return self._target is None

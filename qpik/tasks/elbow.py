@@ -135,13 +135,16 @@ class SwivelTask(Task):
 
     @target.setter
     def target(self, angle: float | None) -> None:
+        self.set_target(angle)
+
+    def _set_reference(self, angle: float | None) -> None:
+        """The angle (rad); None holds the next solve's."""
         from ..checks import number
 
         self._target = None if angle is None else number(angle, "swivel target [rad]")
-        self._changed()
 
-    def set_target(self, angle: float) -> None:
-        self.target = angle
+    def _target_values(self) -> Array:
+        return np.array([self._target])
 
     @property
     def ref(self) -> Array | None:

@@ -110,11 +110,30 @@ class _FrameTask(Task):
 
     @target.setter
     def target(self, target: Any) -> None:
-        self._target = None if target is None else as_se3(target)
-        self._changed()
+        self.set_target(target)
 
-    def set_target(self, target: Any) -> None:
-        self.target = target
+    def _set_reference(self, target: Any) -> None:
+        """The target pose: a pin.SE3 (copied), or any form of :func:`as_se3`; None holds
+        the pose found at the next solve."""
+        if target.__class__ is pin.SE3:
+            self._target = target.copy()
+        else:
+            self._target = None if target is None else as_se3(target)
+
+    def _target_values(self) -> Array:
+        return self._target.homogeneous
+
+    def _stream_rows(self, x: Array, acceleration: bool) -> Array:
+        # the trajectory's rule (_evaluate, _feedforward_acceleration): a base-frame
+        # velocity into the frame's axes where the task works in them
+        local = self.mask_axes == "local" and self.convention == "split"
+        if not (local or (self.convention == "log" and not acceleration)):
+            return x
+        full = np.zeros(6)
+        full[self.rows] = x
+        Rt = self.robot.data.oMf[self.fid].rotation.T
+        full[:3], full[3:] = Rt @ full[:3], Rt @ full[3:]
+        return full[self.rows]
 
     def hold_pending(self) -> bool:
         return self._target is None

@@ -40,7 +40,6 @@ class PostureTask(Task):
     def _set_q_ref(self, q_ref: Array) -> None:
         self._q_ref = q_ref.copy()
         self._q_ref.flags.writeable = False  # changed only through set_target (compiled twin)
-        self._changed()
 
     @property
     def q_ref(self) -> Array | None:
@@ -54,7 +53,11 @@ class PostureTask(Task):
 
     target = q_ref
 
-    def set_target(self, q_ref: Any) -> None:
+    def _target_values(self) -> Array:
+        return self._q_ref
+
+    def _set_reference(self, q_ref: Any) -> None:
+        """The reference configuration (nq; checked against the robot once bound)."""
         if self.robot is None:
             if self.q_ref is None:  # not bound yet: checked against the robot when it is
                 self._q_ref_arg = q_ref

@@ -1,0 +1,195 @@
+"""``qpik bench stream``: what a user's own loop costs beyond the bare compiled step
+(issue 25), and what a streamed feedforward buys on a plant.
+
+The loops run on the moving-target Panda of the peer scenario (PlaCo's formulation, the
+flange's pose and a posture at 1e-3, limits, dt 10 ms, the target on a 10 cm circle,
+every target made beforehand), the garbage collector on, block-interleaved (each loop
+runs BLOCK steps in turn) so that they share the machine's state:
+
+- ``step``: ``ctrl.step(q)`` with the target set outside the clock, the bare step;
+- ``stream``: ``hand.set_target(T)`` and ``ctrl.step(q)``, a teleoperation loop;
+- ``stream, velocity``: the same with the target's twist, ``set_target(T, v)``;
+- ``solve(q).qdot``: what a pink or mink user writes to get the joint velocity;
+- ``step(q, out=buf)``: the step into the caller's array;
+- PlaCo's own loop on the same targets (``frame.T_world_frame = T``, then its
+  ``update_kinematics`` and ``solve``), in its environment.
+
+Each row gives the median, p99 and maximum of a step (µs). The plant part: the Panda's
+hand on a 3-D Lissajous (8 cm, 2.1 rad/s) at acceleration level on the MuJoCo plant,
+the target streamed with and without its velocity and acceleration (gain 100).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..robot import load_robot
+from ..tasks import PoseTask, PostureTask
+from . import peers
+from .scenarios import DT, _stats, circle_target, placo_controller
+
+BLOCK = 100
+
+
+def loops(steps: int = 20000, warmup: int = 500,
+          placo_python: str | None = None) -> dict[str, Any]:
+    robot = load_robot("panda")
+    q0 = robot.home.copy()
+    T0 = robot.frame_pose(q0, peers.FRAME)
+    n = warmup + steps
+    targets = [circle_target(T0, k * DT) for k in range(n)]
+    w = 2 * np.pi / 2.0  # (scenarios.PERIOD)
+    twists = [np.array([-0.1 * w * np.sin(w * k * DT), 0.1 * w * np.cos(w * k * DT), 0.0,
+                        0.0, 0.0, 0.0]) for k in range(n)]
+    kinds = ("step", "stream", "stream, velocity", "solve(q).qdot", "step(q, out=buf)")
+    runs = {}
+    for kind in kinds:
+        c = placo_controller(robot, q0, targets[0], peers.FRAME)
+        runs[kind] = {"c": c, "hand": c.levels[0][0], "q": q0.copy(), "us": [],
+                      "bufs": (np.empty(robot.nq), np.empty(robot.nq))}
+    pc = time.perf_counter
+    for start in range(0, n, BLOCK):
+        for kind in kinds:
+            r = runs[kind]
+            c, hand, q, us, bufs = r["c"], r["hand"], r["q"], r["us"], r["bufs"]
+            for k in range(start, min(start + BLOCK, n)):
+                T = targets[k]
+                if kind == "step":
+                    hand.set_target(T)
+                    t0 = pc()
+                    q = c.step(q)
+                elif kind == "stream":
+                    t0 = pc()
+                    hand.set_target(T)
+                    q = c.step(q)
+                elif kind == "stream, velocity":
+                    v = twists[k]
+                    t0 = pc()
+                    hand.set_target(T, v)
+                    q = c.step(q)
+                elif kind == "solve(q).qdot":
+                    hand.set_target(T)
+                    t0 = pc()
+                    qdot = c.solve(q).qdot
+                    us.append((pc() - t0) * 1e6)
+                    q = robot.integrate(q, qdot, DT)  # (the user's own, not timed)
+                    c.time += DT
+                    continue
+                else:  # two buffers in turn: q and the next configuration
+                    hand.set_target(T)
+                    out = bufs[k % 2]
+                    t0 = pc()
+                    q = c.step(q, out=out)
+                us.append((pc() - t0) * 1e6)
+            r["q"] = q
+    rows = []
+    for kind in kinds:
+        med, p99, top = _stats(runs[kind]["us"][warmup:])
+        rows.append({"system": f"qpik compiled, {kind}", "median_us": med, "p99_us": p99,
+                     "max_us": top})
+    out: dict[str, Any] = {"scenario": "stream", "robot": "panda", "steps": steps, "dt": DT,
+                           "rows": rows}
+    from . import placo_peer
+
+    try:
+        res = placo_peer.run_stream(placo_python, robot, peers.FRAME, q0,
+                                    [T.homogeneous for T in targets], DT, peers.POSTURE_COST)
+    except placo_peer.PlacoUnavailable as exc:
+        out["placo"] = str(exc)
+    else:
+        med, p99, top = _stats(res["us"][warmup:])
+        rows.append({"system": "placo, stream", "median_us": med, "p99_us": p99,
+                     "max_us": top, "version": res["version"]})
+    med = {r["system"]: r["median_us"] for r in rows}
+    out["set_target_us"] = med["qpik compiled, stream"] - med["qpik compiled, step"]
+    out["set_target_velocity_us"] = (med["qpik compiled, stream, velocity"]
+                                     - med["qpik compiled, step"])
+    out["solve_over_step"] = med["qpik compiled, solve(q).qdot"] / med["qpik compiled, step"]
+    if "placo, stream" in med:
+        out["stream_over_placo"] = med["qpik compiled, stream"] / med["placo, stream"]
+    out["p99_over_median"] = {r["system"]: r["p99_us"] / r["median_us"] for r in rows}
+    return out
+
+
+def lissajous(T0: pin.SE3, t: float, amplitude: float = 0.08, w: float = 2.1
+              ) -> tuple[pin.SE3, np.ndarray, np.ndarray]:
+    """The target, its twist and its acceleration [a; α] (base axes) at time t."""
+    k = np.array([1.0, 2.0, 3.0])
+    p = amplitude * np.sin(k * w * t) / k
+    v = amplitude * w * np.cos(k * w * t)
+    a = -amplitude * w * w * k * np.sin(k * w * t)
+    return (pin.SE3(T0.rotation, T0.translation + p), np.concatenate([v, np.zeros(3)]),
+            np.concatenate([a, np.zeros(3)]))
+
+
+def plant_tracking(feedforward: bool, steps: int = 3000, settle: int = 500,
+                   dt: float = 1e-3) -> dict[str, float]:
+    """The Panda's hand streamed along the Lissajous at acceleration level on the MuJoCo
+    plant (PoseTask gain 100: K_p 1e4, K_d 200; a posture below), with or without the
+    target's velocity and acceleration: the rms and largest position error (m) after
+    ``settle`` steps, measured against the target of the step's end."""
+    from ..controller import Controller
+    from ..plant import MujocoPlant
+
+    robot = load_robot("panda")
+    c = Controller(robot, dt, level="acceleration")
+    hand = c.add_task(PoseTask(gain=100.0), 0)
+    c.add_task(PostureTask(gain=10.0), 1)
+    T0 = robot.frame_pose(robot.home)
+    plant = MujocoPlant(robot, dt)
+    q, v = robot.home.copy(), np.zeros(robot.nv)
+    plant.reset(q, v)
+    errors = []
+    for k in range(steps):
+        T, vel, acc = lissajous(T0, k * dt)
+        if feedforward:
+            hand.set_target(T, vel, acc)
+        else:
+            hand.set_target(T)
+        c.time = k * dt
+        plant.apply(c.solve(q, v).tau)
+        plant.step()
+        q, v = plant.state()
+        if k >= settle:
+            goal = lissajous(T0, (k + 1) * dt)[0]
+            errors.append(float(np.linalg.norm(robot.frame_pose(q).translation
+                                               - goal.translation)))
+    e = np.asarray(errors)
+    return {"rms_m": float(np.sqrt(np.mean(e * e))), "max_m": float(e.max())}
+
+
+def stream(steps: int = 20000, placo_python: str | None = None) -> dict[str, Any]:
+    out = loops(steps, placo_python=placo_python)
+    try:
+        out["plant"] = {"with feedforward": plant_tracking(True),
+                        "without": plant_tracking(False)}
+    except Exception as exc:  # MuJoCo missing: the row says so
+        out["plant"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def print_stream(res: dict[str, Any]) -> None:
+    print(f"\nstream scenario (Panda, PlaCo's formulation, target on a 10 cm circle, "
+          f"{res['steps']} steps of {res['dt'] * 1e3:g} ms, the garbage collector on)")
+    print(f"  {'loop':36s} {'median µs':>10s} {'p99 µs':>10s} {'max µs':>10s}  p99/median")
+    for row in res["rows"]:
+        print(f"  {row['system']:36s} {row['median_us']:10.2f} {row['p99_us']:10.2f} "
+              f"{row['max_us']:10.2f}  {row['p99_us'] / row['median_us']:8.2f}")
+    print(f"  set_target adds {res['set_target_us']:.2f} µs, with a velocity "
+          f"{res['set_target_velocity_us']:.2f} µs; solve(q).qdot / step(q) = "
+          f"{res['solve_over_step']:.2f}")
+    if "stream_over_placo" in res:
+        print(f"  the streaming loop / PlaCo's = {res['stream_over_placo']:.2f}")
+    if "placo" in res:
+        print(f"  placo: {res['placo']}")
+    plant = res.get("plant")
+    if isinstance(plant, dict):
+        for name, m in plant.items():
+            print(f"  on the MuJoCo plant, streamed {name}: rms {1e3 * m['rms_m']:.3f} mm, "
+                  f"max {1e3 * m['max_m']:.3f} mm")
+    elif plant:
+        print(f"  plant: {plant}")
