@@ -26,6 +26,10 @@ list(PREPEND CMAKE_PREFIX_PATH "${CMEEL_PREFIX}")
 
 find_package(pinocchio 4.1.0 EXACT REQUIRED)
 find_package(nanobind CONFIG REQUIRED)
+# Boost.Python only to take a Python pinocchio.Data's C++ object (Robot::share_data).
+set(Boost_PYTHON_VERSION ${Python_VERSION_MAJOR}.${Python_VERSION_MINOR})
+set(Boost_USE_DEBUG_RUNTIME OFF)
+find_package(boost_python 1.90.0 EXACT CONFIG REQUIRED)
 
 nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/bindings.cpp
@@ -42,7 +46,8 @@ nanobind_add_module(_compiled NB_STATIC NOMINSIZE
   qpik/_core/ik.cpp
 )
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
-target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision)
+target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision
+                      Boost::python)
 # Find libpinocchio and friends in the installed environment's cmeel prefix, beside
 # site-packages/qpik, without LD_LIBRARY_PATH.
 set_target_properties(_compiled PROPERTIES

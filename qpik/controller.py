@@ -195,8 +195,13 @@ class Controller:
             note = (f"; solver={self.solver!r}, fallbacks and backend settings "
                     f"{backend or ''} apply to the reference engine only"
                     if self.solver or self.fallback or backend else "")
-            self._engine = ("compiled", "every task is built in: the compiled step runs, "
-                            f"its QPs solved by {engine_mod.COMPILED_SOLVER}{note}")
+            back = [b for b in map(engine_mod.called_back, (e.task for e in self._entries))
+                    if b]
+            what = ("the compiled step runs (" + ", ".join(back) + " called back to "
+                    "Python each step: its rows are Python's, the rest C++)" if back else
+                    "every task is built in: the compiled step runs")
+            self._engine = ("compiled", f"{what}, its QPs solved by "
+                            f"{engine_mod.COMPILED_SOLVER}{note}")
         elif self.engine_request == "compiled":
             raise engine_mod.EngineError(f"engine='compiled' cannot run this controller: "
                                          f"{reason}")

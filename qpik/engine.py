@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import weakref
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -148,13 +149,18 @@ def why_not(controller: Controller) -> str | None:
 
 
 def task_reason(task: Task) -> str | None:
-    """Why a task cannot be compiled, or None."""
+    """Why a task cannot be compiled, or None: every task can (a user's own is called
+    back, :func:`called_back`)."""
+    return None
+
+
+def called_back(task: Task) -> str | None:
+    """What of a task the compiled step calls back to Python each step, or None: a
+    user's Task subclass (its _evaluate), a user's Trajectory subclass."""
     if type(task) not in BUILTIN_TASKS:
-        return (f"task {task.name!r} ({type(task).__name__}) is not a built-in task type; "
-                "only the reference engine runs user-defined tasks")
+        return f"task {task.name!r} ({type(task).__name__})"
     if task.trajectory is not None and type(task.trajectory) not in BUILTIN_TRAJECTORIES:
-        return (f"task {task.name!r} follows a user-defined trajectory "
-                f"({type(task.trajectory).__name__})")
+        return f"task {task.name!r}'s trajectory ({type(task.trajectory).__name__})"
     return None
 
 
@@ -201,6 +207,10 @@ class CompiledStep:
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,
                                    r.tangent_q_min, r.tangent_q_max, r.v_max, c.limit_gain,
                                    c.margin, accel)
+        if any(type(e.task) not in BUILTIN_TASKS for e in c._entries):
+            # a user's task reads the step's kinematics in robot.data, given to it by the
+            # step itself (one copy per update, not a second kinematics pass)
+            compiled_robot(r).share_data(r.data)
         self.tasks: list[Task] = []
         self._index: dict[int, int] = {}
         self._dirty = [True]
@@ -245,8 +255,11 @@ class CompiledStep:
         elif isinstance(task, Manipulability):
             i = core.add_manipulability(level, weight, task.gain, task.fid, task.rows.start,
                                         task.rows.stop - task.rows.start)
-        else:
+        elif isinstance(task, LinearTask):
             i = core.add_linear(level, weight, task.J, task.pdot)
+        else:  # a user's own task: its rows come from its _evaluate, called back
+            i = core.add_callback(level, weight, task.gain, mask, task.full_dim,
+                                  *self._callbacks(task))
         assert i == len(self.tasks)
         core.set_curved(i, type(task).curved)
         self.tasks.append(task)
@@ -256,6 +269,43 @@ class CompiledStep:
         task._push_target = [functools.partial(core.set_target, i),
                              functools.partial(core.set_stream, i), True] if \
             len(task._watchers) == 1 and _has_target(task) else None
+
+    def _callbacks(self, task: Task) -> tuple:
+        """(evaluate, drift, J, e, ff, drift values, acc_ff, feedforward) of a user's task
+        for Controller.add_callback: the callbacks run the task's own methods, which fill
+        its buffers, on the step's kinematics in robot.data (Robot.share_data: joint and
+        frame placements, joint Jacobians, and at acceleration level v and a; where the
+        data cannot be shared, the callbacks compute them)."""
+        # The C++ controller holds the callbacks, and the Python collector cannot see
+        # through C++: they hold the task (which holds the controller's twin) weakly.
+        ref = weakref.ref(task)
+        J, e, ff, drift = task._J, task._e, task._ff, task._drift
+        acc_ff = np.zeros(task.full_dim)
+
+        shared = compiled_robot(self.controller.robot).shares_data
+
+        def evaluate(q: np.ndarray, t: float) -> None:
+            task = ref()
+            if not shared:
+                task.robot.update(q)
+            task.set_time(t)
+            task._evaluate(q)
+            if task._J is not J or task._e is not e or task._ff is not ff:
+                J[...], e[...], ff[...] = task._J, task._e, task._ff  # (rebound: copied)
+
+        def drift_call(q: np.ndarray, v: np.ndarray, t: float) -> None:
+            task = ref()
+            if not shared:
+                task.robot.update_motion(q, v)
+            task.set_time(t)
+            task._evaluate(q)  # (as Task.compute_acceleration: the drift after _evaluate)
+            task._evaluate_drift(q, v)
+            if task._drift is not drift:
+                drift[...] = task._drift
+            if task.trajectory is not None:
+                acc_ff[...] = task._feedforward_acceleration()
+
+        return (evaluate, drift_call, J, e, ff, drift, acc_ff, task.trajectory is not None)
 
     def release(self) -> None:
         """Detach the Python tasks from this twin (the controller changed)."""
@@ -304,7 +354,13 @@ class CompiledStep:
         elif isinstance(t, (_FrameTask, PostureTask, CenterOfMassTask)):
             core.set_target(i, t._target_values())
         core.set_stream(i, t._stream_v, t._stream_a)
-        core.set_trajectory(i, *_trajectory(t.trajectory))
+        tr = t.trajectory
+        if type(t) not in BUILTIN_TASKS:  # its _evaluate fills the feedforward itself
+            core.set_callback_feedforward(i, tr is not None)
+        elif tr is not None and type(tr) not in BUILTIN_TRAJECTORIES:
+            core.set_trajectory_callback(i, tr, tr.acceleration)
+        else:
+            core.set_trajectory(i, *_trajectory(tr))
 
     def _refresh(self, q: np.ndarray) -> None:
         """Resolve held targets and support polygons at q and push every task's

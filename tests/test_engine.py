@@ -248,7 +248,7 @@ def test_random_hierarchies_agree_to_1e9_but_for_rare_degenerate_ones():
 
 
 class _Custom(Task):
-    """A user-defined task: the reference engine only."""
+    """A user-defined task: called back by the compiled step (issue 25)."""
 
     name = "custom"
     full_dim = 1
@@ -264,10 +264,10 @@ def test_engine_selection_and_reasons():
     c.add_task(PoseTask(), 0)
     assert c.engine == "compiled" and "built in" in c.engine_reason
     c.add_task(_Custom(), 1)
-    assert c.engine == "reference" and "custom" in c.engine_reason
-    assert c.step(r.home).shape == (7,) and c.last.engine == "reference"
-    with pytest.raises(engine.EngineError, match="custom"):
-        Controller(r, 1e-3, engine="compiled").add_task(_Custom(), 0)
+    assert c.engine == "compiled" and "custom" in c.engine_reason
+    assert "called back to Python" in c.engine_reason
+    assert c.step(r.home).shape == (7,) and c.last.engine == "compiled"
+    Controller(r, 1e-3, engine="compiled").add_task(_Custom(), 0)  # (it once refused)
     c = Controller(r, 1e-3, engine="reference")
     c.add_task(PoseTask(), 0)
     assert c.engine == "reference" and "asked" in c.engine_reason

@@ -160,6 +160,11 @@ NB_MODULE(_compiled, m) {
       .def("upper_position_limit", &qpik::Robot::upper_position_limit)
       .def("velocity_limit", &qpik::Robot::velocity_limit)
       .def("update", &qpik::Robot::update, "q"_a.noconvert())
+      // The Python robot's pinocchio.Data gets every update's kinematics too (kept alive
+      // by this robot).
+      .def("share_data", [](qpik::Robot& r, nb::handle data) { r.share_data(data.ptr()); },
+           "data"_a, nb::keep_alive<1, 2>())
+      .def_prop_ro("shares_data", &qpik::Robot::shares_data)
       .def("translation", [](const qpik::Robot& r, int f) { return qpik::Vec3(r.translation(f)); })
       .def("rotation", [](const qpik::Robot& r, int f) { return qpik::Mat3(r.rotation(f)); })
       .def("jacobian", [](const qpik::Robot& r, int f, bool local) {
@@ -337,6 +342,74 @@ NB_MODULE(_compiled, m) {
              return c.add(std::make_unique<qpik::LinearTask>(c.robot().nv(), J, pdot), level,
                           weight);
            })
+      // A task written in Python (qpik/engine.py): `evaluate(q, t)` runs its _evaluate and
+      // leaves J (row-major), e and ff in the arrays given; `drift(q, v, t)` its drift and
+      // its trajectory's acceleration (acceleration level). The arrays are the Python
+      // task's own and stay alive with the callbacks.
+      .def("add_callback", [](Controller& c, int level, double weight, double gain,
+                              const std::vector<int>& mask, int full_dim, nb::object evaluate,
+                              nb::object drift, Values J, Values e, Values ff, Values dr,
+                              Values acc_ff, bool feedforward) {
+             const int nv = c.robot().nv();
+             if (static_cast<int>(J.size()) != full_dim * nv || J.ndim() != 2 ||
+                 J.stride(1) != 1 || J.stride(0) != nv)
+               throw std::invalid_argument("a Python task's J must be a C-contiguous "
+                                           "full_dim x nv float64 array");
+             for (const Values* a : {&e, &ff, &dr, &acc_ff})
+               if (static_cast<int>(a->size()) != full_dim || a->stride(0) != 1)
+                 throw std::invalid_argument("a Python task's buffers must be contiguous "
+                                             "float64 arrays of full_dim entries");
+             // The arrays travel with the callbacks (kept alive by them).
+             auto keep = std::make_shared<std::vector<nb::object>>(std::vector<nb::object>{
+                 nb::cast(J), nb::cast(e), nb::cast(ff), nb::cast(dr), nb::cast(acc_ff)});
+             qpik::CallbackTask::Evaluate ev =
+                 [evaluate, keep](const Eigen::Ref<const qpik::Vec>& q, double t) {
+                   evaluate(qpik::Vec(q), t);
+                 };
+             qpik::CallbackTask::Drift dv =
+                 [drift, keep](const Eigen::Ref<const qpik::Vec>& q,
+                               const Eigen::Ref<const qpik::Vec>& v, double t) {
+                   drift(qpik::Vec(q), qpik::Vec(v), t);
+                 };
+             return c.add(std::make_unique<qpik::CallbackTask>(
+                              full_dim, nv, gain, mask, std::move(ev), std::move(dv), J.data(),
+                              e.data(), ff.data(), dr.data(), acc_ff.data(), feedforward),
+                          level, weight);
+           }, "level"_a, "weight"_a, "gain"_a, "mask"_a, "full_dim"_a, "evaluate"_a,
+           "drift"_a, "J"_a.noconvert(), "e"_a.noconvert(), "ff"_a.noconvert(),
+           "drift_values"_a.noconvert(), "acc_ff"_a.noconvert(), "feedforward"_a)
+      .def("set_callback_feedforward", [](Controller& c, int i, bool on) {
+        auto* t = dynamic_cast<qpik::CallbackTask*>(&c.task(i));
+        if (!t) throw std::invalid_argument("not a Python task");
+        t->feedforward = on;
+      })
+      // A Python trajectory on any task: o(t), ȯ(t) = call(t) into the task's buffers,
+      // ö(t) = acceleration(t).
+      .def("set_trajectory_callback", [](Controller& c, int i, nb::object call,
+                                         nb::object acceleration) {
+        auto& tr = c.task(i).trajectory;
+        const int n = c.task(i).full_dim();
+        tr = qpik::Trajectory{};
+        tr.kind = qpik::Trajectory::Kind::callback;
+        tr.call = [call, n](double t, double* o, double* v) {
+          nb::tuple ov = nb::cast<nb::tuple>(call(t));
+          const auto oa = nb::cast<Values>(ov[0]), va = nb::cast<Values>(ov[1]);
+          if (static_cast<int>(oa.size()) != n || static_cast<int>(va.size()) != n)
+            throw std::invalid_argument("a trajectory's offset and velocity must have the "
+                                        "task's " + std::to_string(n) + " components");
+          for (int k = 0; k < n; ++k) {
+            o[k] = oa.data()[k * oa.stride(0)];
+            v[k] = va.data()[k * va.stride(0)];
+          }
+        };
+        tr.call_acceleration = [acceleration, n](double t, double* a) {
+          const auto aa = nb::cast<Values>(acceleration(t));
+          if (static_cast<int>(aa.size()) != n)
+            throw std::invalid_argument("a trajectory's acceleration must have the task's " +
+                                        std::to_string(n) + " components");
+          for (int k = 0; k < n; ++k) a[k] = aa.data()[k * aa.stride(0)];
+        };
+      }, "i"_a, "call"_a, "acceleration"_a)
       .def("set_gain", [](Controller& c, int i, double g) { c.task(i).gain = g; })
       .def("set_frame_target", [](Controller& c, int i, const qpik::Mat3& R,
                                   const qpik::Vec3& p) {

@@ -352,7 +352,10 @@ int CollisionGroup::compute(const Robot& robot, double t) {
         }
         if (std::find(chosen, chosen + count, best) == chosen + count) chosen[count++] = best;
       }
-      std::sort(chosen, chosen + count);
+      // in index order (insertion: at most MAX_VERTEX_ROWS of them; GCC 12 takes
+      // std::sort's 16-element threshold for an overrun of this array)
+      for (int a = 1; a < count; ++a)
+        for (int b = a; b > 0 && chosen[b - 1] > chosen[b]; --b) std::swap(chosen[b - 1], chosen[b]);
       for (int j = 0; j < count; ++j) {
         const auto v = static_cast<std::size_t>(chosen[j]);
         if (side == 0)

@@ -15,6 +15,12 @@
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/parsers/urdf.hpp>
 
+// Python's pinocchio.Data is a Boost.Python object: its C++ Data comes out by extract,
+// through the converter registry of the libboost_python that pinocchio's module loaded.
+#include <boost/python/extract.hpp>
+#include <boost/python/handle.hpp>
+#include <boost/python/object.hpp>
+
 #include "robot_impl.hpp"
 
 namespace qpik {
@@ -149,16 +155,49 @@ std::vector<int> Robot::support(int fid) const {
   return out;
 }
 
+namespace {
+// The kinematics of an update into the Python robot's Data (same sizes: no allocation).
+void copy_kinematics(const pinocchio::Data& from, pinocchio::Data& to, bool motion) {
+  to.oMi = from.oMi;
+  to.liMi = from.liMi;
+  to.J = from.J;
+  to.oMf = from.oMf;
+  if (motion) {
+    to.v = from.v;
+    to.a = from.a;
+  }
+}
+}  // namespace
+
 void Robot::update(const Eigen::Ref<const Vec>& q) {
   pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
   pinocchio::updateFramePlacements(impl_->model, impl_->data);
+  if (impl_->shared) copy_kinematics(impl_->data, *impl_->shared, false);
 }
 
 void Robot::update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v) {
   pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
   pinocchio::forwardKinematics(impl_->model, impl_->data, q, v, impl_->zero);
   pinocchio::updateFramePlacements(impl_->model, impl_->data);
+  if (impl_->shared) copy_kinematics(impl_->data, *impl_->shared, true);
 }
+
+void Robot::share_data(void* py_data) {
+  namespace bp = boost::python;
+  bp::object obj{bp::handle<>(bp::borrowed(static_cast<PyObject*>(py_data)))};
+  bp::extract<pinocchio::Data&> data(obj);
+  if (!data.check())
+    throw std::invalid_argument("share_data: not a pinocchio.Data (or not of the Pinocchio "
+                                "this module was built against)");
+  pinocchio::Data& d = data();
+  const pinocchio::Data& own = impl_->data;
+  if (d.oMi.size() != own.oMi.size() || d.oMf.size() != own.oMf.size() ||
+      d.J.cols() != own.J.cols() || d.v.size() != own.v.size())
+    throw std::invalid_argument("share_data: the pinocchio.Data is not of this robot's model");
+  impl_->shared = &d;
+}
+
+bool Robot::shares_data() const { return impl_->shared != nullptr; }
 
 void Robot::frame_drift(int fid, Vec3& linear, Vec3& angular) const {
   const pinocchio::Motion a = pinocchio::getFrameClassicalAcceleration(

@@ -59,6 +59,13 @@ class Robot {
 
   // Joint Jacobians and frame placements at q (the step's one kinematics pass).
   void update(const Eigen::Ref<const Vec>& q);
+  // Give every update's kinematics (joint placements oMi and liMi, joint Jacobians J,
+  // frame placements oMf, and after update_motion the joints' v and a) to a Python
+  // pinocchio.Data of the same model too (`py_data`: its PyObject*), so that a task
+  // written in Python reads the step's kinematics without computing them again. Throws
+  // std::invalid_argument when it is not a pinocchio.Data of this model.
+  void share_data(void* py_data);
+  bool shares_data() const;
   // update(q), and the joint velocities v with zero acceleration (the acceleration
   // level's kinematics: frame velocities and drifts J̇ v).
   void update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v);

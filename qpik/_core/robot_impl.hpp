@@ -25,6 +25,9 @@ struct Robot::Impl {
   pinocchio::Data data;
   pinocchio::Data dyn;  // M and h, apart from the kinematics (controller.py's _dyn)
   Eigen::VectorXd zero;  // q̈ = 0 for the drifts J̇ q̇
+  // The Python robot's pinocchio.Data, given the step's kinematics after each update
+  // (Robot::share_data), or nullptr.
+  pinocchio::Data* shared = nullptr;
 };
 
 }  // namespace qpik

@@ -17,6 +17,7 @@ void Trajectory::eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const {
   o.setZero();
   v.setZero();
   switch (kind) {
+    case Kind::callback: call(t, o.data(), v.data()); return;
     case Kind::none:
     case Kind::hold: return;
     case Kind::offset:
@@ -66,6 +67,10 @@ void Trajectory::phase(double t, double& phi, double& rate, double& rate_dot) co
 
 void Trajectory::acceleration(double t, Eigen::Ref<Vec> a) const {
   a.setZero();
+  if (kind == Kind::callback) {
+    call_acceleration(t, a.data());
+    return;
+  }
   if (kind == Kind::circle) {
     double phi, rate, rate_dot;
     phase(t, phi, rate, rate_dot);
@@ -116,14 +121,15 @@ double Task::error_scale() const {
 void Task::compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                    Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot) {
   evaluate(robot, q, t);
+  const bool own = has_feedforward();
   if (streamed_) {  // the streamed velocity joins (or is) the feedforward
     stream_rows(robot, sv_, false, srow_);
-    if (trajectory.active())
+    if (own)
       ff_ += srow_;
     else
       ff_ = srow_;
   }
-  const bool ff = trajectory.active() || streamed_;
+  const bool ff = own || streamed_;
   const double k = gain * error_scale();
   for (std::size_t i = 0; i < mask_.size(); ++i) {
     const int r = mask_[i];
@@ -143,9 +149,10 @@ void Task::compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
                                 Eigen::Ref<Vec> xdd) {
   evaluate(robot, q, t);
   evaluate_drift(robot, q, v);
+  const bool own = has_feedforward();
   if (streamed_) {
     stream_rows(robot, sv_, false, srow_);
-    if (trajectory.active())
+    if (own)
       ff_ += srow_;
     else
       ff_ = srow_;
@@ -157,8 +164,8 @@ void Task::compute_acceleration(Robot& robot, const Eigen::Ref<const Vec>& q,
     acc_ += (kd * gain * scale) * e_;
   } else {
     acc_ += (kp * scale) * e_;
-    if (trajectory.active() || streamed_) acc_ += kd * ff_;
-    if (trajectory.active()) {
+    if (own || streamed_) acc_ += kd * ff_;
+    if (own) {
       feedforward_acceleration(robot, t);
       acc_ += acc_ff_;
     }
@@ -518,6 +525,34 @@ LinearTask::LinearTask(int nv, const Mat& J, const Vec& pdot)
 void LinearTask::evaluate(const Robot&, const Eigen::Ref<const Vec>&, double) {
   J_ = Jc_;
   e_ = pc_;
+}
+
+// -- CallbackTask ------------------------------------------------------------------------
+CallbackTask::CallbackTask(int full_dim, int nv, double gain_, std::vector<int> mask,
+                           Evaluate evaluate, Drift drift, const double* J, const double* e,
+                           const double* ff, const double* drift_values, const double* acc_ff,
+                           bool feedforward)
+    : Task(full_dim, nv, gain_, std::move(mask)), feedforward(feedforward),
+      evaluate_(std::move(evaluate)), drift_call_(std::move(drift)), J_py_(J), e_py_(e),
+      ff_py_(ff), drift_py_(drift_values), acc_ff_py_(acc_ff) {}
+
+void CallbackTask::evaluate(const Robot&, const Eigen::Ref<const Vec>& q, double t) {
+  t_ = t;
+  evaluate_(q, t);
+  J_ = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+      J_py_, full_dim_, nv_);
+  e_ = Eigen::Map<const Vec>(e_py_, full_dim_);
+  if (feedforward) ff_ = Eigen::Map<const Vec>(ff_py_, full_dim_);
+}
+
+void CallbackTask::evaluate_drift(Robot&, const Eigen::Ref<const Vec>& q,
+                                  const Eigen::Ref<const Vec>& v) {
+  drift_call_(q, v, t_);
+  drift_ = Eigen::Map<const Vec>(drift_py_, full_dim_);
+}
+
+void CallbackTask::feedforward_acceleration(const Robot&, double) {
+  acc_ff_ = Eigen::Map<const Vec>(acc_ff_py_, full_dim_);
 }
 
 }  // namespace qpik

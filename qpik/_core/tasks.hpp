@@ -7,6 +7,7 @@
 #pragma once
 
 #include <array>
+#include <functional>
 
 #include <Eigen/Dense>
 #include <memory>
@@ -18,13 +19,16 @@ namespace qpik {
 
 // Twin of trajectory.py: an offset o(t) in the task's coordinates and its rate ȯ(t).
 struct Trajectory {
-  enum class Kind { none, hold, offset, line, circle, sine };
+  // callback: a Python Trajectory subclass, called back for o(t), ȯ(t) and ö(t).
+  enum class Kind { none, hold, offset, line, circle, sine, callback };
   Kind kind = Kind::none;
   std::vector<int> comps;      // offset, line, circle (two)
   std::vector<double> values;  // offset values, line delta
   // duration: a line's; a circle's smoothstep ramp of its rate (0: none, trajectory.py)
   double duration = 1.0, radius = 0.05, period = 4.0, amplitude = 0.1;
   int component = 0;  // sine
+  std::function<void(double t, double* o, double* v)> call;  // callback
+  std::function<void(double t, double* a)> call_acceleration;
   bool active() const { return kind != Kind::none; }
   void eval(double t, Eigen::Ref<Vec> o, Eigen::Ref<Vec> v) const;
   // ö(t) (Trajectory.acceleration): zero for hold, offset and line.
@@ -52,6 +56,8 @@ class Task {
                             Eigen::Ref<Vec> xdd);
   int dim() const { return static_cast<int>(mask_.size()); }
   int full_dim() const { return full_dim_; }
+  // Whether evaluate() left a feedforward in ff_ (a trajectory's; a Python task's own).
+  virtual bool has_feedforward() const { return trajectory.active(); }
   // min(1, error_limit/‖e‖) over the controlled components (after evaluate).
   double error_scale() const;
   // The target from n values (Task.set_target): a frame task's 4x4 homogeneous matrix
@@ -221,6 +227,38 @@ class LinearTask : public Task {
  private:
   Mat Jc_;
   Vec pc_;
+};
+
+// A task written in Python, a user's Task subclass (engine.py): each step calls back its
+// _evaluate (and at acceleration level its drift and trajectory's acceleration), which
+// leave J (full_dim x nv, row-major), e, the trajectory's feedforward and the drift in
+// the Python task's own buffers; the rest — mask, gain, streams, hierarchy — is the
+// compiled step's.
+class CallbackTask : public Task {
+ public:
+  using Evaluate = std::function<void(const Eigen::Ref<const Vec>& q, double t)>;
+  using Drift = std::function<void(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v,
+                                   double t)>;
+  // J, e, ff, drift, acc_ff: the buffers the callbacks fill (they stay the Python
+  // task's, kept alive by the bindings); feedforward: whether ff and acc_ff are used.
+  CallbackTask(int full_dim, int nv, double gain, std::vector<int> mask, Evaluate evaluate,
+               Drift drift, const double* J, const double* e, const double* ff,
+               const double* drift_values, const double* acc_ff, bool feedforward);
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+  bool has_feedforward() const override { return feedforward; }
+  // Whether the Python task follows a trajectory (its _evaluate then fills ff).
+  bool feedforward;
+
+ protected:
+  void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
+                      const Eigen::Ref<const Vec>& v) override;
+  void feedforward_acceleration(const Robot& robot, double t) override;
+
+ private:
+  Evaluate evaluate_;
+  Drift drift_call_;
+  const double *J_py_, *e_py_, *ff_py_, *drift_py_, *acc_ff_py_;
+  double t_ = 0.0;
 };
 
 }  // namespace qpik
