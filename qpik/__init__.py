@@ -43,6 +43,7 @@ from .robot import Robot as Robot
 from .robot import list_robots as list_robots
 from .robot import load_robot as load_robot
 from .solution import Solution as Solution
+from .status import Status as Status
 from .support import SupportPolygon as SupportPolygon
 from .taskfile import Scenario as Scenario
 from .taskfile import load_task_file as load_task_file

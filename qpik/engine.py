@@ -30,6 +30,7 @@ import numpy as np
 from .acceleration import check_gains
 from .collision import GJK_TOLERANCE, CollisionAvoidance
 from .errors import QpikError
+from .hierarchy import DEFAULTS
 from .solution import CompiledSolution, held_elsewhere
 from .tasks import (
     BaseVelocityTask,
@@ -55,9 +56,7 @@ if TYPE_CHECKING:
 
 ENGINES = ("auto", "compiled", "reference")
 #: Hierarchy parameters both engines take; every other option is a backend setting.
-HIERARCHY_OPTIONS = ("damping", "threshold", "regularization", "rank_tol", "tikhonov")
-_DEFAULTS = {"damping": 1e-2, "threshold": 1e-3, "regularization": 1e-10,
-             "rank_tol": 1e-9, "tikhonov": 0.0}
+HIERARCHY_OPTIONS = tuple(DEFAULTS)
 BUILTIN_TASKS = (PoseTask, PositionTask, OrientationTask, ElbowTask, PostureTask,
                  SwivelTask, JointLimitAvoidance, Manipulability, LinearTask, ContactTask,
                  CenterOfMassTask, BaseVelocityTask)
@@ -201,7 +200,7 @@ class CompiledStep:
         params = mod.HierarchyParams()
         params.nullspace = c.method == "nullspace"
         for key in HIERARCHY_OPTIONS:
-            setattr(params, key, float(c.options.get(key, _DEFAULTS[key])))
+            setattr(params, key, float(c.options.get(key, DEFAULTS[key])))
         params.step_damping = c.step_damping()  # (as Controller._build)
         accel = np.zeros(0) if c.accel_max is None else c.accel_max
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,

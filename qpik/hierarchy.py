@@ -39,6 +39,10 @@ from .qp import LEAST_SQUARES, OPTIMAL, RANGE_TOL, SINGULAR, ActiveBounds
 from .subspace import Curved, LevelSolver, SubspaceQP, full_space
 
 METHODS = ("qp", "nullspace")
+#: The hierarchy's settings and their defaults, the one place both engines read them from
+#: (the compiled HierarchyParams' are held to these by tests/test_constants.py).
+DEFAULTS = {"damping": 1e-2, "threshold": 1e-3, "regularization": 1e-10, "rank_tol": 1e-9,
+            "tikhonov": 0.0}
 NO_INEQUALITIES = ("method='nullspace' has no inequalities (collision avoidance is one): "
                    "use method='qp', whose cascade keeps them at their priority")
 
@@ -83,9 +87,11 @@ class Hierarchy:
 
     def __init__(self, n: int, dims: Sequence[int], W: Any = None, method: str = "qp",
                  solver: str | None = None, fallback: Sequence[str] = (),
-                 damping: float = 1e-2, threshold: float = 1e-3,
-                 regularization: float = 1e-10, rank_tol: float = 1e-9,
-                 tikhonov: float = 0.0, step_damping: float = 0.0,
+                 damping: float = DEFAULTS["damping"],
+                 threshold: float = DEFAULTS["threshold"],
+                 regularization: float = DEFAULTS["regularization"],
+                 rank_tol: float = DEFAULTS["rank_tol"],
+                 tikhonov: float = DEFAULTS["tikhonov"], step_damping: float = 0.0,
                  curved: Sequence[Any] | None = None, **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")

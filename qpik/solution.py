@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from .checks import Array
 from .hierarchy import HierarchyResult
-from .progress import STALLED
+from .status import Status
 
 if TYPE_CHECKING:
     from .engine import CompiledStep
@@ -65,6 +65,8 @@ class Solution:
     def __post_init__(self) -> None:
         if not self.solve_status:
             self.solve_status = self.status
+        self.status, self.solve_status = Status(self.status), Status(self.solve_status)
+        self.level_status = [Status(s) for s in self.level_status]
 
     @property
     def active_lower(self) -> Array:
@@ -115,8 +117,8 @@ def _acceleration(name: str):
 #: How each field of a compiled step's Solution is read off its source (the compiled
 #: controller, or its ResultSnapshot once the next step has run).
 _READERS: dict[str, Any] = {
-    "status": lambda s: STALLED if s.stalled else s._source.status,
-    "solve_status": lambda s: s._source.status,
+    "status": lambda s: Status.STALLED if s.stalled else Status(s._source.status),
+    "solve_status": lambda s: Status(s._source.status),
     "alpha": lambda s: s._source.alpha,
     "residuals": lambda s: list(s._source.residuals),
     "solve_time": lambda s: s._source.timing.solve,
@@ -124,7 +126,7 @@ _READERS: dict[str, Any] = {
     "method_used": lambda s: s._source.method_used,
     "solver": lambda s: s._source.solver,
     "message": lambda s: s._source.message,
-    "level_status": lambda s: list(s._source.level_status),
+    "level_status": lambda s: [Status(x) for x in s._source.level_status],
     "hierarchy": _hierarchy,
     "engine": lambda s: "compiled",
     "stalled": _stalled,

@@ -132,6 +132,41 @@ qpik::Trajectory trajectory(const std::string& kind, const std::vector<int>& com
 NB_MODULE(_compiled, m) {
   m.attr("pinocchio_version") = QPIK_PINOCCHIO_VERSION;
   m.attr("COMPILED_QP") = qpik::COMPILED_QP;
+  // The constants both engines must share, by their Python names (tests/test_constants.py
+  // holds every one to its twin in qpik/*.py), and the statuses of the C++ enum.
+  {
+    nb::dict k;
+    k["singular.SIGMA0_RATIO"] = qpik::SIGMA0_RATIO;
+    k["singular.STOP_RATIO"] = qpik::STOP_RATIO;
+    k["singular.FREEZE_RATIO"] = qpik::FREEZE_RATIO;
+    k["singular.ROW_TOL"] = qpik::ROW_TOL;
+    k["singular.GAMMA_SKIP"] = qpik::GAMMA_SKIP;
+    k["subspace.RELAX"] = qpik::RELAX;
+    k["subspace.NULL_WEIGHT"] = qpik::NULL_WEIGHT;
+    k["subspace.ROW_SLACK"] = qpik::ROW_SLACK;
+    k["subspace.INEQUALITY_MOTION_WEIGHT"] = qpik::INEQUALITY_MOTION_WEIGHT;
+    k["qp.ALPHA_MIN"] = qpik::ALPHA_MIN;
+    k["qp.ALPHA_TOL"] = qpik::ALPHA_TOL;
+    k["qp.ALPHA_EPS"] = qpik::ALPHA_EPS;
+    k["qp.RANGE_TOL"] = qpik::RANGE_TOL;
+    k["qp.ALPHA_BLEND"] = qpik::ALPHA_BLEND;
+    k["qp.ALPHA_EPS_DAMPED"] = qpik::ALPHA_EPS_DAMPED;
+    k["progress.STALL_WINDOW"] = qpik::STALL_WINDOW;
+    k["progress.STALL_PROGRESS"] = qpik::STALL_PROGRESS;
+    k["progress.BLOCKED_SHARE"] = qpik::BLOCKED_SHARE;
+    const qpik::HierarchyParams defaults;
+    k["hierarchy.DEFAULTS.damping"] = defaults.damping;
+    k["hierarchy.DEFAULTS.threshold"] = defaults.threshold;
+    k["hierarchy.DEFAULTS.regularization"] = defaults.regularization;
+    k["hierarchy.DEFAULTS.rank_tol"] = defaults.rank_tol;
+    k["hierarchy.DEFAULTS.tikhonov"] = defaults.tikhonov;
+    m.attr("CONSTANTS") = k;
+    nb::list statuses;
+    for (auto st : {qpik::Status::optimal, qpik::Status::scaled, qpik::Status::least_squares,
+                    qpik::Status::failed, qpik::Status::singular, qpik::Status::relaxed})
+      statuses.append(qpik::status_name(st));
+    m.attr("STATUSES") = statuses;
+  }
   // The step's QP solver on its own (tests hold it to the Python backends).
   m.def("dual_qp", [](const qpik::Mat& H, const qpik::Vec& g, const qpik::Mat& C,
                       const qpik::Vec& c0, int max_iterations) {
