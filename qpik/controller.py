@@ -42,7 +42,7 @@ from .tasks.base import Task
 #: Keywords of Controller() besides the QP backend's settings.
 _CONTROLLER_KEYWORDS = ("robot", "dt", "W", "solver", "limits", "method", "limit_gain",
                         "margin", "fallback", "engine", "accel_max", "curvature",
-                        "level", "torque_limits", "null_damping",
+                        "level", "torque_limits", "null_damping", "closed_form",
                         *engine_mod.HIERARCHY_OPTIONS)
 
 

@@ -344,9 +344,13 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     if json_out or not viz:
         print(json.dumps(metrics))
     else:
+        from .cli.scenario import format_residuals
+
         print(f"{metrics['steps']} steps: hand drift max {metrics['ee_position_drift_max_m']:.2g}"
               f" m, elbow travel {metrics['elbow_travel_m']:.3f} m, joint-limit violations "
-              f"{metrics['joint_limit_violations']}, statuses {metrics['status_counts']}",
+              f"{metrics['joint_limit_violations']}, statuses {metrics['status_counts']}, "
+              "level residuals median / max: "
+              f"{format_residuals(metrics['level_residuals'], scenario.level_names)}",
               flush=True)
     return 0
 

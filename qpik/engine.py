@@ -138,6 +138,9 @@ def why_not(controller: Controller) -> str | None:
         reason = task_reason(entry.task)
         if reason:
             return reason
+    if controller.options.get("closed_form", True) is False:
+        return ("closed_form=False sends every step through a QP backend of the "
+                "reference engine (a check of its QP path)")
     if controller.robot.urdf_xml is None:
         return f"robot {controller.robot.name!r} was not built from a URDF"
     try:

@@ -82,7 +82,9 @@ class Hierarchy:
     the only one). ``curved`` (per level: a boolean mask of its rows, or None for all)
     marks the rows whose task map is curved, the only ones whose near-singular
     directions the step damping acts on (:func:`qpik.singular.curved_damping`; a
-    posture's rows are not). Other keywords are backend settings.
+    posture's rows are not). ``closed_form=False`` sends every step through its QP,
+    even where the closed form is inside the bounds (to check a backend and the QP path
+    against the closed form). Other keywords are backend settings.
     """
 
     def __init__(self, n: int, dims: Sequence[int], W: Any = None, method: str = "qp",
@@ -92,14 +94,16 @@ class Hierarchy:
                  regularization: float = DEFAULTS["regularization"],
                  rank_tol: float = DEFAULTS["rank_tol"],
                  tikhonov: float = DEFAULTS["tikhonov"], step_damping: float = 0.0,
-                 curved: Sequence[Any] | None = None, **options: Any) -> None:
+                 curved: Sequence[Any] | None = None, closed_form: bool = True,
+                 **options: Any) -> None:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         from .backends import check_options
 
         check_options(solver, options, ("n", "dims", "W", "method", "solver", "fallback",
                                         "damping", "threshold", "regularization", "rank_tol",
-                                        "tikhonov", "step_damping", "curved"),
+                                        "tikhonov", "step_damping", "curved",
+                                        "closed_form"),
                       "Hierarchy()")
         for name, value in (("damping", damping), ("threshold", threshold),
                             ("regularization", regularization), ("rank_tol", rank_tol),
@@ -127,6 +131,12 @@ class Hierarchy:
         self.Z0 = full_space(self.W, n)
         self.cascade = Cascade(n, dims, self.W, solver, fallback, options, self.rank_tol,
                                self.regularization, self.tikhonov, self.step_damping)
+        if not isinstance(closed_form, bool):
+            raise ValueError(f"closed_form must be True or False, got {closed_form!r}")
+        self.closed_form = closed_form
+        self.cascade.qp.closed_form = closed_form
+        if self.cascade.vqp is not None:
+            self.cascade.vqp._qp.closed_form = closed_form
         # The certificate's least-squares steps are the cascade's (same floor μ).
         self._ls = LevelSolver(n, self.W, SubspaceQP(n), self.regularization, self.rank_tol,
                                self.tikhonov, self.step_damping)
@@ -224,7 +234,7 @@ class Hierarchy:
             return self._cascade(lv, weighted, lo, up, t0,
                                  "qp (the nullspace solution left the bounds)", inequalities,
                                  curved)
-        if not self._bounds_were_active:
+        if self.closed_form and not self._bounds_were_active:
             # Optimality certificate: the cascade's unconstrained answer, if it lies inside
             # the bounds, is the cascade's optimum too. Skipped while bounds keep being
             # active.

@@ -242,7 +242,7 @@ class VelocityQP:
             if float(np.linalg.norm(J @ x_p - p)) > RANGE_TOL * max(
                     1.0, float(np.abs(p).max(initial=0.0))):  # ṗ outside the range of J
                 return self._gap(self._least_squares(J, p, lo, up), dec)
-        if self._qp.inside(x_p, lo, up):
+        if self._qp.shortcut(x_p, lo, up):
             out = Level0(x_p, Z, OPTIMAL, 1.0, "closed form")
         else:
             y2 = float(coef @ coef)  # ‖x_p‖²_W

@@ -59,6 +59,7 @@ class Monitor:
         self.rot_drift = 0.0
         self.last_pos_drift = 0.0
         self.status = Counter()
+        self.residuals: list[list[float]] = []
         self.violations = 0
         self.elbow_travel = 0.0
         self._elbow_prev = None
@@ -102,6 +103,7 @@ class Monitor:
         r = self.robot
         self.steps += 1
         self.status[sol.status] += 1
+        self.residuals.append(sol.residuals)
         self.last_status = sol.status
         self.q_last = q_next
         self.stalled_now = sol.stalled
@@ -163,6 +165,16 @@ class Monitor:
                        "can follow)")
         return out
 
+    def level_residuals(self) -> list[dict[str, float]]:
+        """Each level's residual ‖J_k qdot − ṗ_k‖ over the run, its median and maximum:
+        what the level was asked for and not given at every step, where the final
+        errors read one instant only."""
+        if not self.residuals:
+            return []
+        r = np.asarray(self.residuals, dtype=float)
+        return [{"median": float(np.median(r[:, k])), "max": float(r[:, k].max())}
+                for k in range(r.shape[1])]
+
     def final_errors(self) -> dict[str, dict[str, float]]:
         """Each task's error at the last configuration, by task name (see
         :func:`task_errors`)."""
@@ -205,6 +217,7 @@ class Monitor:
             "status_counts": dict(self.status),
             "final_status": self.last_status,
             "final_errors": self.final_errors(),
+            "level_residuals": self.level_residuals(),
             "stalled_since_s": dict(self.stalled_since),
             "stalled_at_end": list(self.stalled_now),
             "joint_travel_rad": [round(float(v), 6) for v in self.joint_travel],

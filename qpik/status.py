@@ -33,5 +33,9 @@ class Status(str, enum.Enum):
     def __str__(self) -> str:
         return self.value
 
+    def __repr__(self) -> str:
+        # printed inside lists and dicts (level_status, status counts) as the string it is
+        return repr(self.value)
+
     def __format__(self, spec: str) -> str:
         return format(self.value, spec)

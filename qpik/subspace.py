@@ -141,6 +141,9 @@ class SubspaceQP:
         self.solver, self.fallback = solver, tuple(fallback)
         self.options = options or {}
         self.direct = direct
+        #: False: every step goes through its QP, even where the closed form is inside
+        #: the bounds (a check of the QP path against the closed form; Hierarchy()).
+        self.closed_form = True
         from .backends import available_solvers as have
 
         for name in (solver, *self.fallback):
@@ -170,6 +173,11 @@ class SubspaceQP:
             return True
         G, h = self.rows
         return bool((G @ x <= h + ROW_SLACK * np.maximum(1.0, np.abs(h))).all())
+
+    def shortcut(self, x: Array, lo: Array, up: Array) -> bool:
+        """Whether the closed-form point x stands: inside the bounds and the rows, and
+        the closed form not turned off."""
+        return self.closed_form and self.inside(x, lo, up)
 
     def exact(self, name: str) -> bool:
         """Whether the backend called ``name`` is an exact (active-set) one."""
@@ -280,7 +288,7 @@ class LevelSolver:
         gamma = step_freeze(sigma_gap, step.r_norm, self.step_damping, Z, x, lo, up)
         if gamma < GAMMA_SKIP:  # frozen: the higher levels' answer stands
             return Step(x, step.Z, status, "none", sigma_gap=gap)
-        if self.qp.inside(step.x, lo, up):
+        if self.qp.shortcut(step.x, lo, up):
             return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
                         sigma_gap=gap)
         B, h, g = step.qp
@@ -298,10 +306,13 @@ class LevelSolver:
         """Make the rows G x <= h hold from here down, as well as the levels above and the
         bounds allow: (the new point, the rows' right-hand side from now on, status,
         backend). Where x̄ satisfies them they are kept as they are (status "optimal").
-        Otherwise the point moves within x̄ + Z c to the smallest violation,
-        min ‖w‖² + ε‖c‖² s.t. G (x̄ + Z c) − w <= h (a moving obstacle nearer than d_s
-        pushes the arm away), and the rows are kept at the violation reached: h + w*
-        (status "relaxed" where w* > 0, "optimal" where the push restored them)."""
+        Otherwise the point moves within x̄ + Z c, lexicographically: the violation first,
+        then the least motion. Where some c makes the rows hold, the least such motion
+        min ‖c‖² s.t. G (x̄ + Z c) <= h (status "optimal": a moving obstacle nearer than
+        d_s pushes the arm back to d_s); else the smallest violation
+        min ‖w‖² + ε‖c‖² s.t. G (x̄ + Z c) − w <= h, and the rows are kept at the
+        violation reached, h + w* (status "relaxed": the levels above and the bounds do
+        not let them hold)."""
         viol = G @ x - h
         tol = ROW_SLACK * np.maximum(1.0, np.abs(h))
         # Any violation, however small, is pushed back: the push is then continuous in x̄
@@ -310,24 +321,32 @@ class LevelSolver:
         if (viol <= 0.0).all():
             return x, h, "optimal", "none"
         d, m = Z.shape[1], h.size
-        H = np.diag(np.concatenate([np.full(d, INEQUALITY_MOTION_WEIGHT), np.ones(m)]))
-        B = np.hstack([Z, np.zeros((self.n, m))])
         higher = self.qp.rows
+        held = 0 if higher is None else higher[1].size
+        # rows: the bounds on x̄ + Z c, the own rows, then the higher rows (last: held
+        # where x̄ is, SubspaceQP.solve); this QP stacks them itself
+        Bs, xs = [Z, G @ Z], [x, G @ x]
+        los, ups = [lo, np.full(m, -np.inf)], [up, h]
+        if higher is not None:
+            Gh, hh = higher
+            Bs.append(Gh @ Z)
+            xs.append(Gh @ x)
+            los.append(np.full(held, -np.inf))
+            ups.append(hh)
+        B, xb = np.vstack(Bs), np.concatenate(xs)
+        lb, ub = np.concatenate(los), np.concatenate(ups)
         try:
-            self.qp.rows = None  # this QP stacks the rows itself (with the slack columns)
-            Bs = [B, np.hstack([G @ Z, -np.eye(m)])]
-            xs = [x, G @ x]
-            los = [lo, np.full(m, -np.inf)]
-            ups = [up, h]
-            if higher is not None:  # last: held where x̄ is (SubspaceQP.solve)
-                Gh, hh = higher
-                Bs.append(np.hstack([Gh @ Z, np.zeros((hh.size, m))]))
-                xs.append(Gh @ x)
-                los.append(np.full(hh.size, -np.inf))
-                ups.append(hh)
-            z, name = self.qp.solve(H, np.zeros(d + m), np.vstack(Bs), np.concatenate(xs),
-                                    np.concatenate(los), np.concatenate(ups),
-                                    inequality_rows=0 if higher is None else hh.size)
+            self.qp.rows = None
+            try:
+                z, name = self.qp.solve(np.eye(d), np.zeros(d), B, xb, lb, ub,
+                                        inequality_rows=held)
+            except SolverError:  # no motion makes them hold: the smallest violation
+                slack = np.zeros((B.shape[0], m))
+                slack[self.n:self.n + m] = -np.eye(m)
+                H = np.diag(np.concatenate([np.full(d, INEQUALITY_MOTION_WEIGHT),
+                                            np.ones(m)]))
+                z, name = self.qp.solve(H, np.zeros(d + m), np.hstack([B, slack]), xb, lb,
+                                        ub, inequality_rows=held)
         except SolverError as exc:
             return x, np.maximum(h, viol + h), "failed", exc.solver
         finally:
@@ -348,7 +367,7 @@ class LevelSolver:
         if gamma < GAMMA_SKIP:
             return Step(x, Z[:, :0], "optimal", "none")
         x_new = x - Z @ g
-        if self.qp.inside(x_new, lo, up):
+        if self.qp.shortcut(x_new, lo, up):
             return Step(x + gamma * (x_new - x), Z[:, :0], "optimal", "closed form")
         try:
             c, name = self.qp.solve(np.eye(d), g, Z, x, lo, up)

@@ -2,8 +2,9 @@
 
 Debian's chromium at /usr/bin/chromium (never ``playwright install``), the flags of
 shared/notes/meshcat.md, a fresh profile per launch (Playwright's own). Where Chromium
-or Playwright is missing the browser tests skip with instructions — unless QPIK_REQUIRE_BROWSER=1
-(set by .ci/run), which turns the skip into a failure.
+or Playwright is missing the browser tests skip with instructions — unless
+QPIK_REQUIRE_BROWSER is set (.ci/run sets it), which turns the skip into a failure
+(tests/optional.py).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import sys
 import threading
 
 import numpy as np
-import pytest
+from optional import unavailable
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -35,10 +36,7 @@ def require_browser() -> None:
     except ImportError:
         missing.append("playwright")
     if missing:
-        msg = f"browser tests need {', '.join(missing)}: {HOW}"
-        if os.environ.get("QPIK_REQUIRE_BROWSER") == "1":
-            pytest.fail(msg + " (QPIK_REQUIRE_BROWSER=1: not skipping)")
-        pytest.skip(msg)
+        unavailable("QPIK_REQUIRE_BROWSER", f"browser tests need {', '.join(missing)}: {HOW}")
 
 
 class Browser:
@@ -126,6 +124,23 @@ def open_page(browser, url):
     page.wait_for_function("() => window.qpikDashboard && qpikDashboard.received > 5",
                            timeout=60000)
     return page
+
+
+#: Resolves after two animation frames: the frame that was pending is drawn.
+DRAWN_JS = "() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))"
+
+
+def wait_drawn(page) -> None:
+    """Wait until the renderer has drawn what the scene holds now (two animation frames:
+    an event, not a fixed wait)."""
+    page.evaluate(DRAWN_JS)
+
+
+def wait_messages(page, n: int, timeout: float = 60000) -> None:
+    """Wait for n more telemetry messages (the page's own count): an event, where a fixed
+    wait would depend on the machine's load."""
+    n0 = page.evaluate("() => qpikDashboard.received")
+    page.wait_for_function(f"() => qpikDashboard.received >= {n0 + n}", timeout=timeout)
 
 
 def state(page, key):

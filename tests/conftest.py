@@ -42,3 +42,22 @@ def browser():
     b = Browser()
     yield b
     b.close()
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """Say at the end of every run which tests were skipped for want of a tool the test
+    command cannot install, and how to run them (tests/optional.py)."""
+    from optional import group
+
+    counts: dict[tuple[str, str], int] = {}
+    for rep in terminalreporter.stats.get("skipped", []):
+        longrepr = rep.longrepr
+        reason = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+        found = group(reason)
+        if found:
+            counts[found] = counts.get(found, 0) + 1
+    if not counts:
+        return
+    terminalreporter.section("optional tests skipped")
+    for (var, msg), n in sorted(counts.items()):
+        terminalreporter.write_line(f"{n} skipped: {msg} ({var}=1 makes this a failure)")

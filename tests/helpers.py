@@ -3,7 +3,7 @@
 import os
 
 import numpy as np
-import pytest
+from optional import unavailable
 
 from qpik.bench import peers
 
@@ -19,16 +19,34 @@ def random_problem(rng: np.random.Generator, m: int = 6, n: int = 7):
     return J, W, rng.standard_normal(m)
 
 
+def lexicographic(levels, W, lo, up, solver="piqp"):
+    """The strict-priority answer written from the definition, independently of qpik's
+    cascade: a sequence of QPs through qpsolvers. Level k minimises ‖J_k x − ṗ_k‖²
+    within the bounds while every higher level keeps its optimal value; since J_j x is
+    the same at every optimum of level j (its objective is strictly convex in J_j x),
+    keeping the value is the equality J_j x = J_j x_j*. The W-smallest point of what is
+    left decides the rest (eq. 3-49). None when a QP fails."""
+    import qpsolvers
+
+    n = lo.size
+    A, b = np.zeros((0, n)), np.zeros(0)
+    for J, p in levels:
+        x = qpsolvers.solve_qp(J.T @ J, -J.T @ p, A=A if b.size else None,
+                               b=b if b.size else None, lb=lo, ub=up, solver=solver)
+        if x is None:
+            return None
+        A, b = np.vstack([A, J]), np.concatenate([b, J @ x])
+    return qpsolvers.solve_qp(W, np.zeros(n), A=A, b=b, lb=lo, ub=up, solver=solver)
+
+
 def w_norm(x, W):
     return float(x @ (W * x if W.ndim == 1 else W @ x))
 
 
 def _not_here(msg: str) -> None:
-    """Skip with ``msg`` (how to install), or fail under QPIK_REQUIRE_PEERS=1, set by
-    .ci/run, which installs every peer."""
-    if os.environ.get("QPIK_REQUIRE_PEERS") == "1":
-        pytest.fail(msg + " (QPIK_REQUIRE_PEERS=1: not skipping)")
-    pytest.skip(msg)
+    """Skip with ``msg`` (how to install), or fail under QPIK_REQUIRE_PEERS, set by
+    .ci/run, which installs every peer (tests/optional.py)."""
+    unavailable("QPIK_REQUIRE_PEERS", msg)
 
 
 def require_peers():

@@ -115,7 +115,10 @@ def test_straight_arm_is_a_status_not_a_crash():
     c.add_task(PoseTask(gain=100.0), 0)
     c.add_task(SwivelTask(gain=10.0), 1)  # the swivel angle is undefined when straight
     sol = c.solve(np.zeros(7))
-    assert np.all(np.isfinite(sol.qdot)) and sol.status in ("optimal", "failed")
+    # The swivel's row is zero there (elbow.py reports no gradient), so level 1 has
+    # nothing it can change: both levels are solved as asked and a held pose moves nothing.
+    assert sol.status == "optimal" and list(sol.level_status) == ["optimal", "optimal"]
+    np.testing.assert_allclose(sol.qdot, 0.0, atol=1e-12)
 
 
 def test_task_file_that_is_a_directory_or_has_bad_types(tmp_path):

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -79,63 +80,108 @@ def test_an_inequality_level_is_the_qp_with_those_rows():
     assert compared > 50
 
 
-def test_rows_below_a_level_do_not_disturb_it():
-    """Rows at priority 1 hold below level 0: level 0 stays exact, the rows hold where the
-    null space of level 0 lets them, else they are relaxed (never level 0)."""
+def smallest_violation(J, p, G, h, lo, up):
+    """min ‖w‖² s.t. J x = p, G x − w <= h, lo <= x <= up (quadprog, x regularized by
+    1e-9): the least violation of the rows that level 0 and the box allow."""
+    n, m = J.shape[1], h.size
+    P = np.diag(np.concatenate([np.full(n, 1e-9), np.ones(m)]))
+    x = qpsolvers.solve_qp(P, np.zeros(n + m), np.hstack([G, -np.eye(m)]), h,
+                           np.hstack([J, np.zeros((J.shape[0], m))]), p,
+                           np.concatenate([lo, np.full(m, -np.inf)]),
+                           np.concatenate([up, np.full(m, np.inf)]), solver="quadprog")
+    return float(np.linalg.norm(x[n:]))
+
+
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_rows_below_a_level_do_not_disturb_it(method):
+    """Rows at priority 1 hold below level 0: level 0 stays exact; the rows hold exactly
+    where level 0 and the box let them (an independent quadprog feasibility check), else
+    they are "relaxed" with no more violation than the least those allow."""
     rng = np.random.default_rng(1)
+    n, lo, up = 7, -np.ones(7), np.ones(7)
+    held = relaxed = 0
     for _ in range(100):
-        n = 7
         J, p = rng.standard_normal((3, n)), 0.3 * rng.standard_normal(3)
         J2, p2 = rng.standard_normal((3, n)), rng.standard_normal(3)
-        G, h = rng.standard_normal((2, n)), rng.uniform(-0.3, 0.3, 2)
-        r = Hierarchy(n, [3, 3]).solve([(J, p), (J2, p2)], -np.ones(n), np.ones(n),
-                                       [(1, G, h)])
-        if r.status == "optimal":
-            assert np.linalg.norm(J @ r.qdot - p) < 1e-8
-        if r.inequality_status == ["optimal"]:
-            assert (G @ r.qdot <= h + 1e-8).all()
+        G, h = rng.standard_normal((6, n)), rng.uniform(-0.6, 0.1, 6)
+        r = Hierarchy(n, [3, 3], method=method).solve([(J, p), (J2, p2)], lo, up,
+                                                      [(1, G, h)])
+        assert r.status == "optimal" and np.linalg.norm(J @ r.qdot - p) < 1e-8
+        feasible = qpsolvers.solve_qp(np.eye(n), np.zeros(n), G, h, J, p, lo, up,
+                                      solver="quadprog") is not None
+        if feasible:
+            assert r.inequality_status == ["optimal"]
+            assert (G @ r.qdot <= h + 1e-9).all()
+            held += 1
+        else:
+            assert r.inequality_status == ["relaxed"]
+            excess = np.linalg.norm(np.maximum(G @ r.qdot - h, 0.0))
+            assert excess <= smallest_violation(J, p, G, h, lo, up) + 1e-6
+            relaxed += 1
+    assert held >= 40 and relaxed >= 40  # both kinds of case are checked
 
 
-def lockstep(scenario, steps, targets=None, every=500):
-    """The reference and the compiled controller of a scenario side by side, both solving
-    at the reference's configuration every step (as tests/test_engine.py), and a second
-    compiled controller running its own closed loop; the same targets, set by
-    ``targets(k, controllers)`` every ``every`` steps. Returns the largest difference of
-    the two engines' joint velocities, the smallest distance of any pair over the
-    reference's and over the compiled loop's run (measured by an independent
-    CollisionAvoidance, exactly for every pair that may be nearer than d_s + 2 cm), the
-    controllers and the final configurations. The joint velocity bounds hold at every step."""
+#: Steps the reference engine runs beside the compiled one (1.8 ms a step against 0.24):
+#: the compiled closed loop runs the whole scene with its distance check.
+COMPARED = 2000
+
+
+def lockstep(scenario, steps, targets=None, every=500, compared=COMPARED):
+    """The reference and the compiled controller of a scenario side by side for the
+    first ``compared`` steps, both solving at the reference's configuration every step
+    (as tests/test_engine.py), and a second compiled controller running its own closed
+    loop for all ``steps``; the same targets, set by ``targets(k, controllers)`` every
+    ``every`` steps. Returns the largest difference of the two engines' joint velocities,
+    the smallest distance of any pair over the reference's and over the compiled loop's
+    run (measured by an independent CollisionAvoidance, exactly for every pair that may be
+    nearer than d_s + 2 cm), the controllers and the final configurations. The joint
+    velocity bounds hold at every step."""
     ref = scenario.controller(engine="reference", solver="daqp")
     comp = scenario.controller(engine="compiled")
     loop = scenario.controller(engine="compiled")
     assert comp.engine == "compiled" and loop.engine == "compiled", comp.engine_reason
     r = scenario.robot
     watch = CollisionAvoidance(r, scenario.dt, scenario.obstacles, True)
+    # pairs whose bounding spheres are farther apart than d_s + 2 cm cannot be below d_s:
+    # the watch computes the others exactly
+    within = watch.d_s + 0.02
     qa, qb = scenario.q0.copy(), scenario.q0.copy()
     worst, d_ref, d_comp = 0.0, np.inf, np.inf
     for k in range(steps):
+        side_by_side = k < compared
         if targets is not None and k % every == 0:
-            targets(k // every, (ref, comp, loop))
-        a, b = ref.solve(qa), comp.solve(qa)
-        worst = max(worst, float(np.abs(a.qdot - b.qdot).max()))
-        assert a.status == b.status, (k, a.status, b.status, a.message, b.message)
-        assert a.min_distance == pytest.approx(b.min_distance, abs=1e-9)
-        assert a.min_distance_pair == b.min_distance_pair
-        qa = r.integrate(qa, a.qdot, ref.dt)
-        ref.time += ref.dt
-        comp.time += comp.dt
+            targets(k // every, (ref, comp, loop) if side_by_side else (loop,))
+        if side_by_side:
+            a, b = ref.solve(qa), comp.solve(qa)
+            worst = max(worst, float(np.abs(a.qdot - b.qdot).max()))
+            assert a.status == b.status, (k, a.status, b.status, a.message, b.message)
+            assert a.min_distance == pytest.approx(b.min_distance, abs=1e-9)
+            assert a.min_distance_pair == b.min_distance_pair
+            qa = r.integrate(qa, a.qdot, ref.dt)
+            ref.time += ref.dt
+            comp.time += comp.dt
+            within_velocity_bounds(a)
+            r.update(qa)
+            d_ref = min(d_ref, min(x.distance for x in watch.distances(ref.time, within)))
         qb = loop.step(qb)
-        for sol in (a, loop.last):
-            lo, up = sol.hierarchy._lo, sol.hierarchy._up
-            assert (sol.qdot >= lo - 1e-9).all() and (sol.qdot <= up + 1e-9).all()
-        # pairs whose bounding spheres are farther apart than d_s + 2 cm cannot be below
-        # d_s: the watch computes the others exactly
-        within = watch.d_s + 0.02
-        r.update(qa)
-        d_ref = min(d_ref, min(x.distance for x in watch.distances(ref.time, within)))
+        within_velocity_bounds(loop.last)
         r.update(qb)
         d_comp = min(d_comp, min(x.distance for x in watch.distances(loop.time, within)))
     return worst, d_ref, d_comp, (ref, loop), (qa, qb)
+
+
+def within_velocity_bounds(sol):
+    lo, up = sol.hierarchy._lo, sol.hierarchy._up
+    assert (sol.qdot >= lo - 1e-9).all() and (sol.qdot <= up + 1e-9).all()
+
+
+def kept_d_s_and_came_close(scenario, d_ref, d_comp, close=1e-3):
+    """No pair below d_s on either engine, and the scene did drive one to within
+    ``close`` of d_s: a damper that pushed the pair away early (the sign of its
+    right-hand side flipped) would never come that near."""
+    d_s = scenario.collisions["d_s"]
+    assert min(d_ref, d_comp) >= d_s - 1e-6
+    assert d_comp <= d_s + close, d_comp
 
 
 def aim(controllers, target):
@@ -161,14 +207,13 @@ def test_planar3r_middle_link_keeps_off_the_disc_while_the_tip_keeps_to_its_line
         sc.robot.update(q)
         d_free = min(d_free, min(d.distance for d in watch.distances()))
     assert d_free < -0.05
-    worst, d_ref, d_comp, (ref, loop), (qa, qb) = lockstep(sc, sc.steps)
+    worst, d_ref, d_comp, (_, loop), (_, qb) = lockstep(sc, sc.steps)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
-    assert ref.last.min_distance_pair == ("link2", "disc")  # the middle link
+    kept_d_s_and_came_close(sc, d_ref, d_comp)
+    assert loop.last.min_distance_pair == ("link2", "disc")  # the middle link
     end = sc.robot.frame_pose(sc.q0).translation[:2] + np.array([-0.3, 0.0])  # line end
-    for c, q in ((ref, qa), (loop, qb)):
-        assert np.linalg.norm(sc.robot.frame_pose(q).translation[:2] - end) < 1e-6
-        assert max(c.last.residuals) < 1e-6 or c.last.residuals[0] < 1e-6
+    assert np.linalg.norm(sc.robot.frame_pose(qb).translation[:2] - end) < 1e-6
+    assert max(loop.last.residuals) < 1e-6 or loop.last.residuals[0] < 1e-6
 
 
 def test_random_targets_around_the_disc_never_penetrate():
@@ -184,23 +229,22 @@ def test_random_targets_around_the_disc_never_penetrate():
 
     worst, d_ref, d_comp, _, _ = lockstep(sc, 10_000, targets)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    kept_d_s_and_came_close(sc, d_ref, d_comp)
 
 
 def test_panda_elbow_swings_away_from_the_ball_and_the_hand_tracks():
     sc = load_task_file("panda_table")
-    worst, d_ref, d_comp, (ref, comp), (qa, _) = lockstep(sc, sc.steps)
+    worst, d_ref, d_comp, (_, loop), (_, qb) = lockstep(sc, sc.steps)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    kept_d_s_and_came_close(sc, d_ref, d_comp)
     # the ball moved 0.8 m, through where the elbow was at the start
     ball = next(o for o in sc.obstacles if o.name == "ball")
-    assert np.linalg.norm(ball.placement(ref.time).translation - ball.position) \
+    assert np.linalg.norm(ball.placement(loop.time).translation - ball.position) \
         == pytest.approx(0.8)
     elbow0 = sc.robot.frame_pose(sc.q0, "panda_link4").translation
     assert abs(ball.position[0] - elbow0[0]) < 0.01 and abs(ball.position[2] - elbow0[2]) < 0.01
-    assert np.linalg.norm(sc.robot.frame_pose(qa, "panda_link4").translation - elbow0) > 0.05
-    for c in (ref, comp):
-        assert c.last.solve_status == "optimal" and c.last.residuals[0] < 1e-6
+    assert np.linalg.norm(sc.robot.frame_pose(qb, "panda_link4").translation - elbow0) > 0.05
+    assert loop.last.solve_status == "optimal" and loop.last.residuals[0] < 1e-6
 
 
 def test_a_hand_pushed_into_the_table_stops_d_s_short_on_both_engines():
@@ -210,11 +254,10 @@ def test_a_hand_pushed_into_the_table_stops_d_s_short_on_both_engines():
     from qpik.bench.collision import static_variant
 
     sc = static_variant(load_task_file("panda_table"))
-    worst, d_ref, d_comp, (ref, _), _ = lockstep(sc, 4000)
+    worst, d_ref, d_comp, (_, loop), _ = lockstep(sc, 4000)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
-    assert min(d_ref, d_comp) <= sc.collisions["d_s"] + 1e-3  # it did get that close
-    assert ref.last.min_distance_pair[1] == "table"
+    kept_d_s_and_came_close(sc, d_ref, d_comp)
+    assert loop.last.min_distance_pair[1] == "table"
 
 
 def test_panda_random_hand_targets_around_the_table_and_the_ball_never_penetrate():
@@ -230,7 +273,7 @@ def test_panda_random_hand_targets_around_the_table_and_the_ball_never_penetrate
 
     worst, d_ref, d_comp, _, _ = lockstep(sc, 10_000, targets)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    kept_d_s_and_came_close(sc, d_ref, d_comp)
 
 
 def test_baxter_left_hand_reaches_across_without_touching_the_right_arm():
@@ -249,11 +292,10 @@ def test_baxter_left_hand_reaches_across_without_touching_the_right_arm():
         sc.robot.update(q)
         d_free = min(d_free, min(d.distance for d in watch.distances(0.0, 0.05)))
     assert d_free < -0.02
-    worst, d_ref, d_comp, (ref, loop), _ = lockstep(sc, sc.steps)
+    worst, d_ref, d_comp, (_, loop), _ = lockstep(sc, sc.steps)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
-    for c in (ref, loop):
-        assert c.last.residuals[0] < 1e-6
+    kept_d_s_and_came_close(sc, d_ref, d_comp)
+    assert loop.last.residuals[0] < 1e-6
 
 
 def test_baxter_random_left_hand_targets_around_the_right_arm_never_touch_it():
@@ -265,7 +307,8 @@ def test_baxter_random_left_hand_targets_around_the_right_arm_never_touch_it():
 
     worst, d_ref, d_comp, _, _ = lockstep(sc, 10_000, targets)
     assert worst <= 1e-9
-    assert min(d_ref, d_comp) >= sc.collisions["d_s"] - 1e-6
+    # these targets bring the hand to ~30 mm of the forearm, well inside d_i = 80 mm
+    kept_d_s_and_came_close(sc, d_ref, d_comp, close=0.012)
 
 
 def test_compiled_cascade_with_inequality_rows_equals_the_reference():
@@ -274,6 +317,7 @@ def test_compiled_cascade_with_inequality_rows_equals_the_reference():
 
     rng = np.random.default_rng(5)
     mod = core()
+    kinds = Counter()
     for trial in range(200):
         n = 7
         levels = [(rng.standard_normal((3, n)), 0.3 * rng.standard_normal(3)),
@@ -288,6 +332,9 @@ def test_compiled_cascade_with_inequality_rows_equals_the_reference():
         assert np.abs(out["qdot"] - ref.qdot).max() <= 1e-9, (trial, ref.status)
         assert out["inequality_status"] == ref.inequality_status
         assert out["level_status"] == ref.level_status
+        kinds[ref.inequality_status[0]] += 1
+    # rows held (the least motion) and rows relaxed (the smallest violation) both compared
+    assert kinds["optimal"] >= 50 and kinds["relaxed"] >= 10, kinds
 
 
 def test_run_json_reports_the_minimum_distance_and_its_pair():

@@ -50,21 +50,33 @@ def test_elbow_swings_while_the_hand_holds(method):
 
 
 def test_both_methods_agree_step_by_step():
+    """The QP path (every level through daqp: closed_form=False) against the null-space
+    projections along a loop, on the reference engine."""
     r = robot("panda")
     qs = {}
-    for method in ("qp", "nullspace"):
-        c = Controller(r, 1e-3, method=method, solver="daqp")
+    for method, options in (("qp", {"closed_form": False}), ("nullspace", {})):
+        c = Controller(r, 1e-3, method=method, solver="daqp", engine="reference", **options)
         c.add_task(PoseTask(gain=100.0), 0)
         c.add_task(ElbowTask(gain=5.0).follow(Sine(0.1, 1, 1.0)), 1)
         q = r.home.copy()
         out = []
         for _ in range(300):
             sol = c.solve(q)
+            if method == "qp":
+                assert sol.solver == "daqp", sol.solver
             out.append(sol.qdot.copy())
             q = r.integrate(q, sol.qdot, c.dt)
             c.time += c.dt
         qs[method] = np.array(out)
     np.testing.assert_allclose(qs["qp"], qs["nullspace"], atol=1e-8)
+
+
+def test_closed_form_off_is_a_reference_engine_check():
+    c = Controller(robot("panda"), 1e-3, closed_form=False)
+    c.add_task(PoseTask(gain=1.0), 0)
+    assert c.engine == "reference" and "closed_form=False" in c.engine_reason
+    with pytest.raises(ValueError, match="closed_form must be True or False"):
+        qpik.solve_hierarchy([(np.eye(6, 7), np.zeros(6))], closed_form="no")
 
 
 def test_unreachable_target_gives_a_status_and_bounded_velocity():

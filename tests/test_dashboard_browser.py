@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from browser import open_page, serve, state
+from browser import open_page, serve, state, wait_messages
 
 pytestmark = pytest.mark.browser
 
@@ -26,7 +26,7 @@ def page(browser, demo):
 
 def test_loads_clean_and_stays_on_loopback(page):
     page.wait_for_function("() => window.viewer !== undefined", timeout=30000)
-    page.wait_for_timeout(1000)
+    wait_messages(page, 20)  # 20 telemetry messages drawn without a console error
     assert page.console_errors == []
     hosts = {re.match(r"\w+://([^/]+)", u).group(1) for u in page.requests if "://" in u
              and not u.startswith("data:")}
@@ -34,15 +34,12 @@ def test_loads_clean_and_stays_on_loopback(page):
 
 
 def test_plots_receive_data(page):
-    n0 = page.evaluate("() => qpikDashboard.received")
     step0 = int(page.inner_text("#step").split()[0])
-    page.wait_for_timeout(1000)
-    n1 = page.evaluate("() => qpikDashboard.received")
-    assert n1 - n0 >= 20  # >= 20 Hz
+    wait_messages(page, 20, timeout=5000)  # >= 4 Hz even on a loaded machine (20 Hz here)
     assert int(page.inner_text("#step").split()[0]) > step0
     # the plots hold data that changes: uPlot's canvases are drawn with new series
     qdot_now = state(page, "qdot")
-    page.wait_for_timeout(500)
+    wait_messages(page, 5)
     assert state(page, "qdot") != qdot_now
 
 
@@ -54,7 +51,8 @@ def test_swivel_slider_moves_the_elbow_and_not_the_hand(page):
     elbow0, swivel0 = state(page, "elbow"), state(page, "swivel_deg")
     page.fill("#secondary", "60")  # fires 'input': the slider's command
     page.click("#resume")
-    page.wait_for_timeout(2500)
+    page.wait_for_function(f"() => Math.abs(qpikDashboard.last.swivel_deg - {swivel0 + 60.0})"
+                           " < 2.0", timeout=60000)  # gain 10/s: within 2° after ~0.4 s
     elbow1, swivel1 = state(page, "elbow"), state(page, "swivel_deg")
     moved = sum((a - b) ** 2 for a, b in zip(elbow0, elbow1, strict=True)) ** 0.5
     assert moved > 0.05, (elbow0, elbow1)  # a 60° swing on a ~0.1 m circle
@@ -66,7 +64,7 @@ def test_pause_stops_the_step_counter(page):
     page.click("#pause")
     page.wait_for_function("() => qpikDashboard.last.paused === true", timeout=5000)
     s0 = state(page, "step")
-    page.wait_for_timeout(800)
+    wait_messages(page, 10)  # the telemetry goes on while paused; the steps do not
     assert state(page, "step") == s0
     page.click("#resume")
     page.wait_for_function(f"() => qpikDashboard.last.step > {s0}", timeout=5000)
@@ -82,7 +80,7 @@ def test_malformed_command_shows_an_error_and_changes_nothing(page):
     page.evaluate("() => qpikDashboard.ws.send('garbage')")
     page.wait_for_function("() => qpikDashboard.errors.length > 1", timeout=5000)
     assert "not JSON" in page.inner_text("#message")
-    page.wait_for_timeout(300)
+    wait_messages(page, 3)
     assert state(page, "method") == method
     assert state(page, "status") in ("optimal", "scaled", "least_squares", "singular")
 
@@ -106,12 +104,12 @@ def test_reset_brings_the_page_back_in_step(page):
     page.wait_for_function("() => Math.abs(qpikDashboard.last.secondary_value - 40) < 1e-6 &&"
                            " Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
                            timeout=20000)
-    page.wait_for_timeout(2000)  # the plots fill
+    page.wait_for_function("() => qpikDashboard.t.length >= 40", timeout=60000)  # plots fill
     epoch = state(page, "epoch")
     clicked = time.monotonic()
     page.click("#reset")
     page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=20000)
-    page.wait_for_timeout(1500)
+    wait_messages(page, 10)
     m = page.evaluate("() => qpikDashboard.last")
     # the clock restarted at the reset: no more run time than wall time since the click
     # (on a loaded machine the page may see the new epoch seconds late)
@@ -130,7 +128,7 @@ def test_a_fresh_page_shows_the_running_sine(browser, demo):
     try:
         page.wait_for_function("() => Math.abs(qpikDashboard.last.secondary_value) > 20",
                                timeout=15000)
-        page.wait_for_timeout(200)
+        wait_messages(page, 2)  # the slider follows the telemetry it has just received
         shown, real = secondary_now(page)
         assert abs(shown - real) <= 0.5, (shown, real)  # the slider's step is 0.5°
         assert page.inner_text("#secondary-value") != ""

@@ -7,7 +7,7 @@ the dashboard, the robot is shown and hidden, and the pixels it covers are measu
 
 import numpy as np
 import pytest
-from browser import HAS_NODE_JS, screenshot
+from browser import HAS_NODE_JS, screenshot, wait_drawn
 
 from qpik.dashboard.server import bind
 from qpik.demo import DEMO_FILES, LiveRun, demo_scenario, start_dashboard, swept_configurations
@@ -19,7 +19,7 @@ pytestmark = pytest.mark.browser
 def wait_ready(page, viewer) -> None:
     page.wait_for_function(HAS_NODE_JS, arg=f"meshcat/qpik/ready/{viewer.mark_ready()}",
                            timeout=90000)
-    page.wait_for_timeout(400)  # the frame that has it is drawn
+    wait_drawn(page)  # the frame that has it is drawn
 
 
 @pytest.mark.parametrize("name", list(DEMO_FILES))

@@ -6,11 +6,11 @@ configuration (lockstep: both solve at the reference's q), never with itself.
 
 import numpy as np
 import pytest
+import tomllib
 from conftest import ALL_ROBOTS, robot
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import qpik
 from qpik import engine
 from qpik.controller import Controller
 from qpik.errors import ObstacleError
@@ -56,8 +56,19 @@ def lockstep(make, q0, steps, integrate=True):
     return worst, statuses
 
 
-@pytest.mark.parametrize("name", sorted(shipped_task_files()))
-@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def _has_collisions(path) -> bool:
+    with open(path, "rb") as f:
+        return "collisions" in tomllib.load(f)
+
+
+#: The scenes with collision avoidance: tests/test_collision.py runs them on both engines
+#: in lockstep (and the compiled loop to their end), so they are not run again here.
+COLLISION_SCENES = {n for n, p in shipped_task_files().items() if _has_collisions(p)}
+
+
+@pytest.mark.parametrize("name, method", [
+    (name, method) for name in sorted(shipped_task_files()) for method in ("qp", "nullspace")
+    if not (method == "qp" and name in COLLISION_SCENES)])
 def test_every_shipped_task_file(name, method):
     sc = load_task_file(name)
     if sc.collisions is not None and method == "nullspace":
@@ -326,9 +337,13 @@ def test_a_damped_lower_level(tmp_path):
     self-motion: the level's one singular value crosses the damping band (status
     "singular" below a met level 0) — the regime where a dangling Eigen view once made
     the compiled step drop the level's motion."""
-    text = (qpik.paths.data_dir("tasks") / "baxter_elbow.toml").read_text()
     f = tmp_path / "baxter_far_elbow.toml"
-    f.write_text(text.replace("amplitude = 0.05,", "amplitude = 0.1,"))
+    f.write_text('robot = "baxter"\ndt = 0.001\nduration = 8.0\n'
+                 '[[levels]]\n[[levels.tasks]]\ntype = "pose"\ngain = 1000.0\n'
+                 '[[levels]]\n[[levels.tasks]]\ntype = "elbow"\ngain = 10.0\n'
+                 'trajectory = { type = "sine", component = 1, amplitude = 0.1, '
+                 'period = 8.0 }\n'
+                 '[[levels]]\n[[levels.tasks]]\ntype = "posture"\ngain = 1.0\n')
     sc = load_task_file(f)
     seen = set()
 

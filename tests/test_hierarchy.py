@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import random_problem
+from helpers import lexicographic, random_problem
 
 import qpik
 from qpik.hierarchy import solve_hierarchy
@@ -30,14 +30,68 @@ def well_posed(rng, dims, n=7):
 
 
 @pytest.mark.parametrize("dims", [[6, 1], [4, 2], [3, 2, 1], [2, 3, 7], [6, 3]])
-def test_qp_and_nullspace_agree_without_active_bounds(dims, rng):
-    for _ in range(60):
+@pytest.mark.parametrize("solver", ["daqp", "proxqp"])
+def test_qp_and_nullspace_agree_without_active_bounds(dims, solver, rng):
+    """With the closed form turned off every level's QP runs on the backend (with
+    inactive bounds the cascade would take the closed form and compare two closed forms
+    of one decomposition): the QP path against the null-space projections."""
+    for _ in range(20):
         levels, W = well_posed(rng, dims)
         big = 1e3
-        a = solve_hierarchy(levels, W, -big, big, method="qp", solver="daqp")
+        a = solve_hierarchy(levels, W, -big, big, method="qp", solver=solver,
+                            closed_form=False)
         b = solve_hierarchy(levels, W, -big, big, method="nullspace")
         assert a.status == "optimal" and b.method_used == "nullspace"
+        assert a.solver == solver  # the backend solved it, not the closed form
         np.testing.assert_allclose(a.qdot, b.qdot, atol=1e-8)
+
+
+#: How much worse than the strict lexicographic optimum a level's squared residual may be,
+#: relative to max(1, its optimum), where bounds bind below level 0: the cascade's
+#: NULL_WEIGHT (qpik/subspace.py) trades ~1e-6 of a level for the levels below it where
+#: bounds couple them, which a level two below can feel ~30 times over (3.2e-5 is the
+#: worst of these 135 problems); the reference's interior-point QPs agree with
+#: clarabel's to ~1e-6. A priority broken or a bound ignored costs O(1).
+LEXICOGRAPHIC_TOL = 1e-4
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # qpsolvers' sparse conversion notes
+@pytest.mark.parametrize("engine", ["qp", "nullspace", "compiled"])
+def test_bounds_binding_below_level_0_against_an_outside_lexicographic_reference(engine):
+    """Random 2- and 3-level problems whose box lets level 0 hold but binds below it:
+    every level's residual is the lexicographic optimum of helpers.lexicographic (a
+    sequence of QPs through qpsolvers, no code of the cascade) within
+    LEXICOGRAPHIC_TOL, level 0 is met exactly and the bounds hold."""
+    from qpik.engine import core
+
+    rng = np.random.default_rng(3)
+    checked = 0
+    for trial in range(160):
+        dims = [[3, 2], [2, 2, 2], [3, 3], [2, 3, 1]][trial % 4]
+        levels, W = well_posed(rng, dims)
+        free = solve_hierarchy(levels, W, solver="daqp").qdot
+        x0 = solve_hierarchy(levels[:1], W, solver="daqp").qdot
+        w = np.abs(x0).max() * rng.uniform(1.05, 1.5)  # level 0 fits, the rest may not
+        if np.abs(free).max() <= w:
+            continue
+        lo, up = np.full(7, -w), np.full(7, w)
+        if engine == "compiled":
+            mod = core()
+            x = mod.Hierarchy(7, dims, W, mod.HierarchyParams()).solve(
+                [J for J, _ in levels], [p for _, p in levels], [np.zeros(0)] * len(dims),
+                lo, up)["qdot"]
+        else:
+            x = solve_hierarchy(levels, W, lo, up, method=engine, solver="daqp").qdot
+        ref = lexicographic(levels, W, lo, up)
+        assert ref is not None
+        assert (x >= lo - 1e-12).all() and (x <= up + 1e-12).all()
+        J0, p0 = levels[0]
+        assert np.linalg.norm(J0 @ x - p0) <= 1e-8 * max(1.0, np.linalg.norm(p0))
+        for k, (J, p) in enumerate(levels):
+            ours, best = (float(np.sum((J @ y - p) ** 2)) for y in (x, ref))
+            assert ours <= best + LEXICOGRAPHIC_TOL * max(1.0, best), (trial, k, ours, best)
+        checked += 1
+    assert checked >= 100  # the bounds bound below level 0 in that many problems
 
 
 @pytest.mark.parametrize("method", ["qp", "nullspace"])

@@ -25,6 +25,9 @@ from qpik.reach import ReachabilityMap, plot_slice, reachability_map, voxel_mesh
 from qpik.tasks import ElbowTask
 
 BIG = 10.0  # a budget that does not run out: results are then reproducible
+#: An iteration budget (control steps over all attempts): the same on every CPU; these
+#: targets need at most ~150.
+ITERATIONS = 2000
 
 
 def fk_errors(r, q, T):
@@ -48,14 +51,29 @@ def random_targets(r, n, seed):
 def test_random_reachable_targets_are_solved_within_limits(name):
     r = robot(name)
     for k, T in enumerate(random_targets(r, 25, 1)):
-        res = qpik.ik(r, T, seed=k, time_budget=0.05)
+        res = qpik.ik(r, T, seed=k, max_iterations=ITERATIONS)
         assert res.status == "solved", (k, res)
         ep, eo = fk_errors(r, res.q, T)  # independent of the solver's own bookkeeping
         assert ep <= 1e-6 and eo <= 1e-5
         assert res.position_error == pytest.approx(ep, abs=1e-12)
         assert res.orientation_error == pytest.approx(eo, abs=1e-9)
         assert inside_limits(r, res.q)
-        assert res.iterations >= 1 and res.restarts >= 0 and 0 < res.time < 0.5
+        assert 1 <= res.iterations <= ITERATIONS and res.restarts >= 0 and res.time > 0
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "srs7"])
+def test_the_orientation_tolerance_decides_when_position_is_met_first(name):
+    """A loose position tolerance and a tight orientation one: the search goes on until
+    the orientation is met (with tol_orientation = 1e3 the same runs stop at ~0.02 rad),
+    checked by forward kinematics."""
+    r = robot(name)
+    for k, T in enumerate(random_targets(r, 10, 2)):
+        res = qpik.ik(r, T, seed=k, tol_position=1e-2, tol_orientation=1e-6,
+                      max_iterations=ITERATIONS)
+        assert res.status == "solved", (k, res)
+        ep, eo = fk_errors(r, res.q, T)
+        assert ep <= 1e-2 and eo <= 1e-6
+        assert res.orientation_error == pytest.approx(eo, abs=1e-9)
 
 
 def test_other_joints_keep_q0_and_the_base_moves_when_it_must():
@@ -114,7 +132,8 @@ def test_a_tiny_budget_is_a_timeout_not_an_error():
     r = robot("srs7")
     T = random_targets(r, 1, 5)[0]
     res = qpik.ik(r, T, time_budget=1e-7)
-    assert res.status in ("timeout", "solved")
+    # A random target is never met in the one iteration that 0.1 µs allows.
+    assert res.status == "timeout" and res.budget == "time"
     assert inside_limits(r, res.q) and np.isfinite(res.q).all()
 
 
@@ -274,11 +293,11 @@ def test_ray_address_without_a_cluster_is_a_named_error():
 def test_reachability_map(tmp_path):
     r = robot("panda")
     rmap = reachability_map(r, resolution=0.4, orientations=4, processes=2,
-                            time_budget=2e-3)
+                            max_iterations=300)
     origin, length = IKSolver(r)._root
     dist = np.linalg.norm(rmap.centres() - origin, axis=-1)
     assert not rmap.solved[dist > length].any()  # beyond the chain's stretch: never
-    assert rmap.index[dist < 0.5].mean() > 0.3  # around the shoulder: mostly reached
+    assert rmap.index[dist < 0.5].mean() > 0.8  # around the shoulder: mostly reached
     assert np.array_equal(rmap.index, rmap.solved.mean(axis=-1))
     assert not rmap.solved[~rmap.asked].any()
     out = tmp_path / "map.npz"

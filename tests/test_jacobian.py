@@ -82,9 +82,19 @@ def test_polar_jacobian_is_eq_3_32(rng):
                                    atol=1e-12)
 
 
-def test_polar_command_line_example_prints_eq_3_32():
-    J = qpik.axis_jacobian(qpik.load_robot("polar"), [0.3, 0.7, 0.5])
-    np.testing.assert_allclose(J, eq_3_32(0.3, 0.7, 0.5), atol=1e-12)
+def test_polar_command_line_example_prints_eq_3_32(capsys):
+    """The README's `qpik jacobian polar --q 0.3 0.7 0.5`: the matrix it prints is eq. 3-32
+    (to its six printed digits), and the axis-by-axis construction agrees with it."""
+    from qpik.cli import main
+
+    assert main(["jacobian", "polar", "--q", "0.3", "0.7", "0.5"]) == 0
+    out = capsys.readouterr().out
+    body = out[out.index("=\n[[") + 2:out.index("]]") + 2]
+    J = np.array([[float(v) for v in row.strip(" []").split()] for row in body.splitlines()])
+    np.testing.assert_allclose(J, eq_3_32(0.3, 0.7, 0.5), atol=1e-6)
+    np.testing.assert_allclose(qpik.axis_jacobian(qpik.load_robot("polar"), [0.3, 0.7, 0.5]),
+                               eq_3_32(0.3, 0.7, 0.5), atol=1e-12)
+    assert "rank 3 of 3" in out
 
 
 @pytest.mark.parametrize("name", ALL_ROBOTS)

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from helpers import random_problem, w_norm
+from scipy.optimize import lsq_linear
 
 import qpik
 from qpik import backends
@@ -98,8 +99,12 @@ def test_bounds_excluding_zero_motion_give_least_squares(rng):
     J, W, _p = random_problem(rng)
     lo, up = np.full(7, 0.5), np.full(7, 1.0)  # e.g. every joint forced back inside
     res = qpik.solve_velocity_qp(J, np.zeros(6), W, lo, up)
-    assert res.status in ("least_squares", "optimal")
-    assert np.all(res.qdot >= lo) and np.all(res.qdot <= up)
+    # ṗ = 0 asks for no motion and the box excludes it: no multiple of ṗ fits, so the
+    # answer is the bounded least-squares one, checked against scipy's own solver.
+    assert res.status == "least_squares"
+    assert np.all(res.qdot >= lo - 1e-12) and np.all(res.qdot <= up + 1e-12)
+    best = lsq_linear(J, np.zeros(6), bounds=(lo, up), tol=1e-14, lsmr_tol="auto")
+    assert np.linalg.norm(J @ res.qdot) <= np.linalg.norm(J @ best.x) + 1e-7
 
 
 class _Broken(backends.Backend):

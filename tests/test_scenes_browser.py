@@ -8,7 +8,7 @@ ones starved (a slider's fill timed out). Each fixture here ends with its test.
 import subprocess
 
 import pytest
-from browser import open_page, serve, state
+from browser import open_page, serve, state, wait_messages
 
 pytestmark = pytest.mark.browser
 
@@ -93,9 +93,7 @@ def test_a_dead_3d_view_is_restarted_and_the_page_says_so(browser, planar_proces
                                "viewer.connection.readyState === 1", timeout=30000)
         assert any("restarting" in text for text in page.evaluate("() => seen")), \
             page.evaluate("() => seen")
-        n0 = page.evaluate("() => qpikDashboard.received")
-        page.wait_for_timeout(500)
-        assert page.evaluate("() => qpikDashboard.received") > n0  # the plots went on
+        wait_messages(page, 3)  # the plots went on
         for k in range(RESTARTS):
             os.kill(meshcat_child(p), signal.SIGKILL)
             if k < RESTARTS - 1:
@@ -104,9 +102,7 @@ def test_a_dead_3d_view_is_restarted_and_the_page_says_so(browser, planar_proces
                                        timeout=60000)
         page.wait_for_function("() => qpikDashboard.last.viewer === 'lost'", timeout=60000)
         assert "is lost" in page.inner_text("#view-status")
-        n0 = page.evaluate("() => qpikDashboard.received")
-        page.wait_for_timeout(500)
-        assert page.evaluate("() => qpikDashboard.received") > n0  # the controller runs on
+        wait_messages(page, 3)  # the controller runs on
     finally:
         page.close()
 
@@ -135,15 +131,15 @@ def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_mov
         ball_y = """() => viewer.scene_tree.children.meshcat.children.qpik.children.obstacles
                     .children.ball.object.matrix.elements[13]"""
         y0 = page.evaluate(ball_y)
-        page.wait_for_timeout(1000)
-        assert page.evaluate(ball_y) < y0 - 0.02  # it moves at 0.1 m/s toward the arm
-        page.wait_for_function("() => qpikDashboard.last.min_distance !== null", timeout=20000)
+        # it moves at 0.1 m/s toward the arm
+        page.wait_for_function(f"() => ({ball_y})() < {y0 - 0.02}", timeout=60000)
+        page.wait_for_function("() => qpikDashboard.last.min_distance !== null", timeout=60000)
         page.fill("#obs-x", "0.3")
         page.wait_for_function("() => Math.abs(qpikDashboard.last.obstacle_offset[0] - 0.3)"
-                               " < 1e-9", timeout=20000)
+                               " < 1e-9", timeout=60000)
         seen = []
-        for _ in range(20):
-            page.wait_for_timeout(100)
+        for _ in range(20):  # 20 telemetry messages after the move
+            wait_messages(page, 1)
             seen.append(page.evaluate("() => qpikDashboard.last.min_distance"))
         assert min(seen) >= 0.02 - 1e-6, seen
         assert page.inner_text("#closest-pair").count("–") == 1

@@ -164,7 +164,7 @@ def test_joint_limit_avoidance_gradient(rng):
     np.testing.assert_allclose(p, -grad_fd, atol=1e-8)
 
 
-@pytest.mark.parametrize("name, rows", [("srs7", "all"), ("panda", "linear"), ("polar", "all"),
+@pytest.mark.parametrize("name, rows", [("srs7", "all"), ("panda", "linear"), ("polar", "linear"),
                                         ("baxter", "all")])
 def test_manipulability_gradient_matches_finite_differences(name, rows, rng):
     r = robot(name)
@@ -176,14 +176,17 @@ def test_manipulability_gradient_matches_finite_differences(name, rows, rng):
         J = r.jacobian(qq)[sel]
         return np.array([np.sqrt(max(np.linalg.det(J @ J.T), 0.0))])
 
+    checked = 0
     for _ in range(20):
         q = r.random_configuration(rng, margin=0.1)
         r.update(q)
         value, grad = t.value_and_gradient(q)
-        if value < 1e-4:
+        if value < 1e-4:  # near a singularity the square root's derivative is unbounded
             continue
         assert value == pytest.approx(w(q)[0], rel=1e-10)
         np.testing.assert_allclose(grad, fd(w, q)[0], atol=1e-6)
+        checked += 1
+    assert checked >= 15  # random configurations are rarely that near a singularity
 
 
 def test_bad_task_arguments():
@@ -198,3 +201,5 @@ def test_bad_task_arguments():
         PoseTask("no_frame").bind(r)
     with pytest.raises(ValueError, match="q_ref"):
         PostureTask(np.zeros(3)).bind(r)
+    with pytest.raises(ValueError, match=r"6 Jacobian rows need at least 6 joints, polar"):
+        Manipulability(rows="all").bind(robot("polar"))

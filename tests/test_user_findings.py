@@ -45,8 +45,9 @@ def test_the_tiago_ik_that_hung_returns_within_its_budget():
 
 @pytest.mark.parametrize("processes", ["1", "2"])
 def test_ctrl_c_stops_qpik_reach_within_a_second(processes):
-    """SIGINT once the map is being computed (the command has used 1.5 s of CPU): the
-    command ends within a second, exit status 130, its workers with it."""
+    """SIGINT once the map is being computed (the command said it starts, then it and its
+    workers used 0.5 s of CPU more): the command ends within a second, exit status 130,
+    its workers with it."""
     import psutil
 
     cmd = [sys.executable, "-m", "qpik.cli", "reach", "tiago", "--out", "/dev/null",
@@ -54,9 +55,16 @@ def test_ctrl_c_stops_qpik_reach_within_a_second(processes):
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     proc = psutil.Process(p.pid)
+
+    def cpu() -> float:
+        tree = [proc, *proc.children(recursive=True)]
+        return sum(sum(x.cpu_times()[:2]) for x in tree if x.is_running())
+
     try:
-        busy = time.monotonic() + 60
-        while sum(proc.cpu_times()[:2]) < 1.5 and time.monotonic() < busy:
+        line = p.stderr.readline()  # printed before the map's first IK problem
+        assert "computing the map" in line, (line, p.communicate())
+        start, busy = cpu(), time.monotonic() + 60
+        while cpu() < start + 0.5 and time.monotonic() < busy:
             assert p.poll() is None, p.communicate()
             time.sleep(0.05)
         children = proc.children(recursive=True)

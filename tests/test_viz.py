@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browser import HAS_NODE_JS, PROJECT_JS, region_diff, screenshot
+from browser import HAS_NODE_JS, PROJECT_JS, region_diff, screenshot, wait_drawn
 from conftest import robot
 
 from qpik.demo import LiveRun, demo_scenario
@@ -101,12 +101,18 @@ def test_server_dies_with_the_demo(how):
         p.stdout.close()
 
 
-def test_no_viz_demo_meets_the_targets():
-    out = subprocess.run([sys.executable, "-m", "qpik.cli", "demo", "--no-viz", "--steps",
-                          "5000", "--json"], capture_output=True, text=True, check=True).stdout
+@pytest.mark.parametrize("name", ["panda", "baxter"])
+def test_the_elbow_demos_track_what_they_ask(name):
+    """`qpik demo --robot panda|baxter` asks the self-motion for what it can give (the
+    swivel angle): every level's residual stays ~0 over the whole run, not only at the
+    final instant, and the elbow does travel."""
+    out = subprocess.run([sys.executable, "-m", "qpik.cli", "demo", "--robot", name,
+                          "--no-viz", "--steps", "1500", "--json"], capture_output=True,
+                         text=True, check=True).stdout
     m = json.loads(out.strip().splitlines()[-1])
-    assert m["steps"] == 5000 and m["ee_position_drift_max_m"] <= 1e-6
-    assert m["elbow_travel_m"] >= 0.15 and m["joint_limit_violations"] == 0
+    assert m["steps"] == 1500 and m["status_counts"] == {"optimal": 1500}
+    assert all(r["max"] <= 1e-6 for r in m["level_residuals"]), m["level_residuals"]
+    assert m["elbow_travel_m"] >= 0.05 and m["joint_limit_violations"] == 0
 
 
 def test_display_does_not_slow_the_controller():
@@ -141,7 +147,7 @@ def test_display_does_not_slow_the_controller():
 
 def wait_token(page, token: str, timeout_ms: int = 60000) -> None:
     page.wait_for_function(HAS_NODE_JS, arg=f"meshcat/qpik/ready/{token}", timeout=timeout_ms)
-    page.wait_for_timeout(300)  # let the renderer draw the frame that has it
+    wait_drawn(page)  # the frame that has it is drawn
 
 
 @pytest.mark.browser

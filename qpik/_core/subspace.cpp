@@ -695,6 +695,10 @@ LevelSolver::InequalityWork& LevelSolver::inequality_work_(int d, int mh, int m)
     w.lo = Vec::Constant(rows, -std::numeric_limits<double>::infinity());
     w.up.resize(rows);
     w.z.resize(d + m);
+    w.Hc = Mat::Identity(d, d);
+    w.Bc.resize(rows, d);
+    w.gc = Vec::Zero(d);
+    w.zc.resize(d);
     w.viol.resize(m);
     w.reached.resize(m);
   }
@@ -704,9 +708,10 @@ LevelSolver::InequalityWork& LevelSolver::inequality_work_(int d, int mh, int m)
 Step LevelSolver::inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<const Vec>& h,
                              Vec& x, const Mat& Z, const Vec& lo, const Vec& up,
                              Eigen::Ref<Vec> h_kept, bool& moved) {
-  // See subspace.LevelSolver.inequality: keep the rows where x̄ satisfies them, else the
-  // smallest violation min ‖w‖² + ε‖c‖² s.t. G (x̄ + Z c) − w <= h, the rows above and
-  // the bounds.
+  // See subspace.LevelSolver.inequality: keep the rows where x̄ satisfies them, else
+  // the least motion that makes them hold, min ‖c‖² s.t. G (x̄ + Z c) <= h, the rows
+  // above and the bounds, and where none does the smallest violation
+  // min ‖w‖² + ε‖c‖² s.t. G (x̄ + Z c) − w <= h.
   Step out;
   out.solver = "none";
   moved = false;
@@ -735,8 +740,11 @@ Step LevelSolver::inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<co
     w.xb.tail(mh).noalias() = higher->G.topRows(mh) * x;
     w.up.tail(mh) = higher->h.head(mh);
   }
-  qp_.set_rows(nullptr);  // this QP stacks the rows itself (with the slack columns)
-  const bool ok = qp_.solve(w.H, w.g, w.B, w.xb, w.lo, w.up, w.z, nullptr, nullptr, mh);
+  w.Bc = w.B.leftCols(d);
+  qp_.set_rows(nullptr);  // these QPs stack the rows themselves
+  const bool held = qp_.solve(w.Hc, w.gc, w.Bc, w.xb, w.lo, w.up, w.zc, nullptr, nullptr, mh);
+  const bool ok = held ||
+                  qp_.solve(w.H, w.g, w.B, w.xb, w.lo, w.up, w.z, nullptr, nullptr, mh);
   qp_.set_rows(higher);
   out.solver = COMPILED_QP;
   if (!ok) {
@@ -744,7 +752,10 @@ Step LevelSolver::inequality(const Eigen::Ref<const Mat>& G, const Eigen::Ref<co
     h_kept = h.cwiseMax(w.viol + h);
     return out;
   }
-  x.noalias() += Z * w.z.head(d);
+  if (held)
+    x.noalias() += Z * w.zc;
+  else
+    x.noalias() += Z * w.z.head(d);
   clip(x, lo, up);
   moved = true;
   w.reached.noalias() = G * x;

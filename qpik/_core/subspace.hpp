@@ -314,8 +314,9 @@ class LevelSolver {
   BoundGap bound_gap_;
   // The inequality stage's QP, one set of buffers per (d, higher rows, own rows).
   struct InequalityWork {
-    Mat H, B;
-    Vec g, xb, lo, up, z, viol, reached;
+    Mat H, B;    // the smallest violation's QP (motion c, slack w)
+    Mat Hc, Bc;  // the least motion's QP, rows held exactly (motion c only)
+    Vec g, gc, xb, lo, up, z, zc, viol, reached;
   };
   InequalityWork& inequality_work_(int d, int mh, int m);
   std::map<std::tuple<int, int, int>, std::unique_ptr<InequalityWork>> ineq_work_;

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import numpy as np
 
@@ -61,6 +62,8 @@ def _reach(args: argparse.Namespace) -> int:
     from ..reach import reachability_map
 
     robot = _load_robot(args)
+    print(f"{robot.name}: computing the map ({args.resolution} m cells, "
+          f"{args.orientations} orientations; Ctrl-C stops it)", file=sys.stderr, flush=True)
     rmap = reachability_map(robot, resolution=args.resolution,
                             orientations=args.orientations, processes=args.processes,
                             time_budget=args.time_budget, seed=args.seed,

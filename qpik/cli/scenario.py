@@ -42,6 +42,8 @@ def _run(args: argparse.Namespace) -> int:
               f"{m['joint_limit_violations']}")
         print(f"  statuses {m['status_counts']}, final {m['final_status']}")
         print(f"  final errors: {format_errors(m['final_errors'])}")
+        print("  level residuals ‖J qdot − ṗ‖ over the run, median / max: "
+              f"{format_residuals(m['level_residuals'], scenario.level_names)}")
         if "min_distance" in m:
             pair = " - ".join(m["min_distance_pair"])
             print(f"  minimum distance {m['min_distance'] * 1e3:.2f} mm ({pair})")
@@ -49,6 +51,13 @@ def _run(args: argparse.Namespace) -> int:
         if args.plot:
             print(f"  wrote {args.plot}")
     return 0
+
+
+def format_residuals(residuals: list[dict[str, float]], names: list[str]) -> str:
+    """``hand 1.2e-16 / 6.9e-16; elbow 4.7e-11 / 6.6e-11`` from a report's
+    level_residuals, each level by its name in the task file (else its number)."""
+    return "; ".join(f"{names[k] if k < len(names) and names[k] else f'level {k}'} "
+                     f"{r['median']:.2g} / {r['max']:.2g}" for k, r in enumerate(residuals))
 
 
 def format_errors(errors: dict[str, dict[str, float]]) -> str:

@@ -107,6 +107,12 @@ class Manipulability(Task):
             raise ValueError(f"manipulability: its gradient (∂J/∂q from the joint axes) "
                              f"needs 1-DoF joints; {robot.name} has a {robot.base} base or "
                              "multi-DoF joints")
+        m = self.rows.stop - self.rows.start
+        if m > robot.nv:
+            # J Jᵀ (m×m) then has rank ≤ n < m: w is zero everywhere, nothing to ascend
+            raise ValueError(f"manipulability: rows of {m} Jacobian rows need at least {m} "
+                             f"joints, {robot.name} has {robot.nv} (det(J Jᵀ) is zero "
+                             "everywhere); choose rows='linear' or 'angular'")
         self.full_dim = robot.nv
         self.frame = self.frame or robot.end_effector
         self.fid = robot.task_frame_id(self.frame)
