@@ -31,20 +31,10 @@ set(Boost_PYTHON_VERSION ${Python_VERSION_MAJOR}.${Python_VERSION_MINOR})
 set(Boost_USE_DEBUG_RUNTIME OFF)
 find_package(boost_python 1.90.0 EXACT CONFIG REQUIRED)
 
-nanobind_add_module(_compiled NB_STATIC NOMINSIZE
-  qpik/_core/bindings.cpp
-  qpik/_core/robot.cpp
-  qpik/_core/dual_qp.cpp
-  qpik/_core/subspace.cpp
-  qpik/_core/velocity_qp.cpp
-  qpik/_core/nullspace.cpp
-  qpik/_core/cascade.cpp
-  qpik/_core/hierarchy.cpp
-  qpik/_core/tasks.cpp
-  qpik/_core/controller.cpp
-  qpik/_core/collision.cpp
-  qpik/_core/ik.cpp
-)
+# Every C++ file of qpik/_core is a part of the module: a new task type's own file (it
+# registers itself, tasks.hpp: QPIK_REGISTER_TASK) needs no line here.
+file(GLOB QPIK_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/qpik/_core/*.cpp")
+nanobind_add_module(_compiled NB_STATIC NOMINSIZE ${QPIK_SOURCES})
 target_compile_options(_compiled PRIVATE -Wall -Wextra)
 target_link_libraries(_compiled PRIVATE pinocchio::pinocchio_parsers pinocchio::pinocchio_collision
                       Boost::python)

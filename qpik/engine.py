@@ -32,22 +32,8 @@ from .collision import GJK_TOLERANCE, CollisionAvoidance
 from .errors import QpikError
 from .hierarchy import DEFAULTS
 from .solution import CompiledSolution, held_elsewhere
-from .tasks import (
-    BaseVelocityTask,
-    CenterOfMassTask,
-    ContactTask,
-    ElbowTask,
-    JointLimitAvoidance,
-    LinearTask,
-    Manipulability,
-    OrientationTask,
-    PoseTask,
-    PositionTask,
-    PostureTask,
-    SwivelTask,
-)
+from .tasks import registry
 from .tasks.base import Task
-from .tasks.frame import _FrameTask
 from .trajectory import Circle, Line, Offset, Sine, Trajectory
 
 if TYPE_CHECKING:
@@ -57,9 +43,6 @@ if TYPE_CHECKING:
 ENGINES = ("auto", "compiled", "reference")
 #: Hierarchy parameters both engines take; every other option is a backend setting.
 HIERARCHY_OPTIONS = tuple(DEFAULTS)
-BUILTIN_TASKS = (PoseTask, PositionTask, OrientationTask, ElbowTask, PostureTask,
-                 SwivelTask, JointLimitAvoidance, Manipulability, LinearTask, ContactTask,
-                 CenterOfMassTask, BaseVelocityTask)
 BUILTIN_TRAJECTORIES = (Trajectory, Offset, Line, Circle, Sine)
 #: The QP backend of the compiled step (its results' ``solver``; the extension's
 #: ``COMPILED_QP``, which a test holds this to).
@@ -159,7 +142,7 @@ def task_reason(task: Task) -> str | None:
 def called_back(task: Task) -> str | None:
     """What of a task the compiled step calls back to Python each step, or None: a
     user's Task subclass (its _evaluate), a user's Trajectory subclass."""
-    if type(task) not in BUILTIN_TASKS:
+    if not registry.is_builtin(task):
         return f"task {task.name!r} ({type(task).__name__})"
     if task.trajectory is not None and type(task.trajectory) not in BUILTIN_TRAJECTORIES:
         return f"task {task.name!r}'s trajectory ({type(task.trajectory).__name__})"
@@ -209,7 +192,7 @@ class CompiledStep:
         self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,
                                    r.tangent_q_min, r.tangent_q_max, r.v_max, c.limit_gain,
                                    c.margin, accel)
-        if any(type(e.task) not in BUILTIN_TASKS for e in c._entries):
+        if not all(registry.is_builtin(e.task) for e in c._entries):
             # a user's task reads the step's kinematics in robot.data, given to it by the
             # step itself (one copy per update, not a second kinematics pass)
             compiled_robot(r).share_data(r.data)
@@ -237,28 +220,14 @@ class CompiledStep:
 
     # -- building and refreshing ------------------------------------------------------------
     def _add(self, task: Task, level: int, weight: float) -> None:
+        """The twin of one task: a built-in type by its registered compiled kind and its
+        twin's arguments (its target and parameters come with the first refresh), a
+        user's own as a row block called back."""
         core, mask = self.core, [int(i) for i in task.mask]
-        if isinstance(task, _FrameTask):
-            R, p = _pose(task)
-            i = core.add_frame(level, weight, task.gain, mask, task.fid, task.rows.start,
-                               task.full_dim, task.convention == "log",
-                               task.mask_axes == "local", R, p)
-        elif isinstance(task, PostureTask):
-            i = core.add_posture(level, weight, task.gain, mask, task.q_ref)
-        elif isinstance(task, CenterOfMassTask):
-            target = task._target if task._target is not None else np.zeros(3)
-            i = core.add_com(level, weight, task.gain, mask, target)
-        elif isinstance(task, SwivelTask):
-            ref = task._ref if task._ref is not None else np.zeros(3)
-            target = task._target if task._target is not None else 0.0
-            i = core.add_swivel(level, weight, task.gain, list(task.fids), ref, target)
-        elif isinstance(task, JointLimitAvoidance):
-            i = core.add_joint_limit(level, weight, task.gain, task._mid, task._inv_span2)
-        elif isinstance(task, Manipulability):
-            i = core.add_manipulability(level, weight, task.gain, task.fid, task.rows.start,
-                                        task.rows.stop - task.rows.start)
-        elif isinstance(task, LinearTask):
-            i = core.add_linear(level, weight, task.J, task.pdot)
+        if registry.is_builtin(task):
+            ints, reals = task.twin_arguments()
+            i = core.add_task(type(task).compiled_kind, level, weight, task.gain, mask,
+                              ints, reals)
         else:  # a user's own task: its rows come from its _evaluate, called back
             i = core.add_callback(level, weight, task.gain, mask, task.full_dim,
                                   *self._callbacks(task))
@@ -270,7 +239,8 @@ class CompiledStep:
         task._watchers.append(self)
         task._push_target = [functools.partial(core.set_target, i),
                              functools.partial(core.set_stream, i), True] if \
-            len(task._watchers) == 1 and _has_target(task) else None
+            len(task._watchers) == 1 and registry.is_builtin(task) and task.has_target() \
+            else None
 
     def _callbacks(self, task: Task) -> tuple:
         """(evaluate, drift, J, e, ff, drift values, acc_ff, feedforward) of a user's task
@@ -339,7 +309,8 @@ class CompiledStep:
             self._dirty[0] = True
             return
         core = self.core
-        core.set_target(i, task._target_values())
+        if registry.is_builtin(task):  # (a user's task reads its own target, called back)
+            core.set_target(i, task._target_values())
         core.set_stream(i, task._stream_v, task._stream_a)
 
     def _push(self, i: int, t: Task) -> None:
@@ -349,15 +320,16 @@ class CompiledStep:
         if self.controller.level == "acceleration":
             check_gains(t.name, t.kp, t.kd, self.controller.dt)
             core.set_acceleration_gains(i, t.kp, t.kd, t.asks_velocity)
-        if isinstance(t, SwivelTask):  # (its reference direction with its angle)
-            core.set_swivel(i, t._target, t._ref)
-        elif isinstance(t, LinearTask):
-            core.set_linear(i, t.J, t.pdot)
-        elif isinstance(t, (_FrameTask, PostureTask, CenterOfMassTask)):
-            core.set_target(i, t._target_values())
+        builtin = registry.is_builtin(t)
+        if builtin:
+            params = t.twin_parameters()
+            if params is not None:
+                core.set_parameters(i, params)
+            if t.has_target():
+                core.set_target(i, t._target_values())
         core.set_stream(i, t._stream_v, t._stream_a)
         tr = t.trajectory
-        if type(t) not in BUILTIN_TASKS:  # its _evaluate fills the feedforward itself
+        if not builtin:  # its _evaluate fills the feedforward itself
             core.set_callback_feedforward(i, tr is not None)
         elif tr is not None and type(tr) not in BUILTIN_TRAJECTORIES:
             core.set_trajectory_callback(i, tr, tr.acceleration)
@@ -483,18 +455,6 @@ class CompiledStep:
         if last is not None and last._solves == solves:
             return last
         return self._solution(self.core.qdot)
-
-
-def _has_target(task: Task) -> bool:
-    """Whether the twin takes the task's target by Controller.set_target."""
-    return isinstance(task, (_FrameTask, PostureTask, CenterOfMassTask, SwivelTask))
-
-
-def _pose(task: _FrameTask) -> tuple[np.ndarray, np.ndarray]:
-    T = task._target
-    if T is None:  # not held yet: placeholder until the first refresh resolves it
-        return np.eye(3), np.zeros(3)
-    return T.rotation, T.translation
 
 
 def _trajectory(tr: Trajectory | None) -> tuple:

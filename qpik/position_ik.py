@@ -573,7 +573,7 @@ def _descend(c: Controller, q0: Array, spec: _Spec, budget: float,
 def _task_levels(robot: Robot, tasks: Any):
     """(margin, W, [(task, priority)]) for ``tasks``, a task file or a sequence of tasks
     and pairs."""
-    from .taskfile import Scenario, _make_task, find_task_file, load_task_file
+    from .taskfile import Scenario, find_task_file, load_task_file, make_task
 
     if isinstance(tasks, (str, Path)):
         tasks = load_task_file(find_task_file(tasks))
@@ -582,7 +582,7 @@ def _task_levels(robot: Robot, tasks: Any):
         if sc.robot.urdf_xml != robot.urdf_xml or sc.robot.end_effector != robot.end_effector:
             raise ValueError(f"tasks: the task file {sc.path} is for robot "
                              f"{sc.robot.name!r}, not {robot.name!r}")
-        pairs = [(_make_task(spec), k) for k, level in enumerate(sc.levels) for spec in level]
+        pairs = [(make_task(spec), k) for k, level in enumerate(sc.levels) for spec in level]
 
         for table, present in (("[[obstacles]]", sc.collisions is not None),
                                ("[support]", sc.support is not None)):

@@ -23,20 +23,8 @@ from .hierarchy import METHODS
 from .obstacle import Obstacle
 from .robot import Robot, load_robot
 from .support import SupportPolygon
-from .tasks import (
-    BaseVelocityTask,
-    CenterOfMassTask,
-    ContactTask,
-    ElbowTask,
-    JointLimitAvoidance,
-    Manipulability,
-    OrientationTask,
-    PoseTask,
-    PositionTask,
-    PostureTask,
-    SwivelTask,
-)
 from .tasks.base import Task
+from .tasks.registry import Choice, UnknownTaskTypeError, file_types, task_type
 from .trajectory import Circle, Line, Offset, Sine, Trajectory
 
 if sys.version_info >= (3, 11):
@@ -61,20 +49,6 @@ _LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM, "accel_max": list}
 _WEIGHTS = {"diagonal": list, "full": list}
 _TASK_COMMON = {"type": str, "name": str, "gain": _NUM, "weight": _NUM, "trajectory": dict,
                 "kp": _NUM, "kd": _NUM}
-_TASK_KEYS: dict[str, dict[str, Any]] = {
-    "pose": {"frame": str, "target": dict, "error": str, "mask": list, "mask_axes": str},
-    "position": {"frame": str, "target": dict, "mask": list, "mask_axes": str},
-    "orientation": {"frame": str, "target": dict, "mask": list, "mask_axes": str},
-    "elbow": {"frame": str, "target": dict, "mask": list},
-    "posture": {"q_ref": list, "mask": list},
-    "swivel": {"target_deg": _NUM},
-    "joint_limit_avoidance": {},
-    "manipulability": {"frame": str, "rows": str},
-    "contact": {"frame": str},
-    "com": {"target": dict, "mask": list},
-    "base_velocity": {"components": list, "velocity": list},
-}
-_TARGET = {"position": list, "rpy_deg": list}
 _TRAJ = {
     "hold": {},
     "offset": {"components": list, "values": list},
@@ -85,6 +59,8 @@ _TRAJ = {
 
 
 def _tname(t: Any) -> str:
+    if isinstance(t, dict):
+        return "table"
     if t is _NUM:
         return "number"
     if isinstance(t, tuple):
@@ -137,7 +113,7 @@ class Scenario:
                        level=level, torque_limits=torque_limits)
         for priority, level in enumerate(self.levels):
             for spec in level:
-                c.add_task(_make_task(spec), priority, spec.get("weight", 1.0))
+                c.add_task(make_task(spec), priority, spec.get("weight", 1.0))
         if self.collisions is not None:
             c.add_collision_avoidance(obstacles=self.obstacles, **self.collisions)
         if self.support is not None:
@@ -161,8 +137,16 @@ class _Validator:
             if k not in schema:
                 raise self.fail(sub, f"unknown key; expected one of {sorted(schema)}")
             want = schema[k]
-            ok = isinstance(v, want) and not (want is _NUM and isinstance(v, bool)) and not (
-                want is int and isinstance(v, bool))
+            if isinstance(want, Choice):
+                if v not in want:
+                    raise self.fail(sub, f"expected {' or '.join(repr(c) for c in want)}, "
+                                    f"got {v!r}")
+                continue
+            if isinstance(want, dict):
+                want = dict
+            # (a TOML boolean is a Python int: it is a number only where a bool is asked)
+            ok = isinstance(v, want) and not (isinstance(v, bool) and bool not in (
+                want if isinstance(want, tuple) else (want,)))
             if not ok:
                 raise self.fail(sub, f"expected {_tname(want)}, got {type(v).__name__}")
             if isinstance(v, float) and not math.isfinite(v):
@@ -316,7 +300,7 @@ def load_task_file(path: str | Path) -> Scenario:
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:
-                _make_task(spec).bind(robot)
+                make_task(spec).bind(robot)
             except FrameNotFoundError as exc:
                 raise v.fail(f"{spec['key']}.frame", str(exc)) from None
             except (QpikError, ValueError) as exc:
@@ -512,12 +496,17 @@ def _name_tasks(v: _Validator, levels: list[list[dict[str, Any]]], names: list[s
             seen[name] = spec["key"]
 
 def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
+    """A task's table checked against its type's declaration (:mod:`qpik.tasks.registry`):
+    the keys it takes and their types, its size; the values read (a target as an SE3)."""
     if not isinstance(t, dict):
         raise v.fail(key, "expected a table")
     kind = t.get("type")
-    if not isinstance(kind, str) or kind not in _TASK_KEYS:
-        raise v.fail(f"{key}.type", f"expected one of {sorted(_TASK_KEYS)}, got {kind!r}")
-    v.table(t, {**_TASK_COMMON, **_TASK_KEYS[kind]}, key, ("type",))
+    types = file_types()
+    if not isinstance(kind, str) or kind not in types:
+        raise v.fail(f"{key}.type", f"expected one of {sorted(types)}, got {kind!r}")
+    cls = types[kind]
+    keys = cls.file_keys
+    v.table(t, {**_TASK_COMMON, **keys}, key, ("type",))
     spec: dict[str, Any] = {"type": kind, "key": key, "gain": float(t.get("gain", 1.0))}
     if "name" in t:
         if not t["name"].strip():
@@ -530,47 +519,47 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
     for k in ("kp", "kd"):  # the acceleration level's gains (qpik sim --mode acceleration)
         if k in t:
             spec[k] = _non_negative(v, t[k], f"{key}.{k}")
-    full = {"pose": 6, "position": 3, "orientation": 3, "elbow": 3, "swivel": 1,
-            "posture": robot.nv, "joint_limit_avoidance": robot.nv,
-            "manipulability": robot.nv, "contact": 6, "com": 3,
-            "base_velocity": len(t.get("components", range(robot.base_nv)))}[kind]
-    for k in ("frame", "error", "mask_axes", "rows"):
+    full = cls.file_dim(robot, t)
+    for k in keys:
         if k in t:
-            spec[k] = t[k]
-    if "error" in t and t["error"] not in ("split", "log"):
-        raise v.fail(f"{key}.error", f"expected 'split' or 'log', got {t['error']!r}")
-    if "mask_axes" in t and t["mask_axes"] not in ("base", "local"):
-        raise v.fail(f"{key}.mask_axes", "expected 'base' or 'local'")
-    if "rows" in t and t["rows"] not in ("all", "linear", "angular"):
-        raise v.fail(f"{key}.rows", "expected 'all', 'linear' or 'angular'")
-    if "mask" in t:
-        m = v.numbers(t["mask"], f"{key}.mask")
-        if m.size == 0 or np.any(m != np.round(m)) or np.any(m < 0) or np.any(m >= full) \
-                or len(set(m.tolist())) != m.size:
-            raise v.fail(f"{key}.mask", f"expected distinct integers in 0..{full - 1}")
-        spec["mask"] = [int(c) for c in m]
-    if "target" in t:
-        tgt = v.table(t["target"], _TARGET, f"{key}.target")
-        if "position" in tgt:
-            spec["position"] = v.numbers(tgt["position"], f"{key}.target.position", 3)
-        if "rpy_deg" in tgt:
-            if kind in ("position", "elbow", "com"):
-                raise v.fail(f"{key}.target.rpy_deg", f"a {kind} task has no orientation")
-            spec["rpy"] = np.radians(v.numbers(tgt["rpy_deg"], f"{key}.target.rpy_deg", 3))
-    if "q_ref" in t:
-        spec["q_ref"] = v.numbers(t["q_ref"], f"{key}.q_ref", robot.nq)
-        try:
-            robot.check_q(spec["q_ref"], "q_ref")
-        except ValueError as exc:
-            raise v.fail(f"{key}.q_ref", str(exc)) from None
-    for k in ("components", "velocity"):
-        if k in t:
-            spec[k] = v.numbers(t[k], f"{key}.{k}")
-    if "target_deg" in t:
-        spec["target"] = math.radians(t["target_deg"])
+            spec[k] = _value(v, kind, keys[k], k, t[k], f"{key}.{k}", robot, full)
     if "trajectory" in t:
         spec["trajectory"] = _trajectory(v, t["trajectory"], f"{key}.trajectory", full)
     return spec
+
+
+def _value(v: _Validator, kind: str, want: Any, k: str, value: Any, key: str, robot: Robot,
+           full: int) -> Any:
+    """A type's key read by its meaning: a mask of the task's components, a target table
+    (an SE3), a configuration (q_ref), numbers; anything else as the file gives it."""
+    if k == "mask":
+        m = v.numbers(value, key)
+        if m.size == 0 or np.any(m != np.round(m)) or np.any(m < 0) or np.any(m >= full) \
+                or len(set(m.tolist())) != m.size:
+            raise v.fail(key, f"expected distinct integers in 0..{full - 1}")
+        return [int(c) for c in m]
+    if isinstance(want, dict):  # a target: {position, rpy_deg} as an SE3
+        if "rpy_deg" in value and "rpy_deg" not in want:
+            raise v.fail(f"{key}.rpy_deg", f"a {kind} task has no orientation")
+        tgt = v.table(value, want, key)
+        import pinocchio as pin
+
+        p = v.numbers(tgt["position"], f"{key}.position", 3) if "position" in tgt \
+            else np.zeros(3)
+        rpy = np.radians(v.numbers(tgt["rpy_deg"], f"{key}.rpy_deg", 3)) \
+            if "rpy_deg" in tgt else np.zeros(3)
+        return pin.SE3(pin.rpy.rpyToMatrix(*rpy), p)
+    if k == "q_ref":
+        q = v.numbers(value, key, robot.nq)
+        try:
+            robot.check_q(q, "q_ref")
+        except ValueError as exc:
+            raise v.fail(key, str(exc)) from None
+        return q
+    if isinstance(value, list) and all(isinstance(x, _NUM) and not isinstance(x, bool)
+                                       for x in value):
+        return v.numbers(value, key)
+    return value
 
 
 def _trajectory(v: _Validator, t: dict, key: str, full: int) -> Trajectory:
@@ -627,41 +616,14 @@ def _non_negative(v: _Validator, value: Any, key: str) -> float:
     return float(value)
 
 
-def _make_task(spec: dict[str, Any]) -> Task:
-    kind, gain = spec["type"], spec["gain"]
-    target = None
-    if "position" in spec or "rpy" in spec:
-        import pinocchio as pin
-
-        R = pin.rpy.rpyToMatrix(*spec.get("rpy", np.zeros(3)))
-        target = pin.SE3(R, np.asarray(spec.get("position", np.zeros(3))))
-    mask = spec.get("mask")
-    if kind == "pose":
-        task: Task = PoseTask(spec.get("frame"), target, gain, mask, spec.get("mask_axes", "base"),
-                              spec.get("error", "split"))
-    elif kind == "position":
-        task = PositionTask(spec.get("frame"), target, gain, mask, spec.get("mask_axes", "base"))
-    elif kind == "orientation":
-        task = OrientationTask(spec.get("frame"), target, gain, mask,
-                               spec.get("mask_axes", "base"))
-    elif kind == "elbow":
-        task = ElbowTask(target, gain, spec.get("frame"), mask)
-    elif kind == "posture":
-        task = PostureTask(spec.get("q_ref"), gain, mask)
-    elif kind == "swivel":
-        task = SwivelTask(spec.get("target"), gain)
-    elif kind == "joint_limit_avoidance":
-        task = JointLimitAvoidance(gain)
-    elif kind == "contact":
-        task = ContactTask(spec.get("frame"), gain)
-    elif kind == "com":
-        task = CenterOfMassTask(spec.get("position"), gain, mask)
-    elif kind == "base_velocity":
-        comps = spec.get("components")
-        task = BaseVelocityTask(None if comps is None else [int(c) for c in comps],
-                                spec.get("velocity"))
-    else:
-        task = Manipulability(spec.get("frame"), gain, spec.get("rows", "all"))
+def make_task(spec: dict[str, Any]) -> Task:
+    """The task of a validated task-file table (:func:`_task_spec`), built by its type's
+    ``from_file``."""
+    try:
+        cls = task_type(spec["type"])
+    except UnknownTaskTypeError as exc:
+        raise TaskFileError("", spec.get("key", ""), str(exc)) from None
+    task = cls.from_file(spec)
     if "trajectory" in spec:
         import copy
 

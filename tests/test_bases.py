@@ -134,6 +134,7 @@ def test_base_weight_is_the_w_of_the_closed_form():
     task = c.add_task(qpik.PositionTask(target=r.frame_pose(r.home).translation
                                         + np.array([0.01, 0.0, 0.0]), gain=1.0))
     sol = c.solve(r.home)
+    r.update(r.home)  # (the compiled step keeps its kinematics to itself)
     J, pdot = task.compute(r.home)
     np.testing.assert_allclose(sol.qdot, qpik.weighted_min_norm(J, pdot, c.W), atol=1e-12)
 

@@ -13,7 +13,7 @@ import qpik
 from qpik.collision import CollisionAvoidance
 from qpik.errors import ObstacleError, TaskFileError
 from qpik.hierarchy import Hierarchy
-from qpik.taskfile import _make_task, load_task_file, shipped_task_files
+from qpik.taskfile import load_task_file, make_task, shipped_task_files
 
 ROBOTS = ["planar2r", "planar3r", "polar", "srs7", "panda", "ur5", "baxter"]
 
@@ -199,7 +199,7 @@ def test_planar3r_middle_link_keeps_off_the_disc_while_the_tip_keeps_to_its_line
     c = qpik.Controller(sc.robot, sc.dt)
     for k, level in enumerate(sc.levels):
         for spec in level:
-            c.add_task(_make_task(spec), k)
+            c.add_task(make_task(spec), k)
     q = sc.q0.copy()
     d_free = np.inf
     for _ in range(sc.steps):
@@ -285,7 +285,7 @@ def test_baxter_left_hand_reaches_across_without_touching_the_right_arm():
     free = qpik.Controller(sc.robot, sc.dt)
     for k, level in enumerate(sc.levels):
         for spec in level:
-            free.add_task(_make_task(spec), k)
+            free.add_task(make_task(spec), k)
     q, d_free = sc.q0.copy(), np.inf
     for _ in range(sc.steps):
         q = free.step(q)

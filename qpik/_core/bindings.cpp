@@ -166,6 +166,11 @@ NB_MODULE(_compiled, m) {
                     qpik::Status::failed, qpik::Status::singular, qpik::Status::relaxed})
       statuses.append(qpik::status_name(st));
     m.attr("STATUSES") = statuses;
+    // The compiled kinds of the built-in task types (Task.compiled_kind; a test holds
+    // qpik's registry to them).
+    nb::list kinds;
+    for (const auto& kind : qpik::task_kinds()) kinds.append(kind);
+    m.attr("TASK_KINDS") = kinds;
   }
   // The step's QP solver on its own (tests hold it to the Python backends).
   m.def("dual_qp", [](const qpik::Mat& H, const qpik::Vec& g, const qpik::Mat& C,
@@ -324,47 +329,14 @@ NB_MODULE(_compiled, m) {
            },
            "robot"_a, "dt"_a, "W"_a, "params"_a, "limits"_a, "q_min"_a, "q_max"_a,
            "v_max"_a, "gain"_a, "margin"_a, "accel_max"_a)
-      .def("add_frame", [](Controller& c, int level, double weight, double gain,
-                           std::vector<int> mask, int fid, int first, int full_dim, bool log,
-                           bool local, const qpik::Mat3& R, const qpik::Vec3& p) {
-             auto t = std::make_unique<qpik::FrameTask>(c.robot().nv(), gain, std::move(mask),
-                                                        fid, first, full_dim, log, local);
-             t->set_target(R, p);
-             return c.add(std::move(t), level, weight);
-           })
-      .def("add_posture", [](Controller& c, int level, double weight, double gain,
-                             std::vector<int> mask, const qpik::Vec& q_ref) {
-             return c.add(std::make_unique<qpik::PostureTask>(c.robot().nv(), gain,
-                                                              std::move(mask), q_ref),
-                          level, weight);
-           })
-      .def("add_swivel", [](Controller& c, int level, double weight, double gain,
-                            std::array<int, 3> fids, const qpik::Vec3& ref, double target) {
-             return c.add(std::make_unique<qpik::SwivelTask>(c.robot().nv(), gain, fids, ref,
-                                                             target),
-                          level, weight);
-           })
-      .def("add_joint_limit", [](Controller& c, int level, double weight, double gain,
-                                 const qpik::Vec& mid, const qpik::Vec& inv_span2) {
-             return c.add(std::make_unique<qpik::JointLimitTask>(c.robot().nv(), gain, mid,
-                                                                 inv_span2),
-                          level, weight);
-           })
-      .def("add_manipulability", [](Controller& c, int level, double weight, double gain,
-                                    int fid, int first, int rows) {
-             return c.add(std::make_unique<qpik::ManipulabilityTask>(c.robot(), gain, fid,
-                                                                     first, rows),
-                          level, weight);
-           })
-      .def("add_com", [](Controller& c, int level, double weight, double gain,
-                         std::vector<int> mask, const qpik::Vec3& target) {
-             return c.add(std::make_unique<qpik::ComTask>(c.robot().nv(), gain,
-                                                          std::move(mask), target),
-                          level, weight);
-           })
-      .def("set_com_target", [](Controller& c, int i, const qpik::Vec3& target) {
-        dynamic_cast<qpik::ComTask&>(c.task(i)).set_target(target);
-      })
+      // Every built-in task type, by its registered kind (tasks.hpp: QPIK_REGISTER_TASK)
+      // and the arguments it is built from (qpik's Task.twin_arguments).
+      .def("add_task", [](Controller& c, const std::string& kind, int level, double weight,
+                          double gain, std::vector<int> mask, std::vector<int> ints,
+                          std::vector<double> reals) {
+             qpik::TaskArgs args{gain, std::move(mask), std::move(ints), std::move(reals)};
+             return c.add(qpik::make_task(kind, c.robot(), args), level, weight);
+           }, "kind"_a, "level"_a, "weight"_a, "gain"_a, "mask"_a, "ints"_a, "reals"_a)
       .def("add_support", [](Controller& c, int level, int corners, double margin,
                              double gain, double dt) {
              c.add_support(std::make_unique<qpik::SupportPolygon>(c.robot().nv(), level,
@@ -372,11 +344,6 @@ NB_MODULE(_compiled, m) {
            }, "level"_a, "corners"_a, "margin"_a, "gain"_a, "dt"_a)
       .def("set_support_polygon", [](Controller& c, int g, const qpik::Mat& A,
                                      const qpik::Vec& b) { c.support(g).set_polygon(A, b); })
-      .def("add_linear", [](Controller& c, int level, double weight, const qpik::Mat& J,
-                            const qpik::Vec& pdot) {
-             return c.add(std::make_unique<qpik::LinearTask>(c.robot().nv(), J, pdot), level,
-                          weight);
-           })
       // A task written in Python (qpik/engine.py): `evaluate(q, t)` runs its _evaluate and
       // leaves J (row-major), e and ff in the arrays given; `drift(q, v, t)` its drift and
       // its trajectory's acceleration (acceleration level). The arrays are the Python
@@ -446,19 +413,12 @@ NB_MODULE(_compiled, m) {
         };
       }, "i"_a, "call"_a, "acceleration"_a)
       .def("set_gain", [](Controller& c, int i, double g) { c.task(i).gain = g; })
-      .def("set_frame_target", [](Controller& c, int i, const qpik::Mat3& R,
-                                  const qpik::Vec3& p) {
-        dynamic_cast<qpik::FrameTask&>(c.task(i)).set_target(R, p);
-      })
-      .def("set_posture_target", [](Controller& c, int i, const qpik::Vec& q) {
-        dynamic_cast<qpik::PostureTask&>(c.task(i)).set_target(q);
-      })
-      .def("set_swivel", [](Controller& c, int i, double target, const qpik::Vec3& ref) {
-        dynamic_cast<qpik::SwivelTask&>(c.task(i)).set_target(target, ref);
-      })
-      .def("set_linear", [](Controller& c, int i, const qpik::Mat& J, const qpik::Vec& p) {
-        dynamic_cast<qpik::LinearTask&>(c.task(i)).set(J, p);
-      })
+      // The parameters a task takes besides its target (Task.twin_parameters).
+      .def("set_parameters", [](Controller& c, int i, const Values& values) {
+        static thread_local std::vector<double> buf;
+        const int n = values_into(values, buf, "parameters");
+        c.task(i).set_parameters(buf.data(), n);
+      }, "i"_a, "values"_a.noconvert())
       .def("set_trajectory", [](Controller& c, int i, const std::string& kind,
                                 const std::vector<int>& comps,
                                 const std::vector<double>& values, double duration,

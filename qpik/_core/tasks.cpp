@@ -1,9 +1,11 @@
 // The compiled twins of qpik/tasks/*.py and qpik/trajectory.py; see tasks.hpp.
 #include "tasks.hpp"
 
+#include <algorithm>
 #include <cmath>
-#include <stdexcept>
 #include <limits>
+#include <map>
+#include <stdexcept>
 
 #include <pinocchio/spatial.hpp>
 
@@ -96,6 +98,10 @@ Task::Task(int full_dim, int nv, double gain_, std::vector<int> mask)
 
 void Task::set_target_values(const double*, int) {
   throw std::invalid_argument("this task has no target to set");
+}
+
+void Task::set_parameters(const double*, int) {
+  throw std::invalid_argument("this task has no parameters to set");
 }
 
 void Task::set_stream(const double* velocity, const double* acceleration) {
@@ -282,6 +288,18 @@ void FrameTask::feedforward_acceleration(const Robot& robot, double t) {
   task_rows(robot, off6_, acc_ff_);
 }
 
+// ints: fid, first row, full_dim, log error (0/1), local axes (0/1); the target follows
+// by set_target_values.
+QPIK_REGISTER_TASK(frame, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("frame", 5, 0);
+  const int first = a.ints[1], full = a.ints[2];
+  if (first < 0 || full < 1 || first + full > 6)
+    throw std::invalid_argument("frame task: rows [" + std::to_string(first) + ", " +
+                                std::to_string(first + full) + ") are not rows of a pose");
+  return std::make_unique<FrameTask>(robot.nv(), a.gain, a.mask, a.frame("frame", robot, 0),
+                                     first, full, a.ints[3] != 0, a.ints[4] != 0);
+});
+
 // -- ComTask -----------------------------------------------------------------------------
 ComTask::ComTask(int nv, double gain_, std::vector<int> mask, const Vec3& target)
     : Task(3, nv, gain_, std::move(mask)), c_t_(target), c_(Vec3::Zero()) {}
@@ -306,6 +324,12 @@ void ComTask::evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>& q,
   robot.com_drift(q, v, a_);
   drift_ = a_;
 }
+
+// No arguments; the target follows by set_target_values.
+QPIK_REGISTER_TASK(com, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("com", 0, 0);
+  return std::make_unique<ComTask>(robot.nv(), a.gain, a.mask, Vec3::Zero());
+});
 
 // -- PostureTask -------------------------------------------------------------------------
 PostureTask::PostureTask(int nv, double gain_, std::vector<int> mask, const Vec& q_ref)
@@ -336,6 +360,12 @@ void PostureTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, d
   if (trajectory.active()) ff_ = v_;
 }
 
+// No arguments; the reference configuration follows by set_target_values.
+QPIK_REGISTER_TASK(posture, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("posture", 0, 0);
+  return std::make_unique<PostureTask>(robot.nv(), a.gain, a.mask, Vec::Zero(robot.nq()));
+});
+
 // -- SwivelTask --------------------------------------------------------------------------
 namespace {
 // The shoulder–wrist axis u (|w − s| = L), the elbow's offset b = e − s, its part d
@@ -364,6 +394,20 @@ void SwivelTask::set_target_values(const double* v, int n) {
   if (n != 1) throw std::invalid_argument("a swivel task's target is one angle");
   target_ = v[0];
 }
+
+void SwivelTask::set_parameters(const double* v, int n) {
+  if (n != 3) throw std::invalid_argument("a swivel task's reference direction is 3 numbers");
+  ref_ = Vec3(v[0], v[1], v[2]);
+}
+
+// ints: the shoulder's, elbow's and wrist's frame ids; the angle and the reference
+// direction follow by set_target_values and set_parameters.
+QPIK_REGISTER_TASK(swivel, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("swivel", 3, 0);
+  const std::array<int, 3> fids{a.frame("swivel", robot, 0), a.frame("swivel", robot, 1),
+                                a.frame("swivel", robot, 2)};
+  return std::make_unique<SwivelTask>(robot.nv(), a.gain, fids, Vec3::UnitZ(), 0.0);
+});
 
 void SwivelTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double t) {
   for (int i = 0; i < 3; ++i) robot.frame_jacobian(fids_[i], Axes::base, Jp_[i]);
@@ -471,6 +515,14 @@ void JointLimitTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q
   e_ = -((e_ - mid_).cwiseProduct(inv_span2_));
 }
 
+// reals: the middle of each range (nv), then 1/span² (nv; 0 where unlimited).
+QPIK_REGISTER_TASK(joint_limit, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  const int nv = robot.nv();
+  a.expect("joint_limit", 0, 2 * nv);
+  const Eigen::Map<const Vec> reals(a.reals.data(), 2 * nv);
+  return std::make_unique<JointLimitTask>(nv, a.gain, reals.head(nv), reals.tail(nv));
+});
+
 // -- ManipulabilityTask ------------------------------------------------------------------
 ManipulabilityTask::ManipulabilityTask(const Robot& robot, double gain_, int fid, int first,
                                        int rows)
@@ -518,6 +570,18 @@ void ManipulabilityTask::evaluate(const Robot& robot, const Eigen::Ref<const Vec
                      .sum();
 }
 
+// ints: fid, first row, number of rows of the frame's Jacobian.
+QPIK_REGISTER_TASK(manipulability,
+                   [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("manipulability", 3, 0);
+  const int first = a.ints[1], rows = a.ints[2];
+  if (first < 0 || rows < 1 || first + rows > 6 || rows > robot.nv())
+    throw std::invalid_argument("manipulability task: rows [" + std::to_string(first) + ", " +
+                                std::to_string(first + rows) + ") of a pose, at most nv");
+  return std::make_unique<ManipulabilityTask>(robot, a.gain, a.frame("manipulability", robot, 0),
+                                              first, rows);
+});
+
 // -- LinearTask --------------------------------------------------------------------------
 LinearTask::LinearTask(int nv, const Mat& J, const Vec& pdot)
     : Task(static_cast<int>(J.rows()), nv, 1.0, {}), Jc_(J), pc_(pdot) {}
@@ -526,6 +590,24 @@ void LinearTask::evaluate(const Robot&, const Eigen::Ref<const Vec>&, double) {
   J_ = Jc_;
   e_ = pc_;
 }
+
+void LinearTask::set_parameters(const double* v, int n) {
+  const int m = full_dim_;
+  if (n != m * (nv_ + 1))
+    throw std::invalid_argument("a linear task's parameters are J (" + std::to_string(m) +
+                                " x " + std::to_string(nv_) + ", row-major) and its ṗ");
+  Jc_ = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
+      v, m, nv_);
+  pc_ = Eigen::Map<const Vec>(v + m * nv_, m);
+}
+
+// ints: m, the number of rows; J and ṗ follow by set_parameters.
+QPIK_REGISTER_TASK(linear, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("linear", 1, 0);
+  if (a.ints[0] < 1) throw std::invalid_argument("linear task: at least one row");
+  return std::make_unique<LinearTask>(robot.nv(), Mat::Zero(a.ints[0], robot.nv()),
+                                      Vec::Zero(a.ints[0]));
+});
 
 // -- CallbackTask ------------------------------------------------------------------------
 CallbackTask::CallbackTask(int full_dim, int nv, double gain_, std::vector<int> mask,
@@ -553,6 +635,61 @@ void CallbackTask::evaluate_drift(Robot&, const Eigen::Ref<const Vec>& q,
 
 void CallbackTask::feedforward_acceleration(const Robot&, double) {
   acc_ff_ = Eigen::Map<const Vec>(acc_ff_py_, full_dim_);
+}
+
+// -- The registry --------------------------------------------------------------------------
+namespace {
+// Built on first use, so that registrations in any translation unit find it.
+std::map<std::string, TaskFactory>& registry() {
+  static std::map<std::string, TaskFactory> factories;
+  return factories;
+}
+}  // namespace
+
+TaskRegistration::TaskRegistration(const char* kind, TaskFactory make) {
+  if (!registry().emplace(kind, make).second)
+    throw std::logic_error(std::string("task kind registered twice: ") + kind);
+}
+
+void TaskArgs::expect(const std::string& kind, int n_ints, int n_reals) const {
+  const bool ints_ok = n_ints < 0 || static_cast<int>(ints.size()) == n_ints;
+  const bool reals_ok = n_reals < 0 || static_cast<int>(reals.size()) == n_reals;
+  if (!ints_ok || !reals_ok)
+    throw std::invalid_argument(kind + " task: expected " + std::to_string(n_ints) +
+                                " integers and " + std::to_string(n_reals) + " reals, got " +
+                                std::to_string(ints.size()) + " and " +
+                                std::to_string(reals.size()));
+}
+
+int TaskArgs::frame(const std::string& kind, const Robot& robot, std::size_t k) const {
+  const int fid = ints.at(k);
+  if (fid < 0 || fid >= static_cast<int>(robot.frame_names().size()))
+    throw std::invalid_argument(kind + " task: frame id " + std::to_string(fid) +
+                                " is not a frame of the robot");
+  return fid;
+}
+
+std::unique_ptr<Task> make_task(const std::string& kind, const Robot& robot,
+                                const TaskArgs& args) {
+  const auto it = registry().find(kind);
+  if (it == registry().end()) {
+    std::string known;
+    for (const auto& k : task_kinds()) known += (known.empty() ? "" : ", ") + k;
+    throw std::invalid_argument("unknown task kind '" + kind + "' (compiled kinds: " + known +
+                                ")");
+  }
+  auto task = it->second(robot, args);
+  for (int c : args.mask)
+    if (c < 0 || c >= task->full_dim())
+      throw std::invalid_argument(kind + " task: mask entry " + std::to_string(c) +
+                                  " is not in 0.." + std::to_string(task->full_dim() - 1));
+  return task;
+}
+
+std::vector<std::string> task_kinds() {
+  std::vector<std::string> kinds;
+  for (const auto& [k, f] : registry()) kinds.push_back(k);
+  return kinds;
 }
 
 }  // namespace qpik

@@ -11,6 +11,7 @@
 
 #include <Eigen/Dense>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "robot.hpp"
@@ -68,6 +69,10 @@ class Task {
   // task's base coordinates: a frame task's twist rows [v; ω]); nullptr: zero. Both
   // nullptr: no streamed feedforward.
   void set_stream(const double* velocity, const double* acceleration);
+  // The parameters a task takes besides its target, n values as the type reads them
+  // (Task.twin_parameters: a linear task's J row-major then ṗ, a swivel's reference
+  // direction). Throws std::invalid_argument for a task without any or a wrong count.
+  virtual void set_parameters(const double* values, int n);
   // A scalar the task reports (swivel angle, manipulability); NaN otherwise.
   virtual double value() const;
 
@@ -171,6 +176,8 @@ class SwivelTask : public Task {
     ref_ = ref;
   }
   void set_target_values(const double* values, int n) override;
+  // The reference direction the angle is measured from (3 values).
+  void set_parameters(const double* values, int n) override;
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
   double value() const override { return angle_; }
 
@@ -222,6 +229,8 @@ class LinearTask : public Task {
     Jc_ = J;
     pc_ = pdot;
   }
+  // J (m x nv, row-major) then ṗ (m): m (nv + 1) values.
+  void set_parameters(const double* values, int n) override;
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
 
  private:
@@ -261,4 +270,37 @@ class CallbackTask : public Task {
   double t_ = 0.0;
 };
 
+// -- The registry of built-in task types -------------------------------------------------
+// Each type's own .cpp file registers a factory under its compiled kind (the Python
+// class's Task.compiled_kind) with QPIK_REGISTER_TASK; bindings.cpp has one add path for
+// all of them (Controller.add_task), and one target and one parameter setter.
+
+// What a twin is built from (Task.twin_arguments): the gain and mask, and the integers
+// and reals that its type reads (frame ids, row ranges, constant vectors).
+struct TaskArgs {
+  double gain = 1.0;
+  std::vector<int> mask;
+  std::vector<int> ints;
+  std::vector<double> reals;
+  // Throws std::invalid_argument naming `kind` unless there are n_ints integers and
+  // n_reals reals (−1: any number).
+  void expect(const std::string& kind, int n_ints, int n_reals) const;
+  // The frame id ints[k], checked against the robot's frames.
+  int frame(const std::string& kind, const Robot& robot, std::size_t k) const;
+};
+using TaskFactory = std::unique_ptr<Task> (*)(const Robot& robot, const TaskArgs& args);
+
+struct TaskRegistration {
+  TaskRegistration(const char* kind, TaskFactory make);
+};
+// A task of a registered kind; std::invalid_argument naming the known kinds otherwise.
+std::unique_ptr<Task> make_task(const std::string& kind, const Robot& robot,
+                                const TaskArgs& args);
+// The registered kinds, sorted.
+std::vector<std::string> task_kinds();
+
 }  // namespace qpik
+
+// Registers `factory` (a captureless lambda or function: TaskFactory) as kind `name`.
+#define QPIK_REGISTER_TASK(name, ...) \
+  static const ::qpik::TaskRegistration qpik_task_##name(#name, __VA_ARGS__)

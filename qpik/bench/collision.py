@@ -80,12 +80,12 @@ def _watch(robot: Robot, q: np.ndarray, t: float, watch: CollisionAvoidance):
 
 def run_qpik(scenario, self_collision: bool, engine: str = "compiled") -> dict[str, Any]:
     from ..controller import Controller
-    from ..taskfile import _make_task
+    from ..taskfile import make_task
 
     c = Controller(scenario.robot, scenario.dt, scenario.W, scenario.solver, engine=engine)
     for k, level in enumerate(scenario.levels):
         for spec in level:
-            c.add_task(_make_task(spec), k)
+            c.add_task(make_task(spec), k)
     kw = dict(scenario.collisions, self_collision=self_collision)
     c.add_collision_avoidance(obstacles=scenario.obstacles, **kw)
     return _loop(scenario, lambda q: c.step(q), c.levels[0][0], lambda: c.time,
@@ -137,9 +137,9 @@ def run_mink(scenario, solver: str = "daqp") -> dict[str, Any]:
 
 
 def _make_hand(scenario):
-    from ..taskfile import _make_task
+    from ..taskfile import make_task
 
-    task = _make_task(scenario.levels[0][0])
+    task = make_task(scenario.levels[0][0])
     task.bind(scenario.robot)
     task._target = scenario.robot.frame_pose(scenario.q0, task.frame)  # held from q0
     return task

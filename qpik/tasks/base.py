@@ -5,7 +5,7 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -45,6 +45,43 @@ class Task(abc.ABC):
     #: with a constant Jacobian (a posture, any joint-space row) has no second-order term
     #: and none (:func:`qpik.singular.curved_damping`).
     curved: bool = True
+
+    # -- the type's declaration (qpik.tasks.registry) ------------------------------------
+    #: The kind of its compiled twin, a factory registered in qpik/_core by
+    #: ``QPIK_REGISTER_TASK`` (``qpik._compiled.TASK_KINDS``); None: the compiled step
+    #: calls the task's ``_evaluate`` back (a user's own task).
+    compiled_kind: ClassVar[str | None] = None
+    #: The keys a task file's table of this type takes besides the common ones (type,
+    #: name, gain, weight, trajectory, kp, kd), with their TOML types: a type, a tuple of
+    #: types, a :class:`Choice` or a sub-table's schema (a dict); None: the type is not
+    #: in task files.
+    file_keys: ClassVar[dict[str, Any] | None] = None
+
+    @classmethod
+    def file_dim(cls, robot: Robot, table: dict[str, Any]) -> int:
+        """The full dimension of a task file's task of this type on ``robot`` (before it
+        is built: masks and trajectories are checked against it)."""
+        return cls.full_dim
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> Task:
+        """The task a validated task-file table asks for (``spec``: the table's values as
+        :mod:`qpik.taskfile` reads them, e.g. ``target`` as an SE3)."""
+        raise TypeError(f"{cls.__name__} is not built from task files")
+
+    def twin_arguments(self) -> tuple[list[int], list[float]]:
+        """(integers, reals) the compiled twin of kind :attr:`compiled_kind` is built from
+        (frame ids, row ranges, constant vectors), after ``bind``."""
+        return [], []
+
+    def twin_parameters(self) -> Array | None:
+        """The values the twin takes besides its target at every refresh
+        (``Controller.set_parameters``), or None when it takes none."""
+        return None
+
+    def has_target(self) -> bool:
+        """Whether the task takes a target (:meth:`set_target`)."""
+        return type(self)._target_values is not Task._target_values
 
     def __init__(self, gain: float = 1.0, mask: Sequence[int] | None = None) -> None:
         #: The compiled twins of this task (see :mod:`qpik.engine`): each is told of every

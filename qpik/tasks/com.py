@@ -8,13 +8,14 @@ each link's centre); e = c_t − c in base (world) coordinates, as the position 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
 
 from ..checks import Array
 from .base import Task
+from .registry import POSITION_TARGET, register
 
 
 def _target(value: Any) -> Array:
@@ -27,12 +28,22 @@ def _target(value: Any) -> Array:
     return a.copy()
 
 
+@register
 class CenterOfMassTask(Task):
-    """3-D centre of mass, e = c_t − c; ``target=None`` holds the first solve's; ``mask``
-    [0, 1] controls the ground projection only (a humanoid's balance)."""
+    """3-D centre of mass, e = c_t − c: ``target`` 3 numbers (m, world; None holds the
+    first solve's), ``gain`` K (1/s), ``mask`` [0, 1] controls the ground projection only
+    (a humanoid's balance)."""
 
     name = "com"
     full_dim = 3
+    compiled_kind = "com"
+    file_keys: ClassVar[dict[str, Any]] = {"target": POSITION_TARGET, "mask": list}
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> CenterOfMassTask:
+        target = spec.get("target")
+        return cls(None if target is None else target.translation, spec["gain"],
+                   spec.get("mask"))
 
     def __init__(self, target: Any = None, gain: float = 1.0,
                  mask: Sequence[int] | None = None) -> None:

@@ -14,7 +14,8 @@ J_w (see ``_swivel_jacobian``) and is checked against finite differences in the 
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from typing import Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -23,14 +24,23 @@ from ..checks import Array
 from ..errors import QpikError
 from .base import Task
 from .frame import PositionTask
+from .registry import POSITION_TARGET, register
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
+@register
 class ElbowTask(PositionTask):
-    """Position of the robot's elbow frame (``robot.elbow`` unless ``frame`` is given)."""
+    """Position of the robot's elbow frame (``robot.elbow`` unless ``frame`` is given):
+    ``target`` a point (m, base coordinates; any form of :func:`qpik.tasks.frame.as_se3`,
+    its position used; None: hold), ``gain`` K (1/s), ``mask`` components of [x, y, z]."""
 
     name = "elbow"
+    file_keys: ClassVar[dict[str, Any]] = {"frame": str, "target": POSITION_TARGET, "mask": list}
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> ElbowTask:
+        return cls(spec.get("target"), spec["gain"], spec.get("frame"), spec.get("mask"))
 
     def __init__(self, target: Any = None, gain: float = 1.0, frame: str | None = None,
                  mask=None) -> None:
@@ -97,15 +107,30 @@ def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Ar
     return float(np.arctan2(y, x)), (x * dy - y * dx) / rho2
 
 
+@register
 class SwivelTask(Task):
     """1-D swivel angle ψ of the elbow about the shoulder–wrist axis (7-DoF arms).
 
-    ``target=None`` holds the angle found at the first solve; the error is wrapped to
-    (−π, π]. Needs the robot's ``shoulder``, ``elbow`` and ``wrist`` frames.
+    ``target`` the angle (rad; None holds the angle found at the first solve), ``gain`` K
+    (1/s); ``shoulder``, ``elbow`` and ``wrist`` name the three frames (default: the
+    robot's, from its robot.toml). The error is wrapped to (−π, π].
     """
 
     name = "swivel"
     full_dim = 1
+    compiled_kind = "swivel"
+    file_keys: ClassVar[dict[str, Any]] = {"target_deg": (int, float)}
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> SwivelTask:
+        deg = spec.get("target_deg")
+        return cls(None if deg is None else math.radians(deg), spec["gain"])
+
+    def twin_arguments(self) -> tuple[list[int], list[float]]:
+        return list(self.fids), []  # shoulder, elbow, wrist (tasks.cpp: "swivel")
+
+    def twin_parameters(self) -> Array | None:
+        return self._ref  # the direction ψ is measured from (resolved before any push)
 
     def __init__(self, target: float | None = None, gain: float = 1.0,
                  shoulder: str | None = None, elbow: str | None = None,

@@ -17,13 +17,14 @@ about the tool's own z axis free).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
 
 from ..checks import Array
 from .base import Task
+from .registry import POSE_TARGET, POSITION_TARGET, Choice, register
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 LOCAL = pin.ReferenceFrame.LOCAL
@@ -81,6 +82,19 @@ def as_se3(target: Any, name: str = "target") -> pin.SE3:
 
 class _FrameTask(Task):
     rows: slice = slice(0, 6)
+    compiled_kind = "frame"
+    file_keys: ClassVar[dict[str, Any]] = {"frame": str, "target": POSE_TARGET, "mask": list,
+                 "mask_axes": Choice("base", "local")}
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> _FrameTask:
+        return cls(spec.get("frame"), spec.get("target"), spec["gain"], spec.get("mask"),
+                   spec.get("mask_axes", "base"))
+
+    def twin_arguments(self) -> tuple[list[int], list[float]]:
+        # fid, first row, rows, log error, local axes (tasks.cpp: "frame")
+        return [self.fid, self.rows.start, self.full_dim, int(self.convention == "log"),
+                int(self.mask_axes == "local")], []
 
     def __init__(self, frame: str | None = None, target: Any = None, gain: float = 1.0,
                  mask: Sequence[int] | None = None, mask_axes: str = "base",
@@ -236,12 +250,24 @@ class _FrameTask(Task):
         return {**super().describe(), "frame": self.frame, "error": self.convention}
 
 
+@register
 class PoseTask(_FrameTask):
-    """6-D pose of a frame (default: the end effector); ``target=None`` holds the first pose."""
+    """6-D pose of a frame (default: the end effector); ``target=None`` holds the first pose.
+
+    Arguments: ``frame`` (a frame name; None: the robot's end effector), ``target`` (any
+    form of :func:`as_se3`; None: hold), ``gain`` K (1/s), ``mask`` (components of
+    [x, y, z, rx, ry, rz] to control), ``mask_axes`` ("base" or "local": the
+    components' axes) and ``error`` ("split" or "log", the module's conventions)."""
 
     name = "pose"
     full_dim = 6
     rows = slice(0, 6)
+    file_keys: ClassVar[dict[str, Any]] = {**_FrameTask.file_keys, "error": Choice("split", "log")}
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> PoseTask:
+        return cls(spec.get("frame"), spec.get("target"), spec["gain"], spec.get("mask"),
+                   spec.get("mask_axes", "base"), spec.get("error", "split"))
 
 
 class _SplitFrameTask(_FrameTask):
@@ -254,20 +280,26 @@ class _SplitFrameTask(_FrameTask):
         super().__init__(frame, target, gain, mask, mask_axes, "split")
 
 
+@register
 class PositionTask(_SplitFrameTask):
-    """3-D position of a frame origin, e = p_t − p in base coordinates, J = linear rows."""
+    """3-D position of a frame origin, e = p_t − p in base coordinates, J = linear rows
+    (arguments as :class:`PoseTask`'s; the target's orientation is not used)."""
 
     name = "position"
     rows = slice(0, 3)
+    file_keys: ClassVar[dict[str, Any]] = {**_FrameTask.file_keys, "target": POSITION_TARGET}
 
 
+@register
 class OrientationTask(_SplitFrameTask):
-    """3-D orientation of a frame, e = log3(R_t Rᵀ) in base coordinates, J = angular rows."""
+    """3-D orientation of a frame, e = log3(R_t Rᵀ) in base coordinates, J = angular rows
+    (arguments as :class:`PoseTask`'s; the target's position is not used)."""
 
     name = "orientation"
     rows = slice(3, 6)
 
 
+@register
 class ContactTask(PoseTask):
     """A contact: the frame (a foot's sole, a hand on a table) held at the pose it has at
     the first solve, all six components, as an equality at its priority (put contacts at
@@ -275,6 +307,11 @@ class ContactTask(PoseTask):
     contacts' frames."""
 
     name = "contact"
+    file_keys: ClassVar[dict[str, Any]] = {"frame": str}
 
     def __init__(self, frame: str, gain: float = 1.0) -> None:
         super().__init__(frame, None, gain)
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> ContactTask:
+        return cls(spec.get("frame"), spec["gain"])

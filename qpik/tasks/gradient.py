@@ -7,23 +7,41 @@ classic gradient projection qdot = J⁺ṗ + N(K∇H) (Liégeois).
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import numpy as np
 import pinocchio as pin
 
 from ..checks import Array
 from ..jacobian import joint_axis
 from .base import Task
+from .registry import Choice, register
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
+@register
 class JointLimitAvoidance(Task):
-    """Descend H(q) = ½ Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², q̄ the middle of the range."""
+    """Descend H(q) = ½ Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², q̄ the middle of the range,
+    at the rate ``gain`` K (1/s): ṗ = −K ∇H."""
 
     curved = False  # a constant Jacobian
 
     name = "joint_limit_avoidance"
     asks_velocity = True  # K·e = −K∇H is a velocity (a descent direction)
+    compiled_kind = "joint_limit"
+    file_keys: ClassVar[dict[str, Any]] = {}
+
+    @classmethod
+    def file_dim(cls, robot, table) -> int:
+        return robot.nv
+
+    @classmethod
+    def from_file(cls, spec: dict) -> JointLimitAvoidance:
+        return cls(spec["gain"])
+
+    def twin_arguments(self) -> tuple[list[int], list[float]]:
+        return [], [*self._mid.tolist(), *self._inv_span2.tolist()]
 
     def _setup(self, robot) -> None:
         self.full_dim = robot.nv
@@ -81,8 +99,10 @@ def jacobian_derivatives(robot, q: Array, fid: int) -> tuple[Array, Array]:
     return J, dJ
 
 
+@register
 class Manipulability(Task):
-    """Ascend w(q) = sqrt(det(J Jᵀ)) of a frame's Jacobian (rows: 'all', 'linear' or 'angular').
+    """Ascend w(q) = sqrt(det(J Jᵀ)) of a frame's Jacobian (``frame``, default the end
+    effector; ``rows``: 'all', 'linear' or 'angular') at the rate ``gain`` K: ṗ = K ∇w.
 
     ∂w/∂q_k = w · tr((J Jᵀ)⁻¹ J ∂Jᵀ/∂q_k), with ∂J/∂q_k from ``jacobian_derivatives``.
     """
@@ -91,6 +111,19 @@ class Manipulability(Task):
 
     name = "manipulability"
     asks_velocity = True
+    compiled_kind = "manipulability"
+    file_keys: ClassVar[dict[str, Any]] = {"frame": str, "rows": Choice("all", "linear", "angular")}
+
+    @classmethod
+    def file_dim(cls, robot, table) -> int:
+        return robot.nv
+
+    @classmethod
+    def from_file(cls, spec: dict) -> Manipulability:
+        return cls(spec.get("frame"), spec["gain"], spec.get("rows", "all"))
+
+    def twin_arguments(self) -> tuple[list[int], list[float]]:
+        return [self.fid, self.rows.start, self.rows.stop - self.rows.start], []
 
     def __init__(self, frame: str | None = None, gain: float = 1.0, rows: str = "all") -> None:
         super().__init__(gain)

@@ -3,22 +3,32 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from .. import checks
 from ..checks import Array
 from .base import Task
+from .registry import register
 
 
+@register
 class LinearTask(Task):
-    """J qdot = ṗ with constant J (m x nv) and ṗ (its "error" is ṗ itself, gain 1)."""
+    """J qdot = ṗ with constant J (m x nv) and ṗ (m; the task's units per second; its
+    "error" is ṗ itself, gain 1). Not in task files (a matrix is no file's business)."""
 
     curved = False  # a constant Jacobian
 
     name = "linear"
     asks_velocity = True  # ṗ itself is asked
+    compiled_kind = "linear"
+
+    def twin_arguments(self) -> tuple[list[int], list[float]]:
+        return [self.full_dim], []
+
+    def twin_parameters(self) -> Array | None:
+        return np.concatenate([self.J.ravel(), self.pdot])
 
     def __init__(self, J: Any, pdot: Any) -> None:
         super().__init__(gain=1.0)
@@ -47,6 +57,7 @@ class LinearTask(Task):
         self._e[:] = self.pdot
 
 
+@register
 class BaseVelocityTask(LinearTask):
     """The base's velocity (in its own frame) asked to equal ``velocity`` (default 0) on
     ``components`` (default all: (vx, vy, ω) planar, (v, ω) floating).
@@ -59,6 +70,16 @@ class BaseVelocityTask(LinearTask):
 
     name = "base_velocity"
     can_stall = False  # a velocity asked for, not an error that converges
+    file_keys: ClassVar[dict[str, Any]] = {"components": list, "velocity": list}
+
+    @classmethod
+    def file_dim(cls, robot, table) -> int:
+        return len(table.get("components", range(robot.base_nv)))
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> BaseVelocityTask:
+        comps = spec.get("components")
+        return cls(None if comps is None else [int(c) for c in comps], spec.get("velocity"))
 
     def __init__(self, components: Sequence[int] | None = None, velocity: Any = None
                  ) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -10,10 +10,14 @@ import pinocchio as pin
 from .. import checks
 from ..checks import Array
 from .base import Task
+from .registry import register
 
 
+@register
 class PostureTask(Task):
-    """e = q_ref ⊖ q, J = I (nv x nv): the error lives in the tangent space.
+    """e = q_ref ⊖ q, J = I (nv x nv): the error lives in the tangent space; ``q_ref`` a
+    configuration (nq; None: the robot's home), ``gain`` K (1/s), ``mask`` velocity
+    coordinates to control.
 
     q_ref ⊖ q is ``pin.difference(q, q_ref)``: q_ref − q for 1-DoF joints, the shortest
     signed angle for a continuous joint (so its error passes ±π without a jump), and
@@ -23,6 +27,16 @@ class PostureTask(Task):
     curved = False  # a constant Jacobian
 
     name = "posture"
+    compiled_kind = "posture"
+    file_keys: ClassVar[dict[str, Any]] = {"q_ref": list, "mask": list}
+
+    @classmethod
+    def file_dim(cls, robot, table) -> int:
+        return robot.nv
+
+    @classmethod
+    def from_file(cls, spec: dict[str, Any]) -> PostureTask:
+        return cls(spec.get("q_ref"), spec["gain"], spec.get("mask"))
 
     def __init__(self, q_ref: Any = None, gain: float = 1.0, mask=None) -> None:
         super().__init__(gain, mask)
