@@ -117,6 +117,35 @@ def test_a_target_without_its_velocity_clears_the_stream():
         assert np.abs(moving).max() > 1e-3 and np.abs(still).max() < 1e-12, engine
 
 
+def test_a_streamed_se3_goes_straight_to_the_twin_and_stays_the_tasks_own():
+    """set_target(SE3) on a compiled frame task (its one-call path): the same loop as the
+    reference engine's, the task's target a copy of what was given, a NaN refused."""
+    r = robot("panda")
+    T0 = r.frame_pose(r.home)
+    paths = []
+    for engine in ("compiled", "reference"):
+        c = qpik.Controller(r, 1e-2, engine=engine)
+        hand = c.add_task(PoseTask(gain=20.0), 0)
+        c.add_task(PostureTask(gain=1.0), 1)
+        q, path = r.home.copy(), []
+        for k in range(200):
+            phi = 2 * np.pi * k / 200
+            goal = pin.SE3(T0.rotation, T0.translation + 0.05 * np.array(
+                [np.cos(phi) - 1.0, np.sin(phi), 0.0]))
+            hand.set_target(goal)
+            q = c.step(q)
+            path.append(q.copy())
+        paths.append(np.array(path))
+        assert hand.target == goal and hand.target is not goal
+        goal.translation = np.zeros(3)  # the caller's object changes; the task's does not
+        assert hand.target != goal
+        bad = pin.SE3(T0.rotation, np.array([np.nan, 0.0, 0.0]))
+        with pytest.raises(ValueError, match="NaN"):
+            hand.set_target(bad)
+    assert np.abs(paths[0] - paths[1]).max() < 1e-9
+    assert np.abs(paths[0][-1] - r.home).max() > 1e-3
+
+
 @pytest.mark.parametrize("engine", ["compiled", "reference"])
 def test_bad_streams_are_named_errors(engine):
     r = robot("panda")

@@ -474,6 +474,25 @@ NB_MODULE(_compiled, m) {
         const int n = values_into(target, buf, "target");
         c.task(i).set_target_values(buf.data(), n);
       }, "i"_a, "target"_a.noconvert())
+      // A frame task's target as a pinocchio.SE3, also copied into `mirror` (the Python
+      // task's own SE3): Task.set_target's fast path, one call and no array.
+      .def("set_pose_target", [](Controller& c, int i, nb::handle target, nb::handle mirror) {
+        qpik::Mat3 *R, *Rm;
+        qpik::Vec3 *p, *pm;
+        if (!qpik::se3_parts(target.ptr(), &R, &p) || !qpik::se3_parts(mirror.ptr(), &Rm, &pm))
+          throw nb::type_error("target must be a pinocchio.SE3");
+        if (!R->allFinite() || !p->allFinite())
+          throw std::invalid_argument("target contains NaN or inf");
+        double values[16] = {0.0};
+        for (int r = 0; r < 3; ++r) {
+          for (int k = 0; k < 3; ++k) values[4 * r + k] = (*R)(r, k);
+          values[4 * r + 3] = (*p)[r];
+        }
+        values[15] = 1.0;
+        c.task(i).set_target_values(values, 16);
+        *Rm = *R;
+        *pm = *p;
+      }, "i"_a, "target"_a, "mirror"_a)
       // The streamed velocity and acceleration (None: zero; both None: none).
       .def("set_stream", [](Controller& c, int i, std::optional<Values> v,
                             std::optional<Values> a) {

@@ -250,4 +250,15 @@ void Robot::integrate(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec
   pinocchio::integrate(impl_->model, q, dq, out);
 }
 
+bool se3_parts(void* py_object, Mat3** rotation, Vec3** translation) {
+  namespace bp = boost::python;
+  bp::object obj{bp::handle<>(bp::borrowed(static_cast<PyObject*>(py_object)))};
+  bp::extract<pinocchio::SE3&> se3(obj);
+  if (!se3.check()) return false;
+  pinocchio::SE3& T = se3();
+  *rotation = &T.rotation();
+  *translation = &T.translation();
+  return true;
+}
+
 }  // namespace qpik

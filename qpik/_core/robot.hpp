@@ -104,4 +104,10 @@ class Robot {
   Eigen::VectorXi tangent_index_;
 };
 
+// The rotation and translation of a Python pinocchio.SE3 in place (the object's own
+// storage, valid while it lives), through Boost.Python as Robot::share_data; false when
+// the object is not one. A streamed frame target reaches the twin without a copy on
+// the Python side (Task.set_target's fast path).
+bool se3_parts(void* py_object, Mat3** rotation, Vec3** translation);
+
 }  // namespace qpik

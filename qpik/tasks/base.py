@@ -89,8 +89,9 @@ class Task(abc.ABC):
         self._watchers: list[Any] = []
         #: (compiled controller, task index) while a compiled step runs this task.
         self._twin: tuple[Any, int] | None = None
-        #: [target setter, stream setter, stream set] of the only compiled twin, bound to
-        #: the task's index (Task.set_target's fast path); None otherwise.
+        #: [target setter, stream setter, stream set, SE3 target setter] of the only
+        #: compiled twin, bound to the task's index (Task.set_target's fast path); None
+        #: otherwise.
         self._push_target: Any = None
         self.gain = gain
         self._mask_arg = None if mask is None else [int(i) for i in mask]

@@ -50,6 +50,8 @@ def as_se3(target: Any, name: str = "target") -> pin.SE3:
     """An SE3 from a pin.SE3, a 4x4 matrix, a 3x3 rotation, a 3-vector (position) or the
     task files' dict ``{"position": [...], "rpy_deg": [...]}``."""
     if isinstance(target, pin.SE3):
+        if not (np.isfinite(target.rotation).all() and np.isfinite(target.translation).all()):
+            raise ValueError(f"{name} contains NaN or inf: {target}")
         return target.copy()
     if isinstance(target, dict):
         unknown = sorted(set(target) - {"position", "rpy_deg"})
@@ -126,11 +128,24 @@ class _FrameTask(Task):
     def target(self, target: Any) -> None:
         self.set_target(target)
 
+    def set_target(self, target: Any, velocity: Any = None, acceleration: Any = None) -> None:
+        # The streaming fast path: an SE3 without a feedforward, on a compiled twin that
+        # has no stream set, goes to C++ in one call that also copies it into the task's
+        # own SE3 (no array built); everything else as every task (Task.set_target).
+        push = self._push_target
+        if target.__class__ is pin.SE3 and velocity is None and acceleration is None and \
+                push is not None and not push[2] and self._target is not None:
+            push[3](target, self._target)
+            return
+        super().set_target(target, velocity, acceleration)
+
+    set_target.__doc__ = Task.set_target.__doc__
+
     def _set_reference(self, target: Any) -> None:
         """The target pose: a pin.SE3 (copied), or any form of :func:`as_se3`; None holds
         the pose found at the next solve."""
-        if target.__class__ is pin.SE3:
-            self._target = target.copy()
+        if target.__class__ is pin.SE3 and self._push_target is not None:
+            self._target = target.copy()  # (the compiled twin checks its finiteness)
         else:
             self._target = None if target is None else as_se3(target)
 
