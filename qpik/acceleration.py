@@ -170,3 +170,59 @@ def check_level(level: str) -> str:
     if level not in LEVELS:
         raise ValueError(f"level must be one of {LEVELS}, got {level!r}")
     return level
+
+
+class Dynamics:
+    """The reference engine's dynamics of one controller: M(q) by CRBA and h(q, q̇) by
+    RNEA on a data of their own (apart from the kinematics), the torque rows above every
+    level, the null-space braking q̈₀ = −K_n q̇ and the step's outputs (q̇⁺, q̈, τ).
+    Buffers are allocated once."""
+
+    def __init__(self, robot: Robot, tau_max: Array | None, null_damping: float) -> None:
+        n = robot.nv
+        self.robot, self.tau_max, self.null_damping = robot, tau_max, null_damping
+        self._data = robot.model.createData()
+        self.M = np.zeros((n, n))
+        self.h = np.zeros(n)
+        self._a0 = np.zeros(n)
+        self._G, self._b = np.zeros((2 * n, n)), np.zeros(2 * n)
+        self._lower = np.tril_indices(n, -1)
+
+    def update(self, q: Array, v: Array | None) -> None:
+        """M(q), and h(q, q̇) where v is given (only τ and the torque rows need it)."""
+        import pinocchio as pin
+
+        model, data = self.robot.model, self._data
+        pin.crba(model, data, q)
+        M = self.M
+        M[:] = data.M
+        M[self._lower] = M.T[self._lower]  # the upper triangle mirrored, as the C++ twin
+        # (CRBA's own output is only the upper one)
+        if v is not None:
+            self.h = pin.nonLinearEffects(model, data, q, v)
+
+    def torque_rows(self) -> tuple[Array, Array] | None:
+        """[M; −M] q̈ <= [τ_max − h; τ_max + h] at the last update (None: no limits)."""
+        if self.tau_max is None:
+            return None
+        torque_rows(self.M, self.h, self.tau_max, self._G, self._b)
+        return self._G, self._b
+
+    def brake(self, v: Array, levels: list, lo: Array, up: Array,
+              inequalities: list) -> tuple[Array, Array]:
+        """The problem in y = q̈ − q̈₀, q̈₀ = −K_n q̇ (the module's null-space braking): the
+        levels' ẍ − J q̈₀ (in place: they are this step's buffers), the inequality rows
+        and the bounds shifted by q̈₀."""
+        a0 = self._a0
+        np.multiply(v, -self.null_damping, out=a0)
+        for J, p, _ in levels:
+            p -= J @ a0
+        for i, (k, G, h) in enumerate(inequalities):
+            inequalities[i] = (k, G, h - G @ a0)
+        return lo - a0, up - a0
+
+    def outputs(self, y: Array, v: Array, dt: float) -> tuple[Array, Array, Array]:
+        """(q̇⁺, q̈, τ) from the hierarchy's y = q̈ − q̈₀: q̈ = y + q̈₀, q̇⁺ = q̇ + q̈ dt (the
+        semi-implicit step) and τ = M q̈ + h."""
+        qddot = y + self._a0
+        return v + qddot * dt, qddot, self.M @ qddot + self.h

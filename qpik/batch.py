@@ -34,7 +34,8 @@ class ClusterError(QpikError):
 
 def ik_batch(robot: Robot, targets: Sequence[Any], processes: int | None = None,
              address: str | None = None, **ik_options: Any) -> list[IKResult]:
-    """:func:`qpik.ik` for every target (pin.SE3 or 4x4 matrices), in order.
+    """:func:`qpik.ik` of ``robot`` for every one of ``targets`` (pin.SE3 or 4x4
+    matrices), in order; returns their :class:`IKResult` list.
 
     ``processes``: worker processes on this machine (None: every core; 1: this process).
     ``address``: run on a Ray cluster instead ("auto", or a Ray address such as

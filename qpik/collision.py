@@ -78,7 +78,10 @@ class _Pair:
 
 class CollisionAvoidance:
     """One group of pairs with one (d_i, d_s, ξ, priority): the robot's non-adjacent
-    links with each other (``self_collision``) and each link with each obstacle.
+    links with each other (``self_collision``) and each link with each of the
+    ``obstacles`` (:class:`qpik.Obstacle` or tables of its fields), for a controller of
+    period ``dt`` (s); pairs nearer than ``d_i`` (m) approach at most at ``xi`` (m/s),
+    never nearer than ``d_s`` (m).
 
     ``pairs`` restricts the group to the listed pairs of names (link or obstacle names),
     ``exclude`` leaves pairs out. Left out as well: pairs on one joint or on adjacent
@@ -277,7 +280,8 @@ class CollisionAvoidance:
 
     def rows(self, t: float = 0.0) -> tuple[Array, Array]:
         """(G, h): the damper's rows G qdot <= h (module doc) for every pair nearer than
-        d_i, from the robot's last ``update``; updates ``last`` with every pair's
+        d_i, from the robot's last ``update``, with the obstacles where they are at time
+        ``t`` (s); updates ``last`` with every pair's
         distance.
 
         A polytope's distance is not smooth: where a face of a box or of a mesh's hull

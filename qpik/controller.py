@@ -22,16 +22,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from . import acceleration as acc_mod
 from . import checks
 from . import engine as engine_mod
+from . import stepper as stepper_mod
 from .checks import Array
 from .collision import D_I, D_S, XI, CollisionAvoidance
 from .engine import ENGINES, CompiledStep
 from .errors import ObstacleError
-from .hierarchy import METHODS, Hierarchy, HierarchyResult
+from .hierarchy import DEFAULTS, METHODS, Hierarchy, HierarchyResult
 from .limits import DEFAULT_GAIN, velocity_bounds
 from .progress import STALLED, StallMonitor, level_norms
 from .robot import Robot
@@ -146,17 +146,15 @@ class Controller:
         self._hierarchy: Hierarchy | None = None
         self.time = 0.0
         self._fast_step = self._fast_solve = None
+        self._stepper: stepper_mod.Stepper = stepper_mod.stepper(self, None)
         n = robot.nv
         self._lo, self._up, self._qt = np.empty(n), np.empty(n), np.empty(n)
         self._no_lo, self._no_up = np.full(n, -np.inf), np.full(n, np.inf)
         self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self._last: Solution | None = None
-        if self.level == "acceleration" or self.inertia_weighted:
-            self._dyn = robot.model.createData()  # M and h, apart from the kinematics
-            self._M = np.zeros((n, n))
-            self._G, self._b = np.zeros((2 * n, n)), np.zeros(2 * n)
-            self._h, self._a0 = np.zeros(n), np.zeros(n)
-            self._lower = np.tril_indices(n, -1)
+        #: The reference engine's dynamics (acceleration level, W = M(q)), or None.
+        self._dynamics = acc_mod.Dynamics(robot, self._tau_max, self.null_damping) \
+            if self.level == "acceleration" or self.inertia_weighted else None
         self.engine_request = engine
         self._compiled: CompiledStep | None = None
         self._engine: tuple[str, str] | None = None  # (engine, reason) once chosen
@@ -179,17 +177,20 @@ class Controller:
             self._compiled.release()
             self._compiled = None
         self._fast_step = self._fast_solve = None
+        self._stepper = stepper_mod.stepper(self, None)
         if self.engine_request == "reference":
             self._engine = ("reference", "engine='reference' was asked for")
             return self._engine
         if not self._entries:
             return ("compiled" if self.engine_request == "compiled" else "reference",
                     "no task yet")
-        reason = engine_mod.why_not(self)
+        config = self.step_config()
+        reason = engine_mod.why_not(config)
         if reason is None:
-            self._compiled = CompiledStep(self)
-            self._fast_step = self._compiled.fast_step()
-            if self.level == "velocity":
+            self._compiled = CompiledStep(config, self)
+            self._stepper = stepper_mod.stepper(self, self._compiled)
+            if self.level == "velocity":  # (the fast paths are the velocity level's)
+                self._fast_step = self._compiled.fast_step()
                 self._fast_solve = self._compiled.fast_solve()
             backend = [k for k in self.options if k not in engine_mod.HIERARCHY_OPTIONS]
             note = (f"; solver={self.solver!r}, fallbacks and backend settings "
@@ -209,9 +210,38 @@ class Controller:
             self._engine = ("reference", f"the reference engine runs: {reason}")
         return self._engine
 
+    def step_config(self) -> engine_mod.StepConfig:
+        """The configuration of this controller's step as the compiled engine takes it
+        (:class:`qpik.engine.StepConfig`): levels numbered from 0, every inequality
+        group with the level it holds above."""
+        n = self.robot.nv
+        W = np.eye(n) if self.W is None else (np.diag(self.W) if self.W.ndim == 1 else self.W)
+        prios = sorted({e.priority for e in self._entries})
+        level = {p: k for k, p in enumerate(prios)}
+        return engine_mod.StepConfig(
+            robot=self.robot, dt=self.dt, W=W, nullspace=self.method == "nullspace",
+            hierarchy={k: float(self.options.get(k, DEFAULTS[k]))
+                       for k in engine_mod.HIERARCHY_OPTIONS},
+            step_damping=self.step_damping(), limits=self.limits,
+            limit_gain=self.limit_gain, margin=self.margin, accel_max=self.accel_max,
+            tasks=tuple((e.task, level[e.priority], e.weight) for e in self._entries),
+            supports=tuple((sp, self._level_above(sp.priority)) for sp in self._supports),
+            collisions=tuple((g, self._level_above(g.priority)) for g in self._collisions),
+            level=self.level, tau_max=self._tau_max, null_damping=self.null_damping,
+            inertia_weighted=self.inertia_weighted,
+            closed_form=self.options.get("closed_form", True) is not False)
+
+    def _level_above(self, priority: int) -> int:
+        """The index of the first level an inequality group of ``priority`` holds above
+        (the number of task priorities higher than it)."""
+        return sum(1 for p in {e.priority for e in self._entries} if p < priority)
+
     def _invalidate(self) -> None:
+        """A task, method, solver or engine changed: the next solve chooses and builds
+        again (the fast paths, bound to the old twin, go with it)."""
         self._hierarchy = None
         self._engine = None
+        self._fast_step = self._fast_solve = None
 
     @property
     def last(self) -> Solution | None:
@@ -222,7 +252,9 @@ class Controller:
 
     # -- tasks -----------------------------------------------------------------------
     def add_task(self, task: Task, priority: int = 0, weight: float = 1.0) -> Task:
-        """Add a task at ``priority`` (lower number = strictly higher priority)."""
+        """Add ``task`` at ``priority`` (an integer; a lower number is a strictly higher
+        priority) with ``weight`` (> 0) against the other tasks of its priority (their
+        rows are stacked, each scaled by √weight); returns the task."""
         if not isinstance(task, Task):
             raise TypeError(f"task must be a qpik task, got {type(task).__name__}")
         weight = checks.number(weight, "weight", positive=True)
@@ -253,7 +285,9 @@ class Controller:
         at ``xi`` (m/s) there, and never nearer than ``d_s``. The rows hold from
         ``priority`` down: above the tasks of that priority, below those of higher ones
         (0: above every task, for safety). Call again for another group of pairs with
-        its own distances. Only the QP method has inequalities."""
+        its own distances. ``pairs`` lists the only pairs of link names to check (None:
+        every pair the robot's manifest allows), ``exclude`` pairs never to check. Only the
+        QP method has inequalities. Returns the group (its ``pairs``, ``closest()``)."""
         if self.method != "qp":
             raise ObstacleError("collision avoidance is an inequality: method="
                                 f"{self.method!r} has none; use method='qp'")
@@ -272,7 +306,9 @@ class Controller:
         """Keep the centre of mass over the convex hull of the contact frames' soles
         (``half_size`` (m): half length and width of each sole in its frame's x-y plane),
         ``margin`` (m) inside: the inequality of :mod:`qpik.support`, at ``priority`` as
-        collision avoidance's rows. Only the QP method has inequalities."""
+        collision avoidance's rows; ``gain`` (in (0, 1]) is the share of the distance to
+        the edge that one step may close. Only the QP method has inequalities. Returns
+        the polygon."""
         if self.method != "qp":
             raise ValueError("the support polygon is an inequality: method="
                              f"{self.method!r} has none; use method='qp'")
@@ -312,6 +348,8 @@ class Controller:
                                 f"{names}")
 
     def remove_task(self, task: Task) -> None:
+        """Take ``task`` out of the controller (ValueError if it is not in it); the next
+        solve builds the hierarchy again."""
         before = len(self._entries)
         self._entries = [e for e in self._entries if e.task is not task]
         if len(self._entries) == before:
@@ -399,17 +437,7 @@ class Controller:
         return out
 
     def _solve(self, q: Any, v: Any) -> Solution:
-        if self.level == "acceleration":
-            v = self._v(v)
-            if self._compiled is not None:
-                return self._compiled.solve_acceleration(self._q(q), v, self.time)
-            return self._solve_reference(q, v)
-        if v is not None:
-            raise TypeError("solve(q, v): v is the acceleration level's; this controller "
-                            "is at level='velocity' (solve(q))")
-        if self._compiled is not None:
-            return self._compiled.solve(self._q(q), self.time)
-        return self._solve_reference(q)
+        return self._stepper.solve(q, v)
 
     def _q(self, q: Any) -> np.ndarray:
         if q.__class__ is np.ndarray and q.shape == self._q_shape and q.dtype == np.float64 \
@@ -445,10 +473,16 @@ class Controller:
         levels = self._task_levels(q, v)
         lo, up = self._bounds(q, v)
         inequalities, closest = self._collision_rows(self.time)
-        if self.inertia_weighted or v is not None:
-            self._dynamics(q, v, inequalities)
+        dyn = self._dynamics
+        if dyn is not None:
+            dyn.update(q, v)
+            if self.inertia_weighted:
+                self._hierarchy.set_weight(dyn.M)
+            rows = dyn.torque_rows() if v is not None else None
+            if rows is not None:
+                inequalities.insert(0, (0, *rows))
         if v is not None:
-            lo, up = self._brake_null_space(v, levels, lo, up, inequalities)
+            lo, up = dyn.brake(v, levels, lo, up, inequalities)
         t2 = time.perf_counter()
         if not all(np.isfinite(p).all() for _, p, _ in levels):
             res = self._nonfinite(levels, lo, up)
@@ -460,9 +494,7 @@ class Controller:
         stalled = self.stalled_tasks(flags)
         qdot, qddot, tau = res.qdot, None, None
         if v is not None:  # acceleration level: res.qdot is q̈ − q̈₀
-            qddot = res.qdot + self._a0
-            qdot = v + qddot * self.dt
-            tau = self._M @ qddot + self._h
+            qdot, qddot, tau = dyn.outputs(res.qdot, v, self.dt)
         t3 = time.perf_counter()
         sol = Solution(qdot, STALLED if stalled else res.status, res.alpha,
                        res.residuals, res.solve_time,
@@ -518,57 +550,27 @@ class Controller:
                                self.dt, self.limit_gain, self.margin, prev, self.accel_max,
                                out=(self._lo, self._up))
 
-    def _brake_null_space(self, v: Array, levels: list, lo: Array, up: Array,
-                          inequalities: list) -> tuple[Array, Array]:
-        """Solve for y = q̈ − q̈₀ with q̈₀ = −K_n q̇ (qpik.acceleration, null-space braking): the
-        levels' ẍ − J q̈₀, the bounds and rows shifted by q̈₀ (in place where they are
-        this step's buffers)."""
-        a0 = self._a0
-        np.multiply(v, -self.null_damping, out=a0)
-        for J, p, _ in levels:
-            p -= J @ a0
-        for i, (k, G, h) in enumerate(inequalities):
-            inequalities[i] = (k, G, h - G @ a0)
-        return lo - a0, up - a0
-
-    def _dynamics(self, q: Array, v: Array | None, inequalities: list) -> None:
-        """M(q) and h(q, q̇) (CRBA and RNEA); W = M where asked, and the torque rows above
-        every level."""
-        model, dyn = self.robot.model, self._dyn
-        pin.crba(model, dyn, q)
-        M = self._M
-        M[:] = dyn.M
-        M[self._lower] = M.T[self._lower]  # the upper triangle mirrored, as the C++ twin
-        # (CRBA's own output is only the upper one)
-        if v is not None:  # h only for τ and the torque rows
-            self._h = pin.nonLinearEffects(model, dyn, q, v)
-        if self.inertia_weighted:
-            self._hierarchy.set_weight(M)
-        if v is not None and self._tau_max is not None:
-            acc_mod.torque_rows(M, self._h, self._tau_max, self._G, self._b)
-            inequalities.insert(0, (0, self._G, self._b))
-
     def _collision_rows(self, now: float):
         """The inequality rows of every collision group at the current kinematics, with
         the level each holds from, and the nearest pair of all groups."""
         rows, closest = [], None
         if not self._collisions and not self._supports:
             return rows, closest
-        prios = sorted({e.priority for e in self._entries})
         for support in self._supports:
             G, h = support.rows(now)
-            rows.append((sum(1 for p in prios if p < support.priority), G, h))
+            rows.append((self._level_above(support.priority), G, h))
         for group in self._collisions:
             G, h = group.rows(now)
             if h.size:
-                rows.append((sum(1 for p in prios if p < group.priority), G, h))
+                rows.append((self._level_above(group.priority), G, h))
             near = group.closest()
             if near is not None and (closest is None or near.distance < closest.distance):
                 closest = near
         return rows, closest
 
     def stalled_tasks(self, flags: Sequence[bool]) -> tuple[str, ...]:
-        """The names of the tasks of the levels flagged stalled."""
+        """The names of the tasks of the levels that ``flags`` (one bool per level) marks
+        stalled (:mod:`qpik.progress`)."""
         if not any(flags):
             return ()
         return tuple(e.task.name for k, group in enumerate(self._groups()) if flags[k]
@@ -601,32 +603,15 @@ class Controller:
             return self._step_out(q, v, out)
         if self._engine is None:
             return self._first(self.step, q, v)
-        if self.level == "acceleration":
-            v = self._v(v)
-            if self._compiled is not None:
-                out = self._compiled.step_acceleration(self._q(q), v, self.time)
-                self.time += self.dt
-                return out
-            sol = self._solve_reference(q, v)
-            q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
-            self.time += self.dt
-            return q_next, sol.qdot
         fast = self._fast_step
-        if fast is not None:
+        if fast is not None and v is None:
             try:
                 q_next = fast(q)
             except TypeError:  # not a contiguous float64 array: the checked path below
                 q_next = None
             if q_next is not None:
                 return q_next
-        if self._compiled is not None:
-            q_next = self._compiled.step(self._q(q), self.time)
-            self.time += self.dt
-            return q_next
-        sol = self._solve_reference(q)
-        q_next = self.robot.integrate(np.asarray(q, dtype=float), sol.qdot, self.dt)
-        self.time += self.dt
-        return q_next
+        return self._stepper.step(q, v)
 
     def _step_out(self, q: Any, v: Any, out: Array) -> Array | tuple[Array, Array]:
         """step() into ``out`` off the fast path (checked)."""
@@ -657,7 +642,8 @@ class Controller:
             self._compiled.core.reset_progress()
 
     def set_method(self, method: str) -> None:
-        """Switch between "qp" and "nullspace" (takes effect at the next solve)."""
+        """Switch ``method`` between "qp" and "nullspace" (takes effect at the next
+        solve)."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if method != "qp" and self._collisions:
@@ -670,7 +656,8 @@ class Controller:
         self._invalidate()
 
     def set_solver(self, solver: str) -> None:
-        """Switch the QP backend (takes effect at the next solve)."""
+        """Switch the QP backend to ``solver`` (a name of :func:`qpik.available_solvers`;
+        takes effect at the next solve)."""
         from .backends import available_solvers, check_options
 
         if solver not in available_solvers():
@@ -680,7 +667,8 @@ class Controller:
         self._invalidate()
 
     def set_engine(self, engine: str) -> None:
-        """Ask for "auto", "compiled" or "reference" (takes effect at the next solve)."""
+        """Ask for ``engine`` "auto", "compiled" or "reference" (takes effect at the next
+        solve)."""
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         self.engine_request = engine

@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import importlib
 import weakref
+from dataclasses import dataclass
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +40,7 @@ from .trajectory import Circle, Line, Offset, Sine, Trajectory
 if TYPE_CHECKING:
     from .controller import Controller
     from .robot import Robot
+    from .support import SupportPolygon
 
 ENGINES = ("auto", "compiled", "reference")
 #: Hierarchy parameters both engines take; every other option is a backend setting.
@@ -115,17 +117,54 @@ def compiled_robot(robot: Robot) -> Any:
     return twin
 
 
-def why_not(controller: Controller) -> str | None:
-    """Why ``controller`` cannot run compiled, or None when it can."""
-    for entry in controller._entries:
-        reason = task_reason(entry.task)
+@dataclass(frozen=True)
+class StepConfig:
+    """Everything a compiled step is built from, made explicit
+    (:meth:`qpik.Controller.step_config`): nothing else of the controller is read."""
+
+    robot: Robot
+    #: The control period (s).
+    dt: float
+    #: The weight W (nv x nv) of the minimum-norm joint velocity (eq. 3-43).
+    W: np.ndarray
+    #: Whether the cascade is resolved by null-space projections ("nullspace") or QPs.
+    nullspace: bool
+    #: The hierarchy's parameters (:data:`HIERARCHY_OPTIONS`) -> value.
+    hierarchy: dict[str, float]
+    #: h of the step damping (qpik.singular; Controller.step_damping).
+    step_damping: float
+    #: The joint bounds: whether on, their gain and margin, the acceleration bound.
+    limits: bool
+    limit_gain: float
+    margin: float
+    accel_max: np.ndarray | None
+    #: (task, level index, weight) of every task, levels numbered from 0 (highest).
+    tasks: tuple[tuple[Task, int, float], ...]
+    #: (polygon, level it holds above) and (collision group, level it holds above).
+    supports: tuple[tuple[SupportPolygon, int], ...]
+    collisions: tuple[tuple[CollisionAvoidance, int], ...]
+    #: "velocity" or "acceleration"; at acceleration level the torque bounds (None: none)
+    #: and K_n of the null space's braking.
+    level: str
+    tau_max: np.ndarray | None
+    null_damping: float
+    #: W = M(q) at every step.
+    inertia_weighted: bool
+    #: False: every level through a QP (the reference engine's check of its QP path).
+    closed_form: bool = True
+
+
+def why_not(config: StepConfig) -> str | None:
+    """Why a step of this configuration cannot run compiled, or None when it can."""
+    for task, _, _ in config.tasks:
+        reason = task_reason(task)
         if reason:
             return reason
-    if controller.options.get("closed_form", True) is False:
+    if not config.closed_form:
         return ("closed_form=False sends every step through a QP backend of the "
                 "reference engine (a check of its QP path)")
-    if controller.robot.urdf_xml is None:
-        return f"robot {controller.robot.name!r} was not built from a URDF"
+    if config.robot.urdf_xml is None:
+        return f"robot {config.robot.name!r} was not built from a URDF"
     try:
         core()
     except EngineError as exc:
@@ -174,45 +213,42 @@ def compiled_collision_group(group: CollisionAvoidance, level: int) -> Any:
 
 
 class CompiledStep:
-    """The compiled twin of one controller: built once, refreshed when a task changes."""
+    """The compiled twin of one step configuration: built once, refreshed when a task
+    changes. ``owner`` is the controller whose clock (``time``) the fast paths advance
+    and whose ``stalled_tasks`` name a stalled level's tasks; everything else comes from
+    ``config``."""
 
-    def __init__(self, controller: Controller) -> None:
-        c = controller
+    def __init__(self, config: StepConfig, owner: Controller) -> None:
+        cfg = config
         mod = core()
-        r = c.robot
-        n = r.nv
-        self.controller = c
-        W = np.eye(n) if c.W is None else (np.diag(c.W) if c.W.ndim == 1 else c.W)
+        r = cfg.robot
+        self.config, self.controller = cfg, owner
         params = mod.HierarchyParams()
-        params.nullspace = c.method == "nullspace"
+        params.nullspace = cfg.nullspace
         for key in HIERARCHY_OPTIONS:
-            setattr(params, key, float(c.options.get(key, DEFAULTS[key])))
-        params.step_damping = c.step_damping()  # (as Controller._build)
-        accel = np.zeros(0) if c.accel_max is None else c.accel_max
-        self.core = mod.Controller(compiled_robot(r), c.dt, W, params, c.limits,
-                                   r.tangent_q_min, r.tangent_q_max, r.v_max, c.limit_gain,
-                                   c.margin, accel)
-        if not all(registry.is_builtin(e.task) for e in c._entries):
+            setattr(params, key, float(cfg.hierarchy[key]))
+        params.step_damping = cfg.step_damping
+        accel = np.zeros(0) if cfg.accel_max is None else cfg.accel_max
+        self.core = mod.Controller(compiled_robot(r), cfg.dt, cfg.W, params, cfg.limits,
+                                   r.tangent_q_min, r.tangent_q_max, r.v_max,
+                                   cfg.limit_gain, cfg.margin, accel)
+        if not all(registry.is_builtin(t) for t, _, _ in cfg.tasks):
             # a user's task reads the step's kinematics in robot.data, given to it by the
             # step itself (one copy per update, not a second kinematics pass)
             compiled_robot(r).share_data(r.data)
         self.tasks: list[Task] = []
         self._index: dict[int, int] = {}
         self._dirty = [True]
-        levels = {p: k for k, p in enumerate(sorted({e.priority for e in c._entries}))}
-        for e in c._entries:
-            self._add(e.task, levels[e.priority], e.weight)
-        prios = sorted(levels)
-        for sp in c._supports:
-            self.core.add_support(sum(1 for p in prios if p < sp.priority),
-                                  4 * len(sp.frames), sp.margin, sp.gain, c.dt)
-        for group in c._collisions:
-            level = sum(1 for p in prios if p < group.priority)  # as Controller does
+        for task, level, weight in cfg.tasks:
+            self._add(task, level, weight)
+        for sp, level in cfg.supports:
+            self.core.add_support(level, 4 * len(sp.frames), sp.margin, sp.gain, cfg.dt)
+        for group, level in cfg.collisions:
             self.core.add_collision(compiled_collision_group(group, level))
-        if c.level == "acceleration":
-            self.core.set_acceleration(np.zeros(0) if c._tau_max is None else c._tau_max,
-                                       c.null_damping)
-        if c.inertia_weighted:  # W = M(q) at every step, set by the step itself
+        if cfg.level == "acceleration":
+            self.core.set_acceleration(np.zeros(0) if cfg.tau_max is None else cfg.tau_max,
+                                       cfg.null_damping)
+        if cfg.inertia_weighted:  # W = M(q) at every step, set by the step itself
             self.core.set_inertia_weight()
         self.core.finalize()
         self._last: CompiledSolution | None = None
@@ -255,7 +291,7 @@ class CompiledStep:
         J, e, ff, drift = task._J, task._e, task._ff, task._drift
         acc_ff = np.zeros(task.full_dim)
 
-        shared = compiled_robot(self.controller.robot).shares_data
+        shared = compiled_robot(self.config.robot).shares_data
 
         def evaluate(q: np.ndarray, t: float) -> None:
             task = ref()
@@ -318,8 +354,8 @@ class CompiledStep:
         core = self.core
         core.set_gain(i, t.gain)
         core.set_error_limit(i, 0.0 if t.error_limit is None else t.error_limit)
-        if self.controller.level == "acceleration":
-            check_gains(t.name, t.kp, t.kd, self.controller.dt)
+        if self.config.level == "acceleration":
+            check_gains(t.name, t.kp, t.kd, self.config.dt)
             core.set_acceleration_gains(i, t.kp, t.kd, t.asks_velocity)
         builtin = registry.is_builtin(t)
         if builtin:
@@ -340,10 +376,11 @@ class CompiledStep:
     def _refresh(self, q: np.ndarray) -> None:
         """Resolve held targets and support polygons at q and push every task's
         parameters and every polygon."""
-        supports = self.controller._supports
+        supports = [sp for sp, _ in self.config.supports]
         if any(t.hold_pending() for t in self.tasks) or any(s.pending() for s in supports):
-            q = self.controller.robot.check_q(q)  # a held target is never taken from NaN
-            self.controller.robot.update(q)
+            robot = self.config.robot
+            q = robot.check_q(q)  # a held target is never taken from NaN
+            robot.update(q)
             for t in self.tasks:
                 if t.hold_pending():
                     t.resolve_hold()
@@ -412,9 +449,9 @@ class CompiledStep:
         it is (float64, contiguous: else TypeError, and the caller takes the slow path
         that converts and explains), the next configuration comes back in a fresh array
         or in ``out``."""
-        into, empty, n, dirty = self.core.step_into, np.empty, self.controller.robot.nq, \
+        into, empty, n, dirty = self.core.step_into, np.empty, self.config.robot.nq, \
             self._dirty
-        c, dt, twin = self.controller, self.controller.dt, self
+        c, dt, twin = self.controller, self.config.dt, self
 
         def step(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray | None:
             if dirty[0]:
@@ -432,7 +469,7 @@ class CompiledStep:
     def fast_solve(self):
         """``Controller.solve`` at velocity level for this twin, as lean as Python allows
         (as :meth:`fast_step`): the solution reuses the last one where nothing holds it."""
-        into, empty, n, dirty = self.core.solve_into, np.empty, self.controller.robot.nv, \
+        into, empty, n, dirty = self.core.solve_into, np.empty, self.config.robot.nv, \
             self._dirty
         c, twin = self.controller, self
 

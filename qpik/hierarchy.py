@@ -325,7 +325,10 @@ def _residuals(lv, x: Array) -> list[float]:
 def solve_hierarchy(levels: Sequence[Level], W: Any = None, lower: Any = None,
                     upper: Any = None, method: str = "qp", solver: str | None = None,
                     **options: Any) -> HierarchyResult:
-    """Strict-priority resolution of ``levels`` = [(J_0, ṗ_0), (J_1, ṗ_1), ...]; see module doc."""
+    """Strict-priority resolution of ``levels`` = [(J_0, ṗ_0), (J_1, ṗ_1), ...] with the
+    weight ``W`` (None: I), the bounds ``lower`` <= qdot <= ``upper`` (None: none), by
+    ``method`` ("qp" or "nullspace") and the QP backend ``solver``; see the module doc.
+    Returns a :class:`HierarchyResult`."""
     if not isinstance(levels, (list, tuple)) or not levels or not all(
             isinstance(level, (list, tuple)) for level in levels):
         raise ValueError("levels must be a non-empty list of (J, pdot) pairs")

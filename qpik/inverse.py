@@ -25,7 +25,7 @@ from .errors import SingularJacobianError
 
 
 def resolved_rate(J: Any, pdot: Any, tol: float = DEFAULT_TOL) -> Array:
-    """Resolved motion rate control, qdot = J⁻¹ ṗ (eq. 3-33), for a square J.
+    """Resolved motion rate control, qdot = J⁻¹ ṗ (eq. 3-33, ṗ = ``pdot``), for a square J.
 
     Raises :class:`SingularJacobianError` (analysis attached) when J is singular
     within ``tol`` (relative, as in :func:`qpik.analyze`).
@@ -66,7 +66,8 @@ def _prepare(J: Any, pdot: Any, W: Any) -> tuple[Array, Array, Array | None]:
 
 
 def weighted_min_norm(J: Any, pdot: Any, W: Any = None, tol: float = DEFAULT_TOL) -> Array:
-    """The optimal joint velocity of eq. 3-49, qdot = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ṗ.
+    """The optimal joint velocity of eq. 3-49, qdot = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹ṗ (ṗ = ``pdot``;
+    rank decided at the relative tolerance ``tol``).
 
     It minimises G(qdot) = qdotᵀ W qdot (eq. 3-43) subject to J qdot = ṗ (eq. 3-40).
     ``W=None`` gives the pseudo-inverse solution of eq. 3-50; a 1-D ``W`` is a diagonal
@@ -90,7 +91,8 @@ def weighted_min_norm(J: Any, pdot: Any, W: Any = None, tol: float = DEFAULT_TOL
 
 
 def weighted_pinv(J: Any, W: Any = None, tol: float = DEFAULT_TOL) -> Array:
-    """J_W⁺ = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹, truncated to the numerical rank when J is deficient."""
+    """J_W⁺ = W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹, truncated to the numerical rank when J is deficient (the
+    singular values above ``tol`` times the largest, relative)."""
     J = checks.matrix(J, "J")
     if J.shape[1] == 0:
         raise ValueError(f"J must have at least one column (joint), got shape {J.shape}")
@@ -104,7 +106,8 @@ def weighted_pinv(J: Any, W: Any = None, tol: float = DEFAULT_TOL) -> Array:
 
 
 def nullspace_projector(J: Any, W: Any = None, tol: float = DEFAULT_TOL) -> Array:
-    """N = I − J_W⁺ J: maps any z to a self-motion N z with J N z = 0 (eqs. 3-41, 3-42).
+    """N = I − J_W⁺ J: maps any z to a self-motion N z with J N z = 0 (eqs. 3-41, 3-42);
+    J_W⁺ truncated at the relative rank tolerance ``tol``.
 
     N is idempotent and W-orthogonal (W N is symmetric), so qdot* + N z is the general
     solution of J qdot = ṗ and qdot* = weighted_min_norm(J, ṗ, W) is its W-smallest member.
@@ -122,7 +125,8 @@ def damped_least_squares(
     adaptive: bool = False,
     threshold: float = 0.05,
 ) -> Array:
-    """Singularity-robust inverse qdot = W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹ṗ.
+    """Singularity-robust inverse qdot = W⁻¹Jᵀ(JW⁻¹Jᵀ + λ²I)⁻¹ṗ of ``J`` and ``pdot``
+    (ṗ), λ = ``damping``.
 
     It minimises ‖J qdot − ṗ‖² + λ² qdotᵀWqdot, which bounds joint speeds near a
     singularity at the cost of tracking error. With ``adaptive=True`` the damping rises

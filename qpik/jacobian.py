@@ -56,7 +56,8 @@ def joint_axes(joint: Any) -> list[tuple[str, Array]]:
 
 
 def axis_jacobian(robot: Robot, q: Any, frame: str | None = None) -> Array:
-    """J of a frame from joint axes b_{i-1} and position vectors r_{i-1,e}.
+    """J of ``frame`` (default: the end effector) of ``robot`` at ``q``, from joint axes
+    b_{i-1} and position vectors r_{i-1,e}.
 
     Column i is [b_{i-1}; 0] for a prismatic joint (eq. 3-26) and
     [b_{i-1} × r_{i-1,e}; b_{i-1}] for a revolute joint (eq. 3-27; a continuous joint is

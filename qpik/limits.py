@@ -74,7 +74,10 @@ def within_acceleration(lo: Array, up: Array, qdot_prev: Array, accel_max: Array
 def joint_velocity_bounds(robot: Robot, q: Any, dt: float, gain: float = DEFAULT_GAIN,
                           margin: float = 0.0, qdot_prev: Any = None,
                           accel_max: Any = None) -> tuple[Array, Array]:
-    """(lower, upper) bounds on qdot that keep q inside [q_min, q_max] after a step dt."""
+    """(lower, upper) bounds on qdot (rad/s, nv) that keep ``robot``'s q inside [q_min +
+    ``margin``, q_max − ``margin``] after a step ``dt`` (s), closing at most the share
+    ``gain`` of the distance to a limit per step, within ±v_max, and where ``accel_max``
+    (rad/s²) is given within ``qdot_prev`` ± accel_max·dt."""
     q = robot.check_q(q)
     dt = checks.number(dt, "dt", positive=True)
     gain = checks.number(gain, "gain")

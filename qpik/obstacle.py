@@ -125,6 +125,7 @@ class Obstacle:
         return pin.SE3(R, self.position + t * self.velocity)
 
     def describe(self) -> str:
+        """One line: name, shape, size (m), position (m) and velocity (m/s)."""
         extra = f", moving at {self.velocity.tolist()} m/s" if self.moving else ""
         return (f"{self.name}: {self.shape} {np.round(self.size, 4).tolist()} at "
                 f"{np.round(self.position, 4).tolist()}{extra}")

@@ -92,7 +92,10 @@ def mujoco_model(robot: Robot):  # -> mujoco.MjModel
 
 
 class MujocoPlant:
-    """The robot in MuJoCo, stepped at ``dt`` (s), driven by joint torques."""
+    """The robot in MuJoCo, stepped at ``dt`` (s), driven by joint torques: a torque
+    acts ``latency_steps`` periods after it is applied, each joint has Coulomb
+    ``friction`` (N·m; one value or one per joint), and ``torque_limits`` saturates the
+    motors at the URDF's effort limits."""
 
     def __init__(self, robot: Robot, dt: float, latency_steps: int = 0, friction: Any = 0.0,
                  torque_limits: bool = True) -> None:
@@ -168,7 +171,7 @@ class MujocoPlant:
         self.steps = self.saturated_steps = 0
 
     def apply(self, tau: Any) -> None:
-        """Command joint torques (N·m), acting latency_steps periods from now; beyond
+        """Command joint torques ``tau`` (N·m, nv), acting latency_steps periods from now; beyond
         the effort limits the motors saturate (counted in ``saturated_steps``)."""
         tau = checks.vector(tau, "tau", self.robot.nv)
         self._queue.append(tau.copy())

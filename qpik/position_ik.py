@@ -325,7 +325,10 @@ class IKSolver:
     def solve(self, target: Any, q0: Any = None, tol_position: float = 1e-6,
               tol_orientation: float = 1e-5, time_budget: float | None = None,
               seed: int | None = None, max_iterations: int | None = None) -> IKResult:
-        """See :func:`ik`."""
+        """:func:`qpik.ik` with this solver's robot and tasks: ``target`` (a pinocchio.SE3
+        or 4x4 matrix), ``q0``, ``tol_position`` (m), ``tol_orientation`` (rad),
+        ``time_budget`` (s), ``seed`` and ``max_iterations`` as there; returns an
+        :class:`IKResult`."""
         t0 = time.perf_counter()
         T = as_target(target)
         tol_position = checks.number(tol_position, "tol_position", positive=True)
@@ -657,6 +660,9 @@ def ik(robot: Robot, target: Any, q0: Any = None, tasks: Any = None,
     seed gives the same answer on any machine at any load (a batch's share of
     timeouts then does not depend on how busy the machine is); ``IKResult.budget``
     says which budget ended it.
+
+    It stops where the position error is below ``tol_position`` (m) and the orientation
+    error below ``tol_orientation`` (rad); returns an :class:`IKResult`.
 
     ``tasks`` (see :class:`IKSolver`) are strictly below the target, ``above`` strictly
     above it (a humanoid's contacts). Without them the solver is built once per robot and

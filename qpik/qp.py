@@ -143,6 +143,7 @@ class Level0:
 class VelocityQP:
     """A reusable solver for the velocity QP of fixed size n joints, m task rows.
 
+    ``direct`` (default True) solves a level without bounds in closed form.
     ``solver`` is the backend of its QPs (default: the fastest available); ``fallback``
     lists backends tried before the exact active-set recovery. ``rank_tol`` decides the
     rank of J (σ > rank_tol·‖J‖_F after whitening), ``regularization`` the floor of the
@@ -188,7 +189,8 @@ class VelocityQP:
 
     def solve(self, J: Any, pdot: Any, W: Any = None, lower: Any = None,
               upper: Any = None) -> VelocityResult:
-        """Solve eq. 3-43 with bounds for this J, ṗ, W (validated)."""
+        """Solve eq. 3-43 with bounds for ``J`` (m x n), ``pdot`` (m), ``W`` (n, or n x n;
+        None: I) and the bounds ``lower`` <= qdot <= ``upper`` (None: none), validated."""
         n, m = self.n, self.m
         J = checks.matrix(J, "J", m, n)
         pdot = checks.vector(pdot, "pdot", m)
@@ -202,7 +204,8 @@ class VelocityQP:
         return out
 
     def solve_trusted(self, J: Array, pdot: Array, lo: Array, up: Array) -> VelocityResult:
-        """``solve`` without validation, with the W of the last ``set_weight`` (hot path)."""
+        """``solve`` of ``J``, ``pdot`` within ``lo`` <= qdot <= ``up`` without
+        validation, with the W of the last ``set_weight`` (hot path)."""
         import time
 
         t0 = time.perf_counter()
@@ -219,7 +222,8 @@ class VelocityQP:
     # -- the level itself ----------------------------------------------------------------
     def solve_level(self, J: Array, p: Array, lo: Array, up: Array,
                     start: Array | None = None) -> Level0:
-        """Steps 1-3 of the module doc; the tie-break of step 3 is left to the caller.
+        """Steps 1-3 of the module doc for ``J`` qdot = ``p`` within ``lo`` <= qdot <=
+        ``up``; the tie-break of step 3 is left to the caller.
         ``start`` is where the least-squares stage starts instead of clip(0) (a point
         that satisfies inequality rows that clip(0) does not)."""
         self._start = start
@@ -378,7 +382,9 @@ def max_feasible_alpha(J: Array, pdot: Array, lo: Array, up: Array) -> float | N
 def solve_velocity_qp(J: Any, pdot: Any, W: Any = None, lower: Any = None, upper: Any = None,
                       solver: str | None = None, fallback: Sequence[str] = (),
                       **options: Any) -> VelocityResult:
-    """One-shot form of :class:`VelocityQP` (eq. 3-43 with bounds); see the module doc."""
+    """One-shot form of :class:`VelocityQP` (eq. 3-43 with bounds): ``J`` qdot = ``pdot``
+    minimising qdotᵀ ``W`` qdot within ``lower`` <= qdot <= ``upper``, by ``solver``
+    (then each of ``fallback``); see the module doc. Returns a :class:`VelocityResult`."""
     J = checks.matrix(J, "J")
     return VelocityQP(J.shape[1], J.shape[0], solver, fallback, **options).solve(
         J, pdot, W, lower, upper)

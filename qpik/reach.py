@@ -53,7 +53,8 @@ class ReachabilityMap:
         return np.stack(np.meshgrid(self.x, self.y, self.z, indexing="ij"), axis=-1)
 
     def save(self, path: str | Path) -> None:
-        """A NumPy .npz file: x, y, z, orientations, solved, asked, index and the names."""
+        """Write the map to ``path``, a NumPy .npz file: x, y, z, orientations, solved,
+        asked, index and the names."""
         np.savez_compressed(path, robot=self.robot, frame=self.frame,
                             resolution=self.resolution, x=self.x, y=self.y, z=self.z,
                             orientations=self.orientations, solved=self.solved,
@@ -61,6 +62,7 @@ class ReachabilityMap:
 
     @classmethod
     def load(cls, path: str | Path) -> ReachabilityMap:
+        """The map :meth:`save` wrote to ``path`` (ValueError if it is not one)."""
         with np.load(path) as f:
             missing = sorted({"robot", "frame", "resolution", "x", "y", "z", "orientations",
                               "solved", "asked"} - set(f.files))
@@ -91,8 +93,10 @@ def approach_orientations(k: int) -> Array:
 def reachability_map(robot: Robot, resolution: float = 0.1, orientations: int = 8,
                      processes: int | None = None, address: str | None = None,
                      **ik_options: Any) -> ReachabilityMap:
-    """Solve the grid's IK problems with :func:`qpik.ik_batch` (``processes``,
-    ``address`` and ``ik_options`` as there) and return the map."""
+    """The reachability map of ``robot``'s end effector: a grid of cells of
+    ``resolution`` (m) over its reach, each tried with ``orientations`` hand
+    orientations; the grid's IK problems solved with :func:`qpik.ik_batch`
+    (``processes``, ``address`` and ``ik_options`` as there). Returns the map."""
     resolution = checks.number(resolution, "resolution", positive=True)
     if isinstance(orientations, bool) or int(orientations) != orientations or orientations < 1:
         raise ValueError(f"orientations must be a positive integer, got {orientations!r}")

@@ -260,7 +260,8 @@ class Robot:
     # -- kinematics ------------------------------------------------------------------
     def check_q(self, q: Any, name: str = "q") -> Array:
         """q as a configuration: nq entries (not nv), with unit quaternions and unit
-        (cos θ, sin θ) pairs where the model has them; errors say which size and why."""
+        (cos θ, sin θ) pairs where the model has them; errors name it ``name`` and say
+        which size and why."""
         try:
             v = np.asarray(q, dtype=float)
         except (TypeError, ValueError):
@@ -320,14 +321,16 @@ class Robot:
         pin.updateFramePlacements(self.model, self.data)
 
     def frame_pose(self, q: Any, frame: str | None = None) -> pin.SE3:
-        """Pose of a frame in the base frame (default: the end effector)."""
+        """Pose (pinocchio.SE3, m) of ``frame`` in the base frame at ``q`` (default: the
+        end effector)."""
         q = self.check_q(q)
         fid = self.frame_id(frame)
         pin.forwardKinematics(self.model, self.data, q)
         return pin.updateFramePlacement(self.model, self.data, fid).copy()
 
     def jacobian(self, q: Any, frame: str | None = None) -> Array:
-        """The 6 x nv manipulator Jacobian of a frame, rows [v; ω] in base coordinates."""
+        """The 6 x nv manipulator Jacobian of ``frame`` at ``q`` (default: the end
+        effector), rows [v; ω] in base coordinates (eqs. 3-16..3-18)."""
         q = self.check_q(q)
         fid = self.frame_id(frame)
         return pin.computeFrameJacobian(self.model, self.data, q, fid, LWA).copy()
@@ -338,9 +341,10 @@ class Robot:
 
     def random_configuration(self, rng: np.random.Generator, margin: float = 0.0,
                              size: int | None = None) -> Array:
-        """A uniform configuration: each limited joint within [q_min + margin, q_max −
-        margin] ∩ [−π, π], each continuous joint at a uniform angle, the base at home's;
-        with ``size``, that many as the rows of a (size, nq) array (one draw)."""
+        """A uniform configuration drawn with ``rng``: each limited joint within [q_min +
+        margin, q_max − margin] ∩ [−π, π], each continuous joint at a uniform angle, the
+        base at home's; with ``size``, that many as the rows of a (size, nq) array (one
+        draw)."""
         k = 1 if size is None else int(size)
         q = np.tile(self.home, (k, 1))
         lim = self.limited
@@ -490,7 +494,8 @@ def _reference_posture(model: pin.Model, srdf: Path, name: str, where: str) -> A
 
 
 def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
-    """Load a robot by registry name, by path to a ``robot.toml``, or by path to a URDF.
+    """Load a robot: ``name_or_path`` a registry name, a path to a ``robot.toml``, or a path
+    to a URDF. Returns a :class:`Robot`.
 
     Overrides replace manifest fields (``end_effector``, ``elbow``, ``home``,
     ``locked_joints``, ...). Loading a bare URDF requires ``end_effector=``.

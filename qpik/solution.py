@@ -104,12 +104,12 @@ def _min_pair(s: CompiledSolution) -> tuple[str, ...]:
     c = s._source
     if c.min_group < 0:
         return ()
-    return s._twin.controller._collisions[c.min_group].pairs[c.min_pair].names
+    return s._twin.config.collisions[c.min_group][0].pairs[c.min_pair].names
 
 
 def _acceleration(name: str):
     def read(s: CompiledSolution) -> Array | None:
-        return getattr(s._source, name) if s._twin.controller.level == "acceleration" \
+        return getattr(s._source, name) if s._twin.config.level == "acceleration" \
             else None
     return read
 

@@ -44,9 +44,11 @@ def polygon(points_xy: Array) -> tuple[Array, Array]:
 
 
 class SupportPolygon:
-    """Keep the centre of mass over the hull of ``frames``' soles (``half_size`` (m) per
-    frame, or one for all: half length along the frame's x, half width along its y),
-    ``margin`` (m) inside the edges."""
+    """Keep the centre of mass of ``robot`` (a floating base) over the hull of ``frames``'
+    soles (``half_size`` (m) per frame, or one for all: half length along the frame's x,
+    half width along its y), ``margin`` (m) inside the edges; a step of ``dt`` (s) closes
+    at most the share ``gain`` of the distance to an edge; the rows hold above the tasks
+    of ``priority`` (as collision avoidance's)."""
 
     def __init__(self, robot: Robot, dt: float, frames: Sequence[str],
                  half_size: Any = (0.1, 0.05), margin: float = 0.02,
@@ -115,12 +117,14 @@ class SupportPolygon:
         return self._com.copy()
 
     def inside(self, c: Array, tol: float = 0.0) -> bool:
-        """Whether a centre of mass's projection is inside the polygon (not the margin)."""
+        """Whether a centre of mass ``c``'s projection is inside the polygon (not the
+        margin), within ``tol`` (m)."""
         assert self.A is not None and self.b is not None
         return bool(np.all(self.A @ c[:2] <= self.b + tol))
 
     def rows(self, t: float = 0.0) -> tuple[Array, Array]:
-        """(G, h) of the module doc at the robot's last update."""
+        """(G, h) of the module doc at the robot's last update (``t``, s: unused, as
+        every inequality group's rows take the time)."""
         if self.A is None:
             self.resolve()
         r = self.robot
@@ -131,5 +135,6 @@ class SupportPolygon:
         return self._G, self._h
 
     def describe(self) -> dict[str, Any]:
+        """The polygon's settings as a dict (the run report's)."""
         return {"frames": self.frames, "half_size": self.half_size.tolist(),
                 "margin": self.margin, "gain": self.gain, "priority": self.priority}

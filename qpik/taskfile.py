@@ -104,7 +104,10 @@ class Scenario:
     def controller(self, method: str | None = None, solver: str | None = None,
                    engine: str | None = None, level: str = "velocity",
                    torque_limits: bool = True, accel_max: Any = None) -> Controller:
-        """The file's controller; ``accel_max`` (rad/s²) in place of the file's own."""
+        """The file's controller; ``method``, ``solver`` and ``engine`` in place of the
+        file's own where given, at ``level`` ("velocity" or "acceleration", with
+        ``torque_limits`` at the acceleration level), ``accel_max`` (rad/s²) in place of
+        the file's own."""
         accel = self.limits["accel_max"] if accel_max is None else accel_max
         c = Controller(self.robot, self.dt, self.W, solver or self.solver,
                        limits=self.limits["enabled"], method=method or self.method,

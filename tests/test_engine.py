@@ -363,3 +363,36 @@ def test_a_damped_lower_level(tmp_path):
         ref.time += ref.dt
         comp.time += comp.dt
     assert "singular" in seen
+
+
+def test_a_compiled_step_is_built_from_its_explicit_configuration():
+    """Issue 25.6: CompiledStep takes a StepConfig, written out here by hand (two levels,
+    a diagonal W, the nullspace method), and runs as the reference engine with the same
+    settings; engine.py reads no private field of a controller."""
+    import inspect
+    import re
+
+    r = robot("panda")
+    W = np.linspace(1.0, 2.0, r.nv)
+    hand, posture = PoseTask(gain=5.0, mask=[0, 1, 2]), PostureTask(gain=1.0)
+    ref = Controller(r, 1e-2, np.diag(W), method="nullspace", engine="reference")
+    ref.add_task(PoseTask(gain=5.0, mask=[0, 1, 2]), 0)
+    ref.add_task(PostureTask(gain=1.0), 3)
+    for t in (hand, posture):
+        t.bind(r)
+    owner = Controller(r, 1e-2, engine="reference")  # (its clock only)
+    config = engine.StepConfig(
+        robot=r, dt=1e-2, W=np.diag(W), nullspace=True,
+        hierarchy=dict(engine.DEFAULTS), step_damping=ref.step_damping(), limits=True,
+        limit_gain=ref.limit_gain, margin=0.0, accel_max=None,
+        tasks=((hand, 0, 1.0), (posture, 1, 1.0)), supports=(), collisions=(),
+        level="velocity", tau_max=None, null_damping=0.0, inertia_weighted=False)
+    step = engine.CompiledStep(config, owner)
+    q = r.random_configuration(np.random.default_rng(4), margin=0.3)
+    for _ in range(50):
+        qdot = step.solve(q, 0.0).qdot
+        expected = ref.solve(q).qdot
+        np.testing.assert_allclose(qdot, expected, atol=TOL)
+        q = r.integrate(q, expected, 1e-2)
+    source = inspect.getsource(engine)
+    assert not re.findall(r"\b(?:controller|owner|c)\._[a-z]", source)

@@ -213,6 +213,29 @@ def test_step_into_a_buffer():
         c.step(q, out=np.empty(3))
 
 
+def test_the_fast_paths_follow_a_changed_controller():
+    """After set_engine, add_task or set_method the next step and solve (into a buffer
+    too) run what the controller now is, not the twin built before."""
+    r = robot("panda")
+    c = qpik.Controller(r, 1e-2)
+    c.add_task(PostureTask(gain=1.0), 1)
+    q, buf = r.home.copy(), np.empty(r.nq)
+    c.step(q, out=buf)
+    assert c.last.engine == "compiled"
+    c.set_engine("reference")
+    c.step(q, out=buf)
+    assert c.last.engine == "reference" and c.solve(q).engine == "reference"
+    c.set_engine("auto")
+    c.step(q, out=buf)
+    goal = r.frame_pose(q).translation + np.array([0.05, 0.0, 0.0])
+    c.add_task(PositionTask(target=goal, gain=5.0), 0)
+    moved = c.step(q, out=buf).copy()
+    hand = r.frame_pose(moved).translation - r.frame_pose(q).translation
+    assert c.last.engine == "compiled" and hand[0] > 1e-3  # the new task acts
+    with pytest.raises(TypeError, match="level='velocity'"):
+        c.step(q, np.zeros(r.nv))
+
+
 def test_a_streamed_feedforward_tracks_on_the_plant():
     """The hand on an 8 cm Lissajous at 2.1 rad/s, acceleration level, gain 100, on the
     MuJoCo plant: streamed with its velocity and acceleration it tracks within 0.5 mm rms

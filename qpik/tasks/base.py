@@ -59,8 +59,8 @@ class Task(abc.ABC):
 
     @classmethod
     def file_dim(cls, robot: Robot, table: dict[str, Any]) -> int:
-        """The full dimension of a task file's task of this type on ``robot`` (before it
-        is built: masks and trajectories are checked against it)."""
+        """The full dimension of a task file's task of this type on ``robot`` given its
+        ``table`` (before it is built: masks and trajectories are checked against it)."""
         return cls.full_dim
 
     @classmethod
@@ -310,6 +310,7 @@ class Task(abc.ABC):
             len(self._mask_arg) if self._mask_arg is not None else self.full_dim)
 
     def set_time(self, t: float) -> None:
+        """The time ``t`` (s) the trajectory is read at (the controller's clock)."""
         self._time = t
 
     # -- per step ----------------------------------------------------------------------
@@ -396,5 +397,6 @@ class Task(abc.ABC):
         return self._ref_cache[2]
 
     def describe(self) -> dict[str, Any]:
+        """The task's settings as a dict (the run report's)."""
         return {"type": type(self).name, "name": self.name, "dim": self.dim,
                 "gain": self.gain, "kp": self.kp, "kd": self.kd}

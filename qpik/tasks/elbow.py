@@ -224,6 +224,7 @@ class SwivelTask(Task):
         self._drift[0] = drift
 
     def points(self) -> list[Array]:
+        """The shoulder's, elbow's and wrist's positions (m) at the last update."""
         return [self.robot.data.oMf[f].translation for f in self.fids]
 
     def _evaluate(self, q: Array) -> None:

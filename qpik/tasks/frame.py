@@ -298,7 +298,8 @@ class _SplitFrameTask(_FrameTask):
 @register
 class PositionTask(_SplitFrameTask):
     """3-D position of a frame origin, e = p_t − p in base coordinates, J = linear rows
-    (arguments as :class:`PoseTask`'s; the target's orientation is not used)."""
+    (``frame``, ``target``, ``gain``, ``mask`` and ``mask_axes`` as :class:`PoseTask`'s;
+    the target's orientation is not used)."""
 
     name = "position"
     rows = slice(0, 3)
@@ -308,7 +309,8 @@ class PositionTask(_SplitFrameTask):
 @register
 class OrientationTask(_SplitFrameTask):
     """3-D orientation of a frame, e = log3(R_t Rᵀ) in base coordinates, J = angular rows
-    (arguments as :class:`PoseTask`'s; the target's position is not used)."""
+    (``frame``, ``target``, ``gain``, ``mask`` and ``mask_axes`` as :class:`PoseTask`'s;
+    the target's position is not used)."""
 
     name = "orientation"
     rows = slice(3, 6)
@@ -318,8 +320,9 @@ class OrientationTask(_SplitFrameTask):
 class ContactTask(PoseTask):
     """A contact: the frame (a foot's sole, a hand on a table) held at the pose it has at
     the first solve, all six components, as an equality at its priority (put contacts at
-    priority 0). The support polygon (:class:`qpik.SupportPolygon`) is built from the
-    contacts' frames."""
+    priority 0); ``frame`` its name, ``gain`` K (1/s) of the correction of any drift.
+    The support polygon (:class:`qpik.SupportPolygon`) is built from the contacts'
+    frames."""
 
     name = "contact"
     file_keys: ClassVar[dict[str, Any]] = {"frame": str}

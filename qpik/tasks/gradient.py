@@ -23,7 +23,8 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 @register
 class JointLimitAvoidance(Task):
     """Descend H(q) = ½ Σ ((q_i − q̄_i)/(q_max,i − q_min,i))², q̄ the middle of the range,
-    at the rate ``gain`` K (1/s): ṗ = −K ∇H."""
+    at the rate ``gain`` K (1/s): ṗ = −K ∇H; ``mask`` the velocity coordinates it acts on
+    (default all)."""
 
     curved = False  # a constant Jacobian
 
@@ -60,10 +61,11 @@ class JointLimitAvoidance(Task):
         self._J[:] = np.eye(robot.nv)
 
     def cost(self, q: Array) -> float:
+        """H(q), the class's cost, at a configuration ``q``."""
         return 0.5 * float(np.sum((q[self._index] - self._mid) ** 2 * self._inv_span2))
 
     def gradient(self, q: Array) -> Array:
-        """∇H in the tangent space (nv)."""
+        """∇H at ``q`` in the tangent space (nv)."""
         return (q[self._index] - self._mid) * self._inv_span2
 
     def _evaluate(self, q: Array) -> None:
@@ -155,6 +157,7 @@ class Manipulability(Task):
         self._J[:] = np.eye(robot.nv)
 
     def value_and_gradient(self, q: Array) -> tuple[float, Array]:
+        """(w, ∇w) at ``q``, the kinematics updated there (∇w in the tangent space)."""
         J, dJ = jacobian_derivatives(self.robot, q, self.fid)
         J = J[self.rows]
         dJ = dJ[:, self.rows]

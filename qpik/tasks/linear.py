@@ -15,7 +15,7 @@ from .registry import register
 
 @register
 class LinearTask(Task):
-    """J qdot = ṗ with constant J (m x nv) and ṗ (m; the task's units per second; its
+    """J qdot = ṗ with constant ``J`` (m x nv) and ``pdot`` ṗ (m; the task's units per second; its
     "error" is ṗ itself, gain 1). Not in task files (a matrix is no file's business)."""
 
     curved = False  # a constant Jacobian
@@ -43,7 +43,7 @@ class LinearTask(Task):
                              f"got shape {self.J.shape}")
 
     def set(self, J: Any = None, pdot: Any = None) -> None:
-        """Replace J and/or ṗ between steps (same shapes)."""
+        """Replace ``J`` and/or ``pdot`` between steps (same shapes; None keeps it)."""
         if J is not None:
             self.J = checks.matrix(J, "J", *self.J.shape).copy()
             self.J.flags.writeable = False
