@@ -49,6 +49,7 @@ from .taskfile import Scenario as Scenario
 from .taskfile import load_task_file as load_task_file
 from .tasks import BaseVelocityTask as BaseVelocityTask
 from .tasks import CenterOfMassTask as CenterOfMassTask
+from .tasks import ClosureTask as ClosureTask
 from .tasks import ContactTask as ContactTask
 from .tasks import ElbowTask as ElbowTask
 from .tasks import JointLimitAvoidance as JointLimitAvoidance

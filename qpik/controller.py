@@ -38,6 +38,7 @@ from .robot import Robot
 from .solution import Solution
 from .support import SupportPolygon
 from .tasks.base import Task
+from .tasks.closure import ClosureTask
 
 #: Keywords of Controller() besides the QP backend's settings.
 _CONTROLLER_KEYWORDS = ("robot", "dt", "W", "solver", "limits", "method", "limit_gain",
@@ -53,8 +54,20 @@ class _Entry:
     weight: float
 
 
+#: The priority of a robot's loop closures (:mod:`qpik.closure`), which every controller
+#: of a closed mechanism holds as hard equalities above every task.
+CLOSURE_PRIORITY = -(10**9)
+#: K_c·dt of their drift correction J_c q̇ = −K_c r_c: half the residual left by the
+#: integration is taken back at each step.
+CLOSURE_GAIN_DT = 0.5
+
+
 class Controller:
     """Strict-priority differential IK for a robot.
+
+    A closed mechanism's loop closures (its manifest's ``[[closures]]``) are held above
+    every task (:data:`CLOSURE_PRIORITY`); its passive joints are free variables of every
+    level, and ``Solution.qdot_actuated`` is the motors' command.
 
     ``W`` weighs joint velocities (eq. 3-43; 1-D for a diagonal). ``limits`` applies
     the position and velocity limits as bounds at every level (``limit_gain`` and
@@ -158,6 +171,10 @@ class Controller:
         self.engine_request = engine
         self._compiled: CompiledStep | None = None
         self._engine: tuple[str, str] | None = None  # (engine, reason) once chosen
+        for closure in robot.closures:  # a closed mechanism's loops, above every task
+            hold = ClosureTask(closure, gain=CLOSURE_GAIN_DT / self.dt)
+            hold.name = f"closure {closure.name}"
+            self.add_task(hold, CLOSURE_PRIORITY)
 
     # -- engine ------------------------------------------------------------------------
     @property
@@ -501,7 +518,7 @@ class Controller:
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
                         "total": t3 - t0}, res.method_used, res.solver, res.message,
                        res.level_status, res, stalled=stalled, solve_status=res.status,
-                       qddot=qddot, tau=tau)
+                       qddot=qddot, tau=tau, qdot_actuated=qdot[self.robot.actuated_index])
         if closest is not None:
             sol.min_distance, sol.min_distance_pair = closest.distance, closest.names
         self._last = sol

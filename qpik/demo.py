@@ -25,7 +25,8 @@ from .taskfile import Scenario, load_task_file
 from .tasks.frame import _FrameTask
 
 #: The demo of every shipped robot.
-DEMO_FILES = {"planar2r": "planar2r_circle.toml", "planar3r": "planar3r_redundant.toml",
+DEMO_FILES = {"planar2r": "planar2r_circle.toml", "fourbar": "fourbar_crank.toml",
+              "planar3r": "planar3r_redundant.toml",
               "polar": "polar_circle.toml", "srs7": "elbow_swing.toml",
               "kinova": "kinova_wrist_turn.toml", "ur5": "ur5_circle.toml",
               "panda": "panda_elbow.toml", "tiago": "tiago_reach.toml",

@@ -17,6 +17,7 @@ import pinocchio as pin
 
 from . import checks
 from .checks import Array
+from .closure import parse_closures
 from .errors import FrameNotFoundError, LockedFrameError, RobotLoadError
 from .paths import data_dir, resolve_urdf
 
@@ -32,6 +33,7 @@ _MANIFEST_KEYS = {
     "shoulder": str, "wrist": str, "home": list, "locked_joints": dict, "notes": str,
     "parameters": dict, "source": str, "v_max": list, "collision": dict, "base": str,
     "base_v_max": list, "base_weight": (int, float), "srdf": str, "reference_posture": str,
+    "closures": list, "actuated": list,
 }
 #: Root joints by base type: the model's root is a fixed weld, a planar joint (x, y, θ;
 #: nq = 4 with θ as cos θ, sin θ, nv = 3) or a free flyer (nq = 7 with a unit quaternion,
@@ -89,6 +91,11 @@ class Robot:
     base_weight: float = 1.0
     #: Frames moved by a locked joint (frame name -> that joint): a task on one is an error.
     locked_frames: dict[str, str] = field(default_factory=dict)
+    #: The loop closures of a closed mechanism (:mod:`qpik.closure`): a controller holds
+    #: them above every task.
+    closures: list[Any] = field(default_factory=list)
+    #: The names of the actuated joints (the manifest's ``actuated``); None: every joint.
+    actuated: list[str] | None = None
 
     def __post_init__(self) -> None:
         self.data = self.model.createData()
@@ -99,6 +106,18 @@ class Robot:
         for name in (self.end_effector, self.elbow, self.shoulder, self.wrist):
             if name is not None:
                 self.task_frame_id(name)
+        for closure in self.closures:
+            for frame in (closure.frame_a, closure.frame_b):
+                if frame not in self._frame_names:
+                    raise RobotLoadError(f"{self.name}: closure {closure.name!r}: frame "
+                                         f"{frame!r} is not a frame of the model")
+        if self.actuated is not None:
+            names = [self.model.names[j] for j in range(1, self.model.njoints)]
+            unknown = [a for a in self.actuated if a not in names]
+            if unknown:
+                raise RobotLoadError(f"{self.name}: actuated: {unknown} are not joints of "
+                                     f"the model ({names})")
+        self._actuated_index = self._actuated()
         self.q_min = np.array(self.model.lowerPositionLimit, dtype=float)
         self.q_max = np.array(self.model.upperPositionLimit, dtype=float)
         self._tangent_limits()
@@ -112,6 +131,18 @@ class Robot:
             self.home[self.tangent_index[lim]] = np.clip(0.0, self.tangent_q_min[lim],
                                                          self.tangent_q_max[lim])
         self.home = self.check_q(self.home, f"{self.name}: home")
+
+    @property
+    def actuated_index(self) -> Array:
+        """The velocity coordinates of the actuated joints (all of them when the manifest
+        names none): ``Solution.qdot_actuated`` is q̇ at these."""
+        return self._actuated_index
+
+    def _actuated(self) -> Array:
+        if self.actuated is None:
+            return np.arange(self.nv)
+        joints = [self.model.joints[self.model.getJointId(a)] for a in self.actuated]
+        return np.array([j.idx_v + k for j in joints for k in range(j.nv)], dtype=int)
 
     def __getstate__(self) -> dict[str, Any]:
         """Picklable (a worker process of :func:`qpik.ik_batch` rebuilds from it): the
@@ -584,6 +615,8 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
                                                                     dtype=float),
         base_weight=float(man.get("base_weight", 1.0)),
         locked_frames=locked_frames,
+        closures=parse_closures(man.get("closures", []), where),
+        actuated=None if "actuated" not in man else [str(a) for a in man["actuated"]],
     )
 
 

@@ -61,6 +61,10 @@ class Solution:
     #: τ = M q̈ + h that realise it; ``qdot`` is then the next velocity q̇ + q̈ dt.
     qddot: Array | None = None
     tau: Array | None = None
+    #: q̇ at the actuated joints (:attr:`qpik.Robot.actuated_index`): what the motors of a
+    #: closed mechanism are commanded, its passive joints following (all of q̇ for a
+    #: robot whose manifest names no ``actuated``).
+    qdot_actuated: Array | None = None
 
     def __post_init__(self) -> None:
         if not self.solve_status:
@@ -134,6 +138,7 @@ _READERS: dict[str, Any] = {
     "min_distance_pair": _min_pair,
     "qddot": _acceleration("qddot"),
     "tau": _acceleration("tau"),
+    "qdot_actuated": lambda s: s.qdot[s._twin.config.robot.actuated_index],
 }
 
 

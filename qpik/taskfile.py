@@ -85,7 +85,8 @@ class Scenario:
     limits: dict[str, Any]
     levels: list[list[dict[str, Any]]] = field(default_factory=list)
     engine: str = "auto"
-    #: Each level's ``name`` ("" where the file gives none).
+    #: Each level's ``name`` ("" where the file gives none), the controller's levels: a
+    #: closed robot's first is "closures".
     level_names: list[str] = field(default_factory=list)
     #: What a user should hear about the file that is not an error (``qpik run`` prints
     #: each as a warning).
@@ -296,10 +297,11 @@ def load_task_file(path: str | Path) -> Scenario:
                                  MAX_GAIN_DT / dt, dt))
     obstacles, collisions = _collisions(v, raw, robot, dt, method, len(levels))
     support = _support(v, raw, robot, dt, method, len(levels), q0)
+    # (a closed robot's controller holds its loop closures as a level above the file's)
+    names = ["closures"] * bool(robot.closures) + [lv.get("name", "") for lv in raw["levels"]]
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
-                        q0, W, limits, levels, engine,
-                        [lv.get("name", "") for lv in raw["levels"]], notes, obstacles,
-                        collisions, support)
+                        q0, W, limits, levels, engine, names, notes, obstacles, collisions,
+                        support)
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:

@@ -5,6 +5,7 @@ import pinocchio as pin
 import pytest
 
 import qpik
+from qpik.robot import read_manifest
 
 
 @functools.cache
@@ -12,7 +13,12 @@ def robot(name: str) -> qpik.Robot:
     return qpik.load_robot(name)
 
 
-ALL_ROBOTS = sorted(qpik.list_robots())
+#: The serial robots (kinematic trees). The closed mechanisms (a robot.toml with
+#: [[closures]]) are checked by tests/test_closures.py: their singular and unreachable
+#: cases are the rest of the closed-loop issue.
+ALL_ROBOTS = sorted(n for n, p in qpik.list_robots().items()
+                    if "closures" not in read_manifest(p))
+CLOSED_ROBOTS = sorted(set(qpik.list_robots()) - set(ALL_ROBOTS))
 
 
 @pytest.fixture

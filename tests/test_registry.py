@@ -15,8 +15,9 @@ from qpik.taskfile import load_task_file, make_task
 from qpik.tasks import registry
 
 TYPES = sorted(registry.TASK_TYPES)
-#: The robots a type is tried on, first that takes it: a base velocity needs a mobile base.
-ROBOTS = ("panda", "tiago")
+#: The robots a type is tried on, first that takes it: a base velocity needs a mobile base,
+#: a closure a closed mechanism.
+ROBOTS = ("panda", "tiago", "fourbar")
 
 
 def build(name: str, tmp_path, robot_name: str) -> qpik.Task:
@@ -110,7 +111,9 @@ def test_compiled_twin_equals_the_reference(name, tmp_path):
     for eng in ("reference", "compiled"):
         task = build(name, tmp_path, r.name)
         c = qpik.Controller(r, 0.01, engine=eng)
-        c.add_task(task, 0)
+        held = [t for level in c.levels for t in level]  # (a robot's closures: its own)
+        if not any(type(t) is type(task) for t in held):
+            c.add_task(task, 0)
         c.add_task(qpik.PostureTask(gain=2.0), 1)
         q, path = q0.copy(), []
         for _ in range(60):

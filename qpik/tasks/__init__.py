@@ -7,6 +7,7 @@ updated at q.
 """
 
 from .base import Task as Task
+from .closure import ClosureTask as ClosureTask
 from .com import CenterOfMassTask as CenterOfMassTask
 from .elbow import ElbowTask as ElbowTask
 from .elbow import SwivelTask as SwivelTask

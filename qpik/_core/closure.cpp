@@ -1,0 +1,63 @@
+// The compiled twin of qpik/tasks/closure.py: a loop closure's rows S r of the residual
+// r = [R_aᵀ (p_b − p_a); log3(R_aᵀ R_b)], with the exact Jacobian of closure.py.
+#include <pinocchio/spatial.hpp>
+
+#include "tasks.hpp"
+
+namespace qpik {
+namespace {
+
+class ClosureTask : public Task {
+ public:
+  ClosureTask(int nv, double gain_, int fid_a, int fid_b, const Mat& S)
+      : Task(static_cast<int>(S.rows()), nv, gain_, {}), fid_a_(fid_a), fid_b_(fid_b), S_(S),
+        Ja_(6, nv), Jb_(6, nv), Jr_(6, nv), tmp3_(3, nv) {}
+
+  void evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double) override {
+    const Mat3& Ra = robot.rotation(fid_a_);
+    const Mat3& Rb = robot.rotation(fid_b_);
+    const Vec3 d = robot.translation(fid_b_) - robot.translation(fid_a_);
+    robot.frame_jacobian(fid_a_, Axes::base, Ja_);
+    robot.frame_jacobian(fid_b_, Axes::base, Jb_);
+    const Mat3 R = Ra.transpose() * Rb;
+    r_.head<3>() = Ra.transpose() * d;
+    r_.tail<3>() = pinocchio::log3(R);
+    // R_aᵀ (J_b,v − J_a,v + [d]× J_a,ω)
+    tmp3_ = Jb_.topRows<3>() - Ja_.topRows<3>();
+    for (int k = 0; k < nv_; ++k)
+      tmp3_.col(k) += d.cross(Vec3(Ja_.block<3, 1>(3, k)));
+    Jr_.topRows<3>().noalias() = Ra.transpose() * tmp3_;
+    // Jlog3(R) R_bᵀ (J_b,ω − J_a,ω)
+    Mat3 Jlog;
+    pinocchio::Jlog3(R, Jlog);
+    tmp3_ = Jb_.bottomRows<3>() - Ja_.bottomRows<3>();
+    Jr_.bottomRows<3>().noalias() = (Jlog * Rb.transpose()) * tmp3_;
+    J_.noalias() = S_ * Jr_;
+    e_.noalias() = S_ * r_;
+    e_ *= -1.0;
+  }
+
+ private:
+  int fid_a_, fid_b_;
+  Mat S_;
+  Mat6X Ja_, Jb_, Jr_;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> tmp3_;
+  Eigen::Matrix<double, 6, 1> r_ = Eigen::Matrix<double, 6, 1>::Zero();
+};
+
+}  // namespace
+
+// ints: frame_a's and frame_b's ids; reals: S (k x 6, row-major).
+QPIK_REGISTER_TASK(closure, [](const Robot& robot, const TaskArgs& a) -> std::unique_ptr<Task> {
+  a.expect("closure", 2, -1);
+  const int n = static_cast<int>(a.reals.size());
+  if (n == 0 || n % 6 != 0 || n > 36)
+    throw std::invalid_argument("closure task: S must be k x 6 (k in 1..6), got " +
+                                std::to_string(n) + " values");
+  const Mat S = Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor>>(
+      a.reals.data(), n / 6, 6);
+  return std::make_unique<ClosureTask>(robot.nv(), a.gain, a.frame("closure", robot, 0),
+                                       a.frame("closure", robot, 1), S);
+});
+
+}  // namespace qpik

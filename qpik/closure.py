@@ -1,0 +1,118 @@
+"""Loop closures: a closed-loop mechanism as a kinematic tree cut open, with the cut's
+two frames held together (§3.3's closed-loop mechanisms).
+
+A closure joins ``frame_a`` (on one branch) and ``frame_b`` (on the other). Its residual
+is the pose of b in a, in a's axes: r = [R_aᵀ (p_b − p_a); log3(R_aᵀ R_b)], and a closure
+type keeps some combinations of it at zero, the rows S r (S: k x 6, constant in a's axes):
+
+``point``     3 rows: the two points coincide (a spherical joint at the cut);
+``revolute``  5 rows: the points coincide and the rotation of b relative to a is about
+              ``axis`` only (the two rotation rows normal to it), a hinge at the cut;
+``planar``    2 rows: the points coincide within the plane normal to ``axis``, for a
+              planar mechanism whose other rows vanish identically (a planar pin);
+``frame``     6 rows: a weld;
+``mask``      the listed rows of r ([x, y, z, rx, ry, rz] in a's axes).
+
+``axis`` is in frame_a's coordinates. Closures are model data: ``[[closures]]`` in a
+robot.toml (name, frame_a, frame_b, type, axis, mask), with ``actuated`` naming the
+motors; every other joint of the mechanism is passive, a free variable of every QP.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .checks import Array
+from .errors import RobotLoadError
+
+TYPES = ("point", "revolute", "planar", "frame", "mask")
+_KEYS = {"name": str, "frame_a": str, "frame_b": str, "type": str, "axis": list,
+         "mask": list}
+
+
+@dataclass(frozen=True)
+class Closure:
+    """One loop closure (see the module doc): its rows ``S`` (k x 6) in frame_a's axes."""
+
+    name: str
+    frame_a: str
+    frame_b: str
+    type: str = "point"
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    mask: tuple[int, ...] = ()
+    S: Array = field(default_factory=lambda: np.eye(3, 6), compare=False, repr=False)
+
+    @property
+    def dim(self) -> int:
+        """k, the closure's number of rows."""
+        return self.S.shape[0]
+
+
+def _normal_pair(axis: Array) -> Array:
+    """Two unit vectors spanning the plane normal to ``axis`` (2 x 3)."""
+    u = axis / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t1 = np.cross(u, helper)
+    t1 /= np.linalg.norm(t1)
+    return np.vstack([t1, np.cross(u, t1)])
+
+
+def closure_rows(kind: str, axis: Any = (0.0, 0.0, 1.0), mask: Any = ()) -> Array:
+    """S (k x 6) of a closure type (module doc); ValueError naming what is wrong."""
+    a = np.asarray(axis, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-9:
+        raise ValueError(f"axis must be 3 finite numbers, not all zero, got {axis!r}")
+    S = np.zeros((0, 6))
+    if kind in ("point", "revolute", "frame"):
+        S = np.eye(3, 6)
+    if kind == "revolute":
+        R = np.zeros((2, 6))
+        R[:, 3:] = _normal_pair(a)
+        S = np.vstack([S, R])
+    elif kind == "planar":
+        S = np.zeros((2, 6))
+        S[:, :3] = _normal_pair(a)
+    elif kind == "frame":
+        S = np.eye(6)
+    elif kind == "mask":
+        rows = [int(i) for i in mask]
+        if not rows or len(set(rows)) != len(rows) or min(rows) < 0 or max(rows) > 5:
+            raise ValueError(f"mask must list distinct rows in 0..5, got {list(mask)}")
+        S = np.eye(6)[rows]
+    elif kind != "point":
+        raise ValueError(f"type must be one of {TYPES}, got {kind!r}")
+    return S
+
+
+def parse_closures(items: Any, where: str) -> list[Closure]:
+    """The manifest's ``[[closures]]``: checked, each key named in the error."""
+    if not isinstance(items, list):
+        raise RobotLoadError(f"{where}: closures must be an array of tables ([[closures]])")
+    out: list[Closure] = []
+    for i, item in enumerate(items):
+        key = f"{where}: closures[{i}]"
+        if not isinstance(item, dict):
+            raise RobotLoadError(f"{key}: expected a table")
+        for k, v in item.items():
+            if k not in _KEYS:
+                raise RobotLoadError(f"{key}: unknown key {k!r}; known: {sorted(_KEYS)}")
+            if not isinstance(v, _KEYS[k]):
+                raise RobotLoadError(f"{key}.{k}: expected {_KEYS[k].__name__}, got "
+                                     f"{type(v).__name__}")
+        for k in ("name", "frame_a", "frame_b"):
+            if k not in item:
+                raise RobotLoadError(f"{key}: missing required key {k!r}")
+        kind = item.get("type", "point")
+        try:
+            S = closure_rows(kind, item.get("axis", (0.0, 0.0, 1.0)), item.get("mask", ()))
+        except (ValueError, TypeError) as exc:
+            raise RobotLoadError(f"{key}: {exc}") from None
+        if any(c.name == item["name"] for c in out):
+            raise RobotLoadError(f"{key}.name: {item['name']!r} is already a closure's name")
+        out.append(Closure(item["name"], item["frame_a"], item["frame_b"], kind,
+                           tuple(float(x) for x in item.get("axis", (0.0, 0.0, 1.0))),
+                           tuple(int(x) for x in item.get("mask", ())), S))
+    return out

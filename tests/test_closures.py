@@ -1,0 +1,144 @@
+"""Issue 26 (first slice): loop closures as model data, held above every task on both
+engines; the four-bar linkage against Freudenstein's closed form."""
+
+import itertools
+import math
+import textwrap
+
+import numpy as np
+import pytest
+from conftest import CLOSED_ROBOTS, robot
+
+import qpik
+from qpik.closure import closure_rows
+from qpik.tasks import ClosureTask, LinearTask
+
+# robots/fourbar/robot.toml's [parameters]: ground d, crank a, coupler b, rocker c (m)
+D, A, B, C = 0.25, 0.1, 0.3, 0.2
+
+
+def freudenstein(theta2: float) -> float:
+    """The rocker's angle θ4 of the open branch at crank angle θ2, by the half-angle
+    form of Freudenstein's equation K1 cos θ4 − K2 cos θ2 + K3 = cos(θ2 − θ4)."""
+    k1, k2, k3 = D / A, D / C, (A * A - B * B + C * C + D * D) / (2 * A * C)
+    a = math.cos(theta2) - k1 - k2 * math.cos(theta2) + k3
+    b = -2.0 * math.sin(theta2)
+    c = k1 - (k2 + 1.0) * math.cos(theta2) + k3
+    return 2.0 * math.atan((-b - math.sqrt(b * b - 4 * a * c)) / (2 * a))
+
+
+@pytest.mark.parametrize("name", CLOSED_ROBOTS)
+def test_every_closed_robot_starts_closed(name):
+    """A shipped closed mechanism's home satisfies each of its closures."""
+    r = robot(name)
+    assert r.closures
+    for closure in r.closures:
+        task = ClosureTask(closure)
+        task.bind(r)
+        r.update(r.home)
+        assert np.abs(task.residual()).max() < 1e-9, closure.name
+
+
+def test_the_fourbars_home_is_closed_on_freudensteins_branch():
+    r = robot("fourbar")
+    task = ClosureTask()
+    task.bind(r)
+    r.update(r.home)
+    assert np.abs(task.residual()).max() < 1e-12
+    assert r.home[2] == pytest.approx(freudenstein(r.home[0]), abs=1e-12)
+    np.testing.assert_array_equal(r.actuated_index, [0])
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_driven_crank_moves_the_rocker_as_freudenstein_says(engine):
+    """The crank asked to turn at 0.5 rad/s (a task on the motor's velocity only); the
+    closure, held above it, makes the passive joints follow: at every step the loop is
+    closed and the rocker at Freudenstein's angle, within the drift of one step. (At
+    2 rad/s the hierarchy's freeze, qpik.singular.freeze, takes a share of the crank's
+    request: the closure's smallest singular value, 0.13, is below 8·dt·κ·‖r‖.)"""
+    r = robot("fourbar")
+    c = qpik.Controller(r, 1e-2, engine=engine)
+    J = np.zeros((1, r.nv))
+    J[0, 0] = 1.0
+    c.add_task(LinearTask(J, [0.5]), 0)
+    hold = ClosureTask()
+    hold.bind(r)
+    q, worst_loop, worst_rocker = r.home.copy(), 0.0, 0.0
+    for _ in range(400):  # 2 rad of crank
+        sol = c.solve(q)
+        np.testing.assert_array_equal(sol.qdot_actuated, sol.qdot[[0]])
+        assert sol.qdot[0] == pytest.approx(0.5, abs=1e-9) and sol.status == "optimal"
+        q = r.integrate(q, sol.qdot, 1e-2)
+        c.time += 1e-2
+        r.update(q)
+        worst_loop = max(worst_loop, float(np.abs(hold.residual()).max()))
+        worst_rocker = max(worst_rocker, abs(q[2] - freudenstein(q[0])))
+    assert c.engine == engine
+    assert q[0] == pytest.approx(1.0 + 2.0, abs=1e-9)
+    # (the drift of first-order integration, halved at each step: 1.4e-6 m, 8.4e-6 rad)
+    assert worst_loop < 1e-5 and worst_rocker < 1e-4
+
+
+def test_both_engines_agree_on_a_closed_mechanism():
+    r = robot("fourbar")
+    paths = []
+    for engine in ("reference", "compiled"):
+        c = qpik.Controller(r, 1e-2, engine=engine)
+        c.add_task(qpik.PositionTask(target=r.frame_pose(r.home).translation
+                                     + np.array([0.01, 0.02, 0.0]), gain=2.0, mask=[0, 1]), 0)
+        q, path = r.home.copy(), []
+        for _ in range(100):
+            q = c.step(q)
+            path.append(q.copy())
+        assert c.engine == engine and c.last.level_status[0] == "optimal"
+        paths.append(np.array(path))
+    assert np.abs(paths[1] - paths[0]).max() < 1e-9
+    assert np.abs(paths[0][-1] - r.home).max() > 1e-3
+
+
+def test_the_closure_drift_is_taken_back():
+    """From a configuration off the loop (the rocker 0.05 rad off), the closure level
+    brings the residual down by half at every step (K_c dt = 0.5)."""
+    r = robot("fourbar")
+    c = qpik.Controller(r, 1e-2)
+    q = r.home.copy()
+    q[2] += 0.05
+    hold = ClosureTask()
+    hold.bind(r)
+    norms = []
+    for _ in range(12):
+        r.update(q)
+        norms.append(float(np.linalg.norm(hold.residual())))
+        q = c.step(q)
+    assert norms[0] > 5e-3 and norms[-1] < 1e-5
+    assert all(b < 0.6 * a for a, b in itertools.pairwise(norms) if a > 1e-9)
+
+
+def test_closure_rows_of_each_type():
+    z = [0.0, 0.0, 1.0]
+    assert closure_rows("point").shape == (3, 6)
+    S = closure_rows("revolute", z)
+    assert S.shape == (5, 6) and np.abs(S[3:, 3:] @ z).max() < 1e-15
+    S = closure_rows("planar", z)
+    assert S.shape == (2, 6) and np.abs(S[:, :3] @ z).max() < 1e-15
+    assert closure_rows("frame").shape == (6, 6)
+    np.testing.assert_array_equal(closure_rows("mask", mask=[0, 2]), np.eye(6)[[0, 2]])
+    with pytest.raises(ValueError, match="type must be one of"):
+        closure_rows("ball")
+
+
+@pytest.mark.parametrize("table, message", [
+    ('type = "ball"', r"closures\[0\]: type must be one of"),
+    ('frame_b = "nowhere"', "frame 'nowhere' is not a frame"),
+    ('colour = "red"', r"closures\[0\]: unknown key 'colour'"),
+])
+def test_bad_closures_are_named_errors(tmp_path, table, message):
+    src = (robot("fourbar").urdf_path.parent / "robot.toml").read_text()
+    src = src.replace('urdf = "fourbar.urdf"',
+                      f'urdf = "{robot("fourbar").urdf_path}"')
+    key = table.split(" =")[0]
+    lines = [ln for ln in src.splitlines() if not ln.startswith(f"{key} =")]
+    path = tmp_path / "robot.toml"
+    path.write_text("\n".join(lines) + "\n" + textwrap.dedent(table) + "\n")
+    with pytest.raises(qpik.RobotLoadError, match=message):
+        qpik.load_robot(str(path))
