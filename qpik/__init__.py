@@ -10,6 +10,7 @@ from .analysis import analyze as analyze
 from .backends import available_solvers as available_solvers
 from .batch import ClusterError as ClusterError
 from .batch import ik_batch as ik_batch
+from .closure import close_loops as close_loops
 from .collision import CollisionAvoidance as CollisionAvoidance
 from .controller import Controller as Controller
 from .errors import FrameNotFoundError as FrameNotFoundError

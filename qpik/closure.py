@@ -116,3 +116,88 @@ def parse_closures(items: Any, where: str) -> list[Closure]:
                            tuple(float(x) for x in item.get("axis", (0.0, 0.0, 1.0))),
                            tuple(int(x) for x in item.get("mask", ())), S))
     return out
+
+
+@dataclass
+class ClosedConfiguration:
+    """The outcome of :func:`close_loops`: the configuration ``q``, its ``status``
+    ("solved": every closure's residual within tol; "unreachable": the passive joints'
+    best, within their limits, still leaves a residual: no closed configuration near q
+    for those motors), the largest closure residual (m or rad) and the residual's
+    evaluations."""
+
+    q: Array
+    status: str
+    residual: float
+    iterations: int
+
+
+def close_loops(robot: Any, q: Any, tol: float = 1e-10,
+                max_iterations: int = 50) -> ClosedConfiguration:
+    """Closed-loop forward kinematics: the actuated coordinates of ``q`` kept, the
+    passive ones solved so that every closure of ``robot`` holds: the bounded nonlinear
+    least squares of the stacked residuals S r over the passive joints within their
+    limits, from q (scipy's trust-region reflective method with the closures' exact
+    Jacobian), to ``tol`` (m, rad) in at most ``max_iterations`` evaluations. Returns a
+    :class:`ClosedConfiguration`."""
+    import scipy.optimize
+
+    from . import checks
+    from .tasks.closure import ClosureTask
+
+    q0 = robot.check_q(q).copy()
+    tol = checks.number(tol, "tol", positive=True)
+    max_iterations = checks.count(max_iterations, "max_iterations")
+    if not robot.closures:
+        raise ValueError(f"close_loops: {robot.name} has no loop closure")
+    tasks = [ClosureTask(c) for c in robot.closures]
+    for t in tasks:
+        t.bind(robot)
+    passive = np.setdiff1d(np.arange(robot.nv), robot.actuated_index)
+    # the passive joints' room to their limits from q0 (q0 moved inside them first)
+    qt = q0[robot.tangent_index]
+    lo, up = robot.tangent_q_min[passive], robot.tangent_q_max[passive]
+    start = np.clip(qt[passive], lo, up)
+    finite = np.isfinite(lo) & np.isfinite(up)
+    inside = INSIDE * (up[finite] - lo[finite])
+    start[finite] = np.clip(start[finite], lo[finite] + inside, up[finite] - inside)
+    dv0 = np.zeros(robot.nv)
+    dv0[passive] = start - qt[passive]
+    base = robot.integrate(q0, dv0, 1.0)
+    calls = [0]
+
+    def configuration(x: Array) -> Array:
+        dv = np.zeros(robot.nv)
+        dv[passive] = x
+        return robot.integrate(base, dv, 1.0)
+
+    def rows(x: Array) -> tuple[Array, Array]:
+        qx = configuration(x)
+        robot.update(qx)
+        pairs = [t.compute(qx) for t in tasks]
+        return np.vstack([J for J, _ in pairs]), np.concatenate([e for _, e in pairs])
+
+    def residual(x: Array) -> Array:
+        calls[0] += 1
+        return -rows(x)[1]  # S r (e = −S r)
+
+    def jacobian(x: Array) -> Array:
+        return rows(x)[0][:, passive]
+
+    x = np.zeros(passive.size)
+    if passive.size and float(np.abs(residual(x)).max()) > tol:
+        room = (lo - start, up - start)
+        out = scipy.optimize.least_squares(residual, x, jacobian, bounds=room,
+                                           method="trf", xtol=1e-15, ftol=1e-15,
+                                           gtol=1e-15, max_nfev=max_iterations)
+        x = out.x
+    q_out = configuration(x)
+    robot.update(q_out)
+    worst = max(float(np.abs(t.residual()).max()) for t in tasks)
+    return ClosedConfiguration(q_out, "solved" if worst <= tol else "unreachable", worst,
+                               calls[0])
+
+
+#: close_loops starts the passive joints this share of their range inside their limits
+#: (the trust-region method starts strictly inside its bounds).
+INSIDE = 1e-9

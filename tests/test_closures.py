@@ -142,3 +142,56 @@ def test_bad_closures_are_named_errors(tmp_path, table, message):
     path.write_text("\n".join(lines) + "\n" + textwrap.dedent(table) + "\n")
     with pytest.raises(qpik.RobotLoadError, match=message):
         qpik.load_robot(str(path))
+
+
+def _fourbar_angles(theta2: float) -> np.ndarray:
+    """(crank, coupler relative to the crank, rocker) of the open branch."""
+    ax, ay = A * math.cos(theta2), A * math.sin(theta2)
+    t4 = freudenstein(theta2)
+    bx, by = D + C * math.cos(t4), C * math.sin(t4)
+    return np.array([theta2, math.atan2(by - ay, bx - ax) - theta2, t4])
+
+
+@pytest.mark.parametrize("theta2", [0.0, 1.0, 2.2, 3.5, 5.0])
+def test_close_loops_solves_the_passive_joints(theta2):
+    """From the open branch's angles perturbed by 0.1-0.2 rad, Newton on the closure
+    closes the loop at Freudenstein's configuration; the crank is not touched."""
+    r = robot("fourbar")
+    exact = _fourbar_angles(theta2)
+    exact[1] = (exact[1] + math.pi) % (2 * math.pi) - math.pi
+    start = exact + np.array([0.0, 0.15, -0.2])
+    out = qpik.close_loops(r, start)
+    assert out.status == "solved" and out.residual <= 1e-10 and out.iterations <= 20
+    assert out.q[0] == theta2
+    np.testing.assert_allclose(out.q, exact, atol=1e-8)
+
+
+def test_close_loops_says_unreachable_where_the_loop_cannot_close(tmp_path):
+    """A coupler of 0.1 m (rocker 0.2 m): the loop closes only where the crank pin is
+    within 0.1..0.3 m of the rocker's pivot; at a crank angle of π it is 0.35 m away."""
+    src = robot("fourbar").urdf_path
+    urdf = src.read_text().replace(
+        '<parent link="coupler_link"/><child link="coupler_tip"/>\n    <origin xyz="0.3 0 0.0"/>',
+        '<parent link="coupler_link"/><child link="coupler_tip"/>\n    <origin xyz="0.1 0 0.0"/>')
+    assert urdf != src.read_text()
+    (tmp_path / "short.urdf").write_text(urdf)
+    manifest = (src.parent / "robot.toml").read_text().replace(
+        'urdf = "fourbar.urdf"', 'urdf = "short.urdf"').replace('name = "fourbar"',
+                                                                 'name = "short"')
+    (tmp_path / "robot.toml").write_text(manifest)
+    r = qpik.load_robot(str(tmp_path / "robot.toml"))
+    far = qpik.close_loops(r, [math.pi, 0.2, 2.9])  # (not the collinear saddle)
+    assert far.status == "unreachable"
+    assert far.residual == pytest.approx(0.05, abs=1e-3)  # 0.35 − (0.1 + 0.2), stretched
+    assert far.q[0] == math.pi
+    near = qpik.close_loops(r, [0.3, 1.0, 1.5])
+    assert near.status == "solved" and near.residual <= 1e-10
+
+
+def test_close_loops_refuses_bad_input():
+    with pytest.raises(ValueError, match="no loop closure"):
+        qpik.close_loops(robot("panda"), robot("panda").home)
+    with pytest.raises(ValueError, match="tol"):
+        qpik.close_loops(robot("fourbar"), robot("fourbar").home, tol=0.0)
+    with pytest.raises(ValueError, match="q"):
+        qpik.close_loops(robot("fourbar"), [0.0, 1.0])
