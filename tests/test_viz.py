@@ -209,7 +209,12 @@ def test_recording_plays_offline(browser, tmp_path):
     # fixed moments can show the same pose.
     shots = []
     for _ in range(5):
-        page.wait_for_timeout(300)
+        # 0.3 s of the animation's own time (MeshCat's Animator.time), then its frame
+        # drawn: an event of the player, not a fixed wait that a loaded machine stretches
+        t0 = page.evaluate("() => viewer.animator.time")
+        page.wait_for_function("t0 => Math.abs(viewer.animator.time - t0) >= 0.3", arg=t0,
+                               timeout=30000)
+        wait_drawn(page)
         shots.append(screenshot(page))
     moved = max(np.abs(a - b).mean() for i, a in enumerate(shots) for b in shots[i + 1:])
     assert moved > 0.05  # the arm moved between the moments
