@@ -45,6 +45,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from . import checks
 from .checks import Array
@@ -190,8 +191,6 @@ class Dynamics:
 
     def update(self, q: Array, v: Array | None) -> None:
         """M(q), and h(q, q̇) where v is given (only τ and the torque rows need it)."""
-        import pinocchio as pin
-
         model, data = self.robot.model, self._data
         pin.crba(model, data, q)
         M = self.M

@@ -132,6 +132,11 @@ class ClosedConfiguration:
     iterations: int
 
 
+#: close_loops starts the passive joints this share of their range inside their limits
+#: (the trust-region method starts strictly inside its bounds).
+INSIDE = 1e-9
+
+
 def close_loops(robot: Any, q: Any, tol: float = 1e-10,
                 max_iterations: int = 50) -> ClosedConfiguration:
     """Closed-loop forward kinematics: the actuated coordinates of ``q`` kept, the
@@ -164,7 +169,7 @@ def close_loops(robot: Any, q: Any, tol: float = 1e-10,
     dv0 = np.zeros(robot.nv)
     dv0[passive] = start - qt[passive]
     base = robot.integrate(q0, dv0, 1.0)
-    calls = [0]
+    calls, last = [0], [None, None, None]  # (x, J, e) of the last evaluation
 
     def configuration(x: Array) -> Array:
         dv = np.zeros(robot.nv)
@@ -172,10 +177,14 @@ def close_loops(robot: Any, q: Any, tol: float = 1e-10,
         return robot.integrate(base, dv, 1.0)
 
     def rows(x: Array) -> tuple[Array, Array]:
-        qx = configuration(x)
-        robot.update(qx)
-        pairs = [t.compute(qx) for t in tasks]
-        return np.vstack([J for J, _ in pairs]), np.concatenate([e for _, e in pairs])
+        # (the solver asks for the residual and then the Jacobian at one x: one update)
+        if last[0] is None or not np.array_equal(last[0], x):
+            qx = configuration(x)
+            robot.update(qx)
+            pairs = [t.compute(qx) for t in tasks]
+            last[:] = [x.copy(), np.vstack([J for J, _ in pairs]),
+                       np.concatenate([e for _, e in pairs])]
+        return last[1], last[2]
 
     def residual(x: Array) -> Array:
         calls[0] += 1
@@ -197,7 +206,3 @@ def close_loops(robot: Any, q: Any, tol: float = 1e-10,
     return ClosedConfiguration(q_out, "solved" if worst <= tol else "unreachable", worst,
                                calls[0])
 
-
-#: close_loops starts the passive joints this share of their range inside their limits
-#: (the trust-region method starts strictly inside its bounds).
-INSIDE = 1e-9

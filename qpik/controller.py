@@ -62,6 +62,12 @@ CLOSURE_PRIORITY = -(10**9)
 CLOSURE_GAIN_DT = 0.5
 
 
+def _level_above(prios: Sequence[int], priority: int) -> int:
+    """The index of the first level an inequality group of ``priority`` holds above (the
+    number of the task priorities ``prios`` higher than it)."""
+    return sum(1 for p in prios if p < priority)
+
+
 class Controller:
     """Strict-priority differential IK for a robot.
 
@@ -242,16 +248,11 @@ class Controller:
             step_damping=self.step_damping(), limits=self.limits,
             limit_gain=self.limit_gain, margin=self.margin, accel_max=self.accel_max,
             tasks=tuple((e.task, level[e.priority], e.weight) for e in self._entries),
-            supports=tuple((sp, self._level_above(sp.priority)) for sp in self._supports),
-            collisions=tuple((g, self._level_above(g.priority)) for g in self._collisions),
+            supports=tuple((sp, _level_above(prios, sp.priority)) for sp in self._supports),
+            collisions=tuple((g, _level_above(prios, g.priority)) for g in self._collisions),
             level=self.level, tau_max=self._tau_max, null_damping=self.null_damping,
             inertia_weighted=self.inertia_weighted,
             closed_form=self.options.get("closed_form", True) is not False)
-
-    def _level_above(self, priority: int) -> int:
-        """The index of the first level an inequality group of ``priority`` holds above
-        (the number of task priorities higher than it)."""
-        return sum(1 for p in {e.priority for e in self._entries} if p < priority)
 
     def _invalidate(self) -> None:
         """A task, method, solver or engine changed: the next solve chooses and builds
@@ -573,13 +574,14 @@ class Controller:
         rows, closest = [], None
         if not self._collisions and not self._supports:
             return rows, closest
+        prios = {e.priority for e in self._entries}
         for support in self._supports:
             G, h = support.rows(now)
-            rows.append((self._level_above(support.priority), G, h))
+            rows.append((_level_above(prios, support.priority), G, h))
         for group in self._collisions:
             G, h = group.rows(now)
             if h.size:
-                rows.append((self._level_above(group.priority), G, h))
+                rows.append((_level_above(prios, group.priority), G, h))
             near = group.closest()
             if near is not None and (closest is None or near.distance < closest.distance):
                 closest = near

@@ -40,6 +40,13 @@ class Stepper(abc.ABC):
     def step(self, q: Any, v: Any) -> Array | tuple[Array, Array]:
         """Solve, integrate over dt, advance the clock: q⁺, or (q⁺, q̇⁺)."""
 
+    def _advance(self, q: Any, qdot: Array) -> Array:
+        """q ⊕ q̇ dt on the configuration manifold, the clock one dt on."""
+        c = self.c
+        q_next = c.robot.integrate(np.asarray(q, dtype=float), qdot, c.dt)
+        c.time += c.dt
+        return q_next
+
 
 class ReferenceVelocity(Stepper):
     """The Python reference engine at velocity level: q⁺ = q ⊕ q̇ dt."""
@@ -50,11 +57,7 @@ class ReferenceVelocity(Stepper):
 
     def step(self, q: Any, v: Any) -> Array:
         _no_velocity(v, "step")
-        c = self.c
-        sol = c._solve_reference(q)
-        q_next = c.robot.integrate(np.asarray(q, dtype=float), sol.qdot, c.dt)
-        c.time += c.dt
-        return q_next
+        return self._advance(q, self.c._solve_reference(q).qdot)
 
 
 class ReferenceAcceleration(Stepper):
@@ -64,11 +67,8 @@ class ReferenceAcceleration(Stepper):
         return self.c._solve_reference(q, self.c._v(v))
 
     def step(self, q: Any, v: Any) -> tuple[Array, Array]:
-        c = self.c
-        sol = c._solve_reference(q, c._v(v))
-        q_next = c.robot.integrate(np.asarray(q, dtype=float), sol.qdot, c.dt)
-        c.time += c.dt
-        return q_next, sol.qdot
+        sol = self.c._solve_reference(q, self.c._v(v))
+        return self._advance(q, sol.qdot), sol.qdot
 
 
 class CompiledVelocity(Stepper):
