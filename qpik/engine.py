@@ -275,7 +275,8 @@ class CompiledStep:
         task._watchers.append(self)
         task._push_target = [functools.partial(core.set_target, i),
                              functools.partial(core.set_stream, i), True,
-                             functools.partial(core.set_pose_target, i)] if \
+                             functools.partial(core.set_pose_target, i),
+                             functools.partial(core.set_pose_stream, i)] if \
             len(task._watchers) == 1 and registry.is_builtin(task) and task.has_target() \
             else None
 

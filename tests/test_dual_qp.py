@@ -47,6 +47,26 @@ def test_random_qps_equal_quadprog(seed):
     assert 1 <= iterations <= 10 * (n + m) + 10
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_an_identity_hessian_equals_quadprog(seed):
+    """H = I exactly (the cascade's well-conditioned coordinates, where the solver skips
+    its factorisation): the same minimiser as quadprog's."""
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(2, 10))
+    m = int(rng.integers(1, 3 * n))
+    g = 3.0 * rng.standard_normal(n)
+    C = unit_rows(rng.standard_normal((m, n)))
+    c0 = C @ g + rng.uniform(-1.0, 0.5, m)
+    x_ref = reference(np.eye(n), g, C, c0)
+    status, x, _ = _compiled.dual_qp(np.eye(n), g, C, c0)
+    if x_ref is None:
+        assert status == "infeasible"
+        return
+    assert status == "optimal", status
+    assert np.abs(x - x_ref).max() <= 1e-9 * max(1.0, np.abs(x_ref).max())
+    assert np.abs(x + g).max() > 1e-6  # some row binds: the comparison is not vacuous
+
+
 def test_more_rows_through_a_vertex_than_variables():
     """A degenerate vertex: 12 rows of a 3-variable QP pass through the minimiser (four
     copies of each bound, some scaled by round-off), the unconstrained minimum far

@@ -117,6 +117,20 @@ def test_a_target_without_its_velocity_clears_the_stream():
         assert np.abs(moving).max() > 1e-3 and np.abs(still).max() < 1e-12, engine
 
 
+def hand_and_posture(r, engine: str):
+    """The streaming tests' controller: the hand (gain 20) above a posture, dt 1e-2."""
+    c = qpik.Controller(r, 1e-2, engine=engine)
+    hand = c.add_task(PoseTask(gain=20.0), 0)
+    c.add_task(PostureTask(gain=1.0), 1)
+    return c, hand
+
+
+def circle_goal(T0: pin.SE3, phi: float) -> pin.SE3:
+    """T0 moved to angle phi of a 5 cm circle in the base's xy plane through T0."""
+    return pin.SE3(T0.rotation, T0.translation + 0.05 * np.array(
+        [np.cos(phi) - 1.0, np.sin(phi), 0.0]))
+
+
 def test_a_streamed_se3_goes_straight_to_the_twin_and_stays_the_tasks_own():
     """set_target(SE3) on a compiled frame task (its one-call path): the same loop as the
     reference engine's, the task's target a copy of what was given, a NaN refused."""
@@ -124,14 +138,10 @@ def test_a_streamed_se3_goes_straight_to_the_twin_and_stays_the_tasks_own():
     T0 = r.frame_pose(r.home)
     paths = []
     for engine in ("compiled", "reference"):
-        c = qpik.Controller(r, 1e-2, engine=engine)
-        hand = c.add_task(PoseTask(gain=20.0), 0)
-        c.add_task(PostureTask(gain=1.0), 1)
+        c, hand = hand_and_posture(r, engine)
         q, path = r.home.copy(), []
         for k in range(200):
-            phi = 2 * np.pi * k / 200
-            goal = pin.SE3(T0.rotation, T0.translation + 0.05 * np.array(
-                [np.cos(phi) - 1.0, np.sin(phi), 0.0]))
+            goal = circle_goal(T0, 2 * np.pi * k / 200)
             hand.set_target(goal)
             q = c.step(q)
             path.append(q.copy())
@@ -144,6 +154,40 @@ def test_a_streamed_se3_goes_straight_to_the_twin_and_stays_the_tasks_own():
             hand.set_target(bad)
     assert np.abs(paths[0] - paths[1]).max() < 1e-9
     assert np.abs(paths[0][-1] - r.home).max() > 1e-3
+
+
+def test_a_streamed_se3_with_its_feedforward_in_one_call():
+    """set_target(SE3, v, a) on a compiled frame task (one C++ call, the arrays read in
+    place): the same loop as the reference engine's under a moving feedforward; the task
+    keeps copies (the caller's arrays change afterwards, the twin rebuilt from the task
+    still steps alike); a list or a float32 array takes the checked path and agrees too."""
+    r = robot("panda")
+    T0 = r.frame_pose(r.home)
+    paths = []
+    for engine in ("compiled", "reference"):
+        c, hand = hand_and_posture(r, engine)
+        q, path = r.home.copy(), []
+        v, a = np.zeros(6), np.zeros(6)
+        for k in range(120):
+            phi = 2 * np.pi * k / 120
+            goal = circle_goal(T0, phi)
+            v[:3] = 0.05 * 2 * np.pi / 1.2 * np.array([-np.sin(phi), np.cos(phi), 0.0])
+            a[:3] = -0.05 * (2 * np.pi / 1.2) ** 2 * np.array([np.cos(phi), np.sin(phi), 0])
+            given = (v, a) if k % 3 else (list(v), a.astype(np.float32))
+            hand.set_target(goal, *given)
+            q = c.step(q)
+            path.append(q.copy())
+        kept = hand._stream_v.copy()
+        v[:] = 7.0  # the caller's buffer changes: the task's stream does not
+        assert np.array_equal(hand._stream_v, kept)
+        c.add_task(PostureTask(gain=0.5), 2)  # the twin is rebuilt from the task's state
+        c.remove_task(c.levels[2][0])
+        for _ in range(5):
+            q = c.step(q)
+            path.append(q.copy())
+        paths.append(np.array(path))
+    assert np.abs(paths[0] - paths[1]).max() < 1e-9
+    assert np.abs(paths[0][119] - paths[0][0]).max() > 1e-3
 
 
 @pytest.mark.parametrize("engine", ["compiled", "reference"])

@@ -45,6 +45,36 @@ void check_q(const qpik::Robot& r, const Eigen::Ref<const qpik::Vec>& q) {
                                 "(cos θ, sin θ) pairs must have norm 1");
 }
 
+// A 1-D, C-contiguous float64 array handed to a hot path, read through the buffer
+// protocol: a numpy array exports it in a few tens of ns, where nanobind's ndarray caster
+// goes through DLPack (a capsule per argument). Anything else is a TypeError, on which the
+// Python caller takes its checked path (that converts, or explains).
+class Buffer1D {
+ public:
+  Buffer1D(nb::handle obj, bool writable, const char* name) {
+    const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj.ptr(), &view_, flags) != 0) {
+      PyErr_Clear();
+      throw nb::type_error((std::string(name) + " must be a contiguous float64 array").c_str());
+    }
+    const char* f = view_.format ? view_.format : "B";
+    if (*f == '<' || *f == '=' || *f == '@') ++f;
+    if (view_.ndim != 1 || view_.itemsize != 8 || f[0] != 'd' || f[1] != '\0') {
+      PyBuffer_Release(&view_);
+      throw nb::type_error((std::string(name) + " must be a 1-D float64 array").c_str());
+    }
+  }
+  ~Buffer1D() { PyBuffer_Release(&view_); }
+  Buffer1D(const Buffer1D&) = delete;
+  Buffer1D& operator=(const Buffer1D&) = delete;
+  Eigen::Index size() const { return static_cast<Eigen::Index>(view_.shape[0]); }
+  double* data() const { return static_cast<double*>(view_.buf); }
+  Eigen::Map<qpik::Vec> map() const { return {data(), size()}; }
+
+ private:
+  Py_buffer view_{};
+};
+
 // The values of a float64 array of any layout (1-D, or 2-D read row by row) into buf:
 // what a task's generic target and stream setters take, without a copy on the Python side.
 using Values = nb::ndarray<const double, nb::device::cpu>;
@@ -66,6 +96,26 @@ int values_into(const Values& a, std::vector<double>& buf, const char* name) {
     if (!std::isfinite(buf[static_cast<std::size_t>(i)]))
       throw std::invalid_argument(std::string(name) + " contains NaN or inf");
   return n;
+}
+
+// A frame task's target from a pinocchio.SE3 (no array built), also copied into `mirror`,
+// the Python task's own SE3.
+void set_pose(qpik::Task& task, nb::handle target, nb::handle mirror) {
+  qpik::Mat3 *R, *Rm;
+  qpik::Vec3 *p, *pm;
+  if (!qpik::se3_parts(target.ptr(), &R, &p) || !qpik::se3_parts(mirror.ptr(), &Rm, &pm))
+    throw nb::type_error("target must be a pinocchio.SE3");
+  if (!R->allFinite() || !p->allFinite())
+    throw std::invalid_argument("target contains NaN or inf");
+  double values[16] = {0.0};
+  for (int r = 0; r < 3; ++r) {
+    for (int k = 0; k < 3; ++k) values[4 * r + k] = (*R)(r, k);
+    values[4 * r + 3] = (*p)[r];
+  }
+  values[15] = 1.0;
+  task.set_target_values(values, 16);
+  *Rm = *R;
+  *pm = *p;
 }
 
 // The outcome of the last solve, read alike off a Controller and off its ResultSnapshot
@@ -441,24 +491,30 @@ NB_MODULE(_compiled, m) {
              return qpik::Vec(c.solve(q, t));
            }, "q"_a.noconvert(), "t"_a)
       // solve's hot path from Python: qdot written into an array the caller allocated
-      .def("solve_into", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t,
-                            Eigen::Ref<qpik::Vec> out) {
+      .def("solve_into", [](Controller& c, nb::handle q_obj, double t, nb::handle out_obj) {
+             const Buffer1D qb(q_obj, false, "q"), ob(out_obj, true, "out");
+             const Eigen::Map<const qpik::Vec> q(qb.data(), qb.size());
              check_q(c.robot(), q);
-             if (out.size() != c.robot().nv())
+             if (ob.size() != c.robot().nv())
                throw std::invalid_argument("out must have shape (" +
                                            std::to_string(c.robot().nv()) + ",)");
-             out = c.solve(q, t);
-           }, "q"_a.noconvert(), "t"_a, "out"_a.noconvert())
+             ob.map() = c.solve(q, t);
+           }, "q"_a, "t"_a, "out"_a)
       // The hot path from Python: q_next written into an array the caller allocated
       // (numpy allocates a small array faster than a returned Eigen vector converts).
-      .def("step_into", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t,
-                           Eigen::Ref<qpik::Vec> out) {
+      .def("step_into", [](Controller& c, nb::handle q_obj, double t, nb::handle out_obj) {
+             const Buffer1D qb(q_obj, false, "q"), ob(out_obj, true, "out");
+             const Eigen::Map<const qpik::Vec> q(qb.data(), qb.size());
              check_q(c.robot(), q);
-             if (out.size() != q.size())
+             if (ob.size() != q.size())
                throw std::invalid_argument("out must be a writeable contiguous float64 array "
                                            "of shape (" + std::to_string(q.size()) + ",)");
+             if (ob.data() == qb.data())
+               throw std::invalid_argument("out must not be q itself (the step reads q "
+                                           "while it writes)");
+             auto out = ob.map();
              c.step(q, t, out);
-           }, "q"_a.noconvert(), "t"_a, "out"_a.noconvert())
+           }, "q"_a, "t"_a, "out"_a)
       .def("step", [](Controller& c, const Eigen::Ref<const qpik::Vec>& q, double t) {
              check_q(c.robot(), q);
              qpik::Vec out(q.size());
@@ -477,22 +533,29 @@ NB_MODULE(_compiled, m) {
       // A frame task's target as a pinocchio.SE3, also copied into `mirror` (the Python
       // task's own SE3): Task.set_target's fast path, one call and no array.
       .def("set_pose_target", [](Controller& c, int i, nb::handle target, nb::handle mirror) {
-        qpik::Mat3 *R, *Rm;
-        qpik::Vec3 *p, *pm;
-        if (!qpik::se3_parts(target.ptr(), &R, &p) || !qpik::se3_parts(mirror.ptr(), &Rm, &pm))
-          throw nb::type_error("target must be a pinocchio.SE3");
-        if (!R->allFinite() || !p->allFinite())
-          throw std::invalid_argument("target contains NaN or inf");
-        double values[16] = {0.0};
-        for (int r = 0; r < 3; ++r) {
-          for (int k = 0; k < 3; ++k) values[4 * r + k] = (*R)(r, k);
-          values[4 * r + 3] = (*p)[r];
-        }
-        values[15] = 1.0;
-        c.task(i).set_target_values(values, 16);
-        *Rm = *R;
-        *pm = *p;
+        set_pose(c.task(i), target, mirror);
       }, "i"_a, "target"_a, "mirror"_a)
+      // ... and its streamed velocity and acceleration (1-D float64 arrays of the task's
+      // full_dim, finite, or None: zero; both None: none) in the same call; TypeError
+      // for anything else, before anything is set (FrameTask.set_target's checked path).
+      .def("set_pose_stream", [](Controller& c, int i, nb::handle target, nb::handle mirror,
+                                 nb::handle velocity, nb::handle acceleration) {
+        auto& task = c.task(i);
+        const double* va[2] = {nullptr, nullptr};
+        std::optional<Buffer1D> bufs[2];
+        const nb::handle given[2] = {velocity, acceleration};
+        const char* names[2] = {"velocity", "acceleration"};
+        for (int k = 0; k < 2; ++k) {
+          if (given[k].is_none()) continue;
+          bufs[k].emplace(given[k], false, names[k]);
+          // (a wrong size or a NaN: TypeError too, and the checked path names the task)
+          if (bufs[k]->size() != task.full_dim() || !bufs[k]->map().allFinite())
+            throw nb::type_error("not a streamable feedforward");
+          va[k] = bufs[k]->data();
+        }
+        set_pose(task, target, mirror);
+        task.set_stream(va[0], va[1]);
+      }, "i"_a, "target"_a, "mirror"_a, "velocity"_a.none(), "acceleration"_a.none())
       // The streamed velocity and acceleration (None: zero; both None: none).
       .def("set_stream", [](Controller& c, int i, std::optional<Values> v,
                             std::optional<Values> a) {

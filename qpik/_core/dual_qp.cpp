@@ -34,8 +34,17 @@ void DualActiveSetQP::reset(int n, int m) {
   is_active_.resize(m);
 }
 
+bool DualActiveSetQP::is_identity_(const Mat& H) {
+  for (Eigen::Index j = 0; j < H.cols(); ++j)
+    for (Eigen::Index i = 0; i < H.rows(); ++i)
+      if (H(i, j) != (i == j ? 1.0 : 0.0)) return false;
+  return true;
+}
+
 void DualActiveSetQP::givens_(double a, double b, double& c, double& s, double& h) {
-  h = std::hypot(a, b);
+  // (not std::hypot, several times slower: a and b are entries of factors of unit-norm
+  // rows and of H's, far from overflow)
+  h = std::sqrt(a * a + b * b);
   if (h == 0.0) {
     c = 1.0;
     s = 0.0;
@@ -102,13 +111,17 @@ QPStatus DualActiveSetQP::solve(const Mat& H, const Vec& g, const Mat& C, const 
   iter_ = 0;
   q_ = 0;
   is_active_.setZero();
-  llt_.compute(H);
-  if (llt_.info() != Eigen::Success) return QPStatus::not_convex;
   J_.setIdentity();
-  llt_.matrixU().solveInPlace(J_);  // J = L⁻ᵀ: JJᵀ = H⁻¹
-  x = g;
-  llt_.solveInPlace(x);
-  x = -x;  // the unconstrained minimum
+  if (is_identity_(H)) {  // the levels' QPs in coordinates where H = I: L = J = I
+    x = -g;
+  } else {
+    llt_.compute(H);
+    if (llt_.info() != Eigen::Success) return QPStatus::not_convex;
+    llt_.matrixU().solveInPlace(J_);  // J = L⁻ᵀ: JJᵀ = H⁻¹
+    x = g;
+    llt_.solveInPlace(x);
+    x = -x;  // the unconstrained minimum
+  }
   if (!x.allFinite()) return QPStatus::non_finite;
   for (;;) {
     // Step 1: the most violated row, if any beyond the tolerance.

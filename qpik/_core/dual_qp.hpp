@@ -60,6 +60,8 @@ class DualActiveSetQP {
   void add_(int p);   // appends row p to the active set, with d_ = Jᵀn_p
   void drop_(int k);  // removes the k-th active row
   static void givens_(double a, double b, double& c, double& s, double& h);
+  // Exactly the identity (the cascade's well-conditioned coordinates): no factorisation.
+  static bool is_identity_(const Mat& H);
 
   int n_ = 0, m_ = 0, q_ = 0, iter_ = 0, max_iter_ = 10;
   Eigen::LLT<Mat> llt_;

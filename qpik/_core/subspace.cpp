@@ -83,14 +83,14 @@ void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
 }
 
 bool LevelAlgebra::cholesky_(double tau) {
-  // G by a rank update (half a product), then two Cholesky factorisations: of G − cI, whose
+  // G (see gram_of_columns), then two Cholesky factorisations: of G − cI, whose
   // success proves σ_min² > c (c far above G's rounding, ε‖A‖²_F), and of G itself.
-  G_.setZero(rank_, rank_);
-  if (row_form_)
-    G_.selfadjointView<Eigen::Lower>().rankUpdate(A_);
-  else
-    G_.selfadjointView<Eigen::Lower>().rankUpdate(A_.transpose());
-  G_.triangularView<Eigen::StrictlyUpper>() = G_.transpose();
+  if (row_form_) {
+    G_.noalias() = A_.lazyProduct(A_.transpose());  // (coefficient-wise: no packing)
+    G_.triangularView<Eigen::StrictlyUpper>() = G_.transpose();
+  } else {
+    gram_of_columns(A_, G_);
+  }
   // A wide level's null basis needs the well-conditioned case; a tall level is refined.
   const double floor = (row_form_ ? GRAM_MIN : GRAM_REFINED_MIN) * fro2_;
   const double c = std::max(4.0 * tau * tau, floor);
@@ -306,7 +306,8 @@ void LevelAlgebra::null_basis(Mat& Q) {
   if (mode_ == Mode::cholesky) {  // row form, rank = m < d: P = I − Aᵀ(AAᵀ)⁻¹A = I − XᵀX
     X_ = A_;  // (a buffer of its own: Gl_ keeps G's size, no reallocation per step)
     llt_.matrixL().solveInPlace(X_);  // X = L⁻¹A (m x d)
-    P_.noalias() = -X_.transpose() * X_;
+    gram_of_columns(X_, P_);
+    P_ = -P_;
     P_.diagonal().array() += 1.0;
     projector_basis(P_, k, Q);
     return;
@@ -600,8 +601,12 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     if (tikhonov_ > 0) g_ += tikhonov_ * w_;
     f.matrixL().solveInPlace(g_);
     H_ = Mat::Identity(d, d);
-    Bt_ = Z.transpose();
-    f.matrixL().solveInPlace(Bt_);  // B = Z L̃⁻ᵀ, computed as (L̃⁻¹ Zᵀ)ᵀ
+    if (z_diag) {
+      lower_solve_diagonal(f.matrixLLT(), Z.diagonal(), Bt_);
+    } else {
+      Bt_ = Z.transpose();
+      f.matrixL().solveInPlace(Bt_);  // B = Z L̃⁻ᵀ, computed as (L̃⁻¹ Zᵀ)ᵀ
+    }
     B_ = Bt_.transpose();
   } else if (alg_.tall_qr()) {
     // A = Q R: in w = R c the objective is ‖w − Qᵀr‖² + μ‖R⁻¹w‖², Hessian I + μR⁻ᵀR⁻¹.

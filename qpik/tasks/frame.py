@@ -129,14 +129,27 @@ class _FrameTask(Task):
         self.set_target(target)
 
     def set_target(self, target: Any, velocity: Any = None, acceleration: Any = None) -> None:
-        # The streaming fast path: an SE3 without a feedforward, on a compiled twin that
-        # has no stream set, goes to C++ in one call that also copies it into the task's
-        # own SE3 (no array built); everything else as every task (Task.set_target).
+        # The streaming fast path: an SE3 on a compiled twin goes to C++ in one call that
+        # also copies it into the task's own SE3 (no array built), with its feedforward
+        # when given (float64 vectors, checked there: else TypeError and the checked path
+        # below); everything else as every task (Task.set_target).
         push = self._push_target
-        if target.__class__ is pin.SE3 and velocity is None and acceleration is None and \
-                push is not None and not push[2] and self._target is not None:
-            push[3](target, self._target)
-            return
+        if target.__class__ is pin.SE3 and push is not None and self._target is not None:
+            if velocity is None and acceleration is None:
+                if not push[2]:
+                    push[3](target, self._target)
+                    return
+            elif (velocity is None or velocity.__class__ is np.ndarray) and \
+                    (acceleration is None or acceleration.__class__ is np.ndarray):
+                try:
+                    push[4](target, self._target, velocity, acceleration)
+                except TypeError:
+                    pass
+                else:
+                    self._stream_v = None if velocity is None else velocity.copy()
+                    self._stream_a = None if acceleration is None else acceleration.copy()
+                    push[2] = True
+                    return
         super().set_target(target, velocity, acceleration)
 
     set_target.__doc__ = Task.set_target.__doc__
