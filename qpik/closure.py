@@ -118,6 +118,44 @@ def parse_closures(items: Any, where: str) -> list[Closure]:
     return out
 
 
+#: The closing step of a velocity-level step (:func:`close_step`): the residual it
+#: reaches (m, rad), its cap of Gauss–Newton steps, and the damping λ² of each relative
+#: to the largest diagonal entry of J_pᵀJ_p (the C++ twin: controller.hpp).
+CLOSE_TOL = 1e-12
+CLOSE_ITERATIONS = 4
+CLOSE_DAMPING = 1e-12
+
+
+def passive_index(robot: Any) -> Array:
+    """The velocity coordinates of the passive joints (every one not actuated)."""
+    return np.setdiff1d(np.arange(robot.nv), robot.actuated_index)
+
+
+def close_step(robot: Any, q: Array) -> Array:
+    """q with its passive coordinates moved so that the loops close again: at most
+    CLOSE_ITERATIONS Gauss–Newton steps Δ = −(J_pᵀJ_p + λ²I)⁻¹ J_pᵀ r on the stacked
+    residual r (λ² = CLOSE_DAMPING·max(1, max diag J_pᵀJ_p): the minimum-norm step, also
+    where closure rows are dependent), until ‖r‖∞ <= CLOSE_TOL. A velocity-level step
+    integrates q̇ to first order; this takes the second-order drift out of the integrated
+    configuration (the closure rows' K_c r correction still acts in q̇). The motors'
+    coordinates are not touched."""
+    passive = passive_index(robot)
+    if not passive.size:
+        return q
+    for _ in range(CLOSE_ITERATIONS):
+        pairs = [t.compute(q) for t in robot._closures_at(q)]
+        r = -np.concatenate([e for _, e in pairs])
+        if not float(np.abs(r).max()) > CLOSE_TOL:
+            break
+        Jp = np.vstack([J for J, _ in pairs])[:, passive]
+        G = Jp.T @ Jp
+        G[np.diag_indices_from(G)] += CLOSE_DAMPING * max(1.0, float(G.diagonal().max()))
+        dv = np.zeros(robot.nv)
+        dv[passive] = -np.linalg.solve(G, Jp.T @ r)
+        q = robot.integrate(q, dv, 1.0)
+    return q
+
+
 @dataclass
 class ClosedConfiguration:
     """The outcome of :func:`close_loops`: the configuration ``q``, its ``status``
@@ -148,17 +186,13 @@ def close_loops(robot: Any, q: Any, tol: float = 1e-10,
     import scipy.optimize
 
     from . import checks
-    from .tasks.closure import ClosureTask
 
     q0 = robot.check_q(q).copy()
     tol = checks.number(tol, "tol", positive=True)
     max_iterations = checks.count(max_iterations, "max_iterations")
     if not robot.closures:
         raise ValueError(f"close_loops: {robot.name} has no loop closure")
-    tasks = [ClosureTask(c) for c in robot.closures]
-    for t in tasks:
-        t.bind(robot)
-    passive = np.setdiff1d(np.arange(robot.nv), robot.actuated_index)
+    passive = passive_index(robot)
     # the passive joints' room to their limits from q0 (q0 moved inside them first)
     qt = q0[robot.tangent_index]
     lo, up = robot.tangent_q_min[passive], robot.tangent_q_max[passive]
@@ -180,8 +214,7 @@ def close_loops(robot: Any, q: Any, tol: float = 1e-10,
         # (the solver asks for the residual and then the Jacobian at one x: one update)
         if last[0] is None or not np.array_equal(last[0], x):
             qx = configuration(x)
-            robot.update(qx)
-            pairs = [t.compute(qx) for t in tasks]
+            pairs = [t.compute(qx) for t in robot._closures_at(qx)]
             last[:] = [x.copy(), np.vstack([J for J, _ in pairs]),
                        np.concatenate([e for _, e in pairs])]
         return last[1], last[2]
@@ -201,8 +234,7 @@ def close_loops(robot: Any, q: Any, tol: float = 1e-10,
                                            gtol=1e-15, max_nfev=max_iterations)
         x = out.x
     q_out = configuration(x)
-    robot.update(q_out)
-    worst = max(float(np.abs(t.residual()).max()) for t in tasks)
+    worst = float(np.abs(robot.closure_residual(q_out)).max())
     return ClosedConfiguration(q_out, "solved" if worst <= tol else "unreachable", worst,
                                calls[0])
 

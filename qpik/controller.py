@@ -79,7 +79,8 @@ class Controller:
     the position and velocity limits as bounds at every level (``limit_gain`` and
     ``margin`` as in :func:`qpik.joint_velocity_bounds`; ``accel_max``, rad/s² per joint
     or one number, bounds the change of qdot between steps too). ``curvature`` κ (m per
-    rad², default: the robot's :attr:`~qpik.Robot.reach`, at least 1) sets the step
+    rad², default: the manifest's ``curvature``, else the robot's
+    :attr:`~qpik.Robot.reach`) sets the step
     damping h = dt·κ of :mod:`qpik.singular` near singularities; 0 turns it off.
     ``method`` is "qp"
     (cascade of QPs, bounds at every level) or "nullspace" (recursive closed form).
@@ -126,8 +127,8 @@ class Controller:
         from .backends import check_options
 
         check_options(solver, options, _CONTROLLER_KEYWORDS, "Controller()")
-        if curvature is None:
-            curvature = max(robot.reach, 1.0)
+        if curvature is None:  # (the reach bounds the position map's curvature)
+            curvature = robot.curvature or (robot.reach if robot.reach > 0 else 1.0)
         self.curvature = checks.number(curvature, "curvature")
         if self.curvature < 0:
             raise ValueError(f"curvature must be >= 0, got {curvature}")
@@ -519,7 +520,8 @@ class Controller:
                        {"kinematics": t1 - t0, "tasks": t2 - t1, "solve": t3 - t2,
                         "total": t3 - t0}, res.method_used, res.solver, res.message,
                        res.level_status, res, stalled=stalled, solve_status=res.status,
-                       qddot=qddot, tau=tau, qdot_actuated=qdot[self.robot.actuated_index])
+                       qddot=qddot, tau=tau, qdot_actuated=qdot[self.robot.actuated_index],
+                       closure_residual=self.robot.closure_residual(q))
         if closest is not None:
             sol.min_distance, sol.min_distance_pair = closest.distance, closest.names
         self._last = sol

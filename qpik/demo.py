@@ -28,6 +28,7 @@ from .tasks.frame import _FrameTask
 DEMO_FILES = {"planar2r": "planar2r_circle.toml", "fourbar": "fourbar_crank.toml",
               "planar3r": "planar3r_redundant.toml",
               "polar": "polar_circle.toml", "srs7": "elbow_swing.toml",
+              "delta": "delta_circle.toml",
               "kinova": "kinova_wrist_turn.toml", "ur5": "ur5_circle.toml",
               "panda": "panda_elbow.toml", "tiago": "tiago_reach.toml",
               "baxter": "baxter_elbow.toml", "talos": "talos_reach.toml"}

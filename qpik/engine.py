@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import closure as closure_mod
 from .acceleration import check_gains
 from .collision import GJK_TOLERANCE, CollisionAvoidance
 from .errors import QpikError
@@ -250,6 +251,11 @@ class CompiledStep:
                                        cfg.null_damping)
         if cfg.inertia_weighted:  # W = M(q) at every step, set by the step itself
             self.core.set_inertia_weight()
+        robot = cfg.robot
+        if robot.closures and cfg.level == "velocity":  # the closing step (closure.py)
+            for t in robot.closure_tasks():
+                self.core.add_closing(*t.twin_arguments())
+            self.core.set_passive(closure_mod.passive_index(robot).tolist())
         self.core.finalize()
         self._last: CompiledSolution | None = None
         self._spare: CompiledSolution | None = None

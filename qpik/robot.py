@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from . import checks
 from .checks import Array
-from .closure import parse_closures
+from .closure import parse_closures, passive_index
 from .errors import FrameNotFoundError, LockedFrameError, RobotLoadError
 from .paths import data_dir, resolve_urdf
 
@@ -33,7 +33,7 @@ _MANIFEST_KEYS = {
     "shoulder": str, "wrist": str, "home": list, "locked_joints": dict, "notes": str,
     "parameters": dict, "source": str, "v_max": list, "collision": dict, "base": str,
     "base_v_max": list, "base_weight": (int, float), "srdf": str, "reference_posture": str,
-    "closures": list, "actuated": list,
+    "closures": list, "actuated": list, "curvature": (int, float),
 }
 #: Root joints by base type: the model's root is a fixed weld, a planar joint (x, y, θ;
 #: nq = 4 with θ as cos θ, sin θ, nv = 3) or a free flyer (nq = 7 with a unit quaternion,
@@ -72,6 +72,11 @@ class Robot:
     locked_joints: dict[str, float] = field(default_factory=dict)
     parameters: dict[str, Any] = field(default_factory=dict)
     notes: str = ""
+    #: κ (m/rad²) of the step damping (qpik.singular) when the manifest gives one: a
+    #: closed mechanism's motion on its constraint manifold bends far less than its
+    #: tree's reach says (the Delta's passive slides add their travel to it). None: the
+    #: reach.
+    curvature: float | None = None
     v_max_override: Array | None = None
     #: The URDF text the model was built from (None for a model built in Python): the one
     #: model definition the compiled engine builds its twin from.
@@ -107,10 +112,12 @@ class Robot:
             if name is not None:
                 self.task_frame_id(name)
         for closure in self.closures:
-            for frame in (closure.frame_a, closure.frame_b):
+            for key in ("frame_a", "frame_b"):
+                frame = getattr(closure, key)
                 if frame not in self._frame_names:
-                    raise RobotLoadError(f"{self.name}: closure {closure.name!r}: frame "
-                                         f"{frame!r} is not a frame of the model")
+                    missing = FrameNotFoundError(frame, self._frame_names, self.name)
+                    raise RobotLoadError(f"{self.name}: closure {closure.name!r}: {key}: "
+                                         f"{missing}")
         if self.actuated is not None:
             names = [self.model.names[j] for j in range(1, self.model.njoints)]
             unknown = [a for a in self.actuated if a not in names]
@@ -131,6 +138,67 @@ class Robot:
             self.home[self.tangent_index[lim]] = np.clip(0.0, self.tangent_q_min[lim],
                                                          self.tangent_q_max[lim])
         self.home = self.check_q(self.home, f"{self.name}: home")
+        self._closure_tasks: list[Any] | None = None
+        if self.closures:
+            self._check_closed_home()
+
+    def _check_closed_home(self) -> None:
+        """A closed mechanism's manifest: its motors must determine it (the closures'
+        Jacobian over the passive joints has full column rank at home: else they can move
+        with every motor held; an error), and its home should close its loops (a
+        warning: ``qpik.close_loops(robot, robot.home)`` closes them)."""
+        import warnings
+
+        J = np.vstack([t.compute(self.home)[0] for t in self._closures_at(self.home)])
+        passive = passive_index(self)
+        if passive.size:
+            s = np.linalg.svd(J[:, passive], compute_uv=False)
+            rank = int(np.sum(s > 1e-9 * max(1.0, s.max(initial=0.0))))
+            if rank < passive.size:
+                names = self.actuated if self.actuated is not None else "every joint"
+                raise RobotLoadError(
+                    f"{self.name}: actuated: {names} do not determine the mechanism: with "
+                    f"them held, its {passive.size} passive coordinates can still move along "
+                    f"{passive.size - rank} direction(s) (the closures' Jacobian over them has "
+                    f"rank {rank} at home); name more motors or more closure rows")
+        worst = float(np.abs(self.closure_residual(self.home)).max())
+        if worst > 1e-6:
+            warnings.warn(f"{self.name}: home violates its loop closures by {worst:.3g} "
+                          "(m or rad); qpik.close_loops(robot, robot.home).q closes them",
+                          stacklevel=3)
+
+    def closure_tasks(self) -> list[Any]:
+        """The closures as tasks bound to this robot (gain 1: ṗ = −S r), made once."""
+        from .tasks.closure import ClosureTask
+
+        if self._closure_tasks is None:
+            self._closure_tasks = [ClosureTask(c) for c in self.closures]
+            for t in self._closure_tasks:
+                t.bind(self)
+        return self._closure_tasks
+
+    def _closures_at(self, q: Array) -> list[Any]:
+        """closure_tasks(), the kinematics updated at q."""
+        tasks = self.closure_tasks()
+        self.update(q)
+        return tasks
+
+    def closure_residual(self, q: Any) -> Array:
+        """The stacked residuals S r of the closures at q (m and rad, in each closure's
+        frame_a axes, in the manifest's order); empty for a kinematic tree."""
+        q = self.check_q(q)
+        if not self.closures:
+            return np.zeros(0)
+        return np.concatenate([t.residual() for t in self._closures_at(q)])
+
+    @property
+    def actuated_q(self) -> Array:
+        """The configuration coordinates of the actuated joints (indices into q, in the
+        manifest's order), beside :attr:`actuated_index` (into v)."""
+        if self.actuated is None:
+            return np.arange(self.nq)
+        joints = [self.model.joints[self.model.getJointId(a)] for a in self.actuated]
+        return np.array([j.idx_q + k for j in joints for k in range(j.nq)], dtype=int)
 
     @property
     def actuated_index(self) -> Array:
@@ -149,12 +217,13 @@ class Robot:
         model and the manifest's fields; the Pinocchio data and the compiled twin and IK
         solver built on them are made again where they are needed."""
         state = {k: v for k, v in self.__dict__.items()
-                 if k not in ("data", "_twin", "_ik_solver")}
+                 if k not in ("data", "_twin", "_ik_solver", "_closure_tasks")}
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self.data = self.model.createData()
+        self._closure_tasks = None
 
     def _check_base(self) -> None:
         if self.base not in BASES:
@@ -606,6 +675,8 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         package_dirs=package_dirs,
         locked_joints=locked,
         parameters=dict(man.get("parameters", {})),
+        curvature=None if "curvature" not in man else checks.number(
+            man["curvature"], f"{where}: curvature", positive=True),
         notes=man.get("notes", ""),
         v_max_override=None if "v_max" not in man else np.asarray(man["v_max"], dtype=float),
         urdf_xml=xml,

@@ -65,6 +65,9 @@ class Solution:
     #: closed mechanism are commanded, its passive joints following (all of q̇ for a
     #: robot whose manifest names no ``actuated``).
     qdot_actuated: Array | None = None
+    #: The stacked residuals of the robot's loop closures at the solve's q
+    #: (:meth:`qpik.Robot.closure_residual`: m and rad); empty for a kinematic tree.
+    closure_residual: Array | None = None
 
     def __post_init__(self) -> None:
         if not self.solve_status:
@@ -139,6 +142,7 @@ _READERS: dict[str, Any] = {
     "qddot": _acceleration("qddot"),
     "tau": _acceleration("tau"),
     "qdot_actuated": lambda s: s.qdot[s._twin.config.robot.actuated_index],
+    "closure_residual": lambda s: s._source.closure_residual,
 }
 
 

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .checks import Array
+from .closure import close_step
 
 if TYPE_CHECKING:
     from .controller import Controller
@@ -57,7 +58,9 @@ class ReferenceVelocity(Stepper):
 
     def step(self, q: Any, v: Any) -> Array:
         _no_velocity(v, "step")
-        return self._advance(q, self.c._solve_reference(q).qdot)
+        q_next = self._advance(q, self.c._solve_reference(q).qdot)
+        robot = self.c.robot
+        return close_step(robot, q_next) if robot.closures else q_next
 
 
 class ReferenceAcceleration(Stepper):

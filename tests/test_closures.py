@@ -1,7 +1,6 @@
 """Issue 26 (first slice): loop closures as model data, held above every task on both
 engines; the four-bar linkage against Freudenstein's closed form."""
 
-import itertools
 import math
 import textwrap
 
@@ -10,7 +9,7 @@ import pytest
 from conftest import CLOSED_ROBOTS, robot
 
 import qpik
-from qpik.closure import closure_rows
+from qpik.closure import CLOSE_TOL, closure_rows
 from qpik.tasks import ClosureTask, LinearTask
 
 # robots/fourbar/robot.toml's [parameters]: ground d, crank a, coupler b, rocker c (m)
@@ -53,9 +52,8 @@ def test_the_fourbars_home_is_closed_on_freudensteins_branch():
 def test_a_driven_crank_moves_the_rocker_as_freudenstein_says(engine):
     """The crank asked to turn at 0.5 rad/s (a task on the motor's velocity only); the
     closure, held above it, makes the passive joints follow: at every step the loop is
-    closed and the rocker at Freudenstein's angle, within the drift of one step. (At
-    2 rad/s the hierarchy's freeze, qpik.singular.freeze, takes a share of the crank's
-    request: the closure's smallest singular value, 0.13, is below 8·dt·κ·‖r‖.)"""
+    closed and the rocker at Freudenstein's angle, within the drift of one step (the
+    user integrates q̇ here; Controller.step closes the loop itself: the next test)."""
     r = robot("fourbar")
     c = qpik.Controller(r, 1e-2, engine=engine)
     J = np.zeros((1, r.nv))
@@ -79,6 +77,25 @@ def test_a_driven_crank_moves_the_rocker_as_freudenstein_says(engine):
     assert worst_loop < 1e-5 and worst_rocker < 1e-4
 
 
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_full_crank_turn_by_step_is_freudenstein_to_1e_9(engine):
+    """Controller.step turns the crank once at 1 rad/s: its closing step leaves the loop
+    closed to CLOSE_TOL and the rocker at Freudenstein's angle to 1e-9 at every step."""
+    r = robot("fourbar")
+    c = qpik.Controller(r, 1e-2, engine=engine)
+    J = np.zeros((1, r.nv))
+    J[0, 0] = 1.0
+    c.add_task(LinearTask(J, [1.0]), 0)
+    q, worst_loop, worst_rocker = r.home.copy(), 0.0, 0.0
+    for _ in range(629):  # 2π of crank
+        q = c.step(q)
+        assert c.last.status == "optimal" and c.last.qdot[0] == pytest.approx(1.0, abs=1e-9)
+        worst_loop = max(worst_loop, float(np.abs(r.closure_residual(q)).max()))
+        worst_rocker = max(worst_rocker, abs(q[2] - freudenstein(q[0])))
+    assert c.engine == engine and q[0] > 1.0 + 2 * math.pi
+    assert worst_loop <= CLOSE_TOL and worst_rocker < 1e-9
+
+
 def test_both_engines_agree_on_a_closed_mechanism():
     r = robot("fourbar")
     paths = []
@@ -96,22 +113,29 @@ def test_both_engines_agree_on_a_closed_mechanism():
     assert np.abs(paths[0][-1] - r.home).max() > 1e-3
 
 
-def test_the_closure_drift_is_taken_back():
-    """From a configuration off the loop (the rocker 0.05 rad off), the closure level
-    brings the residual down by half at every step (K_c dt = 0.5)."""
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_the_closure_drift_is_taken_back(engine):
+    """Off the loop (the rocker 0.05 rad off), the joint velocity corrects the drift as
+    the closure rows ask, J_c q̇ = −K_c r with K_c dt = 0.5 (the crank held, the other
+    rows free); the step then closes the integrated configuration itself, to CLOSE_TOL,
+    its motor coordinate exactly q + q̇ dt."""
     r = robot("fourbar")
-    c = qpik.Controller(r, 1e-2)
+    c = qpik.Controller(r, 1e-2, engine=engine)
+    c.add_task(qpik.PostureTask(r.home, gain=1.0, mask=[0]), 0)
     q = r.home.copy()
     q[2] += 0.05
     hold = ClosureTask()
     hold.bind(r)
-    norms = []
-    for _ in range(12):
-        r.update(q)
-        norms.append(float(np.linalg.norm(hold.residual())))
-        q = c.step(q)
-    assert norms[0] > 5e-3 and norms[-1] < 1e-5
-    assert all(b < 0.6 * a for a, b in itertools.pairwise(norms) if a > 1e-9)
+    r.update(q)
+    J, _ = hold.compute(q)
+    residual = hold.residual()
+    sol = c.solve(q)
+    assert np.linalg.norm(residual) > 5e-3
+    np.testing.assert_allclose(J @ sol.qdot, -0.5 / c.dt * residual, atol=1e-9)
+    np.testing.assert_allclose(sol.closure_residual, residual, atol=1e-15)
+    q_next = c.step(q)
+    assert np.abs(r.closure_residual(q_next)).max() <= CLOSE_TOL
+    assert q_next[0] == q[0] + c.last.qdot[0] * c.dt
 
 
 def test_closure_rows_of_each_type():
@@ -129,7 +153,8 @@ def test_closure_rows_of_each_type():
 
 @pytest.mark.parametrize("table, message", [
     ('type = "ball"', r"closures\[0\]: type must be one of"),
-    ('frame_b = "nowhere"', "frame 'nowhere' is not a frame"),
+    ('frame_b = "nowhere"', "frame_b: frame 'nowhere' not found in fourbar; closest frame "
+                            "names: .*'rocker_tip'"),
     ('colour = "red"', r"closures\[0\]: unknown key 'colour'"),
 ])
 def test_bad_closures_are_named_errors(tmp_path, table, message):
@@ -179,7 +204,8 @@ def test_close_loops_says_unreachable_where_the_loop_cannot_close(tmp_path):
         'urdf = "fourbar.urdf"', 'urdf = "short.urdf"').replace('name = "fourbar"',
                                                                  'name = "short"')
     (tmp_path / "robot.toml").write_text(manifest)
-    r = qpik.load_robot(str(tmp_path / "robot.toml"))
+    with pytest.warns(UserWarning, match="short: home violates its loop closures by 0.2"):
+        r = qpik.load_robot(str(tmp_path / "robot.toml"))
     far = qpik.close_loops(r, [math.pi, 0.2, 2.9])  # (not the collinear saddle)
     assert far.status == "unreachable"
     assert far.residual == pytest.approx(0.05, abs=1e-3)  # 0.35 − (0.1 + 0.2), stretched

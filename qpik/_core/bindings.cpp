@@ -145,6 +145,9 @@ void result_properties(Class& cls) {
       .def_prop_ro("upper", [](const C& c) { return qpik::Vec(c.upper()); })
       .def_prop_ro("timing", [](const C& c) { return c.timing(); })
       .def_prop_ro("solves", [](const C& c) { return c.solves(); })
+      .def_prop_ro("closure_residual", [](const C& c) {
+        return qpik::Vec(c.closure_residual());
+      })
       .def_prop_ro("min_distance", [](const C& c) { return c.min_distance(); })
       .def_prop_ro("min_group", [](const C& c) { return c.min_group(); })
       .def_prop_ro("min_pair", [](const C& c) { return c.min_pair(); })
@@ -204,6 +207,9 @@ NB_MODULE(_compiled, m) {
     k["progress.STALL_WINDOW"] = qpik::STALL_WINDOW;
     k["progress.STALL_PROGRESS"] = qpik::STALL_PROGRESS;
     k["progress.BLOCKED_SHARE"] = qpik::BLOCKED_SHARE;
+    k["closure.CLOSE_TOL"] = qpik::CLOSE_TOL;
+    k["closure.CLOSE_ITERATIONS"] = qpik::CLOSE_ITERATIONS;
+    k["closure.CLOSE_DAMPING"] = qpik::CLOSE_DAMPING;
     const qpik::HierarchyParams defaults;
     k["hierarchy.DEFAULTS.damping"] = defaults.damping;
     k["hierarchy.DEFAULTS.threshold"] = defaults.threshold;
@@ -387,6 +393,13 @@ NB_MODULE(_compiled, m) {
              qpik::TaskArgs args{gain, std::move(mask), std::move(ints), std::move(reals)};
              return c.add(qpik::make_task(kind, c.robot(), args), level, weight);
            }, "kind"_a, "level"_a, "weight"_a, "gain"_a, "mask"_a, "ints"_a, "reals"_a)
+      // A closed mechanism's closure (its frame ids, S row-major) and passive velocity
+      // coordinates: the closing step of step() (Controller::add_closing).
+      .def("add_closing", [](Controller& c, std::vector<int> ints, std::vector<double> reals) {
+             qpik::TaskArgs args{1.0, {}, std::move(ints), std::move(reals)};
+             c.add_closing(qpik::make_task("closure", c.robot(), args));
+           }, "ints"_a, "reals"_a)
+      .def("set_passive", &Controller::set_passive, "passive"_a)
       .def("add_support", [](Controller& c, int level, int corners, double margin,
                              double gain, double dt) {
              c.add_support(std::make_unique<qpik::SupportPolygon>(c.robot().nv(), level,

@@ -168,6 +168,14 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
     const int m = e.task->dim();
     e.task->compute(*robot_, q, t, L.J.middleRows(e.row, m), L.p.segment(e.row, m));
   }
+  if (!closing_.empty()) {  // the residual at q, for Solution.closure_residual
+    int row = 0;
+    for (auto& c : closing_) {
+      c->evaluate(*robot_, q, t);
+      closure_residual_.segment(row, c->full_dim()) = -c->error();
+      row += c->full_dim();
+    }
+  }
   if (limits_.enabled) {
     robot_->tangent(q, qt_);
     velocity_bounds(qt_, limits_.q_min, limits_.q_max, limits_.v_max, dt_, limits_.gain,
@@ -293,6 +301,64 @@ void Controller::step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> 
   const Vec& qdot = solve(q, t);
   dv_ = qdot * dt_;
   robot_->integrate(q, dv_, q_next);
+  if (!closing_.empty()) close_(q_next);
+}
+
+void Controller::add_closing(std::unique_ptr<Task> closure) {
+  if (hierarchy_) throw std::logic_error("add_closing after finalize");
+  closing_.push_back(std::move(closure));
+  int rows = 0;
+  for (const auto& c : closing_) rows += c->full_dim();
+  closure_residual_ = Vec::Zero(rows);
+  rc_ = Vec::Zero(rows);
+  Jc_ = Mat::Zero(rows, robot_->nv());
+}
+
+void Controller::set_passive(const std::vector<int>& passive) {
+  if (hierarchy_) throw std::logic_error("set_passive after finalize");
+  for (int i : passive)
+    if (i < 0 || i >= robot_->nv())
+      throw std::invalid_argument("passive: velocity index " + std::to_string(i) +
+                                  " out of range");
+  passive_ = passive;
+  Jp_ = Mat::Zero(Jc_.rows(), static_cast<Eigen::Index>(passive.size()));
+  const auto np = static_cast<Eigen::Index>(passive.size());
+  Gp_ = Mat::Zero(np, np);
+  llt_c_ = Eigen::LLT<Mat>(np);
+  deltac_ = Vec::Zero(np);
+  dvc_ = Vec::Zero(robot_->nv());
+  qc_ = Vec::Zero(robot_->nq());
+}
+
+void Controller::close_(Eigen::Ref<Vec> q) {
+  // Gauss–Newton on the passive coordinates (qpik.closure.close_step):
+  // Δ = −(J_pᵀJ_p + λ²I)⁻¹ J_pᵀ r, λ² = CLOSE_DAMPING·max(1, max diag J_pᵀJ_p): the
+  // minimum-norm step, also where the closures' rows are dependent.
+  if (passive_.empty()) return;
+  for (int it = 0; it < CLOSE_ITERATIONS; ++it) {
+    robot_->update(q);
+    int row = 0;
+    for (auto& c : closing_) {
+      c->evaluate(*robot_, q, 0.0);
+      const int k = c->full_dim();
+      Jc_.middleRows(row, k) = c->jacobian();
+      rc_.segment(row, k) = -c->error();
+      row += k;
+    }
+    if (!(rc_.lpNorm<Eigen::Infinity>() > CLOSE_TOL)) return;
+    for (std::size_t j = 0; j < passive_.size(); ++j)
+      Jp_.col(static_cast<Eigen::Index>(j)) = Jc_.col(passive_[j]);
+    gram_of_columns(Jp_, Gp_);
+    Gp_.diagonal().array() += CLOSE_DAMPING * std::max(1.0, Gp_.diagonal().maxCoeff());
+    llt_c_.compute(Gp_);
+    deltac_.noalias() = Jp_.transpose() * rc_;
+    llt_c_.solveInPlace(deltac_);
+    dvc_.setZero();
+    for (std::size_t j = 0; j < passive_.size(); ++j)
+      dvc_[passive_[j]] = -deltac_[static_cast<Eigen::Index>(j)];
+    qc_ = q;
+    robot_->integrate(qc_, dvc_, q);
+  }
 }
 
 }  // namespace qpik

@@ -26,6 +26,12 @@ struct ControllerLimits {
 constexpr double STALL_WINDOW = 0.25;
 constexpr double STALL_PROGRESS = 1e-3;
 constexpr double BLOCKED_SHARE = 0.1;
+// The closing step of a closed mechanism (twin of qpik/closure.py): its residual's
+// target (m, rad) and its cap of Gauss–Newton steps.
+constexpr double CLOSE_TOL = 1e-12;
+constexpr int CLOSE_ITERATIONS = 4;
+// λ² of its step, relative to the largest diagonal entry of J_pᵀJ_p (dependent rows).
+constexpr double CLOSE_DAMPING = 1e-12;
 class StallMonitor {
  public:
   void resize(std::size_t n_levels);
@@ -58,6 +64,7 @@ struct ResultSnapshot {
   double min_distance_ = std::numeric_limits<double>::infinity();
   int min_group_ = -1, min_pair_ = -1;
   long solves_ = 0;
+  Vec closure_residual_;
   const HierarchyResult& result() const { return result_; }
   const Timing& timing() const { return timing_; }
   const Vec& lower() const { return lower_; }
@@ -65,6 +72,7 @@ struct ResultSnapshot {
   const Vec& qddot() const { return qddot_; }
   const Vec& tau() const { return tau_; }
   const std::vector<bool>& stalled() const { return stalled_; }
+  const Vec& closure_residual() const { return closure_residual_; }
   double min_distance() const { return min_distance_; }
   int min_group() const { return min_group_; }
   int min_pair() const { return min_pair_; }
@@ -95,6 +103,15 @@ class Controller {
 
   const Vec& solve(const Eigen::Ref<const Vec>& q, double t);
   void step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> q_next);
+
+  // A closed mechanism (qpik/closure.py): its loop closures (tasks of kind "closure",
+  // held apart from the levels) and its passive velocity coordinates, before finalize.
+  // Then step() closes the integrated configuration: at most CLOSE_ITERATIONS
+  // Gauss–Newton steps of the passive coordinates on the stacked residual, to CLOSE_TOL;
+  // solve() records the residual at q (closure_residual()).
+  void add_closing(std::unique_ptr<Task> closure);
+  void set_passive(const std::vector<int>& passive);
+  const Vec& closure_residual() const { return closure_residual_; }
 
   // The acceleration level (qpik/acceleration.py), set before finalize: the hierarchy
   // in q̈ with τ = M q̈ + h, |τ| <= tau_max as rows above every level (empty: none), its
@@ -131,7 +148,7 @@ class Controller {
   // kept past the next solve asks for it).
   ResultSnapshot snapshot() const {
     return {result_, timing_, lo_, up_, qddot_, tau_, monitor_.stalled(), min_distance_,
-            min_group_, min_pair_, solves_};
+            min_group_, min_pair_, solves_, closure_residual_};
   }
   void reset_progress() { monitor_.reset(); }
 
@@ -171,6 +188,13 @@ class Controller {
   double min_distance_ = std::numeric_limits<double>::infinity();
   int min_group_ = -1, min_pair_ = -1;
   void inequality_rows_(double t);
+  // The closing step (add_closing): tasks, passive coordinates, buffers sized once.
+  void close_(Eigen::Ref<Vec> q);
+  std::vector<std::unique_ptr<Task>> closing_;
+  std::vector<int> passive_;
+  Vec closure_residual_, rc_, dvc_, qc_, deltac_;
+  Mat Jc_, Jp_, Gp_;
+  Eigen::LLT<Mat> llt_c_;
 };
 
 }  // namespace qpik

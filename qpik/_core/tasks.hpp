@@ -75,6 +75,9 @@ class Task {
   virtual void set_parameters(const double* values, int n);
   // A scalar the task reports (swivel angle, manipulability); NaN otherwise.
   virtual double value() const;
+  // J and e of the last evaluate() (full_dim rows, unmasked).
+  const Mat& jacobian() const { return J_; }
+  const Vec& error() const { return e_; }
 
   double gain;
   Trajectory trajectory;
