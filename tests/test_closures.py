@@ -221,3 +221,54 @@ def test_close_loops_refuses_bad_input():
         qpik.close_loops(robot("fourbar"), robot("fourbar").home, tol=0.0)
     with pytest.raises(ValueError, match="q"):
         qpik.close_loops(robot("fourbar"), [0.0, 1.0])
+
+
+def _fourbar_cut_as(tmp_path, kind: str):
+    """The four-bar with its cut closed by a closure of type ``kind``; a weld ("frame")
+    joins coupler_tip to a frame on the rocker's tip turned to coupler_tip's orientation
+    at home (the two tips are 0.79 rad apart there), so that home is welded."""
+    r0 = robot("fourbar")
+    src = (r0.urdf_path.parent / "robot.toml").read_text()
+    urdf = r0.urdf_path.read_text()
+    if kind == "frame":
+        turn = float(r0.home[0] + r0.home[1] - r0.home[2])
+        urdf = urdf.replace("</robot>", f"""
+  <link name="rocker_weld"><inertial><mass value="0.01"/><inertia ixx="1e-6" iyy="1e-6"
+    izz="1e-6" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="rocker_weld_joint" type="fixed"><parent link="rocker_link"/>
+    <child link="rocker_weld"/><origin xyz="0.2 0 0" rpy="0 0 {turn!r}"/></joint>
+</robot>""")
+        src = src.replace('frame_b = "rocker_tip"', 'frame_b = "rocker_weld"')
+    (tmp_path / f"{kind}.urdf").write_text(urdf)
+    src = src.replace('urdf = "fourbar.urdf"', f'urdf = "{kind}.urdf"')
+    (tmp_path / f"{kind}.toml").write_text(src.replace('type = "planar"', f'type = "{kind}"'))
+    return qpik.load_robot(str(tmp_path / f"{kind}.toml"))
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_revolute_cut_leaves_one_freedom_a_weld_locks_it(tmp_path, engine):
+    """A revolute closure at the coupler–rocker pin (5 rows, 3 of them identically zero
+    for a planar mechanism: dependent rows, handled) lets the crank turn as asked with
+    the rocker at Freudenstein's angle; a frame weld (6 rows) also fixes the pin's
+    rotation: the loop stays welded and the crank does not turn though asked to (its
+    level's residual is all of its request)."""
+    J = np.zeros((1, 3))
+    J[0, 0] = 1.0
+    hinge = _fourbar_cut_as(tmp_path, "revolute")
+    c = qpik.Controller(hinge, 1e-2, engine=engine)
+    c.add_task(LinearTask(J, [0.5]), 0)
+    q = hinge.home.copy()
+    for _ in range(100):
+        q = c.step(q)
+        assert c.last.status == "optimal"
+        assert abs(q[2] - freudenstein(q[0])) < 1e-9
+    assert q[0] == pytest.approx(hinge.home[0] + 0.5, abs=1e-9)
+    weld = _fourbar_cut_as(tmp_path, "frame")
+    c = qpik.Controller(weld, 1e-2, engine=engine)
+    c.add_task(LinearTask(J, [0.5]), 0)
+    q = weld.home.copy()
+    for _ in range(100):
+        q = c.step(q)
+        assert np.abs(weld.closure_residual(q)).max() < 1e-9
+    assert np.abs(q - weld.home).max() < 1e-9
+    assert c.last.residuals[1] == pytest.approx(0.5, abs=1e-9)  # none of the crank's ask
