@@ -252,23 +252,20 @@ def test_a_revolute_cut_leaves_one_freedom_a_weld_locks_it(tmp_path, engine):
     the rocker at Freudenstein's angle; a frame weld (6 rows) also fixes the pin's
     rotation: the loop stays welded and the crank does not turn though asked to (its
     level's residual is all of its request)."""
-    J = np.zeros((1, 3))
-    J[0, 0] = 1.0
-    hinge = _fourbar_cut_as(tmp_path, "revolute")
-    c = qpik.Controller(hinge, 1e-2, engine=engine)
-    c.add_task(LinearTask(J, [0.5]), 0)
-    q = hinge.home.copy()
-    for _ in range(100):
-        q = c.step(q)
-        assert c.last.status == "optimal"
-        assert abs(q[2] - freudenstein(q[0])) < 1e-9
-    assert q[0] == pytest.approx(hinge.home[0] + 0.5, abs=1e-9)
-    weld = _fourbar_cut_as(tmp_path, "frame")
-    c = qpik.Controller(weld, 1e-2, engine=engine)
-    c.add_task(LinearTask(J, [0.5]), 0)
-    q = weld.home.copy()
-    for _ in range(100):
-        q = c.step(q)
-        assert np.abs(weld.closure_residual(q)).max() < 1e-9
-    assert np.abs(q - weld.home).max() < 1e-9
-    assert c.last.residuals[1] == pytest.approx(0.5, abs=1e-9)  # none of the crank's ask
+    for kind in ("revolute", "frame"):
+        r = _fourbar_cut_as(tmp_path, kind)
+        J = np.zeros((1, r.nv))
+        J[0, 0] = 1.0
+        c = qpik.Controller(r, 1e-2, engine=engine)
+        c.add_task(LinearTask(J, [0.5]), 0)
+        q = r.home.copy()
+        for _ in range(100):
+            q = c.step(q)
+            assert np.abs(r.closure_residual(q)).max() < 1e-9
+            if kind == "revolute":
+                assert c.last.status == "optimal" and abs(q[2] - freudenstein(q[0])) < 1e-9
+        if kind == "revolute":
+            assert q[0] == pytest.approx(r.home[0] + 0.5, abs=1e-9)
+        else:  # welded: none of the crank's request is met
+            assert np.abs(q - r.home).max() < 1e-9
+            assert c.last.residuals[1] == pytest.approx(0.5, abs=1e-9)
