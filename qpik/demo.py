@@ -27,7 +27,8 @@ from .tasks.frame import _FrameTask
 #: The demo of every shipped robot.
 DEMO_FILES = {"planar2r": "planar2r_circle.toml", "fourbar": "fourbar_crank.toml",
               "planar3r": "planar3r_redundant.toml",
-              "polar": "polar_circle.toml", "srs7": "elbow_swing.toml",
+              "polar": "polar_circle.toml", "fivebar": "fivebar_circle.toml",
+              "srs7": "elbow_swing.toml",
               "delta": "delta_circle.toml",
               "kinova": "kinova_wrist_turn.toml", "ur5": "ur5_circle.toml",
               "panda": "panda_elbow.toml", "tiago": "tiago_reach.toml",
