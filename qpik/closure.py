@@ -131,29 +131,38 @@ def passive_index(robot: Any) -> Array:
     return np.setdiff1d(np.arange(robot.nv), robot.actuated_index)
 
 
-def close_step(robot: Any, q: Array) -> Array:
+def _passive_solve(Jp: Array, r: Array) -> Array:
+    """(J_pᵀJ_p + λ²I)⁻¹ J_pᵀ r, λ² = CLOSE_DAMPING·max(1, max diag J_pᵀJ_p)."""
+    G = Jp.T @ Jp
+    G[np.diag_indices_from(G)] += CLOSE_DAMPING * max(1.0, float(G.diagonal().max()))
+    return np.linalg.solve(G, Jp.T @ r)
+
+
+def close_step(robot: Any, q: Array, v: Array | None = None) -> Any:
     """q with its passive coordinates moved so that the loops close again: at most
     CLOSE_ITERATIONS Gauss–Newton steps Δ = −(J_pᵀJ_p + λ²I)⁻¹ J_pᵀ r on the stacked
     residual r (λ² = CLOSE_DAMPING·max(1, max diag J_pᵀJ_p): the minimum-norm step, also
-    where closure rows are dependent), until ‖r‖∞ <= CLOSE_TOL. A velocity-level step
-    integrates q̇ to first order; this takes the second-order drift out of the integrated
-    configuration (the closure rows' K_c r correction still acts in q̇). The motors'
-    coordinates are not touched."""
+    where closure rows are dependent), until ‖r‖∞ <= CLOSE_TOL. A step integrates to
+    first order; this takes the second-order drift out of the integrated configuration
+    (the closure rows' feedback still acts in the command). The motors' coordinates are
+    not touched. With a velocity v (acceleration level): (q, v) with v's passive
+    coordinates moved by the same rule so that J_c v = 0 at the closed q."""
     passive = passive_index(robot)
     if not passive.size:
-        return q
-    for _ in range(CLOSE_ITERATIONS):
-        pairs = [t.compute(q) for t in robot._closures_at(q)]
-        r = -np.concatenate([e for _, e in pairs])
-        if not float(np.abs(r).max()) > CLOSE_TOL:
+        return q if v is None else (q, v)
+    for it in range(CLOSE_ITERATIONS + 1):
+        Jc = np.vstack([t.compute(q)[0] for t in robot._closures_at(q)])
+        r = -np.concatenate([t._e for t in robot.closure_tasks()])
+        if it == CLOSE_ITERATIONS or not float(np.abs(r).max()) > CLOSE_TOL:
             break
-        Jp = np.vstack([J for J, _ in pairs])[:, passive]
-        G = Jp.T @ Jp
-        G[np.diag_indices_from(G)] += CLOSE_DAMPING * max(1.0, float(G.diagonal().max()))
         dv = np.zeros(robot.nv)
-        dv[passive] = -np.linalg.solve(G, Jp.T @ r)
+        dv[passive] = -_passive_solve(Jc[:, passive], r)
         q = robot.integrate(q, dv, 1.0)
-    return q
+    if v is None:
+        return q
+    v = v.copy()
+    v[passive] -= _passive_solve(Jc[:, passive], Jc @ v)
+    return q, v
 
 
 @dataclass

@@ -252,7 +252,7 @@ class CompiledStep:
         if cfg.inertia_weighted:  # W = M(q) at every step, set by the step itself
             self.core.set_inertia_weight()
         robot = cfg.robot
-        if robot.closures and cfg.level == "velocity":  # the closing step (closure.py)
+        if robot.closures:  # the closing step (closure.py)
             for t in robot.closure_tasks():
                 self.core.add_closing(*t.twin_arguments())
             self.core.set_passive(closure_mod.passive_index(robot).tolist())

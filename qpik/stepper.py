@@ -71,7 +71,9 @@ class ReferenceAcceleration(Stepper):
 
     def step(self, q: Any, v: Any) -> tuple[Array, Array]:
         sol = self.c._solve_reference(q, self.c._v(v))
-        return self._advance(q, sol.qdot), sol.qdot
+        q_next = self._advance(q, sol.qdot)
+        robot = self.c.robot
+        return close_step(robot, q_next, sol.qdot) if robot.closures else (q_next, sol.qdot)
 
 
 class CompiledVelocity(Stepper):

@@ -269,3 +269,34 @@ def test_a_revolute_cut_leaves_one_freedom_a_weld_locks_it(tmp_path, engine):
         else:  # welded: none of the crank's request is met
             assert np.abs(q - r.home).max() < 1e-9
             assert c.last.residuals[1] == pytest.approx(0.5, abs=1e-9)
+
+
+@pytest.mark.parametrize("name", ["fourbar", "delta", "fivebar"])
+def test_the_closure_drift_is_the_residuals_second_derivative(name):
+    """J̇ q̇ of a closure's (position) rows at (q, v): the second derivative of S r along
+    q + v t at t = 0 (every joint of these robots is revolute or prismatic), by central
+    differences."""
+    r = robot(name)
+    rng = np.random.default_rng(7)
+    q0 = r.home.copy()
+    v = 0.8 * rng.standard_normal(r.nv)
+    for task in r.closure_tasks():
+        r.update_motion(q0, v)
+        task.compute_acceleration(q0, v)
+        drift = task._drift.copy()
+
+        def residual(s, task=task):
+            r.update(q0 + s * v)
+            return task.residual()
+
+        h = 1e-4
+        fd = (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+        assert np.abs(drift).max() > 1e-2
+        np.testing.assert_allclose(drift, fd, atol=1e-6)
+
+
+def test_a_closure_with_rotation_rows_is_refused_at_acceleration_level(tmp_path):
+    hinge = _fourbar_cut_as(tmp_path, "revolute")
+    with pytest.raises(ValueError, match=r"closure 'coupler_rocker': the acceleration level "
+                                         r"takes the position rows.*'revolute'"):
+        qpik.Controller(hinge, 1e-2, level="acceleration")

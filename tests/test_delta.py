@@ -142,6 +142,34 @@ def test_the_effector_on_a_circle_keeps_the_loops_closed():
     assert np.abs(paths[0] - paths[1]).max() < 1e-9
 
 
+def test_at_acceleration_level_the_loops_stay_closed():
+    """The same circle at acceleration level, streamed with its velocity and
+    acceleration: the loops closed to 1e-8 and J_c v = 0 to 1e-8 at every step, the
+    effector within 0.5 mm of the circle, both engines alike to 1e-9."""
+    r = robot("delta")
+    p0 = r.frame_pose(r.home, "effector").translation.copy()
+    paths = []
+    for engine in ("compiled", "reference"):
+        c = qpik.Controller(r, 1e-2, engine=engine, level="acceleration")
+        hand = c.add_task(PositionTask("effector", gain=30.0), 0)
+        q, v, path = r.home.copy(), np.zeros(r.nv), []
+        for k in range(450):
+            p, pd = circle(p0, k)
+            w = 2 * math.pi / 3.0
+            hand.set_target(p, pd, -w * w * (p - p0 + np.array([0.08, 0.0, 0.0])))
+            q, v = c.step(q, v)
+            assert c.last.status == "optimal"
+            assert np.abs(r.closure_residual(q)).max() <= 1e-8
+            Jc = np.vstack([t.compute(q)[0] for t in r._closures_at(q)])
+            assert np.abs(Jc @ v).max() <= 1e-8
+            path.append(np.concatenate([q, v]))
+        assert c.engine == engine
+        assert np.abs(r.frame_pose(q, "effector").translation - circle(p0, 450)[0]).max() \
+            < 5e-4
+        paths.append(np.array(path))
+    assert np.abs(paths[0] - paths[1]).max() < 1e-9
+
+
 def test_motors_that_do_not_determine_it_are_a_load_error(tmp_path):
     src = (robot("delta").urdf_path.parent / "robot.toml").read_text()
     src = src.replace('urdf = "delta.urdf"', f'urdf = "{robot("delta").urdf_path}"')

@@ -13,10 +13,24 @@ class ClosureTask : public Task {
       : Task(static_cast<int>(S.rows()), nv, gain_, {}), fid_a_(fid_a), fid_b_(fid_b), S_(S),
         Ja_(6, nv), Jb_(6, nv), Jr_(6, nv), tmp3_(3, nv) {}
 
+  // J̇ v of the position rows (the Python layer refuses closures with rotation rows at
+  // acceleration level): r̈_p = R_aᵀ (d̈ − α_a × d − 2 ω_a × ḋ + ω_a × (ω_a × d)).
+  void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>&,
+                      const Eigen::Ref<const Vec>& v) override {
+    Vec3 la, aa, lb, ab;
+    robot.frame_drift(fid_a_, la, aa);
+    robot.frame_drift(fid_b_, lb, ab);
+    const Vec3 w = Ja_.bottomRows<3>() * v;
+    const Vec3 dd = Jb_.topRows<3>() * v - Ja_.topRows<3>() * v;
+    const Vec3 rpp = lb - la - aa.cross(d_) - 2.0 * w.cross(dd) + w.cross(w.cross(d_));
+    drift_.noalias() = S_.leftCols<3>() * (robot.rotation(fid_a_).transpose() * rpp);
+  }
+
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double) override {
     const Mat3& Ra = robot.rotation(fid_a_);
     const Mat3& Rb = robot.rotation(fid_b_);
-    const Vec3 d = robot.translation(fid_b_) - robot.translation(fid_a_);
+    d_ = robot.translation(fid_b_) - robot.translation(fid_a_);
+    const Vec3& d = d_;
     robot.frame_jacobian(fid_a_, Axes::base, Ja_);
     robot.frame_jacobian(fid_b_, Axes::base, Jb_);
     const Mat3 R = Ra.transpose() * Rb;
@@ -43,6 +57,7 @@ class ClosureTask : public Task {
   Mat6X Ja_, Jb_, Jr_;
   Eigen::Matrix<double, 3, Eigen::Dynamic> tmp3_;
   Eigen::Matrix<double, 6, 1> r_ = Eigen::Matrix<double, 6, 1>::Zero();
+  Vec3 d_ = Vec3::Zero();
 };
 
 }  // namespace

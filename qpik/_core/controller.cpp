@@ -278,6 +278,14 @@ void Controller::step_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::
   v_next = result_.qdot;
   dv_ = v_next * dt_;
   robot_->integrate(q, dv_, q_next);
+  if (closing_.empty() || passive_.empty()) return;
+  close_(q_next);
+  // v's passive coordinates moved so that J_c v = 0 at the closed q (close_ leaves
+  // J_c there in Jc_, J_p in Jp_ and its factor in llt_c_ when it stepped)
+  rc_.noalias() = Jc_ * v_next;
+  passive_solve_();
+  for (std::size_t j = 0; j < passive_.size(); ++j)
+    v_next[passive_[j]] -= deltac_[static_cast<Eigen::Index>(j)];
 }
 
 void Controller::nonfinite_() {
@@ -330,12 +338,24 @@ void Controller::set_passive(const std::vector<int>& passive) {
   qc_ = Vec::Zero(robot_->nq());
 }
 
+void Controller::passive_solve_() {
+  // deltac_ = (J_pᵀJ_p + λ²I)⁻¹ J_pᵀ rc_, J_p the passive columns of Jc_
+  for (std::size_t j = 0; j < passive_.size(); ++j)
+    Jp_.col(static_cast<Eigen::Index>(j)) = Jc_.col(passive_[j]);
+  gram_of_columns(Jp_, Gp_);
+  Gp_.diagonal().array() += CLOSE_DAMPING * std::max(1.0, Gp_.diagonal().maxCoeff());
+  llt_c_.compute(Gp_);
+  deltac_.noalias() = Jp_.transpose() * rc_;
+  llt_c_.solveInPlace(deltac_);
+}
+
 void Controller::close_(Eigen::Ref<Vec> q) {
   // Gauss–Newton on the passive coordinates (qpik.closure.close_step):
   // Δ = −(J_pᵀJ_p + λ²I)⁻¹ J_pᵀ r, λ² = CLOSE_DAMPING·max(1, max diag J_pᵀJ_p): the
-  // minimum-norm step, also where the closures' rows are dependent.
+  // minimum-norm step, also where the closures' rows are dependent. Jc_ is left at the
+  // final q.
   if (passive_.empty()) return;
-  for (int it = 0; it < CLOSE_ITERATIONS; ++it) {
+  for (int it = 0; it <= CLOSE_ITERATIONS; ++it) {
     robot_->update(q);
     int row = 0;
     for (auto& c : closing_) {
@@ -345,14 +365,8 @@ void Controller::close_(Eigen::Ref<Vec> q) {
       rc_.segment(row, k) = -c->error();
       row += k;
     }
-    if (!(rc_.lpNorm<Eigen::Infinity>() > CLOSE_TOL)) return;
-    for (std::size_t j = 0; j < passive_.size(); ++j)
-      Jp_.col(static_cast<Eigen::Index>(j)) = Jc_.col(passive_[j]);
-    gram_of_columns(Jp_, Gp_);
-    Gp_.diagonal().array() += CLOSE_DAMPING * std::max(1.0, Gp_.diagonal().maxCoeff());
-    llt_c_.compute(Gp_);
-    deltac_.noalias() = Jp_.transpose() * rc_;
-    llt_c_.solveInPlace(deltac_);
+    if (it == CLOSE_ITERATIONS || !(rc_.lpNorm<Eigen::Infinity>() > CLOSE_TOL)) return;
+    passive_solve_();
     dvc_.setZero();
     for (std::size_t j = 0; j < passive_.size(); ++j)
       dvc_[passive_[j]] = -deltac_[static_cast<Eigen::Index>(j)];

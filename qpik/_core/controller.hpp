@@ -190,6 +190,7 @@ class Controller {
   void inequality_rows_(double t);
   // The closing step (add_closing): tasks, passive coordinates, buffers sized once.
   void close_(Eigen::Ref<Vec> q);
+  void passive_solve_();
   std::vector<std::unique_ptr<Task>> closing_;
   std::vector<int> passive_;
   Vec closure_residual_, rc_, dvc_, qc_, deltac_;

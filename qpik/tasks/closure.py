@@ -98,8 +98,8 @@ class ClosureTask(Task):
     def _evaluate(self, q: Array) -> None:
         r = self.robot
         self._residual()
-        Ja = pin.getFrameJacobian(r.model, r.data, self.fids[0], LWA)
-        Jb = pin.getFrameJacobian(r.model, r.data, self.fids[1], LWA)
+        Ja = self._Ja = pin.getFrameJacobian(r.model, r.data, self.fids[0], LWA)
+        Jb = self._Jb = pin.getFrameJacobian(r.model, r.data, self.fids[1], LWA)
         Ta, Tb = r.data.oMf[self.fids[0]], r.data.oMf[self.fids[1]]
         Jr = self._Jr
         Jr[:3] = Ta.rotation.T @ (Jb[:3] - Ja[:3] + _skew_times(self._d, Ja[3:]))
@@ -108,9 +108,36 @@ class ClosureTask(Task):
         np.dot(S, Jr, out=self._J)
         np.dot(S, -self._r, out=self._e)
 
+    def _evaluate_drift(self, q: Array, v: Array) -> None:
+        # J̇ q̇ of the position rows: r_p = R_aᵀ d, d = p_b − p_a, differentiated twice
+        # at q̈ = 0 (world axes: v, ω from the frames' Jacobians, a, α their classical
+        # accelerations): r̈_p = R_aᵀ (d̈ − α_a × d − 2 ω_a × ḋ + ω_a × (ω_a × d)).
+        reason = self.acceleration_form()
+        if reason:
+            raise ValueError(reason)
+        r = self.robot
+        acc_a = pin.getFrameClassicalAcceleration(r.model, r.data, self.fids[0], LWA)
+        acc_b = pin.getFrameClassicalAcceleration(r.model, r.data, self.fids[1], LWA)
+        w_a = self._Ja[3:] @ v
+        d, dd = self._d, self._Jb[:3] @ v - self._Ja[:3] @ v
+        rpp = (acc_b.linear - acc_a.linear - np.cross(acc_a.angular, d)
+               - 2.0 * np.cross(w_a, dd) + np.cross(w_a, np.cross(w_a, d)))
+        np.dot(self.closure.S[:, :3], r.data.oMf[self.fids[0]].rotation.T @ rpp,
+               out=self._drift)
+
     def acceleration_form(self) -> str | None:
-        return ("closure: the acceleration level's closure rows (J_c q̈ = −J̇_c q̇ − K_d J_c q̇ "
-                "− K_p e_c) are not built yet; run a closed mechanism at level='velocity'")
+        closure = getattr(self, "closure", None)
+        if closure is None and self._closure_arg is not None and \
+                not isinstance(self._closure_arg, str):
+            closure = self._closure_arg
+        if closure is None:  # (named: resolved when bound; _evaluate_drift checks then)
+            return None
+        if np.any(closure.S[:, 3:]):
+            return (f"closure {closure.name!r}: the acceleration level takes the "
+                    "position rows of a closure (point, planar, or a mask of rows 0-2); "
+                    f"its type {closure.type!r} has rotation rows, whose J̇ q̇ is not "
+                    "built yet: run it at level='velocity'")
+        return None
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "closure": self.closure.name,
