@@ -594,11 +594,12 @@ def _reference_posture(model: pin.Model, srdf: Path, name: str, where: str) -> A
 
 
 def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
-    """Load a robot: ``name_or_path`` a registry name, a path to a ``robot.toml``, or a path
-    to a URDF. Returns a :class:`Robot`.
+    """Load a robot: ``name_or_path`` a registry name, a path to a ``robot.toml``, a path
+    to a URDF, or a path to a MuJoCo MJCF ``.xml`` (its connect and weld equalities as
+    loop closures). Returns a :class:`Robot`.
 
     Overrides replace manifest fields (``end_effector``, ``elbow``, ``home``,
-    ``locked_joints``, ...). Loading a bare URDF requires ``end_effector=``.
+    ``locked_joints``, ...). Loading a bare URDF or MJCF requires ``end_effector=``.
     """
     for key in overrides:
         if key not in _MANIFEST_KEYS or key == "urdf":
@@ -618,6 +619,8 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
                 f"robot {target!r} is neither a registry name ({', '.join(registry)}) "
                 f"nor an existing robot.toml or URDF file{hint}"
             )
+    if manifest_path.suffix == ".xml":
+        return _load_mjcf(manifest_path, overrides)
     if manifest_path.suffix == ".urdf":
         if "end_effector" not in overrides:
             raise RobotLoadError(f"{manifest_path}: loading a URDF needs its end-effector "
@@ -689,6 +692,64 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         closures=parse_closures(man.get("closures", []), where),
         actuated=None if "actuated" not in man else [str(a) for a in man["actuated"]],
     )
+
+
+#: The MJCF equality constraints qpik takes, as the closure types they become.
+MJCF_EQUALITIES = {"connect": "point", "weld": "frame"}
+
+
+def _load_mjcf(path: Path, overrides: dict[str, Any]) -> Robot:
+    """A MuJoCo MJCF model through Pinocchio's parser: its ``<equality>`` connect and weld
+    as point and frame closures (each between two frames added at the anchor, on the
+    two bodies' joints), its actuators' joints as ``actuated``. Kinematics only: no
+    collision model, the reference engine (the compiled step loads URDFs)."""
+    import xml.etree.ElementTree as ET
+
+    from .closure import Closure, closure_rows
+
+    where = str(path)
+    if "end_effector" not in overrides:
+        raise RobotLoadError(f"{where}: loading an MJCF model needs its end-effector frame: "
+                             "load_robot(path, end_effector=<frame>)")
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise RobotLoadError(f"{where}: not a readable MJCF file: {exc}") from None
+    roots = [b.get("name", "?") for b in root.findall("worldbody/body")]
+    if len(roots) > 1:  # (Pinocchio's parser would keep the first and drop the others)
+        raise RobotLoadError(f"{where}: <worldbody> holds {len(roots)} bodies ({roots}); "
+                             "Pinocchio's MJCF parser takes one: put them in one body")
+    names = []
+    for k, eq in enumerate(e for block in root.findall("equality") for e in block):
+        if eq.tag not in MJCF_EQUALITIES:
+            raise RobotLoadError(f"{where}: <equality><{eq.tag} name={eq.get('name')!r}>: "
+                                 f"qpik takes {sorted(MJCF_EQUALITIES)} (point and frame "
+                                 "closures), not this type")
+        names.append((eq.get("name") or f"{eq.tag}_{k}", MJCF_EQUALITIES[eq.tag]))
+    try:  # (the legacy rigid constraints: pin 4.1's anchor constraints skip a weld)
+        model, constraints = pin.buildModelAndLegacyConstraintsFromMJCF(str(path))
+    except (RuntimeError, ValueError) as exc:
+        raise RobotLoadError(f"{where}: Pinocchio could not parse the MJCF: {exc}") from None
+    if len(constraints) != len(names):
+        raise RobotLoadError(f"{where}: Pinocchio's parser made {len(constraints)} "
+                             f"constraints of the {len(names)} equalities {names}")
+    closures = []
+    for (name, kind), con in zip(names, constraints, strict=True):
+        frames = []
+        for side, joint, placement in (("a", con.joint1_id, con.joint1_placement),
+                                       ("b", con.joint2_id, con.joint2_placement)):
+            frames.append(f"{name}_{side}")
+            model.addFrame(pin.Frame(frames[-1], int(joint), placement, pin.FrameType.OP_FRAME))
+        closures.append(Closure(name, frames[0], frames[1], kind, S=closure_rows(kind)))
+    motors = [a.get("joint") for block in root.findall("actuator") for a in block
+              if a.get("joint")]
+    man = {"home": [], **overrides}
+    return Robot(name=path.stem, model=model, end_effector=man["end_effector"],
+                 home=np.asarray(man["home"], dtype=float), source="mjcf", urdf_path=path,
+                 urdf_xml=None, closures=closures,
+                 actuated=man.get("actuated", motors or None),
+                 curvature=None if "curvature" not in man else checks.number(
+                     man["curvature"], f"{where}: curvature", positive=True))
 
 
 def _collision_table(table: dict[str, Any], base: Path, where: str) -> dict[str, Any]:
