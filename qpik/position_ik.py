@@ -253,9 +253,10 @@ class IKSolver:
         self.robot = robot
         margin, W, pairs = 0.0, None, []
         above = _above_tasks(robot, above)
-        if tasks is not None or above:
+        if tasks is not None or above or robot.closures:
             if tasks is not None:
                 margin, W, pairs = _task_levels(robot, tasks)
+            # (a closed mechanism keeps every joint: its loops run through them all)
             chain, self._q_index = robot, None
         else:  # only the joints that move the end effector: the others keep q0's values
             chain, self._q_index = robot.chain()

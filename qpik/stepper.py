@@ -60,7 +60,11 @@ class ReferenceVelocity(Stepper):
         _no_velocity(v, "step")
         q_next = self._advance(q, self.c._solve_reference(q).qdot)
         robot = self.c.robot
-        return close_step(robot, q_next) if robot.closures else q_next
+        if not robot.closures:
+            return q_next
+        q_next = close_step(robot, q_next)
+        robot.update(np.asarray(q, dtype=float))  # the step's kinematics stay at q
+        return q_next
 
 
 class ReferenceAcceleration(Stepper):
@@ -73,7 +77,11 @@ class ReferenceAcceleration(Stepper):
         sol = self.c._solve_reference(q, self.c._v(v))
         q_next = self._advance(q, sol.qdot)
         robot = self.c.robot
-        return close_step(robot, q_next, sol.qdot) if robot.closures else (q_next, sol.qdot)
+        if not robot.closures:
+            return q_next, sol.qdot
+        out = close_step(robot, q_next, sol.qdot)
+        robot.update_motion(np.asarray(q, dtype=float), self.c._v(v))  # still at (q, v)
+        return out
 
 
 class CompiledVelocity(Stepper):

@@ -6,6 +6,7 @@ effector's position) and its forward kinematics (three spheres intersected)."""
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from conftest import robot
 
@@ -168,6 +169,23 @@ def test_at_acceleration_level_the_loops_stay_closed():
             < 5e-4
         paths.append(np.array(path))
     assert np.abs(paths[0] - paths[1]).max() < 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_position_ik_keeps_the_loops_closed(seed):
+    """qpik.ik on the Delta (every joint kept: its loops run through them all) to a point
+    of Williams' forward kinematics: solved with the loops closed, the effector within
+    tolerance, the motors his inverse's."""
+    r = robot("delta")
+    geo = geometry(r)
+    rng = np.random.default_rng(10 + seed)
+    theta = r.home[r.actuated_q] + rng.uniform(-0.35, 0.35, 3)
+    p = forward(theta, geo)
+    res = qpik.ik(r, pin.SE3(np.eye(3), p), max_iterations=3000, seed=seed)
+    assert res.status == "solved"
+    assert np.abs(r.closure_residual(res.q)).max() < 1e-9
+    assert np.abs(r.frame_pose(res.q, "effector").translation - p).max() <= 1e-6
+    assert np.abs(res.q[r.actuated_q] - theta).max() < 1e-5
 
 
 def test_motors_that_do_not_determine_it_are_a_load_error(tmp_path):

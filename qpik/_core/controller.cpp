@@ -286,6 +286,7 @@ void Controller::step_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::
   passive_solve_();
   for (std::size_t j = 0; j < passive_.size(); ++j)
     v_next[passive_[j]] -= deltac_[static_cast<Eigen::Index>(j)];
+  robot_->update_motion(q, v);  // the step's kinematics stay at (q, v)
 }
 
 void Controller::nonfinite_() {
@@ -309,7 +310,10 @@ void Controller::step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> 
   const Vec& qdot = solve(q, t);
   dv_ = qdot * dt_;
   robot_->integrate(q, dv_, q_next);
-  if (!closing_.empty()) close_(q_next);
+  if (!closing_.empty() && !passive_.empty()) {
+    close_(q_next);
+    robot_->update(q);  // the step's kinematics stay at q (the IK's descent reads them)
+  }
 }
 
 void Controller::add_closing(std::unique_ptr<Task> closure) {
