@@ -188,6 +188,43 @@ def test_position_ik_keeps_the_loops_closed(seed):
     assert np.abs(res.q[r.actuated_q] - theta).max() < 1e-5
 
 
+def workspace_floor(geo) -> float:
+    """The lowest point of the workspace on the axis, where Williams' inverse kinematics
+    stops existing (every arm stretched), by bisection."""
+    lo, hi = -0.4, -1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        try:
+            inverse(np.array([0.0, 0.0, mid]), geo)
+            lo = mid
+        except AssertionError:
+            hi = mid
+    return lo
+
+
+@pytest.mark.parametrize("engine", ["compiled", "reference"])
+def test_beyond_the_workspace_edge_it_comes_to_rest_with_a_status(engine):
+    """A target 0.5 m below home, out of reach: the effector descends to the workspace's
+    floor (Williams: every arm stretched) and rests there, the loops closed, the motors'
+    command decaying without a sign flip, the status 'stalled'."""
+    r = robot("delta")
+    c = qpik.Controller(r, 1e-2, engine=engine)
+    hand = c.add_task(PositionTask("effector", gain=5.0), 0)
+    q = r.home.copy()
+    hand.set_target(r.frame_pose(q, "effector").translation + np.array([0.0, 0.0, -0.5]))
+    rates = []
+    for _ in range(800):
+        q = c.step(q)
+        rates.append(c.last.qdot_actuated.copy())
+        assert np.abs(r.closure_residual(q)).max() < 1e-10
+    rates = np.array(rates)
+    moving = np.abs(rates[:-1]) > 1e-6
+    assert not (moving & (np.sign(rates[1:]) != np.sign(rates[:-1]))).any()  # no flip
+    assert np.abs(rates[-50:]).max() < 1e-9 and c.last.status == "stalled"
+    floor = workspace_floor(geometry(r))
+    assert abs(r.frame_pose(q, "effector").translation[2] - floor) < 1e-9
+
+
 def test_motors_that_do_not_determine_it_are_a_load_error(tmp_path):
     src = (robot("delta").urdf_path.parent / "robot.toml").read_text()
     src = src.replace('urdf = "delta.urdf"', f'urdf = "{robot("delta").urdf_path}"')
