@@ -121,7 +121,7 @@ def parse_closures(items: Any, where: str) -> list[Closure]:
 #: The closing step of a velocity-level step (:func:`close_step`): the residual it
 #: reaches (m, rad), its cap of Gauss–Newton steps, and the damping λ² of each relative
 #: to the largest diagonal entry of J_pᵀJ_p (the C++ twin: controller.hpp).
-CLOSE_TOL = 1e-12
+CLOSE_TOL = 1e-10
 CLOSE_ITERATIONS = 4
 CLOSE_DAMPING = 1e-12
 

@@ -9,6 +9,7 @@ import pytest
 from test_closures import freudenstein
 
 import qpik
+from qpik.closure import CLOSE_TOL
 from qpik.tasks import LinearTask
 
 #: robots/fourbar's home angles (crank, coupler, rocker), built into the MJCF bodies so
@@ -79,7 +80,7 @@ def test_the_loop_runs_closed_on_the_reference_engine(tmp_path):
     for _ in range(100):
         q = c.step(q)
         assert c.last.level_status[1] == "optimal" and c.last.qdot[0] == pytest.approx(0.5)
-        assert np.abs(r.closure_residual(q)).max() < 1e-12
+        assert np.abs(r.closure_residual(q)).max() <= CLOSE_TOL
         assert abs(HOME[2] + q[2] - freudenstein(HOME[0] + q[0])) < 1e-9
     assert c.engine == "reference" and "not built from a URDF" in c.engine_reason
     assert q[0] == pytest.approx(0.5, abs=1e-9)

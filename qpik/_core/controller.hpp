@@ -28,7 +28,7 @@ constexpr double STALL_PROGRESS = 1e-3;
 constexpr double BLOCKED_SHARE = 0.1;
 // The closing step of a closed mechanism (twin of qpik/closure.py): its residual's
 // target (m, rad) and its cap of Gauss–Newton steps.
-constexpr double CLOSE_TOL = 1e-12;
+constexpr double CLOSE_TOL = 1e-10;
 constexpr int CLOSE_ITERATIONS = 4;
 // λ² of its step, relative to the largest diagonal entry of J_pᵀJ_p (dependent rows).
 constexpr double CLOSE_DAMPING = 1e-12;
