@@ -77,8 +77,11 @@ def gone(pid: int, timeout: float = 10.0) -> bool:
 @pytest.mark.parametrize("how", ["sigint", "sigterm", "sigkill", "normal"])
 def test_server_dies_with_the_demo(how):
     steps = "2000" if how == "normal" else "100000000"
+    # (SIGINT at its default in the demo: a pytest started in the background of a shell
+    # without job control ignores SIGINT, and a child inherits an ignored signal)
     p = subprocess.Popen([sys.executable, "-m", "qpik.cli", "demo", "--steps", steps],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = p.stdout.readline()
         assert "http://127.0.0.1:" in line, line
