@@ -300,3 +300,17 @@ def test_a_closure_with_rotation_rows_is_refused_at_acceleration_level(tmp_path)
     with pytest.raises(ValueError, match=r"closure 'coupler_rocker': the acceleration level "
                                          r"takes the position rows.*'revolute'"):
         qpik.Controller(hinge, 1e-2, level="acceleration")
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+@pytest.mark.parametrize("level", ["velocity", "acceleration"])
+def test_a_solution_carries_the_closure_residual_at_its_q(engine, level):
+    r = robot("fourbar")
+    c = qpik.Controller(r, 1e-2, engine=engine, level=level)
+    c.add_task(qpik.PostureTask(r.home, gain=1.0, mask=[0]), 0)
+    q = r.home.copy()
+    q[2] += 0.05  # off the loop
+    sol = c.solve(q) if level == "velocity" else c.solve(q, np.zeros(r.nv))
+    expected = r.closure_residual(q)
+    assert np.abs(expected).max() > 5e-3 and c.engine == engine
+    np.testing.assert_allclose(sol.closure_residual, expected, atol=1e-15)

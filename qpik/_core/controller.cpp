@@ -168,14 +168,7 @@ const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
     const int m = e.task->dim();
     e.task->compute(*robot_, q, t, L.J.middleRows(e.row, m), L.p.segment(e.row, m));
   }
-  if (!closing_.empty()) {  // the residual at q, for Solution.closure_residual
-    int row = 0;
-    for (auto& c : closing_) {
-      c->evaluate(*robot_, q, t);
-      closure_residual_.segment(row, c->full_dim()) = -c->error();
-      row += c->full_dim();
-    }
-  }
+  record_closure_residual_(q, t);
   if (limits_.enabled) {
     robot_->tangent(q, qt_);
     velocity_bounds(qt_, limits_.q_min, limits_.q_max, limits_.v_max, dt_, limits_.gain,
@@ -239,6 +232,7 @@ const Vec& Controller::solve_acceleration(const Eigen::Ref<const Vec>& q,
     e.task->compute_acceleration(*robot_, q, v, t, L.J.middleRows(e.row, m),
                                  L.p.segment(e.row, m));
   }
+  record_closure_residual_(q, t);
   if (limits_.enabled) {
     robot_->tangent(q, qt_);
     acceleration_bounds(qt_, v, limits_.q_min, limits_.q_max, limits_.v_max, dt_,
@@ -280,8 +274,8 @@ void Controller::step_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::
   robot_->integrate(q, dv_, q_next);
   if (closing_.empty() || passive_.empty()) return;
   close_(q_next);
-  // v's passive coordinates moved so that J_c v = 0 at the closed q (close_ leaves
-  // J_c there in Jc_, J_p in Jp_ and its factor in llt_c_ when it stepped)
+  // v's passive coordinates moved so that J_c v = 0 at the closed q (close_ leaves J_c
+  // at that q in Jc_)
   rc_.noalias() = Jc_ * v_next;
   passive_solve_();
   for (std::size_t j = 0; j < passive_.size(); ++j)
@@ -313,6 +307,16 @@ void Controller::step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> 
   if (!closing_.empty() && !passive_.empty()) {
     close_(q_next);
     robot_->update(q);  // the step's kinematics stay at q (the IK's descent reads them)
+  }
+}
+
+void Controller::record_closure_residual_(const Eigen::Ref<const Vec>& q, double t) {
+  // The residual at the solve's q, for Solution.closure_residual (kinematics updated).
+  int row = 0;
+  for (auto& c : closing_) {
+    c->evaluate(*robot_, q, t);
+    closure_residual_.segment(row, c->full_dim()) = -c->error();
+    row += c->full_dim();
   }
 }
 

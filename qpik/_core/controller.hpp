@@ -191,6 +191,7 @@ class Controller {
   // The closing step (add_closing): tasks, passive coordinates, buffers sized once.
   void close_(Eigen::Ref<Vec> q);
   void passive_solve_();
+  void record_closure_residual_(const Eigen::Ref<const Vec>& q, double t);
   std::vector<std::unique_ptr<Task>> closing_;
   std::vector<int> passive_;
   Vec closure_residual_, rc_, dvc_, qc_, deltac_;
