@@ -617,7 +617,7 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
             hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
             raise RobotLoadError(
                 f"robot {target!r} is neither a registry name ({', '.join(registry)}) "
-                f"nor an existing robot.toml or URDF file{hint}"
+                f"nor an existing robot.toml, URDF or MJCF (.xml) file{hint}"
             )
     if manifest_path.suffix == ".xml":
         return _load_mjcf(manifest_path, overrides)
