@@ -149,7 +149,8 @@ class Robot:
         warning: ``qpik.close_loops(robot, robot.home)`` closes them)."""
         import warnings
 
-        J = np.vstack([t.compute(self.home)[0] for t in self._closures_at(self.home)])
+        tasks = self._closures_at(self.home)
+        J = np.vstack([t.compute(self.home)[0] for t in tasks])
         passive = passive_index(self)
         if passive.size:
             s = np.linalg.svd(J[:, passive], compute_uv=False)
@@ -161,7 +162,7 @@ class Robot:
                     f"them held, its {passive.size} passive coordinates can still move along "
                     f"{passive.size - rank} direction(s) (the closures' Jacobian over them has "
                     f"rank {rank} at home); name more motors or more closure rows")
-        worst = float(np.abs(self.closure_residual(self.home)).max())
+        worst = max(float(np.abs(t._e).max()) for t in tasks)  # (e = −S r, just computed)
         if worst > 1e-6:
             warnings.warn(f"{self.name}: home violates its loop closures by {worst:.3g} "
                           "(m or rad); qpik.close_loops(robot, robot.home).q closes them",
@@ -186,19 +187,15 @@ class Robot:
     def closure_residual(self, q: Any) -> Array:
         """The stacked residuals S r of the closures at q (m and rad, in each closure's
         frame_a axes, in the manifest's order); empty for a kinematic tree."""
-        q = self.check_q(q)
-        if not self.closures:
+        if not self.closures:  # (before the check: the reference engine asks every step)
             return np.zeros(0)
-        return np.concatenate([t.residual() for t in self._closures_at(q)])
+        return np.concatenate([t.residual() for t in self._closures_at(self.check_q(q))])
 
     @property
     def actuated_q(self) -> Array:
         """The configuration coordinates of the actuated joints (indices into q, in the
         manifest's order), beside :attr:`actuated_index` (into v)."""
-        if self.actuated is None:
-            return np.arange(self.nq)
-        joints = [self.model.joints[self.model.getJointId(a)] for a in self.actuated]
-        return np.array([j.idx_q + k for j in joints for k in range(j.nq)], dtype=int)
+        return self._actuated_coordinates("q")
 
     @property
     def actuated_index(self) -> Array:
@@ -207,10 +204,15 @@ class Robot:
         return self._actuated_index
 
     def _actuated(self) -> Array:
+        return self._actuated_coordinates("v")
+
+    def _actuated_coordinates(self, space: str) -> Array:
+        """The actuated joints' indices into q (``space`` "q") or v ("v")."""
         if self.actuated is None:
-            return np.arange(self.nv)
+            return np.arange(self.nq if space == "q" else self.nv)
         joints = [self.model.joints[self.model.getJointId(a)] for a in self.actuated]
-        return np.array([j.idx_v + k for j in joints for k in range(j.nv)], dtype=int)
+        return np.array([getattr(j, f"idx_{space}") + k for j in joints
+                         for k in range(getattr(j, f"n{space}"))], dtype=int)
 
     def __getstate__(self) -> dict[str, Any]:
         """Picklable (a worker process of :func:`qpik.ik_batch` rebuilds from it): the
