@@ -105,22 +105,31 @@ def test_reset_brings_the_page_back_in_step(page):
                            " Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
                            timeout=20000)
     page.wait_for_function("() => qpikDashboard.t.length >= 40", timeout=60000)  # plots fill
+    # reset while paused: the new epoch's clock stands at 0 until resumed, so what the plots
+    # hold does not depend on how late a loaded machine delivers the first new message
+    page.click("#pause")
+    page.wait_for_function("() => qpikDashboard.last.paused", timeout=20000)
     epoch = state(page, "epoch")
-    clicked = time.monotonic()
     page.click("#reset")
-    page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch}", timeout=20000)
+    page.wait_for_function(f"() => qpikDashboard.last.epoch > {epoch} && "
+                           "qpikDashboard.last.paused && qpikDashboard.last.step === 0",
+                           timeout=20000)
+    wait_messages(page, 2)
+    assert set(page.evaluate("() => qpikDashboard.t")) == {0.0}  # the old samples are gone
+    assert state(page, "offset") == [0.0, 0.0, 0.0] and slider(page, "off-x") == 0.0
+    resumed = time.monotonic()
+    page.click("#resume")
     wait_messages(page, 10)
     m = page.evaluate("() => qpikDashboard.last")
-    # the clock restarted at the reset: no more run time than wall time since the click
-    # (on a loaded machine the page may see the new epoch seconds late)
-    assert m["offset"] == [0.0, 0.0, 0.0] and m["t"] < time.monotonic() - clicked + 0.5
+    # the clock restarted at the reset: no more run time than wall time since the resume
+    assert not m["paused"] and 0.0 < m["t"] < time.monotonic() - resumed + 0.5
     # the demo's own ±60° sine (period 5 s) again, not the 40° the slider had set
     assert abs(m["secondary_value"] - 60.0 * math.sin(2 * math.pi * m["t"] / 5.0)) < 0.5
     assert slider(page, "off-x") == 0.0
     shown, real = secondary_now(page)
     assert abs(shown - real) <= 0.5 and abs(real - m["secondary_value"]) > 0  # the sine, live
     t = page.evaluate("() => qpikDashboard.t")
-    assert t and 0.0 <= t[0] < 1.0 and bool(np.all(np.diff(t) >= 0))
+    assert t[0] == 0.0 and t[-1] > 0.0 and bool(np.all(np.diff(t) >= 0))  # one time axis
 
 
 def test_a_fresh_page_shows_the_running_sine(browser, demo):
