@@ -60,6 +60,8 @@ from .tasks import OrientationTask as OrientationTask
 from .tasks import PoseTask as PoseTask
 from .tasks import PositionTask as PositionTask
 from .tasks import PostureTask as PostureTask
+from .tasks import RelativePoseTask as RelativePoseTask
+from .tasks import RelativePositionTask as RelativePositionTask
 from .tasks import SwivelTask as SwivelTask
 from .tasks import Task as Task
 

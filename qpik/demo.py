@@ -61,6 +61,8 @@ class LiveRun:
         self._repace = False
         if viewer is not None and self.controller.collision_groups:
             viewer.set_collisions(self.controller.collision_groups)
+        if viewer is not None and scenario.carried:
+            viewer.set_carried(scenario.carried)
 
     def set_paused(self, paused: bool) -> None:
         if self.paused and not paused:
@@ -89,7 +91,7 @@ class LiveRun:
         self.solve_us.append((time.perf_counter() - t0) * 1e6)
         self.monitor.after_step(self.q, c.last)
         if self.viewer is not None:
-            targets = [t.current_target().homogeneous for t in self._targets
+            targets = [t.drawn_target().homogeneous for t in self._targets
                        if t.target is not None]
             self.viewer.push(self.q, {"targets": targets, "time": c.time})
 
@@ -176,7 +178,7 @@ class PlantRun(LiveRun):
         self.q = self.loop.q
         self.monitor.after_step(self.q, self.controller.last)
         if self.viewer is not None:
-            targets = [t.current_target().homogeneous for t in self._targets
+            targets = [t.drawn_target().homogeneous for t in self._targets
                        if t.target is not None]
             self.viewer.push(self.q, {"targets": targets, "time": self.controller.time})
 

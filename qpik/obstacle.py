@@ -131,6 +131,29 @@ class Obstacle:
                 f"{np.round(self.position, 4).tolist()}{extra}")
 
 
+@dataclass
+class Carried(Obstacle):
+    """A body drawn where a robot frame carries it (a box held in two hands, a ball in a
+    hand's fingers): ``shape`` and ``size`` as an obstacle's, at ``position`` and
+    ``rpy_deg`` in ``frame``'s coordinates. It is shown, not avoided: no collision rows
+    are built for it (task files: ``[[carried]]``)."""
+
+    frame: str = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.moving:
+            raise ObstacleError(f"carried body {self.name!r}: it moves with its frame; "
+                                "`velocity` is for obstacles")
+        if not isinstance(self.frame, str) or not self.frame:
+            raise ObstacleError(f"carried body {self.name!r}: `frame` must name the robot "
+                                f"frame that carries it, got {self.frame!r}")
+
+    def placement_on(self, frame_pose: pin.SE3) -> pin.SE3:
+        """The body's pose given its frame's (base frame)."""
+        return frame_pose * self.placement(0.0)
+
+
 def _loader_reason(message: str) -> str:
     """What Coal's loader says is wrong, without its own source file, function and line."""
     lines = [ln.strip() for ln in message.splitlines() if ln.strip()]

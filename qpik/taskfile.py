@@ -20,7 +20,7 @@ from .controller import Controller
 from .engine import ENGINES
 from .errors import FrameNotFoundError, ObstacleError, QpikError, TaskFileError
 from .hierarchy import METHODS
-from .obstacle import Obstacle
+from .obstacle import Carried, Obstacle
 from .robot import Robot, load_robot
 from .support import SupportPolygon
 from .tasks.base import Task
@@ -39,10 +39,13 @@ MAX_STEPS = 1e9
 MAX_GAIN_DT = 2.0
 _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method": str,
         "solver": str, "engine": str, "q0": list, "weights": dict, "limits": dict,
-        "levels": list, "obstacles": list, "collisions": dict, "support": dict}
+        "levels": list, "obstacles": list, "collisions": dict, "support": dict,
+        "carried": list}
 _SUPPORT = {"frames": list, "half_size": list, "margin": _NUM, "gain": _NUM, "priority": int}
 _OBSTACLE = {"name": str, "shape": str, "size": (list, *_NUM), "position": list,
              "rpy_deg": list, "velocity": list, "mesh": str}
+_CARRIED = {"name": str, "shape": str, "size": (list, *_NUM), "frame": str,
+            "position": list, "rpy_deg": list}
 _COLLISIONS = {"self": bool, "d_i": _NUM, "d_s": _NUM, "xi": _NUM, "priority": int,
                "pairs": list, "exclude": list}
 _LIMITS = {"enabled": bool, "gain": _NUM, "margin": _NUM, "accel_max": list}
@@ -97,6 +100,8 @@ class Scenario:
     collisions: dict[str, Any] | None = None
     #: The ``[support]`` table's keyword arguments of :meth:`Controller.add_support_polygon`.
     support: dict[str, Any] | None = None
+    #: The ``[[carried]]`` bodies, drawn where their frames carry them (not avoided).
+    carried: list[Carried] = field(default_factory=list)
 
     @property
     def steps(self) -> int:
@@ -297,17 +302,19 @@ def load_task_file(path: str | Path) -> Scenario:
                                  MAX_GAIN_DT / dt, dt))
     obstacles, collisions = _collisions(v, raw, robot, dt, method, len(levels))
     support = _support(v, raw, robot, dt, method, len(levels), q0)
+    carried = _carried(v, raw, robot)
     # (a closed robot's controller holds its loop closures as a level above the file's)
     names = ["closures"] * bool(robot.closures) + [lv.get("name", "") for lv in raw["levels"]]
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
                         q0, W, limits, levels, engine, names, notes, obstacles, collisions,
-                        support)
+                        support, carried)
     for level in levels:  # binding resolves every frame and size against the robot
         for spec in level:
             try:
                 make_task(spec).bind(robot)
             except FrameNotFoundError as exc:
-                raise v.fail(f"{spec['key']}.frame", str(exc)) from None
+                which = "root" if exc.frame == spec.get("root") else "frame"
+                raise v.fail(f"{spec['key']}.{which}", str(exc)) from None
             except (QpikError, ValueError) as exc:
                 raise v.fail(spec["key"], str(exc)) from None
     return scenario
@@ -337,6 +344,32 @@ def _far_trajectories(v: _Validator, levels: list[list[dict[str, Any]]], robot: 
                              f" reach ({robot.reach:.3g} m): the task cannot be met and will "
                              "stall")
     return notes
+
+
+def _carried(v: _Validator, raw: dict[str, Any], robot: Robot) -> list[Carried]:
+    """``[[carried]]``: bodies drawn at robot frames, validated by building them."""
+    out: list[Carried] = []
+    for i, item in enumerate(raw.get("carried", [])):
+        key = f"carried[{i}]"
+        v.table(item, _CARRIED, key, ("name", "shape", "size", "frame"))
+        spec = dict(item)
+        if isinstance(spec["size"], _NUM):  # a sphere's radius as a bare number
+            spec["size"] = [spec["size"]]
+        for k in ("size", "position", "rpy_deg"):
+            if k in spec:
+                v.numbers(spec[k], f"{key}.{k}")
+        try:
+            robot.frame_id(spec["frame"])
+        except FrameNotFoundError as exc:
+            raise v.fail(f"{key}.frame", str(exc)) from None
+        if spec["shape"] not in ("sphere", "box", "capsule"):
+            raise v.fail(f"{key}.shape", f"expected 'sphere', 'box' or 'capsule', got "
+                         f"{spec['shape']!r}")
+        try:
+            out.append(Carried(**spec))
+        except ObstacleError as exc:
+            raise v.fail(key, str(exc)) from None
+    return out
 
 
 def _collisions(v: _Validator, raw: dict[str, Any], robot: Robot, dt: float, method: str,
@@ -511,7 +544,7 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
         raise v.fail(f"{key}.type", f"expected one of {sorted(types)}, got {kind!r}")
     cls = types[kind]
     keys = cls.file_keys
-    v.table(t, {**_TASK_COMMON, **keys}, key, ("type",))
+    v.table(t, {**_TASK_COMMON, **keys}, key, ("type", *cls.file_required))
     spec: dict[str, Any] = {"type": kind, "key": key, "gain": float(t.get("gain", 1.0))}
     if "name" in t:
         if not t["name"].strip():

@@ -141,3 +141,20 @@ def test_a_peers_failure_is_a_row_not_a_crash():
     assert scenarios._ratios(rows) == {}
     rows[1].pop("failed_steps")
     assert "qpik compiled/pink/proxqp" in scenarios._ratios(rows)
+
+
+def test_the_demos_bench_times_the_closed_chains_on_both_engines_and_pink():
+    """``qpik bench demos``: every shipped closed-chain scene on both engines, the
+    reference's path the compiled one's; pink on Baxter's box problem gives qpik's joint
+    velocities (the equivalence of tests/test_relative.py, here in the bench's loop)."""
+    require_peers()
+    from qpik.bench.demos import FILES, demos
+
+    res = demos(steps=20, warmup=5)
+    rows = {(r["system"], r["problem"]): r for r in res["rows"]}
+    for name in FILES:
+        assert rows[("qpik compiled", name)]["median_us"] > 0
+        assert rows[("qpik reference", name)]["max_path_difference"] < 1e-9
+    pink = rows[("pink (daqp)", "baxter box, pink's form")]
+    assert pink["failed_steps"] == 0 and pink["max_velocity_difference"] < 1e-6
+    assert rows[("qpik compiled", "baxter box, pink's form")]["median_us"] > 0

@@ -18,6 +18,10 @@ TYPES = sorted(registry.TASK_TYPES)
 #: The robots a type is tried on, first that takes it: a base velocity needs a mobile base,
 #: a closure a closed mechanism.
 ROBOTS = ("panda", "tiago", "fourbar")
+#: The keys a type's table must give (Task.file_required), for the first robot: a
+#: relative task's root.
+REQUIRED = {"relative_pose": {"root": "panda_link3"},
+            "relative_position": {"root": "panda_link3"}}
 
 
 def build(name: str, tmp_path, robot_name: str) -> qpik.Task:
@@ -29,12 +33,13 @@ def build(name: str, tmp_path, robot_name: str) -> qpik.Task:
         rng = np.random.default_rng(3)
         return cls(rng.standard_normal((2, r.nv)), rng.standard_normal(2))
     path = tmp_path / f"{name}_{robot_name}.toml"
+    extra = "".join(f', {k} = "{v}"' for k, v in REQUIRED.get(name, {}).items())
     path.write_text(textwrap.dedent(f"""
         robot = "{robot_name}"
         dt = 0.01
         duration = 0.1
         [[levels]]
-        tasks = [{{ type = "{name}" }}]
+        tasks = [{{ type = "{name}"{extra} }}]
         """))
     return make_task(load_task_file(path).levels[0][0])
 
@@ -130,8 +135,9 @@ def test_task_file_table_builds_the_python_task(name, tmp_path):
     """A task file's table of each type gives the task built by its class with the same
     arguments: the same rows at random configurations."""
     task, r = bound(name, tmp_path)
-    direct = registry.TASK_TYPES[name]() if name != "contact" else qpik.ContactTask(
-        r.end_effector)
+    cls = registry.TASK_TYPES[name]
+    direct = cls(r.end_effector) if name == "contact" else cls(None, **REQUIRED[name]) \
+        if name in REQUIRED else cls()
     direct.bind(r)
     assert type(task) is type(direct)
     rng = np.random.default_rng(2)

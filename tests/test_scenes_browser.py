@@ -210,3 +210,30 @@ def test_the_plant_panel_shows_the_tracking_error_and_the_torques(browser, plant
         assert page.console_errors == []
     finally:
         page.close()
+
+
+@pytest.fixture
+def box_scene():
+    yield from serve("run", "baxter_box", "--viz", "--steps", "10000000")
+
+
+def test_the_box_is_drawn_in_the_hands_and_carried(browser, box_scene):
+    """Issue 27: Baxter's box is in the 3-D scene where the left gripper carries it, and
+    rises and falls with it; the page's hand controls act on the box's task (all three
+    axes of the left gripper's pose), not on the grasp."""
+    from browser import HAS_NODE_JS
+
+    page = open_page(browser, box_scene)
+    try:
+        # the page parses Baxter's Collada meshes before the scene's later nodes: 75 s
+        # here with software WebGL on two cores
+        page.wait_for_function(f"() => ({HAS_NODE_JS})('meshcat/qpik/carried/box')",
+                               timeout=240000)
+        z = ("() => viewer.scene_tree.children.meshcat.children.qpik.children.carried"
+             ".children.box.object.matrix.elements[14]")
+        z0 = page.evaluate(z)
+        page.wait_for_function(f"() => Math.abs(({z})() - {z0}) > 0.03", timeout=60000)
+        assert all(page.is_visible(f"#off-{a}") for a in "xyz")
+        assert page.console_errors == []
+    finally:
+        page.close()

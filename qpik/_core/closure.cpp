@@ -2,6 +2,7 @@
 // r = [R_aᵀ (p_b − p_a); log3(R_aᵀ R_b)], with the exact Jacobian of closure.py.
 #include <pinocchio/spatial.hpp>
 
+#include "relative.hpp"
 #include "tasks.hpp"
 
 namespace qpik {
@@ -13,17 +14,15 @@ class ClosureTask : public Task {
       : Task(static_cast<int>(S.rows()), nv, gain_, {}), fid_a_(fid_a), fid_b_(fid_b), S_(S),
         Ja_(6, nv), Jb_(6, nv), Jr_(6, nv), tmp3_(3, nv) {}
 
-  // J̇ v of the position rows (the Python layer refuses closures with rotation rows at
-  // acceleration level): r̈_p = R_aᵀ (d̈ − α_a × d − 2 ω_a × ḋ + ω_a × (ω_a × d)).
+  // J̇ v of the position rows, the relative twist's (the Python layer refuses closures
+  // with rotation rows at acceleration level).
   void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>&,
                       const Eigen::Ref<const Vec>& v) override {
     Vec3 la, aa, lb, ab;
     robot.frame_drift(fid_a_, la, aa);
     robot.frame_drift(fid_b_, lb, ab);
-    const Vec3 w = Ja_.bottomRows<3>() * v;
-    const Vec3 dd = Jb_.topRows<3>() * v - Ja_.topRows<3>() * v;
-    const Vec3 rpp = lb - la - aa.cross(d_) - 2.0 * w.cross(dd) + w.cross(w.cross(d_));
-    drift_.noalias() = S_.leftCols<3>() * (robot.rotation(fid_a_).transpose() * rpp);
+    const Vec6 rdd = relative_drift(la, aa, lb, ab, Ja_, Jb_, robot.rotation(fid_a_), d_, v);
+    drift_.noalias() = S_.leftCols<3>() * rdd.head<3>();
   }
 
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double) override {
@@ -36,16 +35,13 @@ class ClosureTask : public Task {
     const Mat3 R = Ra.transpose() * Rb;
     r_.head<3>() = Ra.transpose() * d;
     r_.tail<3>() = pinocchio::log3(R);
-    // R_aᵀ (J_b,v − J_a,v + [d]× J_a,ω)
-    tmp3_ = Jb_.topRows<3>() - Ja_.topRows<3>();
-    for (int k = 0; k < nv_; ++k)
-      tmp3_.col(k) += d.cross(Vec3(Ja_.block<3, 1>(3, k)));
-    Jr_.topRows<3>().noalias() = Ra.transpose() * tmp3_;
-    // Jlog3(R) R_bᵀ (J_b,ω − J_a,ω)
+    relative_twist_jacobian(Ja_, Jb_, Ra, d, tmp3_, Jr_);
+    // the rotation rows of log3(R): Jlog3(R) times the relative angular velocity in
+    // frame_b's axes, Rᵀ ω (ω in frame_a's axes)
     Mat3 Jlog;
     pinocchio::Jlog3(R, Jlog);
-    tmp3_ = Jb_.bottomRows<3>() - Ja_.bottomRows<3>();
-    Jr_.bottomRows<3>().noalias() = (Jlog * Rb.transpose()) * tmp3_;
+    tmp3_ = Jr_.bottomRows<3>();
+    Jr_.bottomRows<3>().noalias() = (Jlog * R.transpose()) * tmp3_;
     J_.noalias() = S_ * Jr_;
     e_.noalias() = S_ * r_;
     e_ *= -1.0;
@@ -55,8 +51,8 @@ class ClosureTask : public Task {
   int fid_a_, fid_b_;
   Mat S_;
   Mat6X Ja_, Jb_, Jr_;
-  Eigen::Matrix<double, 3, Eigen::Dynamic> tmp3_;
-  Eigen::Matrix<double, 6, 1> r_ = Eigen::Matrix<double, 6, 1>::Zero();
+  Mat3X tmp3_;
+  Vec6 r_ = Vec6::Zero();
   Vec3 d_ = Vec3::Zero();
 };
 

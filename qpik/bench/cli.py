@@ -11,7 +11,7 @@ from typing import Any
 from ..backends import available_solvers
 
 SCENARIOS = ("peer", "seed", "scale", "overhead", "static", "qp", "collision", "ik",
-             "dynamics", "stream")
+             "dynamics", "stream", "demos")
 DEFAULT = ("peer", "seed", "scale", "overhead", "stream")
 PEER_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp")
 
@@ -80,6 +80,10 @@ def _run(args: argparse.Namespace) -> int:
         from .streaming import stream
 
         results["stream"] = stream(steps=max(args.steps, 1000), placo_python=placo)
+    if "demos" in chosen:
+        from .demos import demos
+
+        results["demos"] = demos(steps=args.steps)
     if "ik" in chosen:
         from .ik import ik_benchmark
 
@@ -131,6 +135,10 @@ def _run(args: argparse.Namespace) -> int:
         from .dynamics import print_dynamics
 
         print_dynamics(results["dynamics"])
+    if "demos" in results:
+        from .demos import print_demos
+
+        print_demos(results["demos"])
     if "ik" in results:
         from .ik import print_ik
 

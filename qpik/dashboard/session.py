@@ -20,6 +20,7 @@ from ..analysis import analyze
 from ..backends import available_solvers
 from ..tasks import ContactTask, ElbowTask, SwivelTask
 from ..tasks.frame import _FrameTask
+from ..tasks.relative import _RelativeTask
 from ..trajectory import Offset
 from . import protocol
 
@@ -46,12 +47,13 @@ class DashboardSession:
 
     def _bind_tasks(self) -> None:
         """The tasks the page's controls act on: the hand (the first frame task from the
-        top priority down that is not a contact, offset along the axes it controls) and
-        the secondary (a swivel or an elbow task below it); None where the scenario has
-        none, and then no control."""
+        top priority down that is not a contact or a relative task, offset along the axes
+        it controls) and the secondary (a swivel or an elbow task below it); None where the
+        scenario has none, and then no control."""
         levels = self.live.controller.levels
         hands = [(k, t) for k, level in enumerate(levels) for t in level
-                 if isinstance(t, _FrameTask) and not isinstance(t, (ElbowTask, ContactTask))]
+                 if isinstance(t, _FrameTask)
+                 and not isinstance(t, (ElbowTask, ContactTask, _RelativeTask))]
         self.hand = hands[0][1] if hands else None
         first = hands[0][0] + 1 if hands else 1
         self.offset_axes = ""

@@ -21,3 +21,5 @@ from .gradient import Manipulability as Manipulability
 from .linear import BaseVelocityTask as BaseVelocityTask
 from .linear import LinearTask as LinearTask
 from .posture import PostureTask as PostureTask
+from .relative import RelativePoseTask as RelativePoseTask
+from .relative import RelativePositionTask as RelativePositionTask

@@ -56,6 +56,8 @@ class Task(abc.ABC):
     #: types, a :class:`Choice` or a sub-table's schema (a dict); None: the type is not
     #: in task files.
     file_keys: ClassVar[dict[str, Any] | None] = None
+    #: The keys of :attr:`file_keys` that a task file's table must give.
+    file_required: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def file_dim(cls, robot: Robot, table: dict[str, Any]) -> int:

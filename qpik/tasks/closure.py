@@ -22,13 +22,7 @@ import pinocchio as pin
 from ..checks import Array
 from .base import Task
 from .registry import register
-
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-def _skew_times(d: Array, M: Array) -> Array:
-    """[d]× M for a 3 x n M (the cross product of d with each column)."""
-    return np.cross(d, M.T).T
+from .relative import LWA, relative_drift, relative_twist_jacobian
 
 
 @register
@@ -100,30 +94,26 @@ class ClosureTask(Task):
         self._residual()
         Ja = self._Ja = pin.getFrameJacobian(r.model, r.data, self.fids[0], LWA)
         Jb = self._Jb = pin.getFrameJacobian(r.model, r.data, self.fids[1], LWA)
-        Ta, Tb = r.data.oMf[self.fids[0]], r.data.oMf[self.fids[1]]
-        Jr = self._Jr
-        Jr[:3] = Ta.rotation.T @ (Jb[:3] - Ja[:3] + _skew_times(self._d, Ja[3:]))
-        Jr[3:] = pin.Jlog3(self._R) @ Tb.rotation.T @ (Jb[3:] - Ja[3:])
+        Jr = relative_twist_jacobian(Ja, Jb, r.data.oMf[self.fids[0]].rotation, self._d,
+                                     self._Jr)
+        # the rotation rows of log3(R): Jlog3(R) times the relative angular velocity in
+        # frame_b's axes, Rᵀ ω (ω in frame_a's axes)
+        Jr[3:] = pin.Jlog3(self._R) @ self._R.T @ Jr[3:]
         S = self.closure.S
         np.dot(S, Jr, out=self._J)
         np.dot(S, -self._r, out=self._e)
 
     def _evaluate_drift(self, q: Array, v: Array) -> None:
-        # J̇ q̇ of the position rows: r_p = R_aᵀ d, d = p_b − p_a, differentiated twice
-        # at q̈ = 0 (world axes: v, ω from the frames' Jacobians, a, α their classical
-        # accelerations): r̈_p = R_aᵀ (d̈ − α_a × d − 2 ω_a × ḋ + ω_a × (ω_a × d)).
+        # J̇ q̇ of the position rows, those of the relative twist (relative_drift)
         reason = self.acceleration_form()
         if reason:
             raise ValueError(reason)
         r = self.robot
         acc_a = pin.getFrameClassicalAcceleration(r.model, r.data, self.fids[0], LWA)
         acc_b = pin.getFrameClassicalAcceleration(r.model, r.data, self.fids[1], LWA)
-        w_a = self._Ja[3:] @ v
-        d, dd = self._d, self._Jb[:3] @ v - self._Ja[:3] @ v
-        rpp = (acc_b.linear - acc_a.linear - np.cross(acc_a.angular, d)
-               - 2.0 * np.cross(w_a, dd) + np.cross(w_a, np.cross(w_a, d)))
-        np.dot(self.closure.S[:, :3], r.data.oMf[self.fids[0]].rotation.T @ rpp,
-               out=self._drift)
+        rdd = relative_drift(acc_a, acc_b, self._Ja, self._Jb,
+                             r.data.oMf[self.fids[0]].rotation, self._d, v)
+        np.dot(self.closure.S[:, :3], rdd[:3], out=self._drift)
 
     def acceleration_form(self) -> str | None:
         closure = getattr(self, "closure", None)

@@ -200,6 +200,10 @@ class _FrameTask(Task):
             R = pin.exp3(full[3:]) @ R
         return pin.SE3(R, self._target.translation + full[:3])
 
+    def drawn_target(self) -> pin.SE3:
+        """The current target in the base frame, where a viewer draws it."""
+        return self.current_target()
+
     def _evaluate(self, q: Array) -> None:
         robot = self.robot
         T = robot.data.oMf[self.fid]

@@ -39,6 +39,9 @@ def register(cls: type[Task]) -> type[Task]:
         raise TypeError(f"{cls.__name__}: a built-in task type declares its compiled_kind")
     if cls.file_keys is not None and cls.from_file.__func__ is Task.from_file.__func__:
         raise TypeError(f"{cls.__name__}: file_keys without from_file")
+    if not set(cls.file_required) <= set(cls.file_keys or ()):
+        raise TypeError(f"{cls.__name__}: file_required {cls.file_required} names keys that "
+                        "file_keys does not declare")
     TASK_TYPES[name] = cls
     return cls
 

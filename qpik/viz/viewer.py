@@ -126,6 +126,7 @@ class Viewer:
         self._last_record = -1.0
         self._collisions: list[Any] = []
         self._obstacle_nodes: list[str] = []
+        self._carried: list[tuple[Any, int]] = []
         self._collision_data = robot.model.createData()  # the display thread's own
         if overlays:
             self._init_overlays()
@@ -136,7 +137,8 @@ class Viewer:
 
     def _load_model(self) -> None:
         model, geom = self._visuals
-        self.viz = MeshcatVisualizer(model, geom, geom)
+        # no collision model: MeshCat would be sent every mesh twice, the copy hidden
+        self.viz = MeshcatVisualizer(model, None, geom)
         self.viz.initViewer(viewer=self.vis)
         self.viz.loadViewerModel(rootNodeName="robot")
 
@@ -171,6 +173,8 @@ class Viewer:
                     for o in {o.name: o for grp in self._collisions
                               for o in grp.obstacles}.values():
                         _draw_obstacle(self.vis["qpik/obstacles"][o.name], o)
+                for o, _ in self._carried:
+                    _draw_obstacle(self.vis["qpik/carried"][o.name], o)
                 if self.view is not None:
                     self._apply_view(self.view)
                 self.mark_ready()
@@ -260,6 +264,20 @@ class Viewer:
                         self._obstacle_nodes.append(o.name)
             self._draw_collisions(self.robot.home, 0.0)
 
+    def set_carried(self, bodies: Sequence[Any]) -> None:
+        """Draw these :class:`qpik.obstacle.Carried` bodies, each where its frame carries
+        it at every displayed configuration."""
+        with self._io:
+            self.vis["qpik/carried"].delete()
+            self._carried = [(o, self.robot.frame_id(o.frame)) for o in bodies]
+            for o, _ in self._carried:
+                _draw_obstacle(self.vis["qpik/carried"][o.name], o)
+
+    def _draw_carried(self, data: pin.Data) -> None:
+        for o, fid in self._carried:
+            self.vis["qpik/carried"][o.name].set_transform(
+                o.placement_on(data.oMf[fid]).homogeneous)
+
     def _draw_collisions(self, q: np.ndarray, t: float) -> None:
         if not self._collisions:
             return
@@ -321,6 +339,7 @@ class Viewer:
                                                    g.LineBasicMaterial(color=color)))
         if r.shoulder and r.elbow and r.wrist:
             self._draw_swivel(data)
+        self._draw_carried(data)
         qt = q[r.tangent_index]
         dist = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
         for j, jid in self._halos.items():
