@@ -53,6 +53,8 @@ from .tasks import CenterOfMassTask as CenterOfMassTask
 from .tasks import ClosureTask as ClosureTask
 from .tasks import ContactTask as ContactTask
 from .tasks import ElbowTask as ElbowTask
+from .tasks import GraspShapeTask as GraspShapeTask
+from .tasks import GraspTask as GraspTask
 from .tasks import JointLimitAvoidance as JointLimitAvoidance
 from .tasks import LinearTask as LinearTask
 from .tasks import Manipulability as Manipulability

@@ -32,7 +32,8 @@ DEMO_FILES = {"planar2r": "planar2r_circle.toml", "fourbar": "fourbar_crank.toml
               "delta": "delta_circle.toml",
               "kinova": "kinova_wrist_turn.toml", "ur5": "ur5_circle.toml",
               "panda": "panda_elbow.toml", "tiago": "tiago_reach.toml",
-              "baxter": "baxter_elbow.toml", "talos": "talos_reach.toml"}
+              "baxter": "baxter_elbow.toml", "allegro": "allegro_ball.toml",
+              "talos": "talos_reach.toml"}
 
 
 def demo_scenario(robot: str = "srs7") -> Scenario:
@@ -62,7 +63,14 @@ class LiveRun:
         if viewer is not None and self.controller.collision_groups:
             viewer.set_collisions(self.controller.collision_groups)
         if viewer is not None and scenario.carried:
-            viewer.set_carried(scenario.carried)
+            viewer.set_carried(scenario.carried, self._grasps())
+
+    def _grasps(self) -> dict[str, Any]:
+        """The controller's grasp tasks by name (the carried bodies that they hold)."""
+        from .tasks.grasp import GraspTask
+
+        return {t.name: t for level in self.controller.levels for t in level
+                if isinstance(t, GraspTask)}
 
     def set_paused(self, paused: bool) -> None:
         if self.paused and not paused:
@@ -80,6 +88,8 @@ class LiveRun:
         self._repace = True
         if self.viewer is not None and self.controller.collision_groups:
             self.viewer.set_collisions(self.controller.collision_groups)  # back in place
+        if self.viewer is not None and self.scenario.carried:  # the new grasps carry them
+            self.viewer.set_carried(self.scenario.carried, self._grasps())
         # One solve (no step) primes the held targets and leaves the kinematics at q0,
         # so a paused page shows the reset state and can retarget it at once.
         self.controller.solve(self.q)
@@ -164,6 +174,8 @@ class PlantRun(LiveRun):
         self.monitor = Monitor(self.controller)
         self.q = self.loop.q.copy()
         self._targets = [t for t in self.controller.levels[0] if isinstance(t, _FrameTask)]
+        if self.viewer is not None and self.scenario.carried:
+            self.viewer.set_carried(self.scenario.carried, self._grasps())
 
     def reset(self) -> None:
         """Back to the start: a new plant at q0 and rest, a new controller."""

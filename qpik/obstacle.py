@@ -133,25 +133,30 @@ class Obstacle:
 
 @dataclass
 class Carried(Obstacle):
-    """A body drawn where a robot frame carries it (a box held in two hands, a ball in a
+    """A body drawn where the robot carries it (a box held in two hands, a ball in a
     hand's fingers): ``shape`` and ``size`` as an obstacle's, at ``position`` and
-    ``rpy_deg`` in ``frame``'s coordinates. It is shown, not avoided: no collision rows
-    are built for it (task files: ``[[carried]]``)."""
+    ``rpy_deg`` in the coordinates of ``frame`` (a robot frame) or of ``task`` (the name
+    of a :class:`qpik.GraspTask`: the object pose its fingertips fit). It is shown, not
+    avoided: no collision rows are built for it (task files: ``[[carried]]``)."""
 
     frame: str = ""
+    task: str = ""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.moving:
-            raise ObstacleError(f"carried body {self.name!r}: it moves with its frame; "
-                                "`velocity` is for obstacles")
-        if not isinstance(self.frame, str) or not self.frame:
-            raise ObstacleError(f"carried body {self.name!r}: `frame` must name the robot "
-                                f"frame that carries it, got {self.frame!r}")
+            raise ObstacleError(f"carried body {self.name!r}: it moves with what carries "
+                                "it; `velocity` is for obstacles")
+        if not isinstance(self.frame, str) or not isinstance(self.task, str) or \
+                bool(self.frame) == bool(self.task):
+            raise ObstacleError(f"carried body {self.name!r}: give `frame` (the robot frame "
+                                "that carries it) or `task` (the grasp whose object it is), "
+                                f"one of them; got frame={self.frame!r}, task={self.task!r}")
 
-    def placement_on(self, frame_pose: pin.SE3) -> pin.SE3:
-        """The body's pose given its frame's (base frame)."""
-        return frame_pose * self.placement(0.0)
+    def placement_on(self, carrier_pose: pin.SE3) -> pin.SE3:
+        """The body's pose given its carrier's (its frame's or its grasp's object pose,
+        base frame)."""
+        return carrier_pose * self.placement(0.0)
 
 
 def _loader_reason(message: str) -> str:

@@ -33,7 +33,7 @@ _MANIFEST_KEYS = {
     "shoulder": str, "wrist": str, "home": list, "locked_joints": dict, "notes": str,
     "parameters": dict, "source": str, "v_max": list, "collision": dict, "base": str,
     "base_v_max": list, "base_weight": (int, float), "srdf": str, "reference_posture": str,
-    "closures": list, "actuated": list, "curvature": (int, float),
+    "closures": list, "actuated": list, "curvature": (int, float), "fingertips": list,
 }
 #: Root joints by base type: the model's root is a fixed weld, a planar joint (x, y, θ;
 #: nq = 4 with θ as cos θ, sin θ, nv = 3) or a free flyer (nq = 7 with a unit quaternion,
@@ -101,6 +101,9 @@ class Robot:
     closures: list[Any] = field(default_factory=list)
     #: The names of the actuated joints (the manifest's ``actuated``); None: every joint.
     actuated: list[str] | None = None
+    #: A hand's fingertip frames (the manifest's ``fingertips``), those a
+    #: :class:`qpik.GraspTask` holds an object at by default; empty for an arm.
+    fingertips: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.data = self.model.createData()
@@ -111,6 +114,10 @@ class Robot:
         for name in (self.end_effector, self.elbow, self.shoulder, self.wrist):
             if name is not None:
                 self.task_frame_id(name)
+        for name in self.fingertips:
+            if name not in self._frame_names:
+                missing = FrameNotFoundError(name, self._frame_names, self.name)
+                raise RobotLoadError(f"{self.name}: fingertips: {missing}")
         for closure in self.closures:
             for key in ("frame_a", "frame_b"):
                 frame = getattr(closure, key)
@@ -693,6 +700,7 @@ def load_robot(name_or_path: str | Path, **overrides: Any) -> Robot:
         locked_frames=locked_frames,
         closures=parse_closures(man.get("closures", []), where),
         actuated=None if "actuated" not in man else [str(a) for a in man["actuated"]],
+        fingertips=[str(f) for f in man.get("fingertips", [])],
     )
 
 

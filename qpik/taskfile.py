@@ -44,7 +44,7 @@ _TOP = {"description": str, "robot": str, "dt": _NUM, "duration": _NUM, "method"
 _SUPPORT = {"frames": list, "half_size": list, "margin": _NUM, "gain": _NUM, "priority": int}
 _OBSTACLE = {"name": str, "shape": str, "size": (list, *_NUM), "position": list,
              "rpy_deg": list, "velocity": list, "mesh": str}
-_CARRIED = {"name": str, "shape": str, "size": (list, *_NUM), "frame": str,
+_CARRIED = {"name": str, "shape": str, "size": (list, *_NUM), "frame": str, "task": str,
             "position": list, "rpy_deg": list}
 _COLLISIONS = {"self": bool, "d_i": _NUM, "d_s": _NUM, "xi": _NUM, "priority": int,
                "pairs": list, "exclude": list}
@@ -302,7 +302,7 @@ def load_task_file(path: str | Path) -> Scenario:
                                  MAX_GAIN_DT / dt, dt))
     obstacles, collisions = _collisions(v, raw, robot, dt, method, len(levels))
     support = _support(v, raw, robot, dt, method, len(levels), q0)
-    carried = _carried(v, raw, robot)
+    carried = _carried(v, raw, robot, levels)
     # (a closed robot's controller holds its loop closures as a level above the file's)
     names = ["closures"] * bool(robot.closures) + [lv.get("name", "") for lv in raw["levels"]]
     scenario = Scenario(path, raw.get("description", ""), robot, dt, duration, method, solver,
@@ -346,22 +346,30 @@ def _far_trajectories(v: _Validator, levels: list[list[dict[str, Any]]], robot: 
     return notes
 
 
-def _carried(v: _Validator, raw: dict[str, Any], robot: Robot) -> list[Carried]:
-    """``[[carried]]``: bodies drawn at robot frames, validated by building them."""
+def _carried(v: _Validator, raw: dict[str, Any], robot: Robot,
+             levels: list[list[dict[str, Any]]]) -> list[Carried]:
+    """``[[carried]]``: bodies drawn at robot frames or at grasps' objects, validated by
+    building them."""
+    grasps = {spec.get("name", spec["type"]) for level in levels for spec in level
+              if spec["type"] == "grasp"}
     out: list[Carried] = []
     for i, item in enumerate(raw.get("carried", [])):
         key = f"carried[{i}]"
-        v.table(item, _CARRIED, key, ("name", "shape", "size", "frame"))
+        v.table(item, _CARRIED, key, ("name", "shape", "size"))
         spec = dict(item)
         if isinstance(spec["size"], _NUM):  # a sphere's radius as a bare number
             spec["size"] = [spec["size"]]
         for k in ("size", "position", "rpy_deg"):
             if k in spec:
                 v.numbers(spec[k], f"{key}.{k}")
-        try:
-            robot.frame_id(spec["frame"])
-        except FrameNotFoundError as exc:
-            raise v.fail(f"{key}.frame", str(exc)) from None
+        if "frame" in spec:
+            try:
+                robot.frame_id(spec["frame"])
+            except FrameNotFoundError as exc:
+                raise v.fail(f"{key}.frame", str(exc)) from None
+        if "task" in spec and spec["task"] not in grasps:
+            raise v.fail(f"{key}.task", f"expected the name of a grasp task of the file "
+                         f"({sorted(grasps) or 'it has none'}), got {spec['task']!r}")
         if spec["shape"] not in ("sphere", "box", "capsule"):
             raise v.fail(f"{key}.shape", f"expected 'sphere', 'box' or 'capsule', got "
                          f"{spec['shape']!r}")
@@ -562,7 +570,8 @@ def _task_spec(v: _Validator, t: Any, key: str, robot: Robot) -> dict[str, Any]:
         if k in t:
             spec[k] = _value(v, kind, keys[k], k, t[k], f"{key}.{k}", robot, full)
     if "trajectory" in t:
-        spec["trajectory"] = _trajectory(v, t["trajectory"], f"{key}.trajectory", full)
+        spec["trajectory"] = _trajectory(v, t["trajectory"], f"{key}.trajectory",
+                                         cls.file_reference_dim(robot, t))
     return spec
 
 

@@ -16,8 +16,8 @@ from qpik.tasks import registry
 
 TYPES = sorted(registry.TASK_TYPES)
 #: The robots a type is tried on, first that takes it: a base velocity needs a mobile base,
-#: a closure a closed mechanism.
-ROBOTS = ("panda", "tiago", "fourbar")
+#: a closure a closed mechanism, a grasp a hand's fingertips.
+ROBOTS = ("panda", "tiago", "fourbar", "allegro")
 #: The keys a type's table must give (Task.file_required), for the first robot: a
 #: relative task's root.
 REQUIRED = {"relative_pose": {"root": "panda_link3"},

@@ -237,3 +237,30 @@ def test_the_box_is_drawn_in_the_hands_and_carried(browser, box_scene):
         assert page.console_errors == []
     finally:
         page.close()
+
+
+@pytest.fixture
+def ball_scene():
+    yield from serve("run", "allegro_ball", "--viz", "--steps", "10000000")
+
+
+def test_the_ball_is_drawn_where_the_fingertips_hold_it(browser, ball_scene):
+    """Issue 27: the Allegro hand's ball is in the 3-D scene at the object pose its
+    fingertips fit, turning with them (its drawn rotation changes, its centre stays)."""
+    from browser import HAS_NODE_JS
+
+    page = open_page(browser, ball_scene)
+    try:
+        page.wait_for_function(f"() => ({HAS_NODE_JS})('meshcat/qpik/carried/ball')",
+                               timeout=240000)
+        m = ("() => viewer.scene_tree.children.meshcat.children.qpik.children.carried"
+             ".children.ball.object.matrix.elements")
+        first = page.evaluate(m)
+        # the x axis's y component: sin of the turn about z, ±10° on the sine
+        page.wait_for_function(f"() => Math.abs(({m})()[1] - {first[1]}) > 0.05",
+                               timeout=60000)
+        now = page.evaluate(m)
+        assert max(abs(a - b) for a, b in zip(now[12:15], first[12:15], strict=True)) < 1e-3
+        assert page.console_errors == []
+    finally:
+        page.close()

@@ -549,7 +549,7 @@ NB_MODULE(_compiled, m) {
         set_pose(c.task(i), target, mirror);
       }, "i"_a, "target"_a, "mirror"_a)
       // ... and its streamed velocity and acceleration (1-D float64 arrays of the task's
-      // full_dim, finite, or None: zero; both None: none) in the same call; TypeError
+      // stream_dim, finite, or None: zero; both None: none) in the same call; TypeError
       // for anything else, before anything is set (FrameTask.set_target's checked path).
       .def("set_pose_stream", [](Controller& c, int i, nb::handle target, nb::handle mirror,
                                  nb::handle velocity, nb::handle acceleration) {
@@ -562,7 +562,7 @@ NB_MODULE(_compiled, m) {
           if (given[k].is_none()) continue;
           bufs[k].emplace(given[k], false, names[k]);
           // (a wrong size or a NaN: TypeError too, and the checked path names the task)
-          if (bufs[k]->size() != task.full_dim() || !bufs[k]->map().allFinite())
+          if (bufs[k]->size() != task.stream_dim() || !bufs[k]->map().allFinite())
             throw nb::type_error("not a streamable feedforward");
           va[k] = bufs[k]->data();
         }
@@ -575,9 +575,9 @@ NB_MODULE(_compiled, m) {
         static thread_local std::vector<double> bv, ba;
         auto& task = c.task(i);
         for (const auto* x : {&v, &a})
-          if (*x && static_cast<int>((*x)->size()) != task.full_dim())
+          if (*x && static_cast<int>((*x)->size()) != task.stream_dim())
             throw std::invalid_argument("a streamed velocity or acceleration has the task's "
-                                        + std::to_string(task.full_dim()) + " components");
+                                        + std::to_string(task.stream_dim()) + " components");
         if (v) values_into(*v, bv, "velocity");
         if (a) values_into(*a, ba, "acceleration");
         task.set_stream(v ? bv.data() : nullptr, a ? ba.data() : nullptr);

@@ -87,7 +87,8 @@ void Trajectory::acceleration(double t, Eigen::Ref<Vec> a) const {
 
 // -- Task --------------------------------------------------------------------------------
 Task::Task(int full_dim, int nv, double gain_, std::vector<int> mask)
-    : gain(gain_), full_dim_(full_dim), nv_(nv), mask_(std::move(mask)),
+    : gain(gain_), full_dim_(full_dim), nv_(nv), stream_dim_(full_dim),
+      mask_(std::move(mask)),
       J_(Mat::Zero(full_dim, nv)), e_(Vec::Zero(full_dim)), ff_(Vec::Zero(full_dim)),
       o_(Vec::Zero(full_dim)), v_(Vec::Zero(full_dim)), drift_(Vec::Zero(full_dim)),
       acc_ff_(Vec::Zero(full_dim)), acc_(Vec::Zero(full_dim)), sv_(Vec::Zero(full_dim)),
@@ -107,8 +108,8 @@ void Task::set_parameters(const double*, int) {
 void Task::set_stream(const double* velocity, const double* acceleration) {
   streamed_ = velocity != nullptr || acceleration != nullptr;
   for (int i = 0; i < full_dim_; ++i) {
-    sv_[i] = velocity ? velocity[i] : 0.0;
-    sa_[i] = acceleration ? acceleration[i] : 0.0;
+    sv_[i] = velocity && i < stream_dim_ ? velocity[i] : 0.0;
+    sa_[i] = acceleration && i < stream_dim_ ? acceleration[i] : 0.0;
   }
 }
 

@@ -57,6 +57,9 @@ class Task {
                             Eigen::Ref<Vec> xdd);
   int dim() const { return static_cast<int>(mask_.size()); }
   int full_dim() const { return full_dim_; }
+  // The size of a streamed velocity or acceleration (Task.reference_dim): full_dim, or a
+  // grasp's object twist, 6.
+  int stream_dim() const { return stream_dim_; }
   // Whether evaluate() left a feedforward in ff_ (a trajectory's; a Python task's own).
   virtual bool has_feedforward() const { return trajectory.active(); }
   // min(1, error_limit/‖e‖) over the controlled components (after evaluate).
@@ -65,7 +68,7 @@ class Task {
   // (16, row-major), a centre of mass's 3, a posture's nq, a swivel angle's 1. Throws
   // std::invalid_argument for a task without a target or a wrong count.
   virtual void set_target_values(const double* values, int n);
-  // The target's velocity and acceleration streamed with it (full_dim each, in the
+  // The target's velocity and acceleration streamed with it (stream_dim each, in the
   // task's base coordinates: a frame task's twist rows [v; ω]); nullptr: zero. Both
   // nullptr: no streamed feedforward.
   void set_stream(const double* velocity, const double* acceleration);
@@ -103,6 +106,7 @@ class Task {
                            Vec& out) const;
 
   int full_dim_, nv_;
+  int stream_dim_;  // <= full_dim_: sv_ and sa_ hold it, zeros after
   std::vector<int> mask_;
   Mat J_;
   Vec e_, ff_, o_, v_, drift_, acc_ff_, acc_;

@@ -1,7 +1,9 @@
 """``qpik bench demos``: the cost of a step of the shipped scenes of closed chains (issues
-26 and 27), and pink on Baxter's relative task.
+26 and 27: mechanisms, two hands on one object, fingers on a ball), and pink on Baxter's
+relative task.
 
 - Each task file (``baxter_box``: a box in both hands, the grippers' relative pose held;
+  ``allegro_ball``: a ball turned at four fingertips, the grasp's shape held;
   ``delta_circle``, ``fivebar_circle``, ``fourbar_crank``: parallel and planar closed
   mechanisms, with their closing step) runs on both engines, ``ctrl.step(q)`` from its
   q0, timed per step; the reference engine's path is compared with the compiled one's.
@@ -25,7 +27,7 @@ from ..taskfile import load_task_file
 from . import peers
 from .scenarios import _stats
 
-FILES = ("baxter_box", "delta_circle", "fivebar_circle", "fourbar_crank")
+FILES = ("baxter_box", "allegro_ball", "delta_circle", "fivebar_circle", "fourbar_crank")
 
 
 def _time_file(name: str, engine: str, steps: int, warmup: int) -> tuple[list[float],

@@ -18,6 +18,8 @@ from .frame import PoseTask as PoseTask
 from .frame import PositionTask as PositionTask
 from .gradient import JointLimitAvoidance as JointLimitAvoidance
 from .gradient import Manipulability as Manipulability
+from .grasp import GraspShapeTask as GraspShapeTask
+from .grasp import GraspTask as GraspTask
 from .linear import BaseVelocityTask as BaseVelocityTask
 from .linear import LinearTask as LinearTask
 from .posture import PostureTask as PostureTask

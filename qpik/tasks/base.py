@@ -66,6 +66,19 @@ class Task(abc.ABC):
         return cls.full_dim
 
     @classmethod
+    def file_reference_dim(cls, robot: Robot, table: dict[str, Any]) -> int:
+        """The dimension of a task file's trajectory for this type on ``robot`` given its
+        ``table`` (its :attr:`reference_dim`, before the task is built)."""
+        return cls.file_dim(robot, table)
+
+    @property
+    def reference_dim(self) -> int:
+        """The coordinates the task's reference moves in — a trajectory's offsets, a
+        streamed velocity and acceleration: its rows (full_dim), or for a task whose rows
+        follow from a smaller reference (a grasp's object pose) that one's."""
+        return self.full_dim
+
+    @classmethod
     def from_file(cls, spec: dict[str, Any]) -> Task:
         """The task a validated task-file table asks for (``spec``: the table's values as
         :mod:`qpik.taskfile` reads them, e.g. ``target`` as an SE3)."""
@@ -196,7 +209,7 @@ class Task(abc.ABC):
     @trajectory.setter
     def trajectory(self, trajectory: Trajectory | None) -> None:
         if trajectory is not None and self.robot is not None:
-            trajectory.resize(self.full_dim)
+            trajectory.resize(self.reference_dim)
         self._trajectory = trajectory
         self._changed()
 
@@ -221,7 +234,7 @@ class Task(abc.ABC):
         self._acc = np.zeros(full)
         self._xddot = np.zeros(len(mask))
         if self.trajectory is not None:
-            self.trajectory.resize(full)
+            self.trajectory.resize(self.reference_dim)
 
     def follow(self, trajectory: Trajectory | None) -> Task:
         """Move the reference along ``trajectory`` (offsets in the task's coordinates)."""
@@ -231,12 +244,12 @@ class Task(abc.ABC):
     def set_target(self, target: Any, velocity: Any = None, acceleration: Any = None) -> None:
         """Move the task's reference to ``target`` (as the task takes it: see its class)
         with the reference's ``velocity`` and ``acceleration`` as feedforward, each
-        ``full_dim`` numbers in the task's own coordinates (a frame task's twist rows
-        [v; ω] in base coordinates, as its split error's rows; m/s, rad/s and their
-        rates): ṗ = ṗ_ff + K·e at velocity level, ẍ = ẍ_d + K_d(ẋ_d − J q̇) + K_p e − J̇ q̇
-        at acceleration level. None is zero; a target set without them has none (a
-        teleoperation loop streams them with every target). A compiled twin gets the
-        target straight away, nothing else."""
+        :attr:`reference_dim` numbers in the task's own coordinates (a frame task's twist
+        rows [v; ω] in base coordinates, as its split error's rows; a grasp's object
+        twist; m/s, rad/s and their rates): ṗ = ṗ_ff + K·e at velocity level,
+        ẍ = ẍ_d + K_d(ẋ_d − J q̇) + K_p e − J̇ q̇ at acceleration level. None is zero; a
+        target set without them has none (a teleoperation loop streams them with every
+        target). A compiled twin gets the target straight away, nothing else."""
         self._set_reference(target)
         streamed = velocity is not None or acceleration is not None
         push = self._push_target  # the one compiled twin's setters, bound to the task
@@ -266,11 +279,11 @@ class Task(abc.ABC):
         raise TypeError(f"task {self.name!r} ({type(self).__name__}) has no target")
 
     def _stream_vector(self, x: Any, name: str, finite: bool = True) -> Array | None:
-        """A streamed velocity or acceleration: full_dim numbers, copied; their
+        """A streamed velocity or acceleration: reference_dim numbers, copied; their
         finiteness checked here unless a compiled twin does (``finite=False``)."""
         if x is None:
             return None
-        full = self.full_dim
+        full = self.reference_dim
         if x.__class__ is not np.ndarray or x.dtype is not _F64 or x.shape != (full,):
             from ..checks import vector
 

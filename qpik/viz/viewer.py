@@ -264,19 +264,29 @@ class Viewer:
                         self._obstacle_nodes.append(o.name)
             self._draw_collisions(self.robot.home, 0.0)
 
-    def set_carried(self, bodies: Sequence[Any]) -> None:
-        """Draw these :class:`qpik.obstacle.Carried` bodies, each where its frame carries
-        it at every displayed configuration."""
+    def set_carried(self, bodies: Sequence[Any], grasps: dict[str, Any] | None = None) -> None:
+        """Draw these :class:`qpik.obstacle.Carried` bodies, each where its carrier puts it
+        at every displayed configuration: its frame, or the object pose that its grasp's
+        fingertips fit (``grasps``: the grasp tasks by name)."""
         with self._io:
             self.vis["qpik/carried"].delete()
-            self._carried = [(o, self.robot.frame_id(o.frame)) for o in bodies]
+            self._carried = [(o, self.robot.frame_id(o.frame) if o.frame else
+                              (grasps or {})[o.task]) for o in bodies]
             for o, _ in self._carried:
                 _draw_obstacle(self.vis["qpik/carried"][o.name], o)
 
     def _draw_carried(self, data: pin.Data) -> None:
-        for o, fid in self._carried:
-            self.vis["qpik/carried"][o.name].set_transform(
-                o.placement_on(data.oMf[fid]).homogeneous)
+        from ..tasks.grasp import rigid_fit
+
+        for o, carrier in self._carried:
+            if isinstance(carrier, int):
+                pose = data.oMf[carrier]
+            elif carrier.contacts is None:  # (its contacts come with the first solve)
+                continue
+            else:
+                pose = rigid_fit(carrier.contacts,
+                                 np.array([data.oMf[f].translation for f in carrier.fids]))
+            self.vis["qpik/carried"][o.name].set_transform(o.placement_on(pose).homogeneous)
 
     def _draw_collisions(self, q: np.ndarray, t: float) -> None:
         if not self._collisions:
