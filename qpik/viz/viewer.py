@@ -26,6 +26,7 @@ import pinocchio as pin
 
 from ..geometry import geometry_model
 from ..robot import Robot
+from ..tasks.grasp import rigid_fit
 from .camera import View, frame_robot
 from .server import MeshcatServer, reconnect
 
@@ -126,7 +127,8 @@ class Viewer:
         self._last_record = -1.0
         self._collisions: list[Any] = []
         self._obstacle_nodes: list[str] = []
-        self._carried: list[tuple[Any, int]] = []
+        # (body, its frame's id or its GraspTask)
+        self._carried: list[tuple[Any, Any]] = []
         self._collision_data = robot.model.createData()  # the display thread's own
         if overlays:
             self._init_overlays()
@@ -276,8 +278,6 @@ class Viewer:
                 _draw_obstacle(self.vis["qpik/carried"][o.name], o)
 
     def _draw_carried(self, data: pin.Data) -> None:
-        from ..tasks.grasp import rigid_fit
-
         for o, carrier in self._carried:
             if isinstance(carrier, int):
                 pose = data.oMf[carrier]
