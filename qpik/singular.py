@@ -105,6 +105,21 @@ def curved_damping(A_c: Array, r_c: Array, omega: float, h: float, rank_tol: flo
     return omega * beta * rho if beta > 0.0 else 0.0
 
 
+def room_share(x: Array, x_new: Array, lo: Array, up: Array) -> Array:
+    """Per joint, the share of a level's step δ = x_new − x̄ that the bounds leave it,
+    min(1, room/|δ|), the room measured from x̄ toward δ's side (1 where δ = 0).
+
+    The step damping reads the level's rows with each joint's column scaled by its share
+    (:meth:`qpik.subspace.LevelSolver.least_squares`): a joint held at its limit no
+    longer counts, and the singularity of the joints left free shows. The share is
+    continuous in x̄, x_new and the bounds, so the damping is too."""
+    delta = x_new - x
+    with np.errstate(invalid="ignore", divide="ignore"):  # inf room: share 1
+        room = np.maximum(np.where(delta > 0.0, up - x, x - lo), 0.0)
+        share = np.minimum(room / np.abs(delta), 1.0)
+    return np.where(delta == 0.0, 1.0, share)
+
+
 def in_stop_band(s_min: float, fro: float) -> bool:
     """Whether a level's smallest kept σ is below 2σ_stop, where the stop ramp acts
     (status "singular" whatever the damping)."""

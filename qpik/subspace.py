@@ -31,7 +31,7 @@ import scipy.linalg
 from .backends import SolverChain, available_solvers
 from .checks import Array, fast_clip
 from .errors import SolverError
-from .singular import GAMMA_SKIP, curved_damping, in_stop_band, step_freeze, stop_ramp
+from .singular import GAMMA_SKIP, curved_damping, in_stop_band, room_share, step_freeze, stop_ramp
 
 #: Exact active-set backends that take over a QP when the chosen backend fails on it.
 RECOVERY_SOLVERS = ("daqp", "quadprog")
@@ -124,6 +124,8 @@ class Unconstrained:
     damped: bool = False
     r_norm: float = 0.0
     sigma_min: float = float("inf")
+    #: ρ of :func:`qpik.singular.curved_damping` that the step paid.
+    rho: float = 0.0
 
 
 class SubspaceQP:
@@ -235,7 +237,7 @@ class LevelSolver:
         self.step_damping = step_damping
 
     def unconstrained(self, J: Array, p: Array, x: Array, Z: Array,
-                      curved: Curved = None) -> Unconstrained:
+                      curved: Curved = None, rho_min: float = 0.0) -> Unconstrained:
         """The level's step without bounds (see :class:`Unconstrained`).
 
         With step damping (h > 0) the level is the damped least-squares problem
@@ -243,7 +245,9 @@ class LevelSolver:
         the rows it reads, None: every row at weight 1), with and without active bounds
         alike: near a singularity of those rows the level then prices joint speed against
         task speed instead of chasing a little residual at full speed, and where no
-        feasible direction reduces its residual it asks for no motion; elsewhere ρ = 0."""
+        feasible direction reduces its residual it asks for no motion; elsewhere ρ = 0.
+        ``rho_min``: a ρ the caller found for the joints the bounds leave free
+        (:meth:`least_squares`); the larger of the two is paid."""
         A = J @ Z
         dec = decompose(A, self.rank_tol)
         rank = dec.rank
@@ -254,7 +258,8 @@ class LevelSolver:
         mu = self.tikhonov if self.tikhonov > 0 else self.regularization * dec.fro2
         r = p - J @ x
         r_norm = float(np.sqrt(r @ r))
-        rho = curved_damping(*curved_part(A, r, curved), self.step_damping, self.rank_tol)
+        rho = max(rho_min, curved_damping(*curved_part(A, r, curved), self.step_damping,
+                                          self.rank_tol))
         # ρ on every direction, the null space's too: where bounds couple the two, a
         # joint motion costs the same whichever part of Z it comes from.
         h = np.full(d, (self.tikhonov if self.tikhonov > 0 else NULL_WEIGHT * dec.fro2) + rho)
@@ -271,7 +276,7 @@ class LevelSolver:
         if self.tikhonov > 0:  # BᵀWB = I: the damping pulls x̄ + B c toward 0
             g += self.tikhonov * (B.T @ (self.Wm @ x))
         return Unconstrained(x - B @ (g / h), B[:, rank:], (B, h, g), damped, r_norm,
-                             float(s[-1]))
+                             float(s[-1]), rho)
 
     def least_squares(self, J: Array, p: Array, x: Array, Z: Array, lo: Array,
                       up: Array, sigma_gap: float = float("inf"), curved: Curved = None
@@ -291,6 +296,19 @@ class LevelSolver:
         if self.qp.shortcut(step.x, lo, up):
             return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
                         sigma_gap=gap)
+        if self.step_damping > 0 and self.tikhonov == 0:
+            # The step leaves the bounds: where the joints they leave free are near a
+            # singularity that the whole level's rows hide (an arm whose shoulder sits at
+            # its limit, its elbow stretched), damp for those (qpik.singular.room_share).
+            share = room_share(x, step.x, lo, up)
+            rho = curved_damping(*curved_part(J @ (share[:, None] * Z), p - J @ x, curved),
+                                 self.step_damping, self.rank_tol)
+            if rho > step.rho:
+                step = self.unconstrained(J, p, x, Z, curved, rho)
+                status = "singular"
+                if self.qp.shortcut(step.x, lo, up):
+                    return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
+                                sigma_gap=gap)
         B, h, g = step.qp
         try:
             c, name = self.qp.solve(np.diag(h), g, B, x, lo, up)

@@ -12,7 +12,7 @@ from conftest import ALL_ROBOTS, robot
 import qpik
 from qpik.controller import Controller
 from qpik.progress import STALL_PROGRESS, STALL_WINDOW, StallMonitor
-from qpik.singular import bound_gap, freeze, request_gain
+from qpik.singular import bound_gap, freeze, request_gain, room_share
 from qpik.tasks import PositionTask, PostureTask
 
 
@@ -63,9 +63,7 @@ def assert_settled(r, qd, dist, limit=1e-2):
 #: A target beyond reach exists for a fixed base only (a mobile or free base goes there).
 FIXED = [n for n in ALL_ROBOTS if robot(n).base == "fixed"]
 #: Each robot's far-target seed, fixed per robot (it was the robot's index in ALL_ROBOTS:
-#: a robot added to robots/ moved every other's case). Open: planar3r's target of seed 5
-#: puts joint 0 at its limit, and joints 1 and 2 then chatter across their stretched
-#: singularity (the step damping reads the Jacobian of every joint, not of the free ones).
+#: a robot added to robots/ moved every other's case).
 SEED = {n: i for i, n in enumerate(["baxter", "kinova", "panda", "planar2r", "planar3r",
                                      "polar", "srs7", "talos", "tiago", "ur5", "allegro"])}
 
@@ -95,11 +93,31 @@ def test_the_issue_case_settles_on_both_engines(method, posture, engine):
     assert status[-1] == "stalled"
 
 
-@pytest.mark.parametrize("name", FIXED)
-def test_engines_agree_near_the_stretched_arm(name):
-    """The damped, frozen and blended steps of both engines, from a nearly settled pose."""
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_shoulder_at_its_limit_leaves_a_stretched_arm_that_settles(method, engine):
+    """planar3r toward seed 5's target: joint 0 runs into its limit at π, and joints 1
+    and 2, a two-link arm of their own, stretch toward the target. The whole Jacobian is
+    well conditioned (σ_min 0.59), that of the free joints is not (σ_min 1e-3): damped
+    for the whole Jacobian alone, joints 1 and 2 flipped between ±v_max at every step
+    of the last second, 999 times each, at 1.25 m from the target
+    (qpik.singular.room_share)."""
+    r = robot("planar3r")
+    target, mask = far_target(r, seed=5)
+    qd, dist, status, c, hand = drive(r, target, mask, method, False, engine)
+    assert_settled(r, qd, dist, limit=1e-3)
+    # at rest where the free two-link arm (unit links from the elbow at (-1, 0), joint 0
+    # at π) is stretched toward the target: 2 m short of it
+    assert dist[-1] == pytest.approx(np.hypot(target[0] + 1.0, target[1]) - 2.0, abs=1e-3)
+    assert status[-1] == "stalled" and hand.name in c.last.stalled
+
+
+@pytest.mark.parametrize(("name", "seed"), [(n, SEED[n]) for n in FIXED] + [("planar3r", 5)])
+def test_engines_agree_near_the_stretched_arm(name, seed):
+    """The damped, frozen and blended steps of both engines, from a nearly settled pose
+    (planar3r's seed 5: its shoulder at the limit, the free joints' damping)."""
     r = robot(name)
-    target, mask = far_target(r, seed=SEED[name])
+    target, mask = far_target(r, seed=seed)
     for method in ("qp", "nullspace"):
         ref = Controller(r, 1e-3, method=method, engine="reference")
         comp = Controller(r, 1e-3, method=method, engine="compiled")
@@ -144,6 +162,20 @@ def test_request_gain_is_the_damped_least_squares_inverse():
     for si in np.linspace(1e-4, s0 * (1 - 1e-9), 50):
         k = request_gain(np.array([3.0, si]), r_norm, h, si ** 2 + 9.0)[1]
         assert h * r_norm * k / (2 * si) <= 0.5 + 1e-12 and si * k <= 1.0 + 1e-12
+
+
+def test_room_share_is_the_share_of_the_step_the_bounds_leave():
+    lo, up = np.array([-1.0, -1.0, -1.0, -np.inf, -1.0]), np.array([1.0, 1.0, 0.0, np.inf, 1.0])
+    x = np.array([0.0, 0.5, 0.0, 0.0, 0.2])
+    x_new = np.array([0.5, 1.5, 0.3, 7.0, 0.2])
+    # inside; half of the way past the bound; at a bound and pushed into it; no bound;
+    # no motion asked
+    np.testing.assert_array_equal(room_share(x, x_new, lo, up), [1.0, 0.5, 0.0, 1.0, 1.0])
+    # pushed away from the bound it sits at: the room on the other side counts
+    assert room_share(np.array([1.0]), np.array([-3.0]), np.array([-1.0]),
+                      np.array([1.0]))[0] == 0.5
+    assert room_share(np.array([1.0]), np.array([0.0]), np.array([-1.0]),
+                      np.array([1.0]))[0] == 1.0
 
 
 def test_freeze_and_bound_gap():

@@ -47,6 +47,23 @@ inline bool in_stop_band(double s_min, double fro2) {
 // ramp does not act, and only its curved rows' damping (CurvedDamping) is left to decide.
 inline double ls_floor(double h) { return h > 0.0 ? 2.0 * STOP_RATIO : 0.0; }
 
+// Per joint, the share min(1, room/|δ|) of a level's step δ = x_new − x̄ that the bounds
+// leave it, the room measured from x̄ toward δ's side; 1 where δ = 0 (twin of
+// singular.room_share).
+template <class V>
+void room_share(const V& x, const V& x_new, const V& lo, const V& up, V& share) {
+  share.resize(x.size());
+  for (Eigen::Index i = 0; i < x.size(); ++i) {
+    const double delta = x_new[i] - x[i];
+    if (delta == 0.0) {
+      share[i] = 1.0;
+      continue;
+    }
+    const double room = std::max(delta > 0.0 ? up[i] - x[i] : x[i] - lo[i], 0.0);
+    share[i] = std::min(room / std::abs(delta), 1.0);  // inf room: 1
+  }
+}
+
 // gain_i = ramp(σᵢ)·σᵢ/(σᵢ² + lam2): a least-squares level's step in the stop band.
 template <class S, class G>
 void ramped_gain(const S& s, double lam2, double fro2, G& gain) {

@@ -505,7 +505,8 @@ double CurvedDamping::compute(const Mat& A, const Vec& r, const std::vector<int>
 
 bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z,
                                 Vec& x_new, Mat& Znext, bool z_diag,
-                                const std::vector<int>* curved, double omega) {
+                                const std::vector<int>* curved, double omega,
+                                double rho_min) {
   mul_right(J, Z, z_diag, A_);
   r_ = p;
   r_.noalias() -= J * x;
@@ -514,7 +515,7 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   // rows (CurvedDamping) on every direction, 0 away from their singularities
   // (subspace.LevelSolver.unconstrained); "damped" (status singular) where it acts.
   alg_.compute(A_, rank_tol_, 0.0, ls_floor(h_));
-  rho_ = curved_.compute(A_, r_, curved, omega, h_, rank_tol_, alg_);
+  rho_ = std::max(rho_min, curved_.compute(A_, r_, curved, omega, h_, rank_tol_, alg_));
   damped_ = false;
   if (alg_.rank() == 0) {
     x_new = x;
@@ -551,6 +552,16 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   return true;
 }
 
+double LevelSolver::free_damping_(const Mat& J, const Vec& x, const Mat& Z, const Vec& lo,
+                                  const Vec& up, const std::vector<int>* curved,
+                                  double omega) {
+  room_share(x, xn_, lo, up, share_);
+  SZ_.noalias() = share_.asDiagonal() * Z;
+  A_free_.noalias() = J * SZ_;
+  if (!curved) alg_free_.compute(A_free_, rank_tol_, 0.0, ls_floor(h_));
+  return free_curved_.compute(A_free_, r_, curved, omega, h_, rank_tol_, alg_free_);
+}
+
 double LevelSolver::freeze_(const Gaps* gaps, double request_norm, const Mat& Z,
                             const Vec& x, const Vec& lo, const Vec& up) {
   if (!(h_ > 0) || gaps == nullptr || gaps->empty() || !(request_norm > 0)) return 1.0;
@@ -572,12 +583,25 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     out.solver = "none";
     return out;
   }
-  if (qp_.inside(xn_, lo, up)) {
+  const auto closed_form = [&]() {  // x̄ + γ(x_new − x̄) where x_new is inside the bounds
+    if (!qp_.inside(xn_, lo, up)) return false;
     if (gamma == 1.0)
       x = xn_;
     else
       x += gamma * (xn_ - x);
-    return out;
+    return true;
+  };
+  if (closed_form()) return out;
+  if (h_ > 0) {
+    // The step leaves the bounds: where the joints they leave free are near a
+    // singularity that the whole level's rows hide (a shoulder at its limit, the elbow
+    // stretched), damp for those (singular.room_share).
+    const double rho = free_damping_(J, x, Z, lo, up, curved, omega);
+    if (rho > rho_) {
+      unconstrained(J, p, x, Z, xn_, Znext, z_diag, curved, omega, rho);
+      out.status = Status::singular;
+      if (closed_form()) return out;
+    }
   }
   const int d = static_cast<int>(Z.cols());
   const int rank = alg_.rank();

@@ -296,9 +296,11 @@ class LevelSolver {
   // says whether the request was damped, r_norm() is ‖ṗ − J x̄‖ and algebra() holds A's.
   // `curved`: the level's rows whose step damping acts (CurvedDamping; nullptr: all),
   // `omega` their largest weight.
+  // `rho_min`: a ρ found for the joints the bounds leave free (least_squares); the
+  // larger of the two is paid.
   bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
                      Mat& Znext, bool z_diag = false, const std::vector<int>* curved = nullptr,
-                     double omega = 1.0);
+                     double omega = 1.0, double rho_min = 0.0);
   bool damped() const { return damped_; }
   double r_norm() const { return r_norm_; }
   LevelAlgebra& algebra() { return alg_; }
@@ -326,6 +328,10 @@ class LevelSolver {
                      double gamma);
   double freeze_(const Gaps* gaps, double request_norm, const Mat& Z, const Vec& x,
                  const Vec& lo, const Vec& up);
+  // ρ of the level's rows with each joint's column scaled by its room_share (the step
+  // x̄ → xn_ leaves the bounds), twin of the check in subspace.LevelSolver.least_squares.
+  double free_damping_(const Mat& J, const Vec& x, const Mat& Z, const Vec& lo,
+                       const Vec& up, const std::vector<int>* curved, double omega);
   int n_;
   Mat Wm_;
   double regularization_, rank_tol_, tikhonov_, h_;
@@ -333,7 +339,8 @@ class LevelSolver {
   double r_norm_ = 0.0, rho_ = 0.0;
   SubspaceQP qp_;
   LevelAlgebra alg_;
-  CurvedDamping curved_;
+  CurvedDamping curved_, free_curved_;
+  LevelAlgebra alg_free_;
   BoundGap bound_gap_;
   // The inequality stage's QP, one set of buffers per (d, higher rows, own rows).
   struct InequalityWork {
@@ -343,8 +350,8 @@ class LevelSolver {
   };
   InequalityWork& inequality_work_(int d, int mh, int m);
   std::map<std::tuple<int, int, int>, std::unique_ptr<InequalityWork>> ineq_work_;
-  Vec r_, w_, y_, c_, xn_, g_, Wx_, gain_;
-  Mat A_, Q_, H_, B_, Bt_;
+  Vec r_, w_, y_, c_, xn_, g_, Wx_, gain_, share_;
+  Mat A_, Q_, H_, B_, Bt_, SZ_, A_free_;
 };
 
 bool inside(const Vec& x, const Vec& lo, const Vec& up);
