@@ -137,11 +137,13 @@ def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_mov
         page.fill("#obs-x", "0.3")
         page.wait_for_function("() => Math.abs(qpikDashboard.last.obstacle_offset[0] - 0.3)"
                                " < 1e-9", timeout=60000)
-        seen = []
-        for _ in range(20):  # 20 telemetry messages after the move
-            wait_messages(page, 1)
-            seen.append(page.evaluate("() => qpikDashboard.last.min_distance"))
-        assert min(seen) >= 0.02 - 1e-6, seen
+        # the distance plot's samples after the move (read in one call: each round trip
+        # waits for a frame of software WebGL, ~4 s here under load)
+        t_move = state(page, "t")
+        after = f"qpikDashboard.series.dist.filter((d, i) => qpikDashboard.series.t[i] > {t_move})"
+        page.wait_for_function(f"() => {after}.length >= 20", timeout=60000)
+        seen = page.evaluate(f"() => {after}")
+        assert None not in seen and min(seen) >= 0.02 - 1e-6, seen
         assert page.inner_text("#closest-pair").count("–") == 1
         page.evaluate("() => qpikDashboard.send({cmd: 'set_method', value: 'nullspace'})")
         page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)

@@ -92,6 +92,8 @@
     scales: { x: { time: false }, mm: {}, pct: { range: [0, 100] } },
     axes: [{ size: 28 }, { scale: "mm", size: 48 }, { scale: "pct", side: 1, size: 36 }],
     legend: { show: true, live: false } }), [t, plantErr, plantTau], $("plot-plant")) : null;
+  // what the plots hold, for a page's reader (the browser tests read it in one call)
+  state.series = { t, qdot, err, manip, sigma, dist, dS, plantErr, plantTau };
   if (cfg.plant) $("plant-mode").textContent = cfg.plant;
   else $("panel-plant").hidden = true;
 
