@@ -141,9 +141,10 @@ class LiveRun:
         m = self.monitor
         # a robot without an elbow (the planar arms) has no swivel angle to show
         elbow = (f"elbow angle {np.degrees(m.swivel()):6.1f} deg  " if m._swivel_fids else "")
+        drift = f"hand drift {m.last_pos_drift:.1e} m  " if m.poses else ""
         us = np.median(self.solve_us[-500:]) if self.solve_us else float("nan")
-        sys.stdout.write(f"\rstep {m.steps:7d}  t {self.controller.time:7.2f} s  hand drift "
-                         f"{m.last_pos_drift:.1e} m  {elbow}solve {us:6.1f} µs  ")
+        sys.stdout.write(f"\rstep {m.steps:7d}  t {self.controller.time:7.2f} s  {drift}"
+                         f"{elbow}solve {us:6.1f} µs  ")
         sys.stdout.flush()
 
     def metrics(self) -> dict[str, Any]:
@@ -361,11 +362,10 @@ def run_live(scenario: Scenario, steps: int | None = None, viz: bool = True,
     if json_out or not viz:
         print(json.dumps(metrics))
     else:
-        from .cli.scenario import format_residuals
+        from .cli.scenario import format_residuals, motion_summary
 
-        print(f"{metrics['steps']} steps: hand drift max {metrics['ee_position_drift_max_m']:.2g}"
-              f" m, elbow travel {metrics['elbow_travel_m']:.3f} m, joint-limit violations "
-              f"{metrics['joint_limit_violations']}, statuses {metrics['status_counts']}, "
+        print(f"{metrics['steps']} steps: {motion_summary(metrics)}, statuses "
+              f"{metrics['status_counts']}, "
               "level residuals median / max: "
               f"{format_residuals(metrics['level_residuals'], scenario.level_names)}",
               flush=True)

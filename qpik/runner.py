@@ -20,6 +20,7 @@ from .robot import Robot
 from .taskfile import Scenario
 from .tasks import SwivelTask
 from .tasks.base import Task
+from .tasks.closure import ClosureTask
 from .tasks.elbow import _reference, swivel_angle
 from .tasks.frame import ContactTask, _FrameTask
 
@@ -54,7 +55,12 @@ class Monitor:
         self.robot = controller.robot
         self.record = record
         self.log = RunLog()
-        self.poses = [t for t in controller.levels[0] if isinstance(t, _FrameTask)]
+        # the frames the top level holds: the first level with a task of the user's (a
+        # closed mechanism's loop closures form a level above every task)
+        top = next((lv for lv in controller.levels
+                    if any(not isinstance(t, ClosureTask) for t in lv)), [])
+        self.poses = [t for t in top
+                      if isinstance(t, _FrameTask) and not isinstance(t, ClosureTask)]
         self.pos_drift = 0.0
         self.rot_drift = 0.0
         self.last_pos_drift = 0.0
@@ -210,9 +216,12 @@ class Monitor:
             "engine": c.engine,
             "dt": c.dt,
             "steps": self.steps,
-            "ee_position_drift_max_m": self.pos_drift,
-            "ee_orientation_drift_max_rad": self.rot_drift,
-            "elbow_travel_m": self.elbow_travel,
+            # None where there is nothing to measure: no frame task at level 0 (a hand
+            # whose level 0 holds a grasp's shape), no elbow
+            "held_frames": [t.name for t in self.poses],
+            "ee_position_drift_max_m": self.pos_drift if self.poses else None,
+            "ee_orientation_drift_max_rad": self.rot_drift if self.poses else None,
+            "elbow_travel_m": self.elbow_travel if self.robot.elbow else None,
             "joint_limit_violations": self.violations,
             "status_counts": dict(self.status),
             "final_status": self.last_status,

@@ -212,7 +212,24 @@ def test_every_robot_has_a_demo(name):
     m = run_scenario(sc, steps=1500, record=False).metrics
     assert m["joint_limit_violations"] == 0 and m["warnings"] == []
     assert m["status_counts"] == {"optimal": 1500}
-    assert m["ee_position_drift_max_m"] < 1e-4
+    if m["held_frames"]:
+        assert m["ee_position_drift_max_m"] < 1e-4
+    else:  # no frame at the top level (TIAGo's base speed, the hand's grasp shape)
+        assert m["ee_position_drift_max_m"] is None
+        assert m["level_residuals"][0]["max"] < 1e-9
+
+
+def test_a_run_reports_only_what_it_has(tmp_path):
+    """The Allegro hand's run has no level-0 frame and no elbow: the report says neither
+    (it printed 'hand drift max 0 m' and 'elbow travel 0.000 m'); Baxter's box names the
+    level-0 frame it measures, the grasp."""
+    hand = cli("run", "allegro_ball", "--steps", "20")
+    assert hand.returncode == 0, hand.stderr
+    assert "drift" not in hand.stdout and "elbow" not in hand.stdout
+    assert "joint-limit violations 0" in hand.stdout
+    box = json.loads(cli("run", "baxter_box", "--steps", "20", "--json").stdout)
+    assert box["held_frames"] == ["grasp"] and box["ee_position_drift_max_m"] < 1e-6
+    assert box["elbow_travel_m"] > 0
 
 
 def test_did_you_mean_a_robot():

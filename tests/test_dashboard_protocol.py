@@ -174,3 +174,21 @@ def test_servers_accept_only_their_own_pages():
     finally:
         mc.stop()
         dash.stop()
+
+
+def test_a_run_without_a_top_level_frame_sends_no_hand_drift():
+    """The Allegro hand's top level holds the grasp's shape, not a frame: the page gets
+    no hand drift (it showed 0 m, a drift nobody measured); the srs7's held hand gets its."""
+    from qpik.dashboard.session import DashboardSession
+    from qpik.demo import LiveRun, demo_scenario
+
+    for name, held in (("allegro", False), ("srs7", True)):
+        live = LiveRun(demo_scenario(name), None, realtime=False)
+        for _ in range(5):
+            live.step()
+        session = DashboardSession(live)
+        session.snapshot(force=True)
+        snap = session._snap
+        assert (snap["hand_drift_max_m"] is not None) == held, name
+        if held:
+            assert 0 <= snap["hand_drift_max_m"] < 1e-6

@@ -39,7 +39,13 @@ def test_shipped_file_validates_and_runs(path):
     rep = run_scenario(s, steps=200)
     m = rep.metrics
     assert m["steps"] == 200 and m["joint_limit_violations"] == 0
-    assert m["ee_position_drift_max_m"] < 1e-5
+    if m["held_frames"]:  # the frame tasks at level 0 hold (None where there are none)
+        # at dt 10 ms the mechanisms' effectors lag their circles by 1.6e-5-6.3e-5 m: the
+        # integrated step cuts the curve's chord, O(a·dt²), and the gain (30) closes k·dt
+        # of the error per step (a·dt/(2k) = 5.9e-5 m for the Delta's circle)
+        assert m["ee_position_drift_max_m"] < (1e-4 if s.dt >= 1e-2 else 1e-5)
+    else:
+        assert m["ee_position_drift_max_m"] is None
     assert set(m["status_counts"]) <= {"optimal", "scaled", "least_squares"}
 
 

@@ -218,7 +218,7 @@
     $("status").textContent = m.status;
     $("alpha").textContent = fmt(m.alpha, 3);
     $("solve-us").textContent = `${fmt(m.solve_us, 1)} µs`;
-    $("drift").textContent = `${sci(m.hand_drift_m)} m`;
+    $("drift").textContent = m.hand_drift_m === null ? "–" : `${sci(m.hand_drift_m)} m`;
     $("elbow").textContent = m.elbow ? m.elbow.map((v) => v.toFixed(3)).join(", ") : "–";
     $("swivel").textContent = m.swivel_deg === null ? "–" : `${fmt(m.swivel_deg, 1)}°`;
     if ($("solver").value !== m.solver && document.activeElement !== $("solver")) $("solver").value = m.solver;

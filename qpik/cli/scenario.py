@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -36,10 +37,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"{scenario.path}: {scenario.description}")
         print(f"  {m['steps']} steps of {m['dt'] * 1e3:g} ms, method {m['method']}, "
               f"solver {m['solver']}, engine {m['engine']}")
-        print(f"  hand drift max {m['ee_position_drift_max_m']:.3g} m, "
-              f"{m['ee_orientation_drift_max_rad']:.3g} rad")
-        print(f"  elbow travel {m['elbow_travel_m']:.3f} m; joint-limit violations "
-              f"{m['joint_limit_violations']}")
+        print(f"  {motion_summary(m)}")
         print(f"  statuses {m['status_counts']}, final {m['final_status']}")
         print(f"  final errors: {format_errors(m['final_errors'])}")
         print("  level residuals ‖J qdot − ṗ‖ over the run, median / max: "
@@ -51,6 +49,21 @@ def _run(args: argparse.Namespace) -> int:
         if args.plot:
             print(f"  wrote {args.plot}")
     return 0
+
+
+def motion_summary(m: dict[str, Any]) -> str:
+    """The run's drift of its level-0 frames, its elbow's travel and its limit violations,
+    each only where the run has it (a hand holding a grasp's shape has no level-0 frame
+    and no elbow)."""
+    parts = []
+    if m["held_frames"]:
+        parts.append(f"level-0 frame drift max ({', '.join(m['held_frames'])}) "
+                     f"{m['ee_position_drift_max_m']:.3g} m, "
+                     f"{m['ee_orientation_drift_max_rad']:.3g} rad")
+    if m["elbow_travel_m"] is not None:
+        parts.append(f"elbow travel {m['elbow_travel_m']:.3f} m")
+    parts.append(f"joint-limit violations {m['joint_limit_violations']}")
+    return "; ".join(parts)
 
 
 def format_residuals(residuals: list[dict[str, float]], names: list[str]) -> str:

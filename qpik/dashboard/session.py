@@ -161,7 +161,9 @@ class DashboardSession:
             # the limited joints' positions, for the bars (config's bar_names)
             "q_bars": live.q[r.tangent_index[r.limited]].tolist(),
             "residuals": list(sol.residuals) if sol else [],
-            "hand_drift_m": mon.last_pos_drift, "hand_drift_max_m": mon.pos_drift,
+            # None where the top level holds no frame task (the hand's grasp shape)
+            "hand_drift_m": mon.last_pos_drift if mon.poses else None,
+            "hand_drift_max_m": mon.pos_drift if mon.poses else None,
             "elbow": elbow, "swivel_deg": math.degrees(mon.swivel()) if mon._swivel_fids
             else None, "_J0": J0, "epoch": self.epoch,
             # the 3-D view's server: "ok", "restarting" or "lost" (qpik.viz.Viewer._revive)
