@@ -65,6 +65,10 @@ def analyze(J: Any, tol: float = DEFAULT_TOL) -> JacobianAnalysis:
         raise ResultOverflowError(f"analyze: J's manipulability (the product of its "
                                   f"singular values, the largest {s[0]:.3g}) overflows "
                                   "float64; scale J down")
+    det = None
+    if m == n:
+        with np.errstate(divide="ignore", under="ignore"):  # tiny entries: it underflows to 0
+            det = float(np.linalg.det(J))
     if rank == min(m, n) and s.size:
         cond = float(s[0] / s[-1])
     else:
@@ -74,7 +78,7 @@ def analyze(J: Any, tol: float = DEFAULT_TOL) -> JacobianAnalysis:
         singular_values=s,
         manipulability=manip,
         condition_number=cond,
-        det=float(np.linalg.det(J)) if m == n else None,
+        det=det,
         blocked_directions=U[:, rank:],
         range_space=U[:, :rank],
         null_space=Vt[rank:].T,

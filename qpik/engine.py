@@ -91,11 +91,11 @@ def compiled_robot(robot: Robot) -> Any:
     twin = getattr(robot, "_twin", None)
     if twin is not None:
         return twin
-    if robot.urdf_xml is None:
-        raise EngineError(f"robot {robot.name!r} was not built from a URDF, which the "
-                          "compiled step loads its model from")
-    twin = core().Robot(robot.urdf_xml, robot.base, list(robot.locked_joints),
-                        [float(v) for v in robot.locked_joints.values()])
+    if robot.urdf_xml is None:  # an MJCF model: the compiled step copies Pinocchio's
+        twin = core().Robot.from_model(robot.model, robot.base)
+    else:
+        twin = core().Robot(robot.urdf_xml, robot.base, list(robot.locked_joints),
+                            [float(v) for v in robot.locked_joints.values()])
     mismatch = []
     if twin.nq != robot.nq or twin.nv != robot.nv:
         mismatch.append(f"sizes {twin.nq}/{twin.nv} vs {robot.nq}/{robot.nv}")
@@ -161,11 +161,12 @@ def why_not(config: StepConfig) -> str | None:
         reason = task_reason(task)
         if reason:
             return reason
+    if config.collisions and config.robot.urdf_xml is None:
+        return (f"robot {config.robot.name!r} was not built from a URDF, from which the "
+                "compiled collision model loads its geometry")
     if not config.closed_form:
         return ("closed_form=False sends every step through a QP backend of the "
                 "reference engine (a check of its QP path)")
-    if config.robot.urdf_xml is None:
-        return f"robot {config.robot.name!r} was not built from a URDF"
     try:
         core()
     except EngineError as exc:

@@ -712,7 +712,7 @@ def _load_mjcf(path: Path, overrides: dict[str, Any]) -> Robot:
     """A MuJoCo MJCF model through Pinocchio's parser: its ``<equality>`` connect and weld
     as point and frame closures (each between two frames added at the anchor, on the
     two bodies' joints), its actuators' joints as ``actuated``. Kinematics only: no
-    collision model, the reference engine (the compiled step loads URDFs)."""
+    collision model (the compiled step copies the model: qpik.engine.compiled_robot)."""
     import xml.etree.ElementTree as ET
 
     from .closure import Closure, closure_rows

@@ -59,8 +59,7 @@ class Monitor:
         # closed mechanism's loop closures form a level above every task)
         top = next((lv for lv in controller.levels
                     if any(not isinstance(t, ClosureTask) for t in lv)), [])
-        self.poses = [t for t in top
-                      if isinstance(t, _FrameTask) and not isinstance(t, ClosureTask)]
+        self.poses = [t for t in top if isinstance(t, _FrameTask)]
         self.pos_drift = 0.0
         self.rot_drift = 0.0
         self.last_pos_drift = 0.0

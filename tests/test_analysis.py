@@ -34,5 +34,7 @@ def test_rank_nullity_and_subspaces(J):
     assert a.rank == np.linalg.matrix_rank(J, tol=a.tolerance)
     if m <= n:
         # sqrt(det(J Jᵀ)): compare squares, det itself is only accurate to eps·‖J‖^(2m).
-        np.testing.assert_allclose(a.manipulability**2, np.linalg.det(J @ J.T),
+        with np.errstate(divide="ignore"):  # entries near 1e-275 underflow in det's LU
+            det = np.linalg.det(J @ J.T)
+        np.testing.assert_allclose(a.manipulability**2, det,
                                    atol=1e-10 * (scale * n) ** (2 * m), rtol=1e-8)

@@ -65,24 +65,31 @@ def test_a_connect_is_a_point_closure_and_the_motor_is_the_actuators_joint(tmp_p
         q = res.q
 
 
-def test_the_loop_runs_closed_on_the_reference_engine(tmp_path):
-    """The compiled step loads URDFs: an MJCF robot runs on the reference engine, which
-    says why; its crank turns as asked with the loop closed. (The connect's third row is
+def test_the_loop_runs_closed_on_both_engines_in_lockstep(tmp_path):
+    """An MJCF robot runs compiled (the compiled step copies Pinocchio's model, frames
+    added for the closures included), equal to the reference engine within 1e-9 at every
+    step; its crank turns as asked with the loop closed. (The connect's third row is
     identically zero on a planar mechanism: the closure level's status reads "singular"
     for that dependent row, see the issue note.)"""
     r = load(tmp_path, fourbar_mjcf(), end_effector="pin_a", curvature=0.3)
-    c = qpik.Controller(r, 1e-2)
-    assert r.curvature == c.curvature == 0.3  # (an override, as a manifest's key)
+    ref = qpik.Controller(r, 1e-2, engine="reference")
+    comp = qpik.Controller(r, 1e-2, engine="compiled")
+    assert r.curvature == ref.curvature == 0.3  # (an override, as a manifest's key)
     J = np.zeros((1, r.nv))
     J[0, 0] = 1.0
-    c.add_task(LinearTask(J, [0.5]), 0)
+    for c in (ref, comp):
+        c.add_task(LinearTask(J, [0.5]), 0)
     q = r.home.copy()
     for _ in range(100):
-        q = c.step(q)
-        assert c.last.level_status[1] == "optimal" and c.last.qdot[0] == pytest.approx(0.5)
+        q_ref, q = ref.step(q), comp.step(q)
+        a, b = ref.last, comp.last
+        np.testing.assert_allclose(b.qdot, a.qdot, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-9)
+        assert a.level_status == b.level_status
+        assert a.level_status[1] == "optimal" and a.qdot[0] == pytest.approx(0.5)
         assert np.abs(r.closure_residual(q)).max() <= CLOSE_TOL
         assert abs(HOME[2] + q[2] - freudenstein(HOME[0] + q[0])) < 1e-9
-    assert c.engine == "reference" and "not built from a URDF" in c.engine_reason
+    assert comp.engine == "compiled"
     assert q[0] == pytest.approx(0.5, abs=1e-9)
 
 

@@ -246,6 +246,9 @@ NB_MODULE(_compiled, m) {
       .def(nb::init<const std::string&, const std::string&, const std::vector<std::string>&,
                     const std::vector<double>&>(),
            "urdf_xml"_a, "base"_a, "locked_names"_a, "locked_values"_a)
+      .def_static("from_model", [](nb::handle model, const std::string& base) {
+        return std::make_shared<qpik::Robot>(model.ptr(), base);
+      }, "model"_a, "base"_a)
       .def("tangent_index", [](const qpik::Robot& r) { return r.tangent_index(); })
       .def_prop_ro("nq", &qpik::Robot::nq)
       .def_prop_ro("nv", &qpik::Robot::nv)

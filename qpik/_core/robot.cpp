@@ -91,6 +91,22 @@ Robot::Robot(const std::string& urdf_xml, const std::string& base,
   if (locked_names.size() != locked_values.size())
     throw std::invalid_argument("locked joint names and values differ in length");
   impl_->model = build(urdf_xml, base, locked_names, locked_values);
+  init_();
+}
+
+Robot::Robot(void* py_model, const std::string& base)
+    : impl_(std::make_unique<Impl>()), base_(base) {
+  namespace bp = boost::python;
+  bp::object obj{bp::handle<>(bp::borrowed(static_cast<PyObject*>(py_model)))};
+  bp::extract<const pinocchio::Model&> model(obj);
+  if (!model.check())
+    throw std::invalid_argument("Robot: not a pinocchio.Model (or not of the Pinocchio "
+                                "this module was built against)");
+  impl_->model = model();
+  init_();
+}
+
+void Robot::init_() {
   const auto& m = impl_->model;
   impl_->data = pinocchio::Data(m);
   impl_->dyn = pinocchio::Data(m);

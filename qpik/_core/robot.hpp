@@ -30,6 +30,10 @@ class Robot {
   // angle becomes its (cos, sin)).
   Robot(const std::string& urdf_xml, const std::string& base,
         const std::vector<std::string>& locked_names, const std::vector<double>& locked_values);
+  // A copy of a Python pinocchio.Model (the PyObject*) of the Pinocchio this module was
+  // built against: a model that no URDF describes (an MJCF file's, with the frames its
+  // closures added). `base` as above, for the caller's bookkeeping.
+  Robot(void* py_model, const std::string& base);
   ~Robot();
   Robot(const Robot&) = delete;
   Robot& operator=(const Robot&) = delete;
@@ -97,6 +101,7 @@ class Robot {
 
  private:
   friend class CollisionGroup;  // reads the model and data (collision.cpp)
+  void init_();  // data, joint kinds and tangent index of impl_->model
   struct Impl;
   std::unique_ptr<Impl> impl_;
   std::string base_;
