@@ -124,8 +124,9 @@ class Unconstrained:
     damped: bool = False
     r_norm: float = 0.0
     sigma_min: float = float("inf")
-    #: ρ of :func:`qpik.singular.curved_damping` that the step paid.
+    #: ρ of :func:`qpik.singular.curved_damping` that the step paid, and r itself.
     rho: float = 0.0
+    r: Array | None = None
 
 
 class SubspaceQP:
@@ -276,7 +277,7 @@ class LevelSolver:
         if self.tikhonov > 0:  # BᵀWB = I: the damping pulls x̄ + B c toward 0
             g += self.tikhonov * (B.T @ (self.Wm @ x))
         return Unconstrained(x - B @ (g / h), B[:, rank:], (B, h, g), damped, r_norm,
-                             float(s[-1]), rho)
+                             float(s[-1]), rho, r)
 
     def least_squares(self, J: Array, p: Array, x: Array, Z: Array, lo: Array,
                       up: Array, sigma_gap: float = float("inf"), curved: Curved = None
@@ -293,22 +294,22 @@ class LevelSolver:
         gamma = step_freeze(sigma_gap, step.r_norm, self.step_damping, Z, x, lo, up)
         if gamma < GAMMA_SKIP:  # frozen: the higher levels' answer stands
             return Step(x, step.Z, status, "none", sigma_gap=gap)
-        if self.qp.shortcut(step.x, lo, up):
-            return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
-                        sigma_gap=gap)
-        if self.step_damping > 0 and self.tikhonov == 0:
+        inside = self.qp.shortcut(step.x, lo, up)
+        if not inside and self.step_damping > 0 and self.tikhonov == 0 and (
+                curved is None or curved[0].size):
             # The step leaves the bounds: where the joints they leave free are near a
             # singularity that the whole level's rows hide (an arm whose shoulder sits at
             # its limit, its elbow stretched), damp for those (qpik.singular.room_share).
             share = room_share(x, step.x, lo, up)
-            rho = curved_damping(*curved_part(J @ (share[:, None] * Z), p - J @ x, curved),
+            rho = curved_damping(*curved_part(J @ (share[:, None] * Z), step.r, curved),
                                  self.step_damping, self.rank_tol)
             if rho > step.rho:
                 step = self.unconstrained(J, p, x, Z, curved, rho)
                 status = "singular"
-                if self.qp.shortcut(step.x, lo, up):
-                    return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
-                                sigma_gap=gap)
+                inside = self.qp.shortcut(step.x, lo, up)
+        if inside:
+            return Step(x + gamma * (step.x - x), step.Z, status, "closed form",
+                        sigma_gap=gap)
         B, h, g = step.qp
         try:
             c, name = self.qp.solve(np.diag(h), g, B, x, lo, up)

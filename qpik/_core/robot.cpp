@@ -82,6 +82,13 @@ pinocchio::Model build(const std::string& urdf_xml, const std::string& base,
   return reduced;
 }
 
+// A Python object (a PyObject*) borrowed for Boost.Python's extract of Pinocchio's own
+// C++ objects behind it.
+boost::python::object py_object(void* p) {
+  namespace bp = boost::python;
+  return bp::object{bp::handle<>(bp::borrowed(static_cast<PyObject*>(p)))};
+}
+
 }  // namespace
 
 Robot::Robot(const std::string& urdf_xml, const std::string& base,
@@ -96,9 +103,7 @@ Robot::Robot(const std::string& urdf_xml, const std::string& base,
 
 Robot::Robot(void* py_model, const std::string& base)
     : impl_(std::make_unique<Impl>()), base_(base) {
-  namespace bp = boost::python;
-  bp::object obj{bp::handle<>(bp::borrowed(static_cast<PyObject*>(py_model)))};
-  bp::extract<const pinocchio::Model&> model(obj);
+  boost::python::extract<const pinocchio::Model&> model(py_object(py_model));
   if (!model.check())
     throw std::invalid_argument("Robot: not a pinocchio.Model (or not of the Pinocchio "
                                 "this module was built against)");
@@ -199,9 +204,7 @@ void Robot::update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const
 }
 
 void Robot::share_data(void* py_data) {
-  namespace bp = boost::python;
-  bp::object obj{bp::handle<>(bp::borrowed(static_cast<PyObject*>(py_data)))};
-  bp::extract<pinocchio::Data&> data(obj);
+  boost::python::extract<pinocchio::Data&> data(py_object(py_data));
   if (!data.check())
     throw std::invalid_argument("share_data: not a pinocchio.Data (or not of the Pinocchio "
                                 "this module was built against)");

@@ -592,7 +592,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     return true;
   };
   if (closed_form()) return out;
-  if (h_ > 0) {
+  if (h_ > 0 && (!curved || !curved->empty())) {
     // The step leaves the bounds: where the joints they leave free are near a
     // singularity that the whole level's rows hide (a shoulder at its limit, the elbow
     // stretched), damp for those (singular.room_share).
