@@ -1,4 +1,10 @@
-"""Issue 2: the wheel carries robots/, tasks/ and viz/, so a non-editable install works."""
+"""Issue 2: the wheel carries robots/, tasks/ and viz/, so a non-editable install works.
+
+The wheel packs the compiled module that the editable install built from qpik/_core
+(CMakeLists.txt, QPIK_PREBUILT_MODULE): the README's install command compiles it from
+source in pip's isolated build; compiling the same sources a second time here took 2 min
+and checked nothing more.
+"""
 
 import os
 import subprocess
@@ -10,17 +16,22 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_wheel_carries_data_and_works_when_installed(tmp_path):
+    import qpik._compiled
+
+    built = Path(qpik._compiled.__file__)
     # A build tree of its own: the install's may point into a deleted isolated environment.
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps",
                     "--no-build-isolation", "-q", "-w", str(tmp_path / "dist"),
-                    f"--config-settings=build-dir={tmp_path / 'build'}"], check=True)
+                    f"--config-settings=build-dir={tmp_path / 'build'}",
+                    f"--config-settings=cmake.define.QPIK_PREBUILT_MODULE={built}"],
+                   check=True)
     (wheel,) = (tmp_path / "dist").glob("qpik-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for robot in ("planar2r", "planar3r", "polar", "srs7", "panda", "ur5", "baxter"):
         assert f"qpik/_data/robots/{robot}/robot.toml" in names
     assert "qpik/_data/robots/srs7/srs7.urdf" in names
     assert "qpik/_data/tasks/elbow_swing.toml" in names
-    assert any(n.startswith("qpik/_compiled.") for n in names)
+    assert f"qpik/{built.name}" in names
     assert not any(n.startswith("qpik/_core/") for n in names)  # sources stay out
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
