@@ -67,3 +67,15 @@ def pytest_terminal_summary(terminalreporter) -> None:
     terminalreporter.section("optional tests skipped")
     for (var, msg), n in sorted(counts.items()):
         terminalreporter.write_line(f"{n} skipped: {msg} ({var}=1 makes this a failure)")
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """Under pytest-xdist (pyproject's addopts: ``-n auto --dist loadgroup``) the browser
+    tests and every test that starts a MeshCat server (marked ``meshcat``) share one
+    worker: a browser test starts a controller in real time and a software-WebGL page,
+    and two at once on two cores starve each other's pages; MeshCat servers take the
+    first free ports from 6000 and 7000, and one restarted on its port (the page
+    reconnects there) finds it taken by a server of another worker."""
+    for item in items:
+        if item.get_closest_marker("browser") or item.get_closest_marker("meshcat"):
+            item.add_marker(pytest.mark.xdist_group("browser"))

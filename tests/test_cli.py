@@ -271,6 +271,7 @@ def test_host_header_names_this_server():
     assert allowed_host("robot-pc:8000", "0.0.0.0", 8000)
 
 
+@pytest.mark.meshcat
 def test_demo_honours_host_and_port_and_run_viz_its_duration(tmp_path):
     import socket
 

@@ -138,6 +138,7 @@ def _get(port, path, host):
     return status
 
 
+@pytest.mark.meshcat
 def test_servers_accept_only_their_own_pages():
     from qpik.dashboard.server import DashboardServer, bind
     from qpik.viz.server import MeshcatServer

@@ -18,6 +18,8 @@ from conftest import robot
 from qpik.demo import LiveRun, demo_scenario
 from qpik.viz import MeshcatServer, Viewer
 
+pytestmark = pytest.mark.meshcat
+
 
 def listening_addresses(port: int) -> set[str]:
     """Local addresses of LISTEN sockets on ``port``, from /proc/net/tcp{,6}."""
