@@ -409,7 +409,8 @@ class Controller:
         the step damping acts on those rows' singular directions only."""
         out = []
         for group in self._groups():
-            mask = np.concatenate([np.full(e.task.dim, e.task.curved) for e in group])
+            mask = np.concatenate([np.full(e.task.dim, e.task.curved_on(self.robot))
+                                   for e in group])
             out.append(None if mask.all() else mask)
         return out
 

@@ -275,7 +275,7 @@ class CompiledStep:
             i = core.add_callback(level, weight, task.gain, mask, task.full_dim,
                                   *self._callbacks(task))
         assert i == len(self.tasks)
-        core.set_curved(i, type(task).curved)
+        core.set_curved(i, task.curved_on(self.config.robot))
         self.tasks.append(task)
         self._index[id(task)] = i
         task._twin = (core, i)

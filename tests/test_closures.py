@@ -114,6 +114,36 @@ def test_both_engines_agree_on_a_closed_mechanism():
 
 
 @pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_rocker_driven_into_its_dead_point_comes_to_rest_there(engine):
+    """The four-bar driven by its rocker (a task on the rocker's rate, 0.5 rad/s, more
+    than its swing can give). Toward the rocker's extreme, crank and coupler fold onto
+    one line, a dead point: the crank's rate per rocker rate grows without bound. The
+    rocker tracks its rate, then comes to rest at its extreme, θ4 = π − acos((c² + d² −
+    (b − a)²)/(2cd)) (the triangle of the folded crank and coupler, the rocker and the
+    ground), the loop closed, no joint's rate changing sign, the status 'stalled'.
+    (While the step damping took a joint-space row for a flat map, the crank and the
+    coupler flipped between ±v_max at 364 of these 600 steps, every status 'optimal'.)"""
+    r = robot("fourbar")
+    c = qpik.Controller(r, 1e-2, engine=engine)
+    J = np.zeros((1, r.nv))
+    J[0, 2] = 1.0
+    c.add_task(LinearTask(J, [0.5]), 0)
+    q, rates = r.home.copy(), []
+    for _ in range(600):
+        q = c.step(q)
+        rates.append(c.last.qdot.copy())
+        assert np.abs(r.closure_residual(q)).max() < 1e-10
+    rates = np.array(rates)
+    assert np.allclose(rates[:100, 2], 0.5, atol=1e-9)  # the rocker's rate, while it can
+    moving = np.abs(rates[:-1]) > 1e-6
+    assert not (moving & (np.sign(rates[1:]) != np.sign(rates[:-1]))).any()  # no flip
+    assert np.abs(rates[-50:]).max() < 1e-9 and c.last.status == "stalled"
+    extreme = math.pi - math.acos((C * C + D * D - (B - A) ** 2) / (2 * C * D))
+    assert q[2] == pytest.approx(extreme, abs=1e-5)
+    assert abs(abs(math.remainder(q[1], 2 * math.pi)) - math.pi) < 1e-4  # folded
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
 def test_the_closure_drift_is_taken_back(engine):
     """Off the loop (the rocker 0.05 rad off), the joint velocity corrects the drift as
     the closure rows ask, J_c q̇ = −K_c r with K_c dt = 0.5 (the crank held, the other

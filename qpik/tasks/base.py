@@ -43,7 +43,8 @@ class Task(abc.ABC):
     #: Whether the task's map q ↦ x is curved (a frame's pose, an elbow): only such rows
     #: get the step damping of :mod:`qpik.singular` near their singular directions. A task
     #: with a constant Jacobian (a posture, any joint-space row) has no second-order term
-    #: and none (:func:`qpik.singular.curved_damping`).
+    #: and none (:func:`qpik.singular.curved_damping`) — except on a closed mechanism
+    #: (:meth:`curved_on`).
     curved: bool = True
 
     # -- the type's declaration (qpik.tasks.registry) ------------------------------------
@@ -214,6 +215,16 @@ class Task(abc.ABC):
         self._changed()
 
     # -- set-up ----------------------------------------------------------------------
+    def curved_on(self, robot: Robot) -> bool:
+        """Whether the step damping acts on this task's rows on ``robot``: where its map is
+        curved, and on every task of a closed mechanism. The loop closures hold q on a
+        curved manifold, so that even a joint-space row is a curved map of the
+        mechanism's free coordinates: a rocker driven toward its extreme (a dead point of
+        the four-bar, where the crank's rate per rocker rate grows without bound) would
+        otherwise overshoot it at the crank's velocity bound at every step, back and
+        forth."""
+        return type(self).curved or bool(robot.closures)
+
     def bind(self, robot: Robot) -> None:
         """Resolve names and allocate buffers for this robot (called by add_task)."""
         self.robot = robot
