@@ -274,6 +274,9 @@ def start_dashboard(live: LiveRun, viewer: Any, host: str = "127.0.0.1",
                        for g in live.controller.collision_groups],
         # on the MuJoCo plant (qpik sim --viz): its mode, and its tracking error to plot
         "plant": live.loop.mode if isinstance(live, PlantRun) else None,
+        # a closed mechanism: its closures (their residual is plotted) and its motors
+        "closures": [c.name for c in r.closures],
+        "motors": [r.velocity_names[i] for i in r.actuated_index] if r.closures else [],
         # The page reaches the MeshCat server under the host name it was itself served
         # from (127.0.0.1, or the machine's name with --host).
         "meshcat_port": meshcat_port,

@@ -31,6 +31,8 @@ def test_loads_clean_and_stays_on_loopback(page):
     hosts = {re.match(r"\w+://([^/]+)", u).group(1) for u in page.requests if "://" in u
              and not u.startswith("data:")}
     assert hosts and all(h.startswith("127.0.0.1:") for h in hosts), hosts
+    # a kinematic tree: no closure panel (the four-bar's page has one: test_scenes_browser)
+    assert not page.is_visible("#panel-closure")
 
 
 def test_plots_receive_data(page):

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -193,3 +194,25 @@ def test_a_run_without_a_top_level_frame_sends_no_hand_drift():
         assert (snap["hand_drift_max_m"] is not None) == held, name
         if held:
             assert 0 <= snap["hand_drift_max_m"] < 1e-6
+
+
+def test_a_mechanism_sends_its_closure_residual():
+    """Issue 26: the page plots the closure residual that the controller holds at zero:
+    the telemetry carries the norm of the last solution's, ≤ 1e-8 as the robot's own at
+    the configuration the step left, and None for a kinematic tree."""
+    from qpik.dashboard.session import DashboardSession
+    from qpik.demo import LiveRun, demo_scenario
+
+    for name in ("fourbar", "delta", "srs7"):
+        live = LiveRun(demo_scenario(name), None, realtime=False)
+        for _ in range(200):
+            live.step()
+        session = DashboardSession(live)
+        session.snapshot(force=True)
+        sent = session._snap["closure_residual"]
+        robot = live.controller.robot
+        if not robot.closures:
+            assert sent is None
+            continue
+        assert sent == pytest.approx(np.linalg.norm(live.controller.last.closure_residual))
+        assert sent <= 1e-8 and np.linalg.norm(robot.closure_residual(live.q)) <= 1e-8, name

@@ -266,3 +266,46 @@ def test_the_ball_is_drawn_where_the_fingertips_hold_it(browser, ball_scene):
         assert page.console_errors == []
     finally:
         page.close()
+
+
+@pytest.fixture
+def mechanism():
+    yield from serve("run", "fourbar_crank", "--viz", "--steps", "10000000")
+
+
+MECHANISM_JS = """() => {
+  const q = viewer.scene_tree.children.meshcat.children.qpik.children;
+  const names = (k) => q[k] ? Object.keys(q[k].children).sort() : [];
+  const at = (n) => { const e = n.object.matrix.elements; return [e[12], e[13], e[14]]; };
+  const c = q.closures.children.coupler_rocker.children;
+  return {motors: names("motors"), passive: names("passive"), closures: names("closures"),
+          a: at(c.a), b: at(c.b)};
+}"""
+
+
+def test_a_mechanism_shows_its_closure_its_motor_and_its_residual(browser, mechanism):
+    """Issue 26: the four-bar's page draws its closure's two ends together (the loop is
+    shut) as the crank turns them around, its motor (the crank) apart from its passive
+    joints, and plots the closure residual: at most 1e-8 in every sample."""
+    from browser import HAS_NODE_JS
+
+    page = open_page(browser, mechanism)
+    try:
+        page.wait_for_function(f"() => ({HAS_NODE_JS})('meshcat/qpik/passive/rocker')",
+                               timeout=60000)
+        first = page.evaluate(MECHANISM_JS)
+        assert first["motors"] == ["crank"] and first["passive"] == ["coupler", "rocker"]
+        assert first["closures"] == ["coupler_rocker"]
+        page.wait_for_function(f"() => qpikDashboard.series.closure.length >= 20 && "
+                               f"Math.abs(({MECHANISM_JS})().a[0] - {first['a'][0]}) > 0.01",
+                               timeout=60000)
+        now = page.evaluate(MECHANISM_JS)
+        for seen in (first, now):
+            assert max(abs(x - y) for x, y in zip(seen["a"], seen["b"], strict=True)) < 1e-6
+        residuals = page.evaluate("() => qpikDashboard.series.closure")
+        assert len(residuals) >= 20 and max(residuals) <= 1e-8, residuals
+        assert page.is_visible("#plot-closure")
+        assert "coupler_rocker; motors crank" in page.inner_text("#closure-names")
+        assert page.console_errors == []
+    finally:
+        page.close()

@@ -265,3 +265,22 @@ def test_a_dead_meshcat_server_is_restarted_and_said_so(capfd):
         assert viewer.flush(10)
     finally:
         viewer.close()
+
+
+def test_mechanism_markers_span_their_segment_and_lie_along_their_axis(rng):
+    """The closure's gap line (the unit segment moved onto a–b) and a motor's cylinder
+    (MeshCat's +y turned onto the joint's axis, a proper rotation)."""
+    from qpik.viz.viewer import segment_matrix, y_along
+
+    axes = [np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -2.0])]
+    for _ in range(50):
+        a, b = rng.standard_normal(3), rng.standard_normal(3)
+        M = segment_matrix(a, b)
+        np.testing.assert_allclose(M @ [0, 0, 0, 1], [*a, 1], atol=1e-15)
+        np.testing.assert_allclose(M @ [1, 0, 0, 1], [*b, 1], atol=1e-15)
+        axes.append(rng.standard_normal(3))
+    for axis in axes:
+        R = y_along(axis)[:3, :3]
+        np.testing.assert_allclose(R @ [0, 1, 0], axis / np.linalg.norm(axis), atol=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)

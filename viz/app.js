@@ -92,8 +92,16 @@
     scales: { x: { time: false }, mm: {}, pct: { range: [0, 100] } },
     axes: [{ size: 28 }, { scale: "mm", size: 48 }, { scale: "pct", side: 1, size: 36 }],
     legend: { show: true, live: false } }), [t, plantErr, plantTau], $("plot-plant")) : null;
+  // a closed mechanism: the norm of its closures' stacked residual (the loop stays shut)
+  const closure = [];
+  const closed = cfg.closures && cfg.closures.length > 0;
+  const closurePlot = closed ? new uPlot(opts([{}, { label: "closure residual", stroke: colors[5] }], {
+    scales: { x: { time: false }, y: { distr: 3, log: 10 } },
+    axes: [{ size: 28 }, { size: 48, values: expo }] }), [t, closure], $("plot-closure")) : null;
+  if (closed) $("closure-names").textContent = `${cfg.closures.join(", ")}; motors ${cfg.motors.join(", ")}`;
+  else $("panel-closure").hidden = true;
   // what the plots hold, for a page's reader (the browser tests read it in one call)
-  state.series = { t, qdot, err, manip, sigma, dist, dS, plantErr, plantTau };
+  state.series = { t, qdot, err, manip, sigma, dist, dS, plantErr, plantTau, closure };
   if (cfg.plant) $("plant-mode").textContent = cfg.plant;
   else $("panel-plant").hidden = true;
 
@@ -178,7 +186,7 @@
       // a reset (or a page that joins a run): start the plots afresh, one time axis
       epoch = m.epoch;
       for (const a of [t, ...qdot, ...err, manip, sigma, dist, dS, plantErr, plantTau,
-        ...limitSeries]) a.length = 0;
+        closure, ...limitSeries]) a.length = 0;
     }
     if (m.viewer === "restarting") $("view-status").textContent = "the 3-D view's server died: restarting it…";
     else if (m.viewer === "lost") $("view-status").textContent = "the 3-D view is lost (its server died repeatedly); the controller runs on";
@@ -206,6 +214,10 @@
       push(plantTau, m.plant.torque_share === null ? null : 100 * m.plant.torque_share);
       plantPlot.setData([t, plantErr, plantTau]);
       $("plant-counts").textContent = `max ${fmt(1e3 * m.plant.tracking_error_max_m, 3)} mm, saturated ${m.plant.saturated_steps}, limit violations ${m.plant.limit_violations}`;
+    }
+    if (closurePlot) {
+      push(closure, Math.max(m.closure_residual ?? 1e-16, 1e-16));
+      closurePlot.setData([t, closure]);
     }
     if (cfg.obstacle) {
       ["x", "y", "z"].forEach((axis, i) => showValue($(`obs-${axis}`), m.obstacle_offset[i], 3));
@@ -255,7 +267,7 @@
   }
   connect();
   window.addEventListener("resize", () => {
-    for (const p of [plotQdot, plotErr, plotManip, plotDist, plantPlot]) {
+    for (const p of [plotQdot, plotErr, plotManip, plotDist, plantPlot, closurePlot]) {
       if (p) p.setSize({ width: width(), height: 118 });
     }
   });

@@ -179,6 +179,9 @@ class DashboardSession:
             "obstacle_offset": self.obstacle_offset.tolist(),
             # on the MuJoCo plant: its tracking error and torques (PlantRun.plant_state)
             "plant": live.plant_state() if hasattr(live, "plant_state") else None,
+            # a closed mechanism: the norm of its stacked closure residual (m and rad)
+            "closure_residual": float(np.linalg.norm(sol.closure_residual))
+            if sol is not None and r.closures else None,
         }
         with self._snap_lock:
             self._snap = snap

@@ -39,6 +39,12 @@ with warnings.catch_warnings():
     from pinocchio.visualize import MeshcatVisualizer
 
 WARN_COLOR = 0xE02020
+#: A closed mechanism (robot.toml's [[closures]]): its motors, its passive joints, and each
+#: closure's two ends, frame_a's point inside frame_b's translucent ball.
+MOTOR_COLOR, PASSIVE_COLOR = 0x283593, 0xECEFF1
+CLOSURE_A_COLOR, CLOSURE_B_COLOR = 0x00897B, 0xF57C00
+#: The mechanism's markers: this share of the radius of the view's bounding sphere.
+MECHANISM_MARK = 0.035
 #: Joints closer than this to a limit [rad or m] are drawn in the warning colour.
 WARN_MARGIN = 0.1
 #: How many times a dead MeshCat server is restarted before the view is given up.
@@ -54,6 +60,24 @@ def distance_color(d: float, d_s: float, d_i: float) -> tuple[float, float, floa
     """RGB in [0, 1]: red at d_s and below, yellow half-way, green at d_i."""
     u = min(max((d - d_s) / (d_i - d_s), 0.0), 1.0)
     return (1.0, 2 * u, 0.0) if u < 0.5 else (2 * (1 - u), 1.0, 0.0)
+
+
+def segment_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The transform taking the unit segment from the origin to (1, 0, 0) onto the segment
+    from a to b (singular where they coincide: the segment shrinks to the point)."""
+    M = np.eye(4)
+    M[:3, 0], M[:3, 3] = np.asarray(b) - a, a
+    return M
+
+
+def y_along(axis: np.ndarray) -> np.ndarray:
+    """A rotation (4 x 4) taking +y, the axis of MeshCat's cylinder, to ``axis``."""
+    y = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    x = np.cross(y, [0.0, 0.0, 1.0] if abs(y[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    M = np.eye(4)
+    M[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
+    return M
 
 
 def _draw_obstacle(node: Any, o: Any) -> None:
@@ -205,6 +229,43 @@ class Viewer:
                                                        transparent=True))
             self._set_joint_color(j, False)
         self.frame(self.robot.home)
+        if self.robot.closures:
+            self._init_mechanism()
+
+    def _init_mechanism(self) -> None:
+        """A closed mechanism's markers: at each closure, frame_a's point, frame_b's ball
+        around it and the gap between the two (the closure's residual, drawn: nothing
+        where the loop is closed); at each one-coordinate joint a disc along its axis,
+        a motor's dark and thick, a passive joint's pale and thin."""
+        r, v = self.robot, self.vis["qpik"]
+        size = MECHANISM_MARK * self.view.radius
+        for c in r.closures:
+            node = v["closures"][c.name]
+            node["a"].set_object(g.Sphere(0.7 * size),
+                                 g.MeshLambertMaterial(color=CLOSURE_A_COLOR))
+            node["b"].set_object(g.Sphere(1.4 * size), g.MeshLambertMaterial(
+                color=CLOSURE_B_COLOR, opacity=0.4, transparent=True))
+            unit = np.array([[0.0, 1.0], [0.0, 0.0], [0.0, 0.0]])  # (0, 0, 0)-(1, 0, 0)
+            node["gap"].set_object(g.Line(g.PointsGeometry(unit),
+                                          g.LineBasicMaterial(color=WARN_COLOR)))
+        m, data = r.model, self._data
+        motors = set(r.actuated_index.tolist())
+        pin.computeJointJacobians(m, data, r.home)
+        self._mechanism_joints = []  # (joint id, node, placement of the marker in the joint)
+        for jid in range(1, m.njoints):
+            joint = m.joints[jid]
+            if joint.nv != 1:
+                continue
+            # the joint's axis in its own frame: its column of the local joint Jacobian
+            # (ω for a revolute joint, v for a prismatic one)
+            col = pin.getJointJacobian(m, data, jid, pin.LOCAL)[:, joint.idx_v]
+            axis = col[3:] if np.linalg.norm(col[3:]) > 1e-9 else col[:3]
+            motor = joint.idx_v in motors
+            node = v["motors" if motor else "passive"][m.names[jid]]
+            node.set_object(g.Cylinder((1.6 if motor else 1.0) * size, 2.4 * size),
+                            g.MeshLambertMaterial(color=MOTOR_COLOR if motor
+                                                  else PASSIVE_COLOR))
+            self._mechanism_joints.append((jid, node, y_along(axis)))
 
     def frame(self, qs: np.ndarray | list[np.ndarray], aspect: float = 1.0) -> View:
         """Point the camera so that the robot at the configurations ``qs`` (or moving
@@ -350,6 +411,8 @@ class Viewer:
         if r.shoulder and r.elbow and r.wrist:
             self._draw_swivel(data)
         self._draw_carried(data)
+        if r.closures:
+            self._draw_mechanism(data)
         qt = q[r.tangent_index]
         dist = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
         for j, jid in self._halos.items():
@@ -358,6 +421,18 @@ class Viewer:
         if "targets" in info:
             self.set_targets(info["targets"])
         self._draw_collisions(q, info.get("time", 0.0))
+
+    def _draw_mechanism(self, data: pin.Data) -> None:
+        v = self.vis["qpik"]
+        for c in self.robot.closures:
+            a = data.oMf[self.robot.frame_id(c.frame_a)].translation
+            b = data.oMf[self.robot.frame_id(c.frame_b)].translation
+            node = v["closures"][c.name]
+            node["a"].set_transform(tf.translation_matrix(a))
+            node["b"].set_transform(tf.translation_matrix(b))
+            node["gap"].set_transform(segment_matrix(a, b))
+        for jid, node, M in self._mechanism_joints:
+            node.set_transform(data.oMi[jid].homogeneous @ M)
 
     def _draw_swivel(self, data: pin.Data) -> None:
         r = self.robot
