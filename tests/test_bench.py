@@ -9,7 +9,7 @@ import numpy as np
 from helpers import peer_python, require_peers
 
 import qpik
-from qpik.bench import scenarios
+from qpik.bench import peers, scenarios
 
 
 def test_qpik_equals_pink_and_mink_on_the_moving_target():
@@ -69,6 +69,24 @@ def test_placo_solves_the_same_problem_as_qpik_in_its_form():
     row = next(r for r in res["rows"] if r["system"] == "placo")
     assert row["max_velocity_difference"] <= 1e-6 and row["version"] == "0.10.2"
     assert "qpik compiled, PlaCo's form/placo" in res["ratios"]
+
+
+def test_the_binding_streaming_loop_times_the_same_problem_as_placos():
+    """qpik bench stream's loop with the bounds binding: qpik and PlaCo replay the same
+    configurations toward the far circle, each setting the target inside its clock; the
+    bounds bind on every step and PlaCo's joint velocities are qpik's (1e-6), so the
+    ratio compares one problem."""
+    from qpik.bench import streaming
+
+    robot = qpik.load_robot("panda")
+    q0 = robot.home.copy()
+    out = {"rows": []}
+    streaming.binding_replay(out, robot, q0, robot.frame_pose(q0, peers.FRAME), 150, 10,
+                             placo_python())
+    rows = {r["system"]: r for r in out["rows"]}
+    assert out["binding_active_fraction"] == 1.0
+    assert rows[f"placo, {streaming.BINDING}"]["max_velocity_difference"] <= 1e-6
+    assert out["stream_over_placo_binding"] > 0
 
 
 def test_the_collision_bench_runs_qpik_and_mink_on_one_scene():

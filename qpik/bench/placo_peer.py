@@ -63,9 +63,12 @@ def locked_urdf(robot: Robot) -> str:
 
 
 def run(python: str | None, robot: Robot, frame: str, qs: list[np.ndarray],
-        targets: list[np.ndarray], dt: float, posture_cost: float) -> dict[str, Any]:
-    """{"us": [...], "qdot": [[...], ...], "version": ...} from PlaCo, or PlacoUnavailable."""
+        targets: list[np.ndarray], dt: float, posture_cost: float,
+        target_in_clock: bool = False) -> dict[str, Any]:
+    """{"us": [...], "qdot": [[...], ...], "version": ...} from PlaCo, or PlacoUnavailable;
+    with ``target_in_clock`` each timed step sets the frame task's target too."""
     return _worker(python, {"urdf": locked_urdf(robot), "frame": frame,
+                            "target_in_clock": target_in_clock,
                             "joints": robot.joint_names, "q": [q.tolist() for q in qs],
                             "targets": [T.tolist() for T in targets], "dt": dt,
                             "posture_cost": posture_cost, "q0": qs[0].tolist(),

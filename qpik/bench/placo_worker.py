@@ -56,11 +56,15 @@ def main() -> None:
         return
     state = robot.state.q.copy()
     us, qdot = [], []
-    for q, T in zip(job["q"], job["targets"], strict=True):
+    timed_target = job.get("target_in_clock", False)  # (a streaming loop's step)
+    for q, T in zip(job["q"], [np.array(T) for T in job["targets"]], strict=True):
         state[index] = q
         robot.state.q = state
-        frame.T_world_frame = np.array(T)
+        if not timed_target:
+            frame.T_world_frame = T
         t0 = time.perf_counter()
+        if timed_target:
+            frame.T_world_frame = T
         robot.update_kinematics()
         dq = solver.solve(False)
         t1 = time.perf_counter()

@@ -12,7 +12,14 @@ runs BLOCK steps in turn) so that they share the machine's state:
 - ``solve(q).qdot``: what a pink or mink user writes to get the joint velocity;
 - ``step(q, out=buf)``: the step into the caller's array;
 - PlaCo's own loop on the same targets (``frame.T_world_frame = T``, then its
-  ``update_kinematics`` and ``solve``), in its environment.
+  ``update_kinematics`` and ``solve``), in its environment;
+- ``stream, bounds binding``: the target and the step together again, with the circle
+  1.5 m away (the peer scenario's binding variant), the velocity bounds active, beside
+  PlaCo's; both replay qpik's closed loop, so that they time the same configurations.
+  (In their own closed loops both would shake toward that circle: PlaCo's formulation
+  asks ṗ = e/dt without step damping, and qpik on it solves PlaCo's problem, to 1e-10;
+  qpik's own hierarchy, the pose at gain 1 above the posture, follows the far circle
+  without a shake, its joints below 0.11 rad/s.)
 
 Each row gives the median, p99 and maximum of a step (µs). The plant part: the Panda's
 hand on a 3-D Lissajous (8 cm, 2.1 rad/s) at acceleration level on the MuJoCo plant,
@@ -30,9 +37,11 @@ import pinocchio as pin
 from ..robot import load_robot
 from ..tasks import PoseTask, PostureTask
 from . import peers
-from .scenarios import DT, _stats, circle_target, placo_controller
+from .scenarios import DT, _record, _stats, circle_target, placo_controller
 
 BLOCK = 100
+#: The streaming loop with the velocity bounds active (:func:`binding_replay`).
+BINDING = "stream, bounds binding"
 
 
 def loops(steps: int = 20000, warmup: int = 500,
@@ -111,8 +120,46 @@ def loops(steps: int = 20000, warmup: int = 500,
     out["solve_over_step"] = med["qpik compiled, solve(q).qdot"] / med["qpik compiled, step"]
     if "placo, stream" in med:
         out["stream_over_placo"] = med["qpik compiled, stream"] / med["placo, stream"]
+    binding_replay(out, robot, q0, T0, steps, warmup, placo_python)
     out["p99_over_median"] = {r["system"]: r["p99_us"] / r["median_us"] for r in rows}
     return out
+
+
+def binding_replay(out: dict[str, Any], robot: Any, q0: np.ndarray, T0: pin.SE3,
+                   steps: int, warmup: int, placo_python: str | None) -> None:
+    """The streaming loop with the bounds binding (module doc), its rows and ratio added
+    to ``out``."""
+    from . import placo_peer
+
+    n = warmup + steps
+    qs, targets, _ = _record(placo_controller(robot, q0, T0, peers.FRAME), T0, n,
+                             "binding")
+    c = placo_controller(robot, q0, targets[0], peers.FRAME)
+    hand, pc, us, active, qdots = c.levels[0][0], time.perf_counter, [], 0, []
+    for k, (q, T) in enumerate(zip(qs, targets, strict=True)):
+        t0 = pc()
+        hand.set_target(T)
+        c.step(q)
+        us.append((pc() - t0) * 1e6)
+        qdots.append(c.last.qdot)
+        active += k >= warmup and bool(c.last.active_lower.size or c.last.active_upper.size)
+    med, p99, top = _stats(us[warmup:])
+    out["rows"].append({"system": f"qpik compiled, {BINDING}", "median_us": med,
+                        "p99_us": p99, "max_us": top})
+    out["binding_active_fraction"] = active / steps
+    try:
+        res = placo_peer.run(placo_python, robot, peers.FRAME, qs,
+                             [T.homogeneous for T in targets], DT, peers.POSTURE_COST,
+                             target_in_clock=True)
+    except placo_peer.PlacoUnavailable:
+        return  # (out["placo"] says why already)
+    med_p, p99, top = _stats(res["us"][warmup:])
+    out["rows"].append({"system": f"placo, {BINDING}", "median_us": med_p, "p99_us": p99,
+                        "max_us": top, "version": res["version"],
+                        # the same problem on both sides: PlaCo's answers against qpik's
+                        "max_velocity_difference": float(np.abs(np.asarray(res["qdot"])
+                                                                - np.asarray(qdots)).max())})
+    out["stream_over_placo_binding"] = med / med_p
 
 
 def lissajous(T0: pin.SE3, t: float, amplitude: float = 0.08, w: float = 2.1
@@ -184,6 +231,10 @@ def print_stream(res: dict[str, Any]) -> None:
           f"{res['solve_over_step']:.2f}")
     if "stream_over_placo" in res:
         print(f"  the streaming loop / PlaCo's = {res['stream_over_placo']:.2f}")
+    if "stream_over_placo_binding" in res:
+        print(f"  bounds binding (a bound active on {100 * res['binding_active_fraction']:.0f}%"
+              f" of the steps): the streaming loop / PlaCo's = "
+              f"{res['stream_over_placo_binding']:.2f}")
     if "placo" in res:
         print(f"  placo: {res['placo']}")
     plant = res.get("plant")
