@@ -325,11 +325,100 @@ def test_the_closure_drift_is_the_residuals_second_derivative(name):
         np.testing.assert_allclose(drift, fd, atol=1e-6)
 
 
-def test_a_closure_with_rotation_rows_is_refused_at_acceleration_level(tmp_path):
-    hinge = _fourbar_cut_as(tmp_path, "revolute")
-    with pytest.raises(ValueError, match=r"closure 'coupler_rocker': the acceleration level "
-                                         r"takes the position rows.*'revolute'"):
-        qpik.Controller(hinge, 1e-2, level="acceleration")
+@pytest.mark.parametrize("kind", ["frame", "revolute"])
+def test_the_drift_of_rotation_rows_is_the_residuals_second_derivative(kind):
+    """J̇ q̇ of a closure with rotation rows between two links of the Panda, whose relative
+    rotation is three-dimensional (log3's second derivative, Pinocchio's Hlog3, takes
+    part): the second derivative of S r along q + v t at t = 0, by central differences,
+    on both engines' tasks."""
+    from qpik.closure import Closure
+
+    r = robot("panda")
+    rng = np.random.default_rng(11)
+    closure = Closure("link3_link7", "panda_link3", "panda_link7", kind, (0.3, -0.5, 0.8),
+                      S=closure_rows(kind, (0.3, -0.5, 0.8)))
+    task = ClosureTask(closure)
+    task.bind(r)
+    for _ in range(5):
+        q0, v = r.random_configuration(rng), 0.8 * rng.standard_normal(r.nv)
+        r.update_motion(q0, v)
+        task.compute_acceleration(q0, v)
+        drift = task._drift.copy()
+
+        def residual(s, q0=q0, v=v):
+            r.update(q0 + s * v)
+            return task.residual()
+
+        # (h = 1e-3: log3's rounding near θ = π, which random configurations reach,
+        # is amplified by 1/h² below it; the truncation error is 2e-7 here)
+        h = 1e-3
+        fd = (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+        assert np.abs(drift[-2:]).max() > 1e-2  # rotation rows that move
+        np.testing.assert_allclose(drift, fd, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["frame", "revolute"])
+def test_the_engines_agree_on_rotation_rows_at_acceleration_level(kind):
+    """The Panda holding a closure with rotation rows (link7's pose in link3's, driven
+    toward coincidence, at priority 0, a posture below) at acceleration level: the
+    compiled step's q̈ equals the reference's to 1e-9 at every step of the reference's
+    own motion, the rotation rows' drift (Hlog3) included."""
+    from qpik.closure import Closure
+
+    r = robot("panda")
+    closure = Closure("link3_link7", "panda_link3", "panda_link7", kind, (0.3, -0.5, 0.8),
+                      S=closure_rows(kind, (0.3, -0.5, 0.8)))
+    cs = []
+    for engine in ("reference", "compiled"):
+        c = qpik.Controller(r, 1e-2, engine=engine, level="acceleration")
+        c.add_task(ClosureTask(closure, gain=2.0), 0)
+        c.add_task(qpik.PostureTask(r.home, gain=1.0), 1)
+        cs.append(c)
+    _, v = acceleration_lockstep(cs, r.home.copy(), 0.3 * np.ones(r.nv), 100)
+    assert cs[1].engine == "compiled" and np.abs(v).max() > 1e-2
+
+
+def acceleration_lockstep(cs, q, v, steps: int, check=None):
+    """The reference and the compiled controller ``cs`` at acceleration level, both
+    solving at the reference's state (semi-implicit Euler, dt 10 ms), their q̈ equal to
+    1e-9 at every step; ``check(q)`` after each. Returns the final (q, v)."""
+    r = cs[0].robot
+    for _ in range(steps):
+        a, b = (c.solve(q, v) for c in cs)
+        assert np.abs(a.qddot - b.qddot).max() < 1e-9
+        for c in cs:
+            c.time += 1e-2
+        v = v + 1e-2 * a.qddot
+        q = r.integrate(q, v, 1e-2)
+        if check is not None:
+            check(q)
+    return q, v
+
+
+@pytest.mark.parametrize("kind", ["revolute", "frame"])
+def test_a_closure_with_rotation_rows_holds_at_acceleration_level(tmp_path, kind):
+    """The four-bar cut as a revolute joint (and welded) at acceleration level, the crank
+    asked to turn: the loop stays closed on both engines, which agree to 1e-9 at every
+    step; the hinge turns the crank, the weld keeps it still."""
+    r = _fourbar_cut_as(tmp_path, kind)
+    J = np.zeros((1, r.nv))
+    J[0, 0] = 1.0
+    cs = [qpik.Controller(r, 1e-2, engine=e, level="acceleration")
+          for e in ("reference", "compiled")]
+    for c in cs:
+        c.add_task(LinearTask(J, [0.5]), 0)
+
+    def closed(q):
+        # (the Euler step leaves O(dt²) off the loop at each step, which the closure's
+        # K_p and K_d take back: 1e-6 at dt = 10 ms)
+        assert np.abs(r.closure_residual(q)).max() < 5e-6
+
+    q, v = acceleration_lockstep(cs, r.home.copy(), np.zeros(r.nv), 200, closed)
+    assert cs[1].engine == "compiled"
+    if kind == "revolute":  # the crank's rate rising toward 0.5 rad/s (K_d's lag)
+        assert 0.45 < v[0] <= 0.5 + 1e-9 and q[0] - r.home[0] > 0.5
+    else:
+        assert np.abs(q - r.home).max() < 1e-6
 
 
 @pytest.mark.parametrize("engine", ["reference", "compiled"])

@@ -12,17 +12,24 @@ class ClosureTask : public Task {
  public:
   ClosureTask(int nv, double gain_, int fid_a, int fid_b, const Mat& S)
       : Task(static_cast<int>(S.rows()), nv, gain_, {}), fid_a_(fid_a), fid_b_(fid_b), S_(S),
-        Ja_(6, nv), Jb_(6, nv), Jr_(6, nv), tmp3_(3, nv) {}
+        Ja_(6, nv), Jb_(6, nv), Jr_(6, nv), tmp3_(3, nv), Jw_(3, nv) {}
 
-  // J̇ v of the position rows, the relative twist's (the Python layer refuses closures
-  // with rotation rows at acceleration level).
+  // J̇ v of S r at q̈ = 0 (closure.py's _evaluate_drift): the position rows the relative
+  // twist's, the rotation rows Jlog3(R) Rᵀ ω̇ + Hlog3(R, w) w, w = Rᵀ ω.
   void evaluate_drift(Robot& robot, const Eigen::Ref<const Vec>&,
                       const Eigen::Ref<const Vec>& v) override {
     Vec3 la, aa, lb, ab;
     robot.frame_drift(fid_a_, la, aa);
     robot.frame_drift(fid_b_, lb, ab);
     const Vec6 rdd = relative_drift(la, aa, lb, ab, Ja_, Jb_, robot.rotation(fid_a_), d_, v);
-    drift_.noalias() = S_.leftCols<3>() * rdd.head<3>();
+    Vec6 full;
+    full.head<3>() = rdd.head<3>();
+    const Vec3 w = Jw_ * v;
+    Mat3 H = Mat3::Zero();  // (Hlog3 writes it; gcc cannot tell through its const_cast)
+    pinocchio::Hlog3(R_, w, H);
+    full.tail<3>().noalias() = Jlog_ * (R_.transpose() * rdd.tail<3>());
+    full.tail<3>().noalias() += H * w;
+    drift_.noalias() = S_ * full;
   }
 
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>&, double) override {
@@ -32,16 +39,16 @@ class ClosureTask : public Task {
     const Vec3& d = d_;
     robot.frame_jacobian(fid_a_, Axes::base, Ja_);
     robot.frame_jacobian(fid_b_, Axes::base, Jb_);
-    const Mat3 R = Ra.transpose() * Rb;
+    R_.noalias() = Ra.transpose() * Rb;
+    const Mat3& R = R_;
     r_.head<3>() = Ra.transpose() * d;
     r_.tail<3>() = pinocchio::log3(R);
     relative_twist_jacobian(Ja_, Jb_, Ra, d, tmp3_, Jr_);
     // the rotation rows of log3(R): Jlog3(R) times the relative angular velocity in
-    // frame_b's axes, Rᵀ ω (ω in frame_a's axes)
-    Mat3 Jlog;
-    pinocchio::Jlog3(R, Jlog);
-    tmp3_ = Jr_.bottomRows<3>();
-    Jr_.bottomRows<3>().noalias() = (Jlog * R.transpose()) * tmp3_;
+    // frame_b's axes, w = Rᵀ ω (ω in frame_a's axes)
+    pinocchio::Jlog3(R, Jlog_);
+    Jw_.noalias() = R.transpose() * Jr_.bottomRows<3>();
+    Jr_.bottomRows<3>().noalias() = Jlog_ * Jw_;
     J_.noalias() = S_ * Jr_;
     e_.noalias() = S_ * r_;
     e_ *= -1.0;
@@ -51,7 +58,8 @@ class ClosureTask : public Task {
   int fid_a_, fid_b_;
   Mat S_;
   Mat6X Ja_, Jb_, Jr_;
-  Mat3X tmp3_;
+  Mat3X tmp3_, Jw_;
+  Mat3 R_ = Mat3::Identity(), Jlog_ = Mat3::Identity();
   Vec6 r_ = Vec6::Zero();
   Vec3 d_ = Vec3::Zero();
 };

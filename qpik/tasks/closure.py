@@ -70,7 +70,9 @@ class ClosureTask(Task):
                      robot.task_frame_id(self.closure.frame_b))
         self._Ja, self._Jb = np.zeros((6, robot.nv)), np.zeros((6, robot.nv))
         self._Jr = np.zeros((6, robot.nv))
+        self._Jw = np.zeros((3, robot.nv))  # b's angular velocity relative to a, b's axes
         self._r = np.zeros(6)
+        self._full_drift = np.zeros(6)
 
     def twin_arguments(self) -> tuple[list[int], list[float]]:
         return list(self.fids), self.closure.S.ravel().tolist()  # (tasks: closure.cpp)
@@ -97,37 +99,29 @@ class ClosureTask(Task):
         Jr = relative_twist_jacobian(Ja, Jb, r.data.oMf[self.fids[0]].rotation, self._d,
                                      self._Jr)
         # the rotation rows of log3(R): Jlog3(R) times the relative angular velocity in
-        # frame_b's axes, Rᵀ ω (ω in frame_a's axes)
-        Jr[3:] = pin.Jlog3(self._R) @ self._R.T @ Jr[3:]
+        # frame_b's axes, w = Rᵀ ω (ω in frame_a's axes)
+        np.dot(self._R.T, Jr[3:], out=self._Jw)
+        self._Jlog = pin.Jlog3(self._R)
+        np.dot(self._Jlog, self._Jw, out=Jr[3:])
         S = self.closure.S
         np.dot(S, Jr, out=self._J)
         np.dot(S, -self._r, out=self._e)
 
     def _evaluate_drift(self, q: Array, v: Array) -> None:
-        # J̇ q̇ of the position rows, those of the relative twist (relative_drift)
-        reason = self.acceleration_form()
-        if reason:
-            raise ValueError(reason)
+        # J̇ q̇ of S r at q̈ = 0. The position rows are the relative twist's
+        # (relative_drift); the rotation rows d/dt [Jlog3(R) w] = Jlog3(R) ẇ + Ḣ w with
+        # w = Rᵀ ω and ẇ = Rᵀ ω̇ (Ṙᵀ ω = −[w]× w = 0), Ḣ = d/dt Jlog3(R) along the body
+        # velocity w: Pinocchio's Hlog3(R, w).
         r = self.robot
         acc_a = pin.getFrameClassicalAcceleration(r.model, r.data, self.fids[0], LWA)
         acc_b = pin.getFrameClassicalAcceleration(r.model, r.data, self.fids[1], LWA)
         rdd = relative_drift(acc_a, acc_b, self._Ja, self._Jb,
                              r.data.oMf[self.fids[0]].rotation, self._d, v)
-        np.dot(self.closure.S[:, :3], rdd[:3], out=self._drift)
-
-    def acceleration_form(self) -> str | None:
-        closure = getattr(self, "closure", None)
-        if closure is None and self._closure_arg is not None and \
-                not isinstance(self._closure_arg, str):
-            closure = self._closure_arg
-        if closure is None:  # (named: resolved when bound; _evaluate_drift checks then)
-            return None
-        if np.any(closure.S[:, 3:]):
-            return (f"closure {closure.name!r}: the acceleration level takes the "
-                    "position rows of a closure (point, planar, or a mask of rows 0-2); "
-                    f"its type {closure.type!r} has rotation rows, whose J̇ q̇ is not "
-                    "built yet: run it at level='velocity'")
-        return None
+        full = self._full_drift
+        full[:3] = rdd[:3]
+        w = self._Jw @ v
+        full[3:] = self._Jlog @ (self._R.T @ rdd[3:]) + pin.Hlog3(self._R, w) @ w
+        np.dot(self.closure.S, full, out=self._drift)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "closure": self.closure.name,
