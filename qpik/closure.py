@@ -124,6 +124,11 @@ def parse_closures(items: Any, where: str) -> list[Closure]:
 CLOSE_TOL = 1e-10
 CLOSE_ITERATIONS = 4
 CLOSE_DAMPING = 1e-12
+#: Below this rotation angle (rad) a closure's drift takes the series of Hlog3
+#: (:func:`qpik.tasks.closure.hlog3_along`): Pinocchio's Hlog3 divides by 1 − cos θ (NaN
+#: at a closed weld, θ = 0) and loses its digits below about 3e-4 rad; the series' error
+#: there is O(θ²‖w‖²), 2e-8 at 1e-3.
+SMALL_ANGLE = 1e-3
 
 
 def passive_index(robot: Any) -> Array:

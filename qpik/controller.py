@@ -37,7 +37,7 @@ from .progress import STALLED, StallMonitor, level_norms
 from .robot import Robot
 from .solution import Solution
 from .support import SupportPolygon
-from .tasks.base import Task
+from .tasks.base import Task, damped_tasks
 from .tasks.closure import ClosureTask
 
 #: Keywords of Controller() besides the QP backend's settings.
@@ -409,8 +409,9 @@ class Controller:
         the step damping acts on those rows' singular directions only."""
         out = []
         for group in self._groups():
-            mask = np.concatenate([np.full(e.task.dim, e.task.curved_on(self.robot))
-                                   for e in group])
+            flags = damped_tasks([(e.task, e.priority) for e in group], self.robot)
+            mask = np.concatenate([np.full(e.task.dim, f)
+                                   for e, f in zip(group, flags, strict=True)])
             out.append(None if mask.all() else mask)
         return out
 

@@ -35,7 +35,7 @@ from .errors import QpikError
 from .hierarchy import DEFAULTS
 from .solution import CompiledSolution, held_elsewhere
 from .tasks import registry
-from .tasks.base import Task
+from .tasks.base import Task, damped_tasks
 from .trajectory import Circle, Line, Offset, Sine, Trajectory
 
 if TYPE_CHECKING:
@@ -241,8 +241,9 @@ class CompiledStep:
         self.tasks: list[Task] = []
         self._index: dict[int, int] = {}
         self._dirty = [True]
-        for task, level, weight in cfg.tasks:
-            self._add(task, level, weight)
+        damped = damped_tasks([(t, level) for t, level, _ in cfg.tasks], r)
+        for (task, level, weight), curved in zip(cfg.tasks, damped, strict=True):
+            self._add(task, level, weight, curved)
         for sp, level in cfg.supports:
             self.core.add_support(level, 4 * len(sp.frames), sp.margin, sp.gain, cfg.dt)
         for group, level in cfg.collisions:
@@ -262,7 +263,7 @@ class CompiledStep:
         self._spare: CompiledSolution | None = None
 
     # -- building and refreshing ------------------------------------------------------------
-    def _add(self, task: Task, level: int, weight: float) -> None:
+    def _add(self, task: Task, level: int, weight: float, curved: bool) -> None:
         """The twin of one task: a built-in type by its registered compiled kind and its
         twin's arguments (its target and parameters come with the first refresh), a
         user's own as a row block called back."""
@@ -275,7 +276,7 @@ class CompiledStep:
             i = core.add_callback(level, weight, task.gain, mask, task.full_dim,
                                   *self._callbacks(task))
         assert i == len(self.tasks)
-        core.set_curved(i, task.curved_on(self.config.robot))
+        core.set_curved(i, curved)  # (tasks.base.damped_tasks)
         self.tasks.append(task)
         self._index[id(task)] = i
         task._twin = (core, i)

@@ -357,6 +357,31 @@ def test_the_drift_of_rotation_rows_is_the_residuals_second_derivative(kind):
         np.testing.assert_allclose(drift, fd, atol=1e-6)
 
 
+def test_the_drift_of_a_closed_weld_is_its_second_derivative(tmp_path):
+    """At a closed weld the relative rotation is the identity (θ = 0), where Pinocchio's
+    Hlog3 divides by zero: the drift takes its series there (closure.SMALL_ANGLE) and is
+    still the residual's second derivative along q + v t, for any v."""
+    r = _fourbar_cut_as(tmp_path, "frame")
+    (task,) = r.closure_tasks()
+    rng = np.random.default_rng(3)
+    q0 = r.home.copy()
+    for _ in range(3):
+        v = rng.standard_normal(r.nv)
+        r.update_motion(q0, v)
+        task.compute_acceleration(q0, v)
+        assert np.abs(task._r[3:]).max() < 1e-12  # closed
+        drift = task._drift.copy()
+
+        def residual(s, v=v):
+            r.update(q0 + s * v)
+            return task.residual()
+
+        h = 1e-4
+        fd = (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+        assert np.isfinite(drift).all() and np.abs(drift).max() > 1e-2
+        np.testing.assert_allclose(drift, fd, atol=1e-6)
+
+
 @pytest.mark.parametrize("kind", ["frame", "revolute"])
 def test_the_engines_agree_on_rotation_rows_at_acceleration_level(kind):
     """The Panda holding a closure with rotation rows (link7's pose in link3's, driven
@@ -385,6 +410,7 @@ def acceleration_lockstep(cs, q, v, steps: int, check=None):
     r = cs[0].robot
     for _ in range(steps):
         a, b = (c.solve(q, v) for c in cs)
+        assert a.status == b.status and a.status != "failed", (a.status, a.message)
         assert np.abs(a.qddot - b.qddot).max() < 1e-9
         for c in cs:
             c.time += 1e-2

@@ -198,14 +198,16 @@ def test_a_run_without_a_top_level_frame_sends_no_hand_drift():
 
 def test_a_mechanism_sends_its_closure_residual():
     """Issue 26: the page plots the closure residual that the controller holds at zero:
-    the telemetry carries the norm of the last solution's, ≤ 1e-8 as the robot's own at
-    the configuration the step left, and None for a kinematic tree."""
+    the telemetry carries the norm of the last solve's, which is the robot's own
+    closure_residual at the configuration it solved at, ≤ 1e-8 as at the one its step
+    left, and None for a kinematic tree."""
     from qpik.dashboard.session import DashboardSession
     from qpik.demo import LiveRun, demo_scenario
 
     for name in ("fourbar", "delta", "srs7"):
         live = LiveRun(demo_scenario(name), None, realtime=False)
         for _ in range(200):
+            q_solved = live.q.copy()  # where the step's solve was
             live.step()
         session = DashboardSession(live)
         session.snapshot(force=True)
@@ -214,5 +216,6 @@ def test_a_mechanism_sends_its_closure_residual():
         if not robot.closures:
             assert sent is None
             continue
-        assert sent == pytest.approx(np.linalg.norm(live.controller.last.closure_residual))
+        expected = np.linalg.norm(robot.closure_residual(q_solved))
+        assert sent == pytest.approx(expected, rel=1e-6, abs=1e-15), name
         assert sent <= 1e-8 and np.linalg.norm(robot.closure_residual(live.q)) <= 1e-8, name

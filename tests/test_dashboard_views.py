@@ -88,9 +88,9 @@ def covered_share(view, parts, size=PANE, cell=5) -> float:
 @pytest.mark.parametrize("name", list(DEMO_FILES))
 def test_the_view_frames_the_robot(name):
     """The demo's view (Viewer.frame over the scenario's own motion): the robot at its
-    start spans at least a third of the pane one way and covers at least 1 % of it, and
-    at every configuration of the motion none of it leaves the pane or comes behind the
-    camera."""
+    start spans at least a third of the pane one way and covers at least 1 % of it (the
+    convex hulls of its parts), and at every fifth configuration of the motion none of
+    it leaves the pane or comes behind the camera."""
     sc = demo_scenario(name)
     swept = swept_configurations(sc)
     view = frame_robot(sc.robot, swept)  # what Viewer.frame(swept) sets

@@ -269,18 +269,29 @@ def test_a_dead_meshcat_server_is_restarted_and_said_so(capfd):
 
 def test_mechanism_markers_span_their_segment_and_lie_along_their_axis(rng):
     """The closure's gap line (the unit segment moved onto a–b) and a motor's cylinder
-    (MeshCat's +y turned onto the joint's axis, a proper rotation)."""
-    from qpik.viz.viewer import segment_matrix, y_along
+    (MeshCat's +y turned onto the joint's axis): each transform a rotation times a scale
+    along x, the only forms that survive MeshCat's decomposition into translation,
+    rotation and scale."""
+    from qpik.viz.viewer import GAP_MIN, axis_rotation, segment_matrix
+
+    def rotation_and_scale(M):
+        L = np.linalg.norm(M[:3, 0])
+        R = M[:3, :3] / np.array([L, 1.0, 1.0])
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        return L
 
     axes = [np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -2.0])]
     for _ in range(50):
         a, b = rng.standard_normal(3), rng.standard_normal(3)
         M = segment_matrix(a, b)
         np.testing.assert_allclose(M @ [0, 0, 0, 1], [*a, 1], atol=1e-15)
-        np.testing.assert_allclose(M @ [1, 0, 0, 1], [*b, 1], atol=1e-15)
+        np.testing.assert_allclose(M @ [1, 0, 0, 1], [*b, 1], atol=1e-14)
+        assert rotation_and_scale(M) == pytest.approx(np.linalg.norm(b - a))
         axes.append(rng.standard_normal(3))
+    a = rng.standard_normal(3)
+    assert rotation_and_scale(segment_matrix(a, a)) == GAP_MIN  # closed: a point
     for axis in axes:
-        R = y_along(axis)[:3, :3]
-        np.testing.assert_allclose(R @ [0, 1, 0], axis / np.linalg.norm(axis), atol=1e-12)
-        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
-        assert np.linalg.det(R) == pytest.approx(1.0)
+        R = axis_rotation(axis)
+        np.testing.assert_allclose(R[:3, 1], axis / np.linalg.norm(axis), atol=1e-12)
+        assert rotation_and_scale(R) == pytest.approx(1.0)

@@ -16,6 +16,7 @@
 #include "controller.hpp"
 #include "hierarchy.hpp"
 #include "ik.hpp"
+#include "relative.hpp"
 #include "robot.hpp"
 
 namespace nb = nanobind;
@@ -210,6 +211,7 @@ NB_MODULE(_compiled, m) {
     k["closure.CLOSE_TOL"] = qpik::CLOSE_TOL;
     k["closure.CLOSE_ITERATIONS"] = qpik::CLOSE_ITERATIONS;
     k["closure.CLOSE_DAMPING"] = qpik::CLOSE_DAMPING;
+    k["closure.SMALL_ANGLE"] = qpik::SMALL_ANGLE;
     const qpik::HierarchyParams defaults;
     k["hierarchy.DEFAULTS.damping"] = defaults.damping;
     k["hierarchy.DEFAULTS.threshold"] = defaults.threshold;

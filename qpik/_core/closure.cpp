@@ -25,10 +25,15 @@ class ClosureTask : public Task {
     Vec6 full;
     full.head<3>() = rdd.head<3>();
     const Vec3 w = Jw_ * v;
-    Mat3 H = Mat3::Zero();  // (Hlog3 writes it; gcc cannot tell through its const_cast)
-    pinocchio::Hlog3(R_, w, H);
     full.tail<3>().noalias() = Jlog_ * (R_.transpose() * rdd.tail<3>());
-    full.tail<3>().noalias() += H * w;
+    const Vec3 theta = r_.tail<3>();
+    if (theta.squaredNorm() < SMALL_ANGLE * SMALL_ANGLE) {  // (closure.hlog3_along)
+      full.tail<3>() -= w.cross(theta.cross(w)) / 6.0;
+    } else {
+      Mat3 H = Mat3::Zero();  // (Hlog3 writes it; gcc cannot tell through its const_cast)
+      pinocchio::Hlog3(R_, w, H);
+      full.tail<3>().noalias() += H * w;
+    }
     drift_.noalias() = S_ * full;
   }
 

@@ -11,6 +11,10 @@ namespace qpik {
 using Mat3X = Eigen::Matrix<double, 3, Eigen::Dynamic>;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 
+// Below this rotation angle (rad) a closure's drift takes Hlog3's series (closure.py's
+// SMALL_ANGLE: Pinocchio's Hlog3 divides by 1 − cos θ).
+constexpr double SMALL_ANGLE = 1e-3;
+
 // The Jacobian of frame f's twist relative to root r (rows [v; ω] in root's axes):
 // R_rᵀ [J_f,v − J_r,v + [d]× J_r,ω; J_f,ω − J_r,ω], d = p_f − p_r, from the frames'
 // base-axes Jacobians; tmp: a 3 x nv buffer.

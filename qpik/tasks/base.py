@@ -44,7 +44,7 @@ class Task(abc.ABC):
     #: get the step damping of :mod:`qpik.singular` near their singular directions. A task
     #: with a constant Jacobian (a posture, any joint-space row) has no second-order term
     #: and none (:func:`qpik.singular.curved_damping`) — except on a closed mechanism
-    #: (:meth:`curved_on`).
+    #: (:func:`damped_tasks`).
     curved: bool = True
 
     # -- the type's declaration (qpik.tasks.registry) ------------------------------------
@@ -215,16 +215,6 @@ class Task(abc.ABC):
         self._changed()
 
     # -- set-up ----------------------------------------------------------------------
-    def curved_on(self, robot: Robot) -> bool:
-        """Whether the step damping acts on this task's rows on ``robot``: where its map is
-        curved, and on every task of a closed mechanism. The loop closures hold q on a
-        curved manifold, so that even a joint-space row is a curved map of the
-        mechanism's free coordinates: a rocker driven toward its extreme (a dead point of
-        the four-bar, where the crank's rate per rocker rate grows without bound) would
-        otherwise overshoot it at the crank's velocity bound at every step, back and
-        forth."""
-        return type(self).curved or bool(robot.closures)
-
     def bind(self, robot: Robot) -> None:
         """Resolve names and allocate buffers for this robot (called by add_task)."""
         self.robot = robot
@@ -426,3 +416,19 @@ class Task(abc.ABC):
         """The task's settings as a dict (the run report's)."""
         return {"type": type(self).name, "name": self.name, "dim": self.dim,
                 "gain": self.gain, "kp": self.kp, "kd": self.kd}
+
+
+def damped_tasks(tasks: Sequence[tuple[Task, int]], robot: Robot) -> list[bool]:
+    """Per (task, priority), whether the step damping of :mod:`qpik.singular` reads the
+    task's rows: where its map is curved, and on a closed mechanism every task of a
+    level that holds no curved one. The loop closures hold q on a curved manifold, so a
+    joint-space row is a curved map of the mechanism's free coordinates: a four-bar's
+    rocker driven toward its extreme (a dead point, where the crank's rate per rocker
+    rate grows without bound) would otherwise overshoot it at the crank's velocity
+    bound at every step, back and forth. Beside a curved task (a pose and a posture at
+    a small weight) the joint-space rows stay flat: their small singular values would
+    damp the pose in every direction (issue 28)."""
+    with_curved = {level for task, level in tasks if type(task).curved}
+    closed = bool(robot.closures)
+    return [type(task).curved or (closed and level not in with_curved)
+            for task, level in tasks]

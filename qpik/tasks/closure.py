@@ -20,9 +20,18 @@ import numpy as np
 import pinocchio as pin
 
 from ..checks import Array
+from ..closure import SMALL_ANGLE
 from .base import Task
 from .registry import register
 from .relative import LWA, relative_drift, relative_twist_jacobian
+
+
+def hlog3_along(R: Array, theta: Array, w: Array) -> Array:
+    """d/dt Jlog3(R exp(t [w]×)) · w at t = 0, θ = log3(R): Pinocchio's Hlog3(R, w) w,
+    or near the identity its series −(1/6) w × (θ × w)."""
+    if theta @ theta < SMALL_ANGLE * SMALL_ANGLE:
+        return -np.cross(w, np.cross(theta, w)) / 6.0
+    return pin.Hlog3(R, w) @ w
 
 
 @register
@@ -120,7 +129,7 @@ class ClosureTask(Task):
         full = self._full_drift
         full[:3] = rdd[:3]
         w = self._Jw @ v
-        full[3:] = self._Jlog @ (self._R.T @ rdd[3:]) + pin.Hlog3(self._R, w) @ w
+        full[3:] = self._Jlog @ (self._R.T @ rdd[3:]) + hlog3_along(self._R, self._r[3:], w)
         np.dot(self.closure.S, full, out=self._drift)
 
     def describe(self) -> dict[str, Any]:

@@ -62,21 +62,36 @@ def distance_color(d: float, d_s: float, d_i: float) -> tuple[float, float, floa
     return (1.0, 2 * u, 0.0) if u < 0.5 else (2 * (1 - u), 1.0, 0.0)
 
 
+#: The gap line's length where the closure's two points coincide (m): MeshCat
+#: decomposes a transform into a rotation and a scale, and a zero scale has no rotation.
+GAP_MIN = 1e-9
+
+
 def segment_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The transform taking the unit segment from the origin to (1, 0, 0) onto the segment
-    from a to b (singular where they coincide: the segment shrinks to the point)."""
+    from a to b: a rotation of +x onto b − a times a scale of its length along x (MeshCat
+    decomposes every transform into translation, rotation and scale: a shear would not
+    survive); GAP_MIN long where a and b coincide."""
+    d = np.asarray(b, dtype=float) - a
+    length = float(np.linalg.norm(d))
     M = np.eye(4)
-    M[:3, 0], M[:3, 3] = np.asarray(b) - a, a
+    if length > GAP_MIN:
+        M[:3, :3] = axis_rotation(d, 0)[:3, :3] * np.array([length, 1.0, 1.0])
+    else:
+        M[0, 0] = GAP_MIN
+    M[:3, 3] = a
     return M
 
 
-def y_along(axis: np.ndarray) -> np.ndarray:
-    """A rotation (4 x 4) taking +y, the axis of MeshCat's cylinder, to ``axis``."""
-    y = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    x = np.cross(y, [0.0, 0.0, 1.0] if abs(y[2]) < 0.9 else [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
+def axis_rotation(axis: np.ndarray, k: int = 1) -> np.ndarray:
+    """A rotation (4 x 4) taking the k-th unit axis onto ``axis``: +y (k = 1) is the axis
+    of MeshCat's cylinder, +x (k = 0) the gap line's."""
+    u = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    p = np.cross(u, [0.0, 0.0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0.0, 0.0])
+    p /= np.linalg.norm(p)
+    cols = [u, p, np.cross(u, p)] if k == 0 else [p, u, np.cross(p, u)]
     M = np.eye(4)
-    M[:3, :3] = np.column_stack([x, y, np.cross(x, y)])
+    M[:3, :3] = np.column_stack(cols)
     return M
 
 
@@ -234,9 +249,10 @@ class Viewer:
 
     def _init_mechanism(self) -> None:
         """A closed mechanism's markers: at each closure, frame_a's point, frame_b's ball
-        around it and the gap between the two (the closure's residual, drawn: nothing
-        where the loop is closed); at each one-coordinate joint a disc along its axis,
-        a motor's dark and thick, a passive joint's pale and thin."""
+        around it and the gap between the two points (nothing where they coincide; for a
+        planar or masked closure, the offset its rows leave free shows too); at each
+        one-coordinate joint a disc along its axis, a motor's dark and thick, a passive
+        joint's pale and thin."""
         r, v = self.robot, self.vis["qpik"]
         size = MECHANISM_MARK * self.view.radius
         for c in r.closures:
@@ -265,7 +281,7 @@ class Viewer:
             node.set_object(g.Cylinder((1.6 if motor else 1.0) * size, 2.4 * size),
                             g.MeshLambertMaterial(color=MOTOR_COLOR if motor
                                                   else PASSIVE_COLOR))
-            self._mechanism_joints.append((jid, node, y_along(axis)))
+            self._mechanism_joints.append((jid, node, axis_rotation(axis)))
 
     def frame(self, qs: np.ndarray | list[np.ndarray], aspect: float = 1.0) -> View:
         """Point the camera so that the robot at the configurations ``qs`` (or moving
