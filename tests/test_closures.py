@@ -301,6 +301,16 @@ def test_a_revolute_cut_leaves_one_freedom_a_weld_locks_it(tmp_path, engine):
             assert c.last.residuals[1] == pytest.approx(0.5, abs=1e-9)
 
 
+def second_difference(r, task, q0, v, h: float):
+    """The second derivative of the closure task's S r along q0 + t v at t = 0, by
+    central differences of step h (every joint here is revolute or prismatic)."""
+    def residual(s):
+        r.update(q0 + s * v)
+        return task.residual()
+
+    return (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+
+
 @pytest.mark.parametrize("name", ["fourbar", "delta", "fivebar"])
 def test_the_closure_drift_is_the_residuals_second_derivative(name):
     """J̇ q̇ of a closure's (position) rows at (q, v): the second derivative of S r along
@@ -315,12 +325,7 @@ def test_the_closure_drift_is_the_residuals_second_derivative(name):
         task.compute_acceleration(q0, v)
         drift = task._drift.copy()
 
-        def residual(s, task=task):
-            r.update(q0 + s * v)
-            return task.residual()
-
-        h = 1e-4
-        fd = (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+        fd = second_difference(r, task, q0, v, 1e-4)
         assert np.abs(drift).max() > 1e-2
         np.testing.assert_allclose(drift, fd, atol=1e-6)
 
@@ -345,14 +350,9 @@ def test_the_drift_of_rotation_rows_is_the_residuals_second_derivative(kind):
         task.compute_acceleration(q0, v)
         drift = task._drift.copy()
 
-        def residual(s, q0=q0, v=v):
-            r.update(q0 + s * v)
-            return task.residual()
-
         # (h = 1e-3: log3's rounding near θ = π, which random configurations reach,
         # is amplified by 1/h² below it; the truncation error is 2e-7 here)
-        h = 1e-3
-        fd = (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+        fd = second_difference(r, task, q0, v, 1e-3)
         assert np.abs(drift[-2:]).max() > 1e-2  # rotation rows that move
         np.testing.assert_allclose(drift, fd, atol=1e-6)
 
@@ -372,12 +372,7 @@ def test_the_drift_of_a_closed_weld_is_its_second_derivative(tmp_path):
         assert np.abs(task._r[3:]).max() < 1e-12  # closed
         drift = task._drift.copy()
 
-        def residual(s, v=v):
-            r.update(q0 + s * v)
-            return task.residual()
-
-        h = 1e-4
-        fd = (residual(h) - 2 * residual(0.0) + residual(-h)) / h**2
+        fd = second_difference(r, task, q0, v, 1e-4)
         assert np.isfinite(drift).all() and np.abs(drift).max() > 1e-2
         np.testing.assert_allclose(drift, fd, atol=1e-6)
 
