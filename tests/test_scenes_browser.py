@@ -296,12 +296,15 @@ def test_a_mechanism_shows_its_closure_its_motor_and_its_residual(browser, mecha
         first = page.evaluate(MECHANISM_JS)
         assert first["motors"] == ["crank"] and first["passive"] == ["coupler", "rocker"]
         assert first["closures"] == ["coupler_rocker"]
+        # the two ends drawn together (each end's transform is a message of its own: a
+        # read that falls between the two of one frame sees them a frame apart, 3e-4 m)
+        closed = (f"() => {{ const m = ({MECHANISM_JS})(); "
+                  "return m.a.every((x, i) => Math.abs(x - m.b[i]) < 1e-6); }")
+        page.wait_for_function(closed, timeout=60000)
         page.wait_for_function(f"() => qpikDashboard.series.closure.length >= 20 && "
                                f"Math.abs(({MECHANISM_JS})().a[0] - {first['a'][0]}) > 0.01",
                                timeout=60000)
-        now = page.evaluate(MECHANISM_JS)
-        for seen in (first, now):
-            assert max(abs(x - y) for x, y in zip(seen["a"], seen["b"], strict=True)) < 1e-6
+        page.wait_for_function(closed, timeout=60000)  # there too, the crank turned
         residuals = page.evaluate("() => qpikDashboard.series.closure")
         assert len(residuals) >= 20 and max(residuals) <= 1e-8, residuals
         assert page.is_visible("#plot-closure")
