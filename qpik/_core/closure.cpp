@@ -26,12 +26,12 @@ class ClosureTask : public Task {
     full.head<3>() = rdd.head<3>();
     const Vec3 w = Jw_ * v;
     full.tail<3>().noalias() = Jlog_ * (R_.transpose() * rdd.tail<3>());
-    const Vec3 theta = r_.tail<3>();
-    if (theta.squaredNorm() < SMALL_ANGLE * SMALL_ANGLE) {  // (closure.hlog3_along)
-      full.tail<3>() -= w.cross(theta.cross(w)) / 6.0;
-    } else {
+    const Vec3 log = r_.tail<3>();
+    if (angle_ < SMALL_ANGLE) {  // (closure.hlog3_along)
+      full.tail<3>() -= w.cross(log.cross(w)) / 6.0;
+    } else {  // from evaluate's log3, not a second one from R
       Mat3 H = Mat3::Zero();  // (Hlog3 writes it; gcc cannot tell through its const_cast)
-      pinocchio::Hlog3(R_, w, H);
+      pinocchio::Hlog3(angle_, log, w, H);
       full.tail<3>().noalias() += H * w;
     }
     drift_.noalias() = S_ * full;
@@ -47,11 +47,11 @@ class ClosureTask : public Task {
     R_.noalias() = Ra.transpose() * Rb;
     const Mat3& R = R_;
     r_.head<3>() = Ra.transpose() * d;
-    r_.tail<3>() = pinocchio::log3(R);
+    r_.tail<3>() = pinocchio::log3(R, angle_);
     relative_twist_jacobian(Ja_, Jb_, Ra, d, tmp3_, Jr_);
     // the rotation rows of log3(R): Jlog3(R) times the relative angular velocity in
     // frame_b's axes, w = Rᵀ ω (ω in frame_a's axes)
-    pinocchio::Jlog3(R, Jlog_);
+    pinocchio::Jlog3(angle_, r_.tail<3>(), Jlog_);
     Jw_.noalias() = R.transpose() * Jr_.bottomRows<3>();
     Jr_.bottomRows<3>().noalias() = Jlog_ * Jw_;
     J_.noalias() = S_ * Jr_;
@@ -66,6 +66,7 @@ class ClosureTask : public Task {
   Mat3X tmp3_, Jw_;
   Mat3 R_ = Mat3::Identity(), Jlog_ = Mat3::Identity();
   Vec6 r_ = Vec6::Zero();
+  double angle_ = 0.0;  // |log3(R)|
   Vec3 d_ = Vec3::Zero();
 };
 

@@ -255,6 +255,8 @@ class Viewer:
         joint's pale and thin."""
         r, v = self.robot, self.vis["qpik"]
         size = MECHANISM_MARK * self.view.radius
+        self._closure_fids = [(c.name, r.frame_id(c.frame_a), r.frame_id(c.frame_b))
+                              for c in r.closures]
         for c in r.closures:
             node = v["closures"][c.name]
             node["a"].set_object(g.Sphere(0.7 * size),
@@ -440,10 +442,9 @@ class Viewer:
 
     def _draw_mechanism(self, data: pin.Data) -> None:
         v = self.vis["qpik"]
-        for c in self.robot.closures:
-            a = data.oMf[self.robot.frame_id(c.frame_a)].translation
-            b = data.oMf[self.robot.frame_id(c.frame_b)].translation
-            node = v["closures"][c.name]
+        for name, fa, fb in self._closure_fids:
+            a, b = data.oMf[fa].translation, data.oMf[fb].translation
+            node = v["closures"][name]
             node["a"].set_transform(tf.translation_matrix(a))
             node["b"].set_transform(tf.translation_matrix(b))
             node["gap"].set_transform(segment_matrix(a, b))
