@@ -126,13 +126,16 @@ def open_page(browser, url):
     return page
 
 
-#: Resolves after two animation frames: the frame that was pending is drawn.
+#: Resolves after two animation frames: the frame that was pending is composited.
 DRAWN_JS = "() => new Promise(done => requestAnimationFrame(() => requestAnimationFrame(done)))"
 
 
-def wait_drawn(page) -> None:
-    """Wait until the renderer has drawn what the scene holds now (two animation frames:
-    an event, not a fixed wait)."""
+def wait_drawn(page, timeout: float = 60000) -> None:
+    """Wait until the renderer has drawn what the scene holds now: MeshCat clears
+    ``needs_render`` when it draws the changed scene (the dashboard may hold a slow frame
+    back: viz/app.js ``paceRenders``), then two animation frames composite it. Events, not
+    a fixed wait; for a scene that nothing moves."""
+    page.wait_for_function("() => !viewer.needs_render", timeout=timeout)
     page.evaluate(DRAWN_JS)
 
 

@@ -164,12 +164,20 @@ def test_a_peers_failure_is_a_row_not_a_crash():
 def test_the_demos_bench_times_the_closed_chains_on_both_engines_and_pink():
     """``qpik bench demos``: every shipped closed-chain scene on both engines, the
     reference's path the compiled one's; pink on Baxter's box problem gives qpik's joint
-    velocities (the equivalence of tests/test_relative.py, here in the bench's loop)."""
+    velocities (the equivalence of tests/test_relative.py, here in the bench's loop); the
+    Delta beside PlaCo's cut-loop recipe on its own loop, both paths measured by qpik's
+    model: qpik's closures held to 1e-8 (issue 26), PlaCo's within its linearisation's
+    drift, both effectors on the circle."""
     require_peers()
     from qpik.bench.demos import FILES, demos
 
-    res = demos(steps=20, warmup=5)
+    res = demos(steps=20, warmup=5, placo_python=placo_python())
     rows = {(r["system"], r["problem"]): r for r in res["rows"]}
+    ours = rows[("qpik compiled", "delta_circle, PlaCo's cut loop")]
+    theirs = rows[("PlaCo 0.10.2", "delta_circle, PlaCo's cut loop")]
+    assert ours["closure_residual_max"] <= 1e-8 < theirs["closure_residual_max"] <= 1e-4
+    assert ours["tracking_max_mm"] < 0.5 and theirs["tracking_max_mm"] < 0.5
+    assert theirs["ratio"] == ours["median_us"] / theirs["median_us"]
     for name in FILES:
         assert rows[("qpik compiled", name)]["median_us"] > 0
         assert rows[("qpik reference", name)]["max_path_difference"] < 1e-9

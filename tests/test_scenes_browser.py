@@ -25,7 +25,7 @@ def test_no_secondary_control_without_a_secondary_task(browser, no_secondary):
         assert "no secondary task" in page.inner_text("#controls-note")
         assert all(page.is_visible(f"#off-{a}") for a in "xyz")  # the hand's pose: x, y, z
         page.evaluate("() => qpikDashboard.send({cmd: 'set_secondary', value: 10})")
-        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=60000)
         assert "no secondary task" in page.inner_text("#message")
         assert page.evaluate("() => qpikDashboard.acks") == 0
     finally:
@@ -43,11 +43,11 @@ def test_hand_offsets_only_along_the_axes_the_task_controls(browser, planar):
         assert page.is_visible("#off-x") and page.is_visible("#off-y")
         assert not page.is_visible("#off-z") and not page.is_visible("#secondary")
         page.evaluate("() => qpikDashboard.send({cmd: 'set_offset', axis: 'z', value: 0.1})")
-        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=60000)
         assert "does not control z" in page.inner_text("#message")
         page.fill("#off-x", "0.05")  # and the one that acts, acts
         page.wait_for_function("() => Math.abs(qpikDashboard.last.offset[0] - 0.05) < 1e-9",
-                               timeout=20000)
+                               timeout=60000)
     finally:
         page.close()
 
@@ -90,7 +90,7 @@ def test_a_dead_3d_view_is_restarted_and_the_page_says_so(browser, planar_proces
         page.wait_for_function("() => qpikDashboard.last.viewer_restarts === 1 && "
                                "qpikDashboard.last.viewer === 'ok'", timeout=60000)
         page.wait_for_function("() => viewer.connection !== firstConnection && "
-                               "viewer.connection.readyState === 1", timeout=30000)
+                               "viewer.connection.readyState === 1", timeout=60000)
         assert any("restarting" in text for text in page.evaluate("() => seen")), \
             page.evaluate("() => seen")
         wait_messages(page, 3)  # the plots went on
@@ -146,7 +146,7 @@ def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_mov
         assert None not in seen and min(seen) >= 0.02 - 1e-6, seen
         assert page.inner_text("#closest-pair").count("–") == 1
         page.evaluate("() => qpikDashboard.send({cmd: 'set_method', value: 'nullspace'})")
-        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=20000)
+        page.wait_for_function("() => qpikDashboard.errors.length > 0", timeout=60000)
         assert "only the 'qp' method has" in page.inner_text("#message")
         assert page.console_errors == []
     finally:
@@ -207,7 +207,7 @@ def test_the_plant_panel_shows_the_tracking_error_and_the_torques(browser, plant
         assert 0 < plant["torque_share"] < 1 and plant["limit_violations"] == 0
         q0 = state(page, "q")  # the circle runs: the view's configuration moves
         page.wait_for_function(f"() => qpikDashboard.last.q.some((v, j) => Math.abs(v - "
-                               f"{q0}[j]) > 1e-3)", timeout=20000)
+                               f"{q0}[j]) > 1e-3)", timeout=60000)
         assert "saturated 0" in page.inner_text("#plant-counts")
         assert page.console_errors == []
     finally:
@@ -231,6 +231,7 @@ def test_the_box_is_drawn_in_the_hands_and_carried(browser, box_scene):
         # here with software WebGL on two cores
         page.wait_for_function(f"() => ({HAS_NODE_JS})('meshcat/qpik/carried/box')",
                                timeout=240000)
+        wait_placed(page, "box")
         z = ("() => viewer.scene_tree.children.meshcat.children.qpik.children.carried"
              ".children.box.object.matrix.elements[14]")
         z0 = page.evaluate(z)
@@ -239,6 +240,16 @@ def test_the_box_is_drawn_in_the_hands_and_carried(browser, box_scene):
         assert page.console_errors == []
     finally:
         page.close()
+
+
+def wait_placed(page, body: str) -> None:
+    """Wait for the carried body's first transform: its node is made (set_object) one
+    message before the transform that places it, and a loaded machine reads between
+    the two the identity (the world's origin, 9 cm from the Allegro's ball)."""
+    page.wait_for_function(
+        "() => { const e = viewer.scene_tree.children.meshcat.children.qpik.children"
+        f".carried.children.{body}.object.matrix.elements; "
+        "return Math.hypot(e[12], e[13], e[14]) > 1e-6; }", timeout=60000)
 
 
 @pytest.fixture
@@ -255,6 +266,7 @@ def test_the_ball_is_drawn_where_the_fingertips_hold_it(browser, ball_scene):
     try:
         page.wait_for_function(f"() => ({HAS_NODE_JS})('meshcat/qpik/carried/ball')",
                                timeout=240000)
+        wait_placed(page, "ball")
         m = ("() => viewer.scene_tree.children.meshcat.children.qpik.children.carried"
              ".children.ball.object.matrix.elements")
         first = page.evaluate(m)

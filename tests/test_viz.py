@@ -209,7 +209,7 @@ def test_recording_plays_offline(browser, tmp_path):
     page.goto(html.as_uri())
     page.wait_for_function(HAS_NODE_JS, arg="meshcat/robot", timeout=60000)
     page.wait_for_function("() => viewer.animator && viewer.animator.playing !== undefined",
-                           timeout=30000)
+                           timeout=60000)
     # Several moments, not two: the recorded swing is symmetric about its crest, so two
     # fixed moments can show the same pose.
     shots = []
@@ -218,7 +218,7 @@ def test_recording_plays_offline(browser, tmp_path):
         # drawn: an event of the player, not a fixed wait that a loaded machine stretches
         t0 = page.evaluate("() => viewer.animator.time")
         page.wait_for_function("t0 => Math.abs(viewer.animator.time - t0) >= 0.3", arg=t0,
-                               timeout=30000)
+                               timeout=60000)
         wait_drawn(page)
         shots.append(screenshot(page))
     moved = max(np.abs(a - b).mean() for i, a in enumerate(shots) for b in shots[i + 1:])

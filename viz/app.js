@@ -19,6 +19,7 @@
   mc.onload = () => {
     state.viewer = new MeshCat.Viewer($("meshcat-pane"));
     window.viewer = state.viewer;
+    paceRenders(state.viewer);
     // MeshCat's viewer does not reconnect by itself: when its server is restarted (qpik
     // restarts a dead one on the same port), connect again.
     const connectViewer = () => {
@@ -41,6 +42,39 @@
   };
   document.head.appendChild(mc);
 
+  // --- the 3-D view's share of the page ---------------------------------------------
+  // MeshCat draws at every animation frame in which its scene changed. On a GPU a frame
+  // costs a few ms; in software WebGL (a machine without a GPU, a remote desktop) one
+  // frame of a Panda blocks the page's thread for 0.3-0.7 s, and drawing at every frame
+  // leaves the controls, the plots and the telemetry nothing: a slider's input took 14 s
+  // to be sent on a loaded machine. A frame that took longer than SLOW_FRAME_MS is
+  // followed by as much time without drawing (the view takes at most half of the page's
+  // time); the scene stays marked for drawing, so its latest state is drawn then. Faster
+  // frames are never held back.
+  const SLOW_FRAME_MS = 50;
+  state.view = { renders: 0, cost_ms: 0, busy_ms: 0, paced: 0 };
+  function paceRenders(viewer) {
+    const render = viewer.render.bind(viewer);
+    let next = 0;
+    viewer.render = () => {
+      const t0 = performance.now();
+      if (t0 < next) { state.view.paced += 1; return; }  // needs_render stays set
+      render();
+      state.view.renders += 1;
+      // The frame's cost: the render and the compositing it makes the next frame wait
+      // for. Held until measured: MeshCat's own callback comes first in the next frame.
+      next = Infinity;
+      requestAnimationFrame(() => {
+        const now = performance.now();
+        state.view.cost_ms = now - t0;
+        state.view.busy_ms += state.view.cost_ms;
+        next = state.view.cost_ms > SLOW_FRAME_MS ? now + state.view.cost_ms : 0;
+      });
+    };
+    // a capture (MeshCat's capture_image) draws now, paced or not
+    viewer.capture_image = () => { render(); return viewer.renderer.domElement.toDataURL(); };
+  }
+
   // --- plots ---------------------------------------------------------------------------
   const colors = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04",
                   "#db2777", "#4b5563", "#65a30d"];
@@ -51,6 +85,7 @@
   const manip = [], sigma = [];
   const limitSeries = [];
   state.t = t;
+  state.plot_points = N;
   const qdotSeries = [{}];
   cfg.joint_names.forEach((name, j) => {
     qdotSeries.push({ label: name, stroke: colors[j % colors.length], width: 1.2 });

@@ -83,7 +83,7 @@ def _run(args: argparse.Namespace) -> int:
     if "demos" in chosen:
         from .demos import demos
 
-        results["demos"] = demos(steps=args.steps)
+        results["demos"] = demos(steps=args.steps, placo_python=placo)
     if "ik" in chosen:
         from .ik import ik_benchmark
 

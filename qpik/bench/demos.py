@@ -121,7 +121,63 @@ def pink_box(steps: int, warmup: int, reference: bool = False) -> list[dict[str,
                  rise_m=float(r.frame_pose(q, left).translation[2] - T0.translation[2]))]
 
 
-def demos(steps: int = 2000, warmup: int = 100) -> dict[str, Any]:
+def placo_mechanism(name: str, steps: int, warmup: int,
+                    placo_python: str | None) -> list[dict[str, Any]]:
+    """A closed mechanism's scene (``delta_circle``) in qpik's compiled loop and in PlaCo's
+    cut-loop recipe (placo_worker's ``mechanism``: a hard relative-position task at each
+    cut, the effector's position soft) on its own loop, both from q0 toward the scene's
+    effector reference at the end of each step (PlaCo corrects the whole error at each
+    step; qpik follows with its task's gain and feedforward). Rows of step times, each
+    with the path's largest closure residual and its effector's tracking error, both
+    measured by qpik's model; PlaCo's with the ratio of the medians. [] without PlaCo."""
+    from ..tasks import PositionTask
+    from .placo_peer import PlacoUnavailable, run_mechanism
+
+    sc = load_task_file(data_dir("tasks") / f"{name}.toml")
+    r, dt, n = sc.robot, sc.dt, warmup + steps
+
+    def effector(c: Any) -> PositionTask:
+        return next(t for lv in c.levels for t in lv if isinstance(t, PositionTask))
+
+    primed = sc.controller()
+    primed.solve(sc.q0)  # (the task holds q0's pose as its target's base)
+    ref = effector(primed)
+    targets = []
+    for k in range(n):
+        ref.set_time((k + 1) * dt)
+        targets.append(ref.current_target().translation.copy())
+    try:
+        theirs = run_mechanism(placo_python, r, ref.frame, sc.q0, targets, dt)
+    except PlacoUnavailable as exc:
+        return [{"system": "PlaCo", "problem": name, "unavailable": str(exc)}]
+    c = sc.controller(engine="compiled")
+    q, us, path = sc.q0.copy(), [], []
+    for k in range(n):
+        t0 = time.perf_counter()
+        q = c.step(q)
+        if k >= warmup:
+            us.append((time.perf_counter() - t0) * 1e6)
+        path.append(q)
+
+    def quality(qs: list[np.ndarray]) -> dict[str, float]:
+        residual, error = 0.0, []
+        for q, p in zip(qs[warmup:], targets[warmup:], strict=True):
+            residual = max(residual, float(np.linalg.norm(r.closure_residual(q))))
+            error.append(float(np.linalg.norm(r.frame_pose(q, ref.frame).translation - p)))
+        return {"closure_residual_max": residual,
+                "tracking_rms_mm": 1e3 * float(np.sqrt(np.mean(np.square(error)))),
+                "tracking_max_mm": 1e3 * max(error)}
+
+    problem = f"{name}, PlaCo's cut loop"
+    ours = _row("qpik compiled", problem, us, **quality(path))
+    placo = _row(f"PlaCo {theirs['version']}", problem, theirs["us"][warmup:],
+                 **quality([np.array(q) for q in theirs["q"]]))
+    placo["ratio"] = ours["median_us"] / placo["median_us"]
+    return [ours, placo]
+
+
+def demos(steps: int = 2000, warmup: int = 100,
+          placo_python: str | None = None) -> dict[str, Any]:
     rows = []
     for name in FILES:
         us_c, path_c = _time_file(name, "compiled", steps, warmup)
@@ -132,6 +188,7 @@ def demos(steps: int = 2000, warmup: int = 100) -> dict[str, Any]:
         diff = float(np.abs(path_c[:n] - path_r).max())
         rows.append(_row("qpik compiled", name, us_c))
         rows.append(_row("qpik reference", name, us_r, max_path_difference=diff))
+    rows += placo_mechanism("delta_circle", steps, warmup, placo_python)
     if "pink" not in peers.missing():
         rows += pink_box(steps, warmup)
     return {"rows": rows}
@@ -141,11 +198,19 @@ def print_demos(res: dict[str, Any]) -> None:
     print("\nclosed chains: a step of the shipped scenes (ctrl.step(q) from q0), and pink "
           "on Baxter's box")
     for row in res["rows"]:
+        if "unavailable" in row:
+            print(f"  {row['system']:15s} {row['problem']:24s} not run: {row['unavailable']}")
+            continue
         extra = ""
         if "max_path_difference" in row:
             extra = f"   max |Δq| vs compiled {row['max_path_difference']:.1e}"
         elif "max_velocity_difference" in row:
             extra = f"   max |Δqdot| vs qpik {row['max_velocity_difference']:.1e}"
+        elif "closure_residual_max" in row:
+            extra = (f"   closure max {row['closure_residual_max']:.1e} m   effector rms "
+                     f"{row['tracking_rms_mm']:.2f} mm, max {row['tracking_max_mm']:.2f} mm")
+            if "ratio" in row:
+                extra += f"   qpik/PlaCo {row['ratio']:.2f}"
         if row.get("failed_steps"):
             extra += f"   failed on {row['failed_steps']} steps ({row['failure']})"
         print(f"  {row['system']:15s} {row['problem']:24s} median {row['median_us']:8.2f} µs"

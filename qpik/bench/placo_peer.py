@@ -97,6 +97,22 @@ def run_dynamics(python: str | None, robot: Robot, frame: str, qs: list[np.ndarr
                             "targets": [T.tolist() for T in targets], "dt": dt, **gains})
 
 
+def run_mechanism(python: str | None, robot: Robot, frame: str, q0: np.ndarray,
+                  targets: list[np.ndarray], dt: float) -> dict[str, Any]:
+    """PlaCo's cut-loop recipe on the robot's closures (the worker's ``mechanism``): its
+    own closed loop toward the effector's position targets, {"us": [...], "q": [[...],
+    ...], "version": ...}, or PlacoUnavailable."""
+    for c in robot.closures:
+        if not np.array_equal(c.S, np.eye(3, 6)):
+            raise ValueError(f"closure {c.name!r}: PlaCo's relative-position task holds "
+                             f"two points together (type 'point'), not type {c.type!r}")
+    return _worker(python, {"mode": "mechanism", "urdf": locked_urdf(robot),
+                            "frame": frame, "joints": robot.joint_names,
+                            "q0": q0.tolist(), "dt": dt,
+                            "closures": [[c.frame_a, c.frame_b] for c in robot.closures],
+                            "targets": [p.tolist() for p in targets]})
+
+
 def _worker(python: str | None, payload: dict[str, Any]) -> dict[str, Any]:
     return run_worker(python, WORKER, payload, "PlaCo", "--placo-python", "QPIK_PLACO_PYTHON",
                       PlacoUnavailable)

@@ -21,6 +21,18 @@ import numpy as np
 from urdf_file import meshless_urdf  # (next to this file)
 
 
+def kinematics_solver(placo, robot, dt: float):
+    """PlaCo's KinematicsSolver as every kinematic row of the bench sets it: the floating
+    base masked, joint and velocity limits, the time step, the peers' damping 1e-12."""
+    solver = placo.KinematicsSolver(robot)
+    solver.mask_fbase(True)
+    solver.enable_joint_limits(True)
+    solver.enable_velocity_limits(True)
+    solver.dt = dt
+    solver.problem.regularization = 1e-12
+    return solver
+
+
 def main() -> None:
     job = json.load(sys.stdin)
     import placo
@@ -39,12 +51,10 @@ def main() -> None:
     if job.get("solver") == "dynamics":
         dynamics(placo, robot, job, index, vindex)
         return
-    solver = placo.KinematicsSolver(robot)
-    solver.mask_fbase(True)
-    solver.enable_joint_limits(True)
-    solver.enable_velocity_limits(True)
-    solver.dt = job["dt"]
-    solver.problem.regularization = 1e-12
+    if job.get("mode") == "mechanism":
+        mechanism(placo, robot, job, index)
+        return
+    solver = kinematics_solver(placo, robot, job["dt"])
     frame = solver.add_frame_task(job["frame"], np.array(job["targets"][0]))
     frame.configure("frame", "soft", 1.0, 1.0)
     posture = solver.add_joints_task()
@@ -78,16 +88,46 @@ def stream(robot, solver, frame, job: dict) -> None:
     sets the frame task's target, updates the kinematics and solves, applying the
     step to its own configuration, the garbage collector on (qpik bench stream). Prints
     {"us": [...], "version": ...}."""
-    targets = [np.array(T) for T in job["targets"]]
-    us = []
-    for T in targets:
+    own_loop(robot, solver, frame, "T_world_frame", [np.array(T) for T in job["targets"]])
+
+
+def own_loop(robot, solver, task, attribute: str, targets: list, index: list[int] | None = None
+             ) -> None:
+    """PlaCo's closed loop: each timed step sets ``task.<attribute>`` to the next target,
+    updates the kinematics and solves, applying the step. Prints {"us": [...], "version":
+    ...}, with "q" after each step (in the job's joint order) where ``index`` is given."""
+    us, qs = [], []
+    for x in targets:
         t0 = time.perf_counter()
-        frame.T_world_frame = T
+        setattr(task, attribute, x)
         robot.update_kinematics()
         solver.solve(True)
         t1 = time.perf_counter()
         us.append((t1 - t0) * 1e6)
-    json.dump({"us": us, "version": metadata.version("placo")}, sys.stdout)
+        if index is not None:
+            qs.append(np.asarray(robot.state.q)[index].tolist())
+    out = {"us": us, "version": metadata.version("placo")}
+    if index is not None:
+        out["q"] = qs
+    json.dump(out, sys.stdout)
+
+
+def mechanism(placo, robot, job: dict, index: list[int]) -> None:
+    """PlaCo's recipe for a closed mechanism, on its own closed loop: the loop cut open in
+    the URDF, each cut's two frames held together by a hard relative-position task (its
+    target zero: frame_b's origin at frame_a's), the effector's position task soft
+    (weight 1) on the streamed targets, joint and velocity limits, every joint a variable
+    (the passive ones too), the floating base masked. Each timed step sets the target,
+    updates the kinematics and solves, applying the step. Prints {"us": [...], "q":
+    [[...], ...], "version": ...} (own_loop)."""
+    solver = kinematics_solver(placo, robot, job["dt"])
+    for a, b in job["closures"]:
+        cut = solver.add_relative_position_task(a, b, np.zeros(3))
+        cut.configure(f"{a}-{b}", "hard", 1.0)
+    targets = [np.array(p) for p in job["targets"]]
+    effector = solver.add_position_task(job["frame"], targets[0])
+    effector.configure("effector", "soft", 1.0)
+    own_loop(robot, solver, effector, "target_world", targets, index)
 
 
 def dynamics(placo, robot, job: dict, index: list[int], vindex: list[int]) -> None:
