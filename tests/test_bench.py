@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from helpers import peer_python, require_peers
 
 import qpik
@@ -171,13 +172,15 @@ def test_the_demos_bench_times_the_closed_chains_on_both_engines_and_pink():
     require_peers()
     from qpik.bench.demos import FILES, demos
 
-    res = demos(steps=20, warmup=5, placo_python=placo_python())
+    res = demos(steps=20, warmup=5, placo_python=placo_python(), rounds=2)
     rows = {(r["system"], r["problem"]): r for r in res["rows"]}
     ours = rows[("qpik compiled", "delta_circle, PlaCo's cut loop")]
     theirs = rows[("PlaCo 0.10.2", "delta_circle, PlaCo's cut loop")]
     assert ours["closure_residual_max"] <= 1e-8 < theirs["closure_residual_max"] <= 1e-4
     assert ours["tracking_max_mm"] < 0.5 and theirs["tracking_max_mm"] < 0.5
-    assert theirs["ratio"] == ours["median_us"] / theirs["median_us"]
+    assert len(ours["round_medians_us"]) == len(theirs["round_medians_us"]) == 2
+    assert theirs["ratio"] == pytest.approx(float(np.median(
+        np.array(ours["round_medians_us"]) / np.array(theirs["round_medians_us"]))))
     for name in FILES:
         assert rows[("qpik compiled", name)]["median_us"] > 0
         assert rows[("qpik reference", name)]["max_path_difference"] < 1e-9

@@ -112,8 +112,10 @@ def test_same_seed_same_answer():
 def test_unreachable_target_gives_the_closest_pose_found():
     r = robot("panda")
     T = pin.SE3(np.eye(3), np.array([2.0, 0.0, 0.5]))  # 2 m: beyond the Panda's reach
-    res = qpik.ik(r, T)
-    assert res.status == "unreachable"
+    # an iteration budget, not the default 5 ms: the same search on any machine at any load
+    # (the CI of a848330 got through fewer restarts in 5 ms and stopped 1.48 m away)
+    res = qpik.ik(r, T, max_iterations=400)
+    assert res.status == "unreachable" and res.budget == "iterations"
     assert inside_limits(r, res.q)
     ep, eo = fk_errors(r, res.q, T)
     assert res.position_error == pytest.approx(ep, abs=1e-12)

@@ -273,14 +273,13 @@ void Controller::step_acceleration(const Eigen::Ref<const Vec>& q, const Eigen::
   dv_ = v_next * dt_;
   robot_->integrate(q, dv_, q_next);
   if (closing_.empty() || passive_.empty()) return;
-  close_(q_next);
+  close_(q_next, true);
   // v's passive coordinates moved so that J_c v = 0 at the closed q (close_ leaves J_c
   // at that q in Jc_)
   rc_.noalias() = Jc_ * v_next;
   passive_solve_();
   for (std::size_t j = 0; j < passive_.size(); ++j)
     v_next[passive_[j]] -= deltac_[static_cast<Eigen::Index>(j)];
-  robot_->update_motion(q, v);  // the step's kinematics stay at (q, v)
 }
 
 void Controller::nonfinite_() {
@@ -304,17 +303,14 @@ void Controller::step(const Eigen::Ref<const Vec>& q, double t, Eigen::Ref<Vec> 
   const Vec& qdot = solve(q, t);
   dv_ = qdot * dt_;
   robot_->integrate(q, dv_, q_next);
-  if (!closing_.empty() && !passive_.empty()) {
-    close_(q_next);
-    robot_->update(q);  // the step's kinematics stay at q (the IK's descent reads them)
-  }
+  if (!closing_.empty() && !passive_.empty()) close_(q_next, false);
 }
 
 void Controller::record_closure_residual_(const Eigen::Ref<const Vec>& q, double t) {
   // The residual at the solve's q, for Solution.closure_residual (kinematics updated).
   int row = 0;
   for (auto& c : closing_) {
-    c->evaluate(*robot_, q, t);
+    c->evaluate_error(*robot_, q, t);
     closure_residual_.segment(row, c->full_dim()) = -c->error();
     row += c->full_dim();
   }
@@ -357,23 +353,39 @@ void Controller::passive_solve_() {
   llt_c_.solveInPlace(deltac_);
 }
 
-void Controller::close_(Eigen::Ref<Vec> q) {
+void Controller::close_(Eigen::Ref<Vec> q, bool jacobian) {
   // Gauss–Newton on the passive coordinates (qpik.closure.close_step):
   // Δ = −(J_pᵀJ_p + λ²I)⁻¹ J_pᵀ r, λ² = CLOSE_DAMPING·max(1, max diag J_pᵀJ_p): the
-  // minimum-norm step, also where the closures' rows are dependent. Jc_ is left at the
-  // final q.
+  // minimum-norm step, also where the closures' rows are dependent. Each iterate's
+  // residual is read from its placements alone; the Jacobians where the loop steps again,
+  // and with `jacobian` at the final q too (left in Jc_).
   if (passive_.empty()) return;
+  // The iterates on the robot's closing Data: the step's kinematics stay at q (the IK's
+  // descent and the acceleration level's outputs read them), with no update to restore.
+  struct ClosingData {
+    Robot& robot;
+    explicit ClosingData(Robot& r) : robot(r) { robot.closing_data(true); }
+    ~ClosingData() { robot.closing_data(false); }
+  } closing(*robot_);
   for (int it = 0; it <= CLOSE_ITERATIONS; ++it) {
-    robot_->update(q);
+    robot_->place(q);
     int row = 0;
     for (auto& c : closing_) {
-      c->evaluate(*robot_, q, 0.0);
+      c->evaluate_error(*robot_, q, 0.0);
       const int k = c->full_dim();
-      Jc_.middleRows(row, k) = c->jacobian();
       rc_.segment(row, k) = -c->error();
       row += k;
     }
-    if (it == CLOSE_ITERATIONS || !(rc_.lpNorm<Eigen::Infinity>() > CLOSE_TOL)) return;
+    const bool done = it == CLOSE_ITERATIONS || !(rc_.lpNorm<Eigen::Infinity>() > CLOSE_TOL);
+    if (done && !jacobian) return;
+    robot_->jacobians();
+    row = 0;
+    for (auto& c : closing_) {
+      c->evaluate(*robot_, q, 0.0);
+      Jc_.middleRows(row, c->full_dim()) = c->jacobian();
+      row += c->full_dim();
+    }
+    if (done) return;
     passive_solve_();
     dvc_.setZero();
     for (std::size_t j = 0; j < passive_.size(); ++j)

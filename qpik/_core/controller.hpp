@@ -188,8 +188,9 @@ class Controller {
   double min_distance_ = std::numeric_limits<double>::infinity();
   int min_group_ = -1, min_pair_ = -1;
   void inequality_rows_(double t);
-  // The closing step (add_closing): tasks, passive coordinates, buffers sized once.
-  void close_(Eigen::Ref<Vec> q);
+  // The closing step (add_closing): tasks, passive coordinates, buffers sized once;
+  // `jacobian`: Jc_ left at the closed q (the acceleration level projects v with it).
+  void close_(Eigen::Ref<Vec> q, bool jacobian);
   void passive_solve_();
   void record_closure_residual_(const Eigen::Ref<const Vec>& q, double t);
   std::vector<std::unique_ptr<Task>> closing_;

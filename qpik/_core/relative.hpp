@@ -15,15 +15,23 @@ using Vec6 = Eigen::Matrix<double, 6, 1>;
 // SMALL_ANGLE: Pinocchio's Hlog3 divides by 1 − cos θ).
 constexpr double SMALL_ANGLE = 1e-3;
 
-// The Jacobian of frame f's twist relative to root r (rows [v; ω] in root's axes):
-// R_rᵀ [J_f,v − J_r,v + [d]× J_r,ω; J_f,ω − J_r,ω], d = p_f − p_r, from the frames'
-// base-axes Jacobians; tmp: a 3 x nv buffer.
-inline void relative_twist_jacobian(const Mat6X& Jr, const Mat6X& Jf, const Mat3& Rr,
-                                    const Vec3& d, Mat3X& tmp, Mat6X& out) {
+// The translation rows of frame f's twist relative to root r (root's axes),
+// R_rᵀ (J_f,v − J_r,v + [d]× J_r,ω), d = p_f − p_r (d/dt R_rᵀ d = R_rᵀ (ḋ − ω_r × d)),
+// from the frames' base-axes Jacobians; tmp: a 3 x nv buffer.
+template <typename Out>
+inline void relative_translation_jacobian(const Mat6X& Jr, const Mat6X& Jf, const Mat3& Rr,
+                                          const Vec3& d, Mat3X& tmp, Out&& out) {
   tmp = Jf.topRows<3>() - Jr.topRows<3>();
   for (Eigen::Index k = 0; k < tmp.cols(); ++k)
     tmp.col(k) += d.cross(Vec3(Jr.block<3, 1>(3, k)));
-  out.topRows<3>().noalias() = Rr.transpose() * tmp;
+  out.noalias() = Rr.transpose() * tmp;
+}
+
+// The whole relative twist's Jacobian (rows [v; ω] in root's axes):
+// R_rᵀ [J_f,v − J_r,v + [d]× J_r,ω; J_f,ω − J_r,ω].
+inline void relative_twist_jacobian(const Mat6X& Jr, const Mat6X& Jf, const Mat3& Rr,
+                                    const Vec3& d, Mat3X& tmp, Mat6X& out) {
+  relative_translation_jacobian(Jr, Jf, Rr, d, tmp, out.topRows<3>());
   tmp = Jf.bottomRows<3>() - Jr.bottomRows<3>();
   out.bottomRows<3>().noalias() = Rr.transpose() * tmp;
 }

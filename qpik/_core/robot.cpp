@@ -115,6 +115,8 @@ void Robot::init_() {
   const auto& m = impl_->model;
   impl_->data = pinocchio::Data(m);
   impl_->dyn = pinocchio::Data(m);
+  impl_->closing = pinocchio::Data(m);
+  impl_->kin = &impl_->data;
   impl_->zero = Eigen::VectorXd::Zero(m.nv);
   revolute_.assign(static_cast<std::size_t>(m.nv), false);
   tangent_index_ = Eigen::VectorXi::Zero(m.nv);
@@ -196,6 +198,15 @@ void Robot::update(const Eigen::Ref<const Vec>& q) {
   if (impl_->shared) copy_kinematics(impl_->data, *impl_->shared, false);
 }
 
+void Robot::place(const Eigen::Ref<const Vec>& q) {
+  pinocchio::forwardKinematics(impl_->model, *impl_->kin, q);
+  pinocchio::updateFramePlacements(impl_->model, *impl_->kin);
+}
+
+void Robot::jacobians() { pinocchio::computeJointJacobians(impl_->model, *impl_->kin); }
+
+void Robot::closing_data(bool on) { impl_->kin = on ? &impl_->closing : &impl_->data; }
+
 void Robot::update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>& v) {
   pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
   pinocchio::forwardKinematics(impl_->model, impl_->data, q, v, impl_->zero);
@@ -245,11 +256,11 @@ void Robot::dynamics(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const Vec>
 }
 
 const Mat3& Robot::rotation(int fid) const {
-  return impl_->data.oMf[static_cast<std::size_t>(fid)].rotation();
+  return impl_->kin->oMf[static_cast<std::size_t>(fid)].rotation();
 }
 
 const Vec3& Robot::translation(int fid) const {
-  return impl_->data.oMf[static_cast<std::size_t>(fid)].translation();
+  return impl_->kin->oMf[static_cast<std::size_t>(fid)].translation();
 }
 
 void Robot::com_jacobian(Eigen::Ref<Mat> J, Vec3& c) const {
@@ -260,7 +271,7 @@ void Robot::com_jacobian(Eigen::Ref<Mat> J, Vec3& c) const {
 void Robot::frame_jacobian(int fid, Axes axes, Eigen::Ref<Mat6X> J) const {
   J.setZero();
   pinocchio::getFrameJacobian(
-      impl_->model, impl_->data, static_cast<pinocchio::FrameIndex>(fid),
+      impl_->model, *impl_->kin, static_cast<pinocchio::FrameIndex>(fid),
       axes == Axes::base ? pinocchio::LOCAL_WORLD_ALIGNED : pinocchio::LOCAL, J);
 }
 

@@ -63,6 +63,16 @@ class Robot {
 
   // Joint Jacobians and frame placements at q (the step's one kinematics pass).
   void update(const Eigen::Ref<const Vec>& q);
+  // The placements alone (forward kinematics, frames) at q, then on demand the joint
+  // Jacobians of those placements: update(q) in two halves, for a Newton loop that reads
+  // residuals at every iterate and Jacobians only where it steps again (Controller's
+  // closing). Neither is given to a shared Python Data.
+  void place(const Eigen::Ref<const Vec>& q);
+  void jacobians();
+  // With `on`, place(), jacobians(), rotation(), translation() and frame_jacobian() work
+  // on a Data of their own, so that the closing step's iterates leave the step's
+  // kinematics (update's) as they are; off again: the step's.
+  void closing_data(bool on);
   // Give every update's kinematics (joint placements oMi and liMi, joint Jacobians J,
   // frame placements oMf, and after update_motion the joints' v and a) to a Python
   // pinocchio.Data of the same model too (`py_data`: its PyObject*), so that a task

@@ -24,6 +24,11 @@ struct Robot::Impl {
   pinocchio::Model model;
   pinocchio::Data data;
   pinocchio::Data dyn;  // M and h, apart from the kinematics (controller.py's _dyn)
+  // The closing step's iterates (Robot::closing_data), apart from the step's kinematics,
+  // and the Data that place(), jacobians(), rotation(), translation() and
+  // frame_jacobian() read: data, or closing while the closing step runs.
+  pinocchio::Data closing;
+  pinocchio::Data* kin = &data;
   Eigen::VectorXd zero;  // q̈ = 0 for the drifts J̇ q̇
   // The Python robot's pinocchio.Data, given the step's kinematics after each update
   // (Robot::share_data), or nullptr.

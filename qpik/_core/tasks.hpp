@@ -46,6 +46,11 @@ class Task {
   virtual ~Task() = default;
   // Fill J_, e_ and (with a trajectory) ff_ at the robot's updated kinematics.
   virtual void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) = 0;
+  // e_ alone, from the frame placements (Robot::place is enough where a task overrides
+  // it; by default the whole evaluate()). J_ is left as it was.
+  virtual void evaluate_error(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) {
+    evaluate(robot, q, t);
+  }
   // The task's rows: J (dim x nv) and ṗ = (K·e + ṗ_ff)[mask].
   void compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot);

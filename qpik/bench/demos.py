@@ -121,15 +121,19 @@ def pink_box(steps: int, warmup: int, reference: bool = False) -> list[dict[str,
                  rise_m=float(r.frame_pose(q, left).translation[2] - T0.translation[2]))]
 
 
-def placo_mechanism(name: str, steps: int, warmup: int,
-                    placo_python: str | None) -> list[dict[str, Any]]:
+def placo_mechanism(name: str, steps: int, warmup: int, placo_python: str | None,
+                    rounds: int = 5) -> list[dict[str, Any]]:
     """A closed mechanism's scene (``delta_circle``) in qpik's compiled loop and in PlaCo's
     cut-loop recipe (placo_worker's ``mechanism``: a hard relative-position task at each
     cut, the effector's position soft) on its own loop, both from q0 toward the scene's
     effector reference at the end of each step (PlaCo corrects the whole error at each
     step; qpik follows with its task's gain and feedforward). Rows of step times, each
     with the path's largest closure residual and its effector's tracking error, both
-    measured by qpik's model; PlaCo's with the ratio of the medians. [] without PlaCo."""
+    measured by qpik's model. The two loops take turns ``rounds`` times: this machine's
+    speed drifts by up to 2x for tens of seconds at a time (a numpy product beside the
+    step slows as much), so each row gives the median of its rounds' medians, and the
+    ratio is the median of the rounds' ratios, each of two neighbouring runs. A row
+    that says why where PlaCo cannot run."""
     from ..tasks import PositionTask
     from .placo_peer import PlacoUnavailable, run_mechanism
 
@@ -146,18 +150,25 @@ def placo_mechanism(name: str, steps: int, warmup: int,
     for k in range(n):
         ref.set_time((k + 1) * dt)
         targets.append(ref.current_target().translation.copy())
-    try:
-        theirs = run_mechanism(placo_python, r, ref.frame, sc.q0, targets, dt)
-    except PlacoUnavailable as exc:
-        return [{"system": "PlaCo", "problem": name, "unavailable": str(exc)}]
-    c = sc.controller(engine="compiled")
-    q, us, path = sc.q0.copy(), [], []
-    for k in range(n):
-        t0 = time.perf_counter()
-        q = c.step(q)
-        if k >= warmup:
-            us.append((time.perf_counter() - t0) * 1e6)
-        path.append(q)
+
+    def ours() -> tuple[list[float], list[np.ndarray]]:
+        c = sc.controller(engine="compiled")
+        q, us, path = sc.q0.copy(), [], []
+        for k in range(n):
+            t0 = time.perf_counter()
+            q = c.step(q)
+            if k >= warmup:
+                us.append((time.perf_counter() - t0) * 1e6)
+            path.append(q)
+        return us, path
+
+    runs_ours, runs_theirs = [], []
+    for _ in range(rounds):
+        runs_ours.append(ours())
+        try:
+            runs_theirs.append(run_mechanism(placo_python, r, ref.frame, sc.q0, targets, dt))
+        except PlacoUnavailable as exc:
+            return [{"system": "PlaCo", "problem": name, "unavailable": str(exc)}]
 
     def quality(qs: list[np.ndarray]) -> dict[str, float]:
         residual, error = 0.0, []
@@ -169,15 +180,22 @@ def placo_mechanism(name: str, steps: int, warmup: int,
                 "tracking_max_mm": 1e3 * max(error)}
 
     problem = f"{name}, PlaCo's cut loop"
-    ours = _row("qpik compiled", problem, us, **quality(path))
-    placo = _row(f"PlaCo {theirs['version']}", problem, theirs["us"][warmup:],
-                 **quality([np.array(q) for q in theirs["q"]]))
-    placo["ratio"] = ours["median_us"] / placo["median_us"]
-    return [ours, placo]
+    med_ours = [float(np.median(us)) for us, _ in runs_ours]
+    med_theirs = [float(np.median(run["us"][warmup:])) for run in runs_theirs]
+    k = int(np.argsort(med_ours)[len(med_ours) // 2])  # the median round's samples
+    j = int(np.argsort(med_theirs)[len(med_theirs) // 2])
+    row_ours = _row("qpik compiled", problem, runs_ours[k][0], rounds=rounds,
+                    round_medians_us=med_ours, **quality(runs_ours[0][1]))
+    theirs = runs_theirs[j]
+    row_theirs = _row(f"PlaCo {theirs['version']}", problem, theirs["us"][warmup:],
+                      rounds=rounds, round_medians_us=med_theirs,
+                      **quality([np.array(q) for q in runs_theirs[0]["q"]]))
+    row_theirs["ratio"] = float(np.median(np.array(med_ours) / np.array(med_theirs)))
+    return [row_ours, row_theirs]
 
 
-def demos(steps: int = 2000, warmup: int = 100,
-          placo_python: str | None = None) -> dict[str, Any]:
+def demos(steps: int = 2000, warmup: int = 100, placo_python: str | None = None,
+          rounds: int = 5) -> dict[str, Any]:
     rows = []
     for name in FILES:
         us_c, path_c = _time_file(name, "compiled", steps, warmup)
@@ -188,7 +206,7 @@ def demos(steps: int = 2000, warmup: int = 100,
         diff = float(np.abs(path_c[:n] - path_r).max())
         rows.append(_row("qpik compiled", name, us_c))
         rows.append(_row("qpik reference", name, us_r, max_path_difference=diff))
-    rows += placo_mechanism("delta_circle", steps, warmup, placo_python)
+    rows += placo_mechanism("delta_circle", steps, warmup, placo_python, rounds)
     if "pink" not in peers.missing():
         rows += pink_box(steps, warmup)
     return {"rows": rows}
@@ -210,7 +228,8 @@ def print_demos(res: dict[str, Any]) -> None:
             extra = (f"   closure max {row['closure_residual_max']:.1e} m   effector rms "
                      f"{row['tracking_rms_mm']:.2f} mm, max {row['tracking_max_mm']:.2f} mm")
             if "ratio" in row:
-                extra += f"   qpik/PlaCo {row['ratio']:.2f}"
+                extra += (f"   qpik/PlaCo {row['ratio']:.2f} (median of {row['rounds']} "
+                          "rounds' ratios)")
         if row.get("failed_steps"):
             extra += f"   failed on {row['failed_steps']} steps ({row['failure']})"
         print(f"  {row['system']:15s} {row['problem']:24s} median {row['median_us']:8.2f} µs"
