@@ -51,19 +51,23 @@ VIEW_JS = "() => [performance.now(), {...qpikDashboard.view}, viewer.needs_rende
 def test_a_slow_3d_view_takes_at_most_half_of_the_page(page):
     """Software WebGL (these tests' Chromium) draws a Panda frame in well over 50 ms: the
     page holds the next frame back for as long (viz/app.js paceRenders), so over a window
-    of the moving demo the frames' cost is at most half of the time plus the one frame in
-    flight; the view is still drawn, the scene stays marked until it is, and the
-    telemetry comes in meanwhile."""
+    of the moving demo the frames' cost is at most half of the time plus half of the
+    frames at its two ends (the first may have started before it); frames were held back for
+    their cost only; the view is still drawn, the scene stays marked until it is, and
+    the telemetry comes in meanwhile."""
     wait_messages(page, 20)
+    page.evaluate("() => { qpikDashboard.view.max_ms = 0; }")  # this window's largest
     t0, v0, _ = page.evaluate(VIEW_JS)
     n0 = page.evaluate("() => qpikDashboard.received")
-    page.wait_for_function(f"() => qpikDashboard.view.renders >= {v0['renders'] + 6}",
+    page.wait_for_function(f"() => qpikDashboard.view.renders >= {v0['renders'] + 12}",
                            timeout=120000)
     t1, v1, marked = page.evaluate(VIEW_JS)
-    assert v1["cost_ms"] > 50.0, v1  # what this machine's renderer costs (else: no test)
+    if not v1["cost_ms"] > 50.0:
+        pytest.skip(f"this machine's WebGL draws a frame in {v1['cost_ms']:.0f} ms: "
+                    "nothing to pace")
     busy, elapsed = v1["busy_ms"] - v0["busy_ms"], t1 - t0
-    assert busy <= 0.5 * elapsed + v1["cost_ms"] + 1.0, (busy, elapsed, v1)
-    assert v1["paced"] > v0["paced"]  # frames were held back (the scene kept moving)
+    assert busy <= 0.5 * elapsed + v1["max_ms"] + 1.0, (busy, elapsed, v1)
+    assert v1["paced"] > v0["paced"]  # slow frames were held back (the scene kept moving)
     assert page.evaluate("() => qpikDashboard.received") > n0
     if marked:  # a held-back change is drawn at a later frame
         page.wait_for_function(f"() => qpikDashboard.view.renders > {v1['renders']}",

@@ -47,29 +47,38 @@
   // costs a few ms; in software WebGL (a machine without a GPU, a remote desktop) one
   // frame of a Panda blocks the page's thread for 0.3-0.7 s, and drawing at every frame
   // leaves the controls, the plots and the telemetry nothing: a slider's input took 14 s
-  // to be sent on a loaded machine. A frame that took longer than SLOW_FRAME_MS is
-  // followed by as much time without drawing (the view takes at most half of the page's
-  // time); the scene stays marked for drawing, so its latest state is drawn then. Faster
-  // frames are never held back.
-  const SLOW_FRAME_MS = 50;
-  state.view = { renders: 0, cost_ms: 0, busy_ms: 0, paced: 0 };
+  // to be sent on a loaded machine. A frame's cost is the time from its render to the
+  // next frame (the compositing it makes that frame wait for); one that cost more than
+  // SLOW_FRAME_MS is followed by as much time without drawing, so the view takes at most
+  // half of the page's time. The scene stays marked for drawing, so its latest state is
+  // drawn then. Faster frames are never held back. A cost is capped at MAX_HOLD_MS and
+  // a page that was hidden (no frames run) starts afresh: neither is the view's cost.
+  const SLOW_FRAME_MS = 50, MAX_HOLD_MS = 1000;
+  state.view = { renders: 0, cost_ms: 0, max_ms: 0, busy_ms: 0, paced: 0 };
   function paceRenders(viewer) {
     const render = viewer.render.bind(viewer);
-    let next = 0;
+    let next = 0, pending = null;  // the last render's start, until its cost is settled
+    const settle = (which) => {
+      // (the frame callback settles only its own render: MeshCat's callback may have
+      // settled it and drawn the next one in the same frame)
+      if (pending === null || (which !== undefined && which !== state.view.renders)) return;
+      const now = performance.now();
+      const cost = Math.min(now - pending, MAX_HOLD_MS);
+      pending = null;
+      Object.assign(state.view, { cost_ms: cost, max_ms: Math.max(state.view.max_ms, cost),
+                                  busy_ms: state.view.busy_ms + cost });
+      next = cost > SLOW_FRAME_MS ? now + cost : 0;
+    };
+    document.addEventListener("visibilitychange", () => { pending = null; next = 0; });
     viewer.render = () => {
+      settle();  // MeshCat's callback comes first in the frame after a render
       const t0 = performance.now();
       if (t0 < next) { state.view.paced += 1; return; }  // needs_render stays set
       render();
       state.view.renders += 1;
-      // The frame's cost: the render and the compositing it makes the next frame wait
-      // for. Held until measured: MeshCat's own callback comes first in the next frame.
-      next = Infinity;
-      requestAnimationFrame(() => {
-        const now = performance.now();
-        state.view.cost_ms = now - t0;
-        state.view.busy_ms += state.view.cost_ms;
-        next = state.view.cost_ms > SLOW_FRAME_MS ? now + state.view.cost_ms : 0;
-      });
+      pending = t0;
+      const which = state.view.renders;
+      requestAnimationFrame(() => settle(which));  // (where the scene did not change since)
     };
     // a capture (MeshCat's capture_image) draws now, paced or not
     viewer.capture_image = () => { render(); return viewer.renderer.domElement.toDataURL(); };

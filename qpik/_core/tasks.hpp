@@ -46,8 +46,10 @@ class Task {
   virtual ~Task() = default;
   // Fill J_, e_ and (with a trajectory) ff_ at the robot's updated kinematics.
   virtual void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) = 0;
-  // e_ alone, from the frame placements (Robot::place is enough where a task overrides
-  // it; by default the whole evaluate()). J_ is left as it was.
+  // e_ from the frame placements alone (after Robot::place), for the closing step's
+  // residual checks; J_ is left as it was where a task overrides it (the closures). The
+  // default is the whole evaluate(), J_ too, from whatever Jacobians the robot holds: a
+  // task that joins the closing step overrides it.
   virtual void evaluate_error(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) {
     evaluate(robot, q, t);
   }

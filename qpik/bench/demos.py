@@ -128,12 +128,12 @@ def placo_mechanism(name: str, steps: int, warmup: int, placo_python: str | None
     cut, the effector's position soft) on its own loop, both from q0 toward the scene's
     effector reference at the end of each step (PlaCo corrects the whole error at each
     step; qpik follows with its task's gain and feedforward). Rows of step times, each
-    with the path's largest closure residual and its effector's tracking error, both
-    measured by qpik's model. The two loops take turns ``rounds`` times: this machine's
-    speed drifts by up to 2x for tens of seconds at a time (a numpy product beside the
-    step slows as much), so each row gives the median of its rounds' medians, and the
-    ratio is the median of the rounds' ratios, each of two neighbouring runs. A row
-    that says why where PlaCo cannot run."""
+    with the largest norm of the path's stacked closure residual and its effector's
+    tracking error, both measured by qpik's model. The two loops take turns ``rounds``
+    times: this machine's speed drifts by up to 2x for tens of seconds at a time (a numpy
+    product beside the step slows as much), so each row gives the median of its rounds'
+    medians, and the ratio is the median of the rounds' ratios, each of two neighbouring
+    runs. A row that says why where PlaCo cannot run."""
     from ..tasks import PositionTask
     from .placo_peer import PlacoUnavailable, run_mechanism
 
@@ -167,7 +167,7 @@ def placo_mechanism(name: str, steps: int, warmup: int, placo_python: str | None
         runs_ours.append(ours())
         try:
             runs_theirs.append(run_mechanism(placo_python, r, ref.frame, sc.q0, targets, dt))
-        except PlacoUnavailable as exc:
+        except (PlacoUnavailable, ValueError) as exc:  # (ValueError: a closure it cannot hold)
             return [{"system": "PlaCo", "problem": name, "unavailable": str(exc)}]
 
     def quality(qs: list[np.ndarray]) -> dict[str, float]:
