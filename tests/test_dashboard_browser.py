@@ -48,30 +48,35 @@ def test_plots_receive_data(page):
 VIEW_JS = "() => [performance.now(), {...qpikDashboard.view}, viewer.needs_render]"
 
 
+#: Every WebGL render of the page at least 80 ms: a slow renderer on any machine (this
+#: one's software WebGL is slow already; a GPU would not be).
+SLOW_RENDERS_JS = """() => { const r = viewer.renderer, draw = r.render.bind(r);
+  r.render = (scene, camera) => { const t = performance.now(); draw(scene, camera);
+                                  while (performance.now() - t < 80) {} }; }"""
+
+
 def test_a_slow_3d_view_takes_at_most_half_of_the_page(page):
-    """Software WebGL (these tests' Chromium) draws a Panda frame in well over 50 ms: the
-    page holds the next frame back for as long (viz/app.js paceRenders), so over a window
-    of the moving demo the frames' cost is at most half of the time plus half of the
-    frames at its two ends (the first may have started before it); frames were held back for
-    their cost only; the view is still drawn, the scene stays marked until it is, and
-    the telemetry comes in meanwhile."""
+    """With every frame made slow (over 50 ms), the page holds the next frame back for as
+    long (viz/app.js paceRenders), so over a window of the moving demo the frames' cost
+    is at most half of the time plus half of the frames at its two ends (the first may
+    have started before it); frames were held back; the view is still drawn and the
+    telemetry comes in meanwhile."""
     wait_messages(page, 20)
+    page.evaluate(SLOW_RENDERS_JS)
+    page.wait_for_function("() => qpikDashboard.view.cost_ms > 80", timeout=60000)
     page.evaluate("() => { qpikDashboard.view.max_ms = 0; }")  # this window's largest
     t0, v0, _ = page.evaluate(VIEW_JS)
     n0 = page.evaluate("() => qpikDashboard.received")
     page.wait_for_function(f"() => qpikDashboard.view.renders >= {v0['renders'] + 12}",
                            timeout=120000)
-    t1, v1, marked = page.evaluate(VIEW_JS)
-    if not v1["cost_ms"] > 50.0:
-        pytest.skip(f"this machine's WebGL draws a frame in {v1['cost_ms']:.0f} ms: "
-                    "nothing to pace")
+    t1, v1, _ = page.evaluate(VIEW_JS)
     busy, elapsed = v1["busy_ms"] - v0["busy_ms"], t1 - t0
     assert busy <= 0.5 * elapsed + v1["max_ms"] + 1.0, (busy, elapsed, v1)
     assert v1["paced"] > v0["paced"]  # slow frames were held back (the scene kept moving)
     assert page.evaluate("() => qpikDashboard.received") > n0
-    if marked:  # a held-back change is drawn at a later frame
-        page.wait_for_function(f"() => qpikDashboard.view.renders > {v1['renders']}",
-                               timeout=60000)
+    # the held-back changes are drawn at later frames
+    page.wait_for_function(f"() => qpikDashboard.view.renders > {v1['renders']}",
+                           timeout=60000)
 
 
 def test_swivel_slider_moves_the_elbow_and_not_the_hand(page):
