@@ -35,7 +35,7 @@ import pinocchio as pin
 from . import checks
 from .checks import Array
 from .errors import ObstacleError
-from .geometry import collision_model
+from .geometry import collision_model, cross3
 from .obstacle import Obstacle, as_obstacle
 from .robot import LWA, Robot
 
@@ -52,6 +52,7 @@ VERTEX_SAME = 1e-9
 #: Vertices this close (m) to the extreme along a tangent direction count as tied.
 VERTEX_TIE = 1e-9
 TANGENT_DIRECTIONS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))
+_DIRECTIONS = np.array(TANGENT_DIRECTIONS, dtype=float)  # (a, b): a t₁ + b t₂
 
 
 @dataclass
@@ -135,6 +136,8 @@ class CollisionAvoidance:
         self._request.gjk_tolerance = GJK_TOLERANCE
         self._spheres = [_bounding_sphere(o.geometry) for o in self.geom.geometryObjects]
         self._vertices = [_polytope_vertices(o.geometry) for o in self.geom.geometryObjects]
+        self._shapes = [o.geometry for o in self.geom.geometryObjects]
+        self._obstacle_index = {id(o): i for i, o in enumerate(self.obstacles)}
         self._index: tuple[Array, Array] | None = None
         self.pairs = self._select(bool(self_collision), pairs, exclude)
         self.last: list[PairDistance] = []
@@ -213,18 +216,28 @@ class CollisionAvoidance:
         return kept
 
     # -- distances and rows --------------------------------------------------------------
-    def _distance(self, p: _Pair, t: float, index: int = -1) -> PairDistance:
-        oMa = self.gdata.oMg[p.a]
-        if p.b is not None:
-            oMb, gb = self.gdata.oMg[p.b], self.geom.geometryObjects[p.b].geometry
-        else:
-            oMb, gb = p.obstacle.placement(t), p.obstacle.geometry
+    def _distance(self, p: _Pair, t: float, index: int = -1,
+                  placed: dict[int, Any] | None = None) -> PairDistance:
+        """One pair's distance; ``placed`` (key: geometry index, or ``~i`` for obstacle i)
+        holds the Coal transforms this call of :meth:`distances` made already."""
+        placed = {} if placed is None else placed
         res = coal.DistanceResult()
-        d = coal.distance(self.geom.geometryObjects[p.a].geometry,
-                          coal.Transform3s(oMa.rotation, oMa.translation), gb,
-                          coal.Transform3s(oMb.rotation, oMb.translation), self._request, res)
+        d = coal.distance(self._shapes[p.a], self._transform(p.a, None, t, placed),
+                          self._shapes[p.b] if p.b is not None else p.obstacle.geometry,
+                          self._transform(p.b, p.obstacle, t, placed), self._request, res)
         return PairDistance(p.names, float(d), np.array(res.getNearestPoint1()),
                             np.array(res.getNearestPoint2()), np.array(res.normal), index)
+
+    def _transform(self, g: int | None, obstacle: Obstacle | None, t: float,
+                   placed: dict[int, Any]) -> Any:
+        """The Coal transform of robot geometry g, or of ``obstacle`` at time t (g None),
+        made once per call of :meth:`distances` (a geometry is in many pairs)."""
+        key = g if g is not None else ~self._obstacle_index[id(obstacle)]
+        tf = placed.get(key)
+        if tf is None:
+            M = self.gdata.oMg[g] if g is not None else obstacle.placement(t)
+            tf = placed[key] = coal.Transform3s(M.rotation, M.translation)
+        return tf
 
     def distances(self, t: float = 0.0, within: float = np.inf,
                   data: pin.Data | None = None) -> list[PairDistance]:
@@ -239,8 +252,9 @@ class CollisionAvoidance:
         near = lower < within
         if lower.size and not near.any():
             near[int(np.argmin(lower))] = True
-        self.last = [self._distance(p, t, i) for i, (p, k) in
-                     enumerate(zip(self.pairs, near, strict=True)) if k]
+        placed: dict[int, Any] = {}
+        self.last = [self._distance(self.pairs[i], t, int(i), placed)
+                     for i in np.flatnonzero(near)]
         return self.last
 
     def _lower_bounds(self, t: float) -> Array:
@@ -270,13 +284,20 @@ class CollisionAvoidance:
                       for p in self.pairs])
         return a, b
 
-    def point_jacobian(self, geometry: int, point: Array) -> Array:
+    def point_jacobian(self, geometry: int, point: Array,
+                       joints: dict[int, tuple[Array, Array]] | None = None) -> Array:
         """J_p (3 x nv): the linear velocity of a point fixed to a geometry's link,
-        J_v − [p − o_j]× J_ω (the robot's last ``update``)."""
+        J_v − [p − o_j]× J_ω (the robot's last ``update``); ``joints`` keeps each joint's
+        Jacobian and origin for the other points of one call of :meth:`rows`."""
         j = self.geom.geometryObjects[geometry].parentJoint
-        J = pin.getJointJacobian(self.model, self.robot.data, j, LWA)
-        r = point - self.robot.data.oMi[j].translation
-        return J[:3] - pin.skew(r) @ J[3:]
+        known = None if joints is None else joints.get(j)
+        if known is None:
+            known = (pin.getJointJacobian(self.model, self.robot.data, j, LWA),
+                     self.robot.data.oMi[j].translation)
+            if joints is not None:
+                joints[j] = known
+        J, o = known
+        return J[:3] - pin.skew(point - o) @ J[3:]
 
     def rows(self, t: float = 0.0) -> tuple[Array, Array]:
         """(G, h): the damper's rows G qdot <= h (module doc) for every pair nearer than
@@ -292,25 +313,27 @@ class CollisionAvoidance:
         own, with its own distance d + its offset (:meth:`_vertex_rows`)."""
         n = self.robot.nv
         G, h = [], []
+        joints: dict[int, tuple[Array, Array]] = {}
         for d in self.distances(t, self.d_i):
             if d.distance >= self.d_i:
                 continue
             p = self.pairs[d.pair]
-            G.append(self._row(p, d.normal, d.point_a, d.point_b))
+            G.append(self._row(p, d.normal, d.point_a, d.point_b, joints))
             h.append(self._rhs(p, d.normal, d.distance))
             for g, sign in ((p.a, 1.0), (p.b, -1.0)):
                 for v, dist in self._vertex_rows(g, sign, d):
                     pa, pb = (v, d.point_b) if sign > 0 else (d.point_a, v)
-                    G.append(self._row(p, d.normal, pa, pb))
+                    G.append(self._row(p, d.normal, pa, pb, joints))
                     h.append(self._rhs(p, d.normal, dist))
         if not G:
             return np.zeros((0, n)), np.zeros(0)
         return np.array(G), np.array(h)
 
-    def _row(self, p: _Pair, normal: Array, point_a: Array, point_b: Array) -> Array:
-        row = normal @ self.point_jacobian(p.a, point_a)
+    def _row(self, p: _Pair, normal: Array, point_a: Array, point_b: Array,
+             joints: dict[int, tuple[Array, Array]] | None = None) -> Array:
+        row = normal @ self.point_jacobian(p.a, point_a, joints)
         if p.b is not None:
-            row = row - normal @ self.point_jacobian(p.b, point_b)
+            row = row - normal @ self.point_jacobian(p.b, point_b, joints)
         return row
 
     def _rhs(self, p: _Pair, normal: Array, distance: float) -> float:
@@ -340,17 +363,14 @@ class CollisionAvoidance:
         if cand.size == 0:
             return []
         t1, t2 = tangents(d.normal)
-        chosen = set()
-        for a, b in TANGENT_DIRECTIONS:
-            score = off[cand] @ (a * t1 + b * t2)
-            best = float(score.max())
-            if best <= VERTEX_SAME:
-                continue
-            # vertices tied for the extreme (a box's corners are, up to round-off): the
-            # nearest along the normal, then the first; a round-off never decides
-            tied = cand[score >= best - VERTEX_TIE]
-            chosen.add(int(tied[np.argmin(dist[tied])]))
-        return [(W[i], float(dist[i])) for i in sorted(chosen)]
+        scores = off[cand] @ (_DIRECTIONS @ np.array([t1, t2])).T  # a column a direction
+        best = scores.max(axis=0)
+        # per direction, of the vertices tied for its extreme (a box's corners are, up to
+        # round-off) the nearest along the normal, then the first: a round-off never
+        # decides; a direction whose extreme is the nearest point itself adds none
+        tied = np.where(scores >= best - VERTEX_TIE, dist[cand][:, None], np.inf)
+        chosen = np.unique(cand[np.argmin(tied, axis=0)[best > VERTEX_SAME]])
+        return [(W[i], float(dist[i])) for i in chosen]
 
     def obstacle(self, name: str) -> tuple[int, Obstacle] | None:
         """The index and the obstacle called ``name`` in this group (None: none)."""
@@ -390,6 +410,6 @@ def tangents(n: Array) -> tuple[Array, Array]:
     """An orthonormal basis (t₁, t₂) of the plane normal to the unit vector n."""
     e = np.zeros(3)
     e[int(np.argmin(np.abs(n)))] = 1.0
-    t1 = np.cross(n, e)
+    t1 = cross3(n, e)
     t1 = t1 / np.sqrt(t1 @ t1)
-    return t1, np.cross(n, t1)
+    return t1, cross3(n, t1)

@@ -13,6 +13,12 @@ from .errors import RobotLoadError
 from .robot import Robot, locked_configuration, root_joint
 
 
+def cross3(a: Any, b: Any) -> np.ndarray:
+    """a × b for 3-vectors (np.cross costs ~10 µs a call, in loops that make many)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def geometry_model(robot: Robot, kind: pin.GeometryType) -> tuple[pin.Model, pin.GeometryModel]:
     """The robot's model with the URDF's geometry of ``kind``, joints locked as in
     robot.model (the reduced model's joint ids are robot.model's)."""

@@ -1,4 +1,12 @@
 import functools
+import os
+
+# One BLAS thread a process, set before numpy loads: the suite runs a process on every
+# core (pytest-xdist), and OpenBLAS's own threads, spinning for work on the cores the
+# other workers use, made it twice as slow (tests/test_qp.py: 13.7 s -> 7.5 s on two
+# cores). The workers and every process a test starts inherit it.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import numpy as np
 import pinocchio as pin

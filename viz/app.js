@@ -222,6 +222,30 @@
   const sci = (x) => (x === null || x === undefined ? "–" : Number(x).toExponential(1));
   const push = (arr, v) => { arr.push(v); if (arr.length > N) arr.shift(); };
 
+  // The plots are redrawn at most PLOT_HZ times a second, in an animation frame: the
+  // telemetry comes at 25 Hz and every redraw repaints each plot's canvas, which cost the
+  // page as much as its 3-D view where the browser draws in software. Every message's
+  // values are kept; a hidden page (no animation frames) redraws once when shown.
+  const PLOT_HZ = 10;
+  let plotTimer = null, plotsDrawn = 0;
+  state.plots = { redraws: 0 };
+  function drawPlots() {
+    plotTimer = null;
+    plotsDrawn = performance.now();
+    state.plots.redraws += 1;
+    plotQdot.setData([t, ...qdot, ...limitSeries]);
+    plotErr.setData([t, ...err]);
+    plotManip.setData([t, manip, sigma]);
+    if (plotDist) plotDist.setData([t, dist, dS]);
+    if (plantPlot) plantPlot.setData([t, plantErr, plantTau]);
+    if (closurePlot) closurePlot.setData([t, closure]);
+  }
+  function schedulePlots() {
+    if (plotTimer !== null) return;
+    const wait = Math.max(0, plotsDrawn + 1000 / PLOT_HZ - performance.now());
+    plotTimer = setTimeout(() => requestAnimationFrame(drawPlots), wait);
+  }
+
   let epoch = null;
   function onTelemetry(m) {
     state.received += 1;
@@ -250,25 +274,20 @@
     if (collide) {
       push(dist, m.min_distance);
       push(dS, dsMin);
-      plotDist.setData([t, dist, dS]);
       $("closest-pair").textContent = m.min_distance_pair.length ? `${m.min_distance_pair.join(" – ")}: ${fmt(m.min_distance, 3)} m` : "";
     }
     if (plantPlot && m.plant) {
       push(plantErr, 1e3 * m.plant.tracking_error_m);
       push(plantTau, m.plant.torque_share === null ? null : 100 * m.plant.torque_share);
-      plantPlot.setData([t, plantErr, plantTau]);
       $("plant-counts").textContent = `max ${fmt(1e3 * m.plant.tracking_error_max_m, 3)} mm, saturated ${m.plant.saturated_steps}, limit violations ${m.plant.limit_violations}`;
     }
     if (closurePlot) {
       push(closure, Math.max(m.closure_residual ?? 1e-16, 1e-16));
-      closurePlot.setData([t, closure]);
     }
     if (cfg.obstacle) {
       ["x", "y", "z"].forEach((axis, i) => showValue($(`obs-${axis}`), m.obstacle_offset[i], 3));
     }
-    plotQdot.setData([t, ...qdot, ...limitSeries]);
-    plotErr.setData([t, ...err]);
-    plotManip.setData([t, manip, sigma]);
+    schedulePlots();
     $("step").textContent = m.step + (m.paused ? " (paused)" : "");
     $("time").textContent = `${fmt(m.t, 2)} s`;
     $("status").textContent = m.status;

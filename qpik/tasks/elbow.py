@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from ..checks import Array
 from ..errors import QpikError
+from ..geometry import cross3
 from .base import Task
 from .frame import PositionTask
 from .registry import POSITION_TARGET, register
@@ -56,12 +57,6 @@ class ElbowTask(PositionTask):
         super()._setup(robot)
 
 
-def _cross(a: Array, b: Array) -> Array:
-    """a × b for 3-vectors (np.cross costs ~10 µs a call in the control loop)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
 def _reference(u: Array) -> Array:
     """World z, or world x when the axis is nearly vertical."""
     z = np.array([0.0, 0.0, 1.0])
@@ -75,7 +70,7 @@ def swivel_angle(s: Array, e: Array, w: Array, ref: Array) -> float:
     b = e - s
     d = b - (b @ u) * u
     r = ref - (ref @ u) * u
-    return float(np.arctan2(u @ _cross(r, d), r @ d))
+    return float(np.arctan2(u @ cross3(r, d), r @ d))
 
 
 def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Array,
@@ -94,7 +89,7 @@ def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Ar
     # d(Pb) = P db − (u·b) du − u (b·du), with P db = db − u (u·db)
     dd = db - np.outer(u, u @ db + b @ du) - ub * du
     dr = -(ref @ u) * du - np.outer(u, ref @ du)
-    rxd = _cross(r, d)
+    rxd = cross3(r, d)
     x = r @ d
     y = u @ rxd
     rho2 = x * x + y * y
@@ -103,7 +98,7 @@ def _swivel_jacobian(s: Array, e: Array, w: Array, ref: Array, Js: Array, Je: Ar
         # and so is its gradient. Report no motion rather than NaN.
         return float(np.arctan2(y, x)), np.zeros(Js.shape[1])
     dx = d @ dr + r @ dd
-    dy = rxd @ du + _cross(d, u) @ dr + _cross(u, r) @ dd
+    dy = rxd @ du + cross3(d, u) @ dr + cross3(u, r) @ dd
     return float(np.arctan2(y, x)), (x * dy - y * dx) / rho2
 
 
