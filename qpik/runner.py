@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -68,6 +69,9 @@ class Monitor:
         self.violations = 0
         self.elbow_travel = 0.0
         self._elbow_prev = None
+        self._elbow_fid = self.robot.frame_id(self.robot.elbow) if self.robot.elbow else None
+        # a limit violation: beyond a limit by more than round-off
+        self._q_low, self._q_high = self.robot.q_min - 1e-12, self.robot.q_max + 1e-12
         self.steps = 0
         r = self.robot
         self._swivel_fids = None
@@ -117,7 +121,7 @@ class Monitor:
         self.joint_travel += np.abs(sol.qdot) * self.c.dt
         if sol.min_distance < self.min_distance:
             self.min_distance, self.min_distance_pair = sol.min_distance, sol.min_distance_pair
-        if np.any(q_next < r.q_min - 1e-12) or np.any(q_next > r.q_max + 1e-12):
+        if (q_next < self._q_low).any() or (q_next > self._q_high).any():
             self.violations += 1
         J0 = None
         if self.record:
@@ -139,10 +143,10 @@ class Monitor:
             if sp.A is not None:
                 c = pin.centerOfMass(r.model, r.data, q_next)
                 self.com_margin = min(self.com_margin, float(np.min(sp.b - sp.A @ c[:2])))
-        if r.elbow:
-            e = r.data.oMf[r.frame_id(r.elbow)].translation.copy()
+        if self._elbow_fid is not None:
+            e = r.data.oMf[self._elbow_fid].translation.copy()
             if self._elbow_prev is not None:
-                self.elbow_travel += float(np.linalg.norm(e - self._elbow_prev))
+                self.elbow_travel += math.dist(e, self._elbow_prev)
             self._elbow_prev = e
         if self.record:
             lg = self.log

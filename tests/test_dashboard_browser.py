@@ -35,10 +35,17 @@ def test_loads_clean_and_stays_on_loopback(page):
     assert not page.is_visible("#panel-closure")
 
 
+REDRAWS_JS = "() => [qpikDashboard.plots.redraws, performance.now()]"
+
+
 def test_plots_receive_data(page):
     step0 = int(page.inner_text("#step").split()[0])
+    r0, t0 = page.evaluate(REDRAWS_JS)
     wait_messages(page, 20)
+    r1, t1 = page.evaluate(REDRAWS_JS)
     assert int(page.inner_text("#step").split()[0]) > step0
+    # redrawn, at most PLOT_HZ = 10 times a second (viz/app.js), not at every message
+    assert 1 <= r1 - r0 <= 10 * (t1 - t0) / 1000 + 2, (r1 - r0, t1 - t0)
     # the plots hold data that changes: uPlot's canvases are drawn with new series
     qdot_now = state(page, "qdot")
     wait_messages(page, 5)

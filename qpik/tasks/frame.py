@@ -16,6 +16,7 @@ about the tool's own z axis free).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -109,6 +110,8 @@ class _FrameTask(Task):
         self.frame = frame
         self.convention = error
         self.mask_axes = mask_axes
+        # deviation()'s position and rotation components, for the mask they were made for
+        self._components: tuple[Any, Array, Array] = (None, np.zeros(0, int), np.zeros(0, int))
         self._target: pin.SE3 | None = None if target is None else as_se3(target)
         self._Jfull = np.zeros((6, 0))
         self._efull = np.zeros(6)
@@ -270,13 +273,16 @@ class _FrameTask(Task):
         target, at the robot's last frame placements (m, rad)."""
         T = self.robot.data.oMf[self.fid]
         Tt = self.current_target()
-        e = np.concatenate([Tt.translation - T.translation,
-                            pin.log3(Tt.rotation @ T.rotation.T)])
+        R = T.rotation
+        e_p, e_r = Tt.translation - T.translation, pin.log3(Tt.rotation @ R.T)
         if self.mask_axes == "local":
-            e[:3], e[3:] = T.rotation.T @ e[:3], T.rotation.T @ e[3:]
-        full = np.arange(6)[self.rows][self.mask]
-        return (float(np.linalg.norm(e[full[full < 3]])),
-                float(np.linalg.norm(e[full[full >= 3]])))
+            e_p, e_r = R.T @ e_p, R.T @ e_r
+        # (run by the monitor after every step of a live loop: small numpy calls only)
+        if self._components[0] is not self.mask:
+            full = np.arange(6)[self.rows][self.mask]
+            self._components = (self.mask, full[full < 3], full[full >= 3] - 3)
+        _, pos, rot = self._components
+        return math.hypot(*e_p[pos]), math.hypot(*e_r[rot])
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "frame": self.frame, "error": self.convention}
