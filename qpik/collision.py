@@ -265,13 +265,12 @@ class CollisionAvoidance:
         if self._index is None:  # pair → sphere indices, robot spheres first
             self._index = self._sphere_index()
         a, b = self._index
-        centres = [M.rotation @ c + M.translation
-                   for M, (c, _) in zip(self.gdata.oMg, self._spheres, strict=True)]
+        centres = [M.act(c) for M, (c, _) in zip(self.gdata.oMg, self._spheres, strict=True)]
         radii = [r for _, r in self._spheres]
         for o in self.obstacles:
             c, r = _bounding_sphere(o.geometry)
             M = o.placement(t)
-            centres.append(M.rotation @ c + M.translation)
+            centres.append(M.act(c))
             radii.append(np.inf if o.shape == "halfspace" else r)  # a bound of −inf
         C, R = np.array(centres), np.array(radii)
         return np.sqrt(((C[a] - C[b]) ** 2).sum(axis=1)) - R[a] - R[b]
