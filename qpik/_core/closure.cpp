@@ -66,6 +66,12 @@ class ClosureTask : public Task {
     J_.noalias() = S_.lazyProduct(Jr_);
   }
 
+  bool error_frames(std::vector<int>& out) const override {
+    out.push_back(fid_a_);
+    out.push_back(fid_b_);
+    return true;
+  }
+
   // e = −S r from the frames' placements alone (the closing's residual checks).
   void evaluate_error(const Robot& robot, const Eigen::Ref<const Vec>&, double) override {
     const Mat3& Ra = robot.rotation(fid_a_);

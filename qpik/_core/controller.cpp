@@ -319,6 +319,10 @@ void Controller::record_closure_residual_(const Eigen::Ref<const Vec>& q, double
 void Controller::add_closing(std::unique_ptr<Task> closure) {
   if (hierarchy_) throw std::logic_error("add_closing after finalize");
   closing_.push_back(std::move(closure));
+  // the frames the closing step's residual checks read (a Delta places 4 of its 38)
+  closing_frames_.clear();
+  closing_all_frames_ = false;
+  for (const auto& c : closing_) closing_all_frames_ |= !c->error_frames(closing_frames_);
   int rows = 0;
   for (const auto& c : closing_) rows += c->full_dim();
   closure_residual_ = Vec::Zero(rows);
@@ -368,7 +372,7 @@ void Controller::close_(Eigen::Ref<Vec> q, bool jacobian) {
     ~ClosingData() { robot.closing_data(false); }
   } closing(*robot_);
   for (int it = 0; it <= CLOSE_ITERATIONS; ++it) {
-    robot_->place(q);
+    robot_->place(q, closing_all_frames_ ? nullptr : &closing_frames_);
     int row = 0;
     for (auto& c : closing_) {
       c->evaluate_error(*robot_, q, 0.0);

@@ -198,9 +198,15 @@ void Robot::update(const Eigen::Ref<const Vec>& q) {
   if (impl_->shared) copy_kinematics(impl_->data, *impl_->shared, false);
 }
 
-void Robot::place(const Eigen::Ref<const Vec>& q) {
+void Robot::place(const Eigen::Ref<const Vec>& q, const std::vector<int>* frames) {
   pinocchio::forwardKinematics(impl_->model, *impl_->kin, q);
-  pinocchio::updateFramePlacements(impl_->model, *impl_->kin);
+  if (frames == nullptr) {
+    pinocchio::updateFramePlacements(impl_->model, *impl_->kin);
+    return;
+  }
+  for (int fid : *frames)
+    pinocchio::updateFramePlacement(impl_->model, *impl_->kin,
+                                    static_cast<pinocchio::FrameIndex>(fid));
 }
 
 void Robot::jacobians() { pinocchio::computeJointJacobians(impl_->model, *impl_->kin); }

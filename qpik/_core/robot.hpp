@@ -67,7 +67,8 @@ class Robot {
   // Jacobians of those placements: update(q) in two halves, for a Newton loop that reads
   // residuals at every iterate and Jacobians only where it steps again (Controller's
   // closing). Neither is given to a shared Python Data.
-  void place(const Eigen::Ref<const Vec>& q);
+  // `frames` (null: every frame) are the frames whose placements are updated.
+  void place(const Eigen::Ref<const Vec>& q, const std::vector<int>* frames = nullptr);
   void jacobians();
   // With `on`, place(), jacobians(), rotation(), translation() and frame_jacobian() work
   // on a Data of their own, so that the closing step's iterates leave the step's

@@ -53,6 +53,10 @@ class Task {
   virtual void evaluate_error(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) {
     evaluate(robot, q, t);
   }
+  // Appends the frames whose placements evaluate_error reads and returns true, where
+  // those are all it reads (the closing step then places those frames alone); false:
+  // it may read any frame.
+  virtual bool error_frames(std::vector<int>&) const { return false; }
   // The task's rows: J (dim x nv) and ṗ = (K·e + ṗ_ff)[mask].
   void compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot);
