@@ -319,7 +319,7 @@ void Controller::record_closure_residual_(const Eigen::Ref<const Vec>& q, double
 void Controller::add_closing(std::unique_ptr<Task> closure) {
   if (hierarchy_) throw std::logic_error("add_closing after finalize");
   closing_.push_back(std::move(closure));
-  // the frames the closing step's residual checks read (a Delta places 4 of its 38)
+  // the frames the closing step's residual checks read (a Delta places 6 of its 38)
   closing_frames_.clear();
   closing_all_frames_ = false;
   for (const auto& c : closing_) closing_all_frames_ |= !c->error_frames(closing_frames_);
