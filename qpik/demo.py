@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from .dashboard.server import is_loopback
 from .paths import data_dir
 from .runner import Monitor
 from .taskfile import Scenario, load_task_file
 from .tasks.frame import _FrameTask
+from .viz.origins import is_loopback
 
 #: The demo of every shipped robot.
 DEMO_FILES = {"planar2r": "planar2r_circle.toml", "fourbar": "fourbar_crank.toml",

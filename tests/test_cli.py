@@ -13,13 +13,13 @@ import pytest
 
 import qpik
 from qpik.cli import main
-from qpik.dashboard.server import allowed_host, allowed_origin
 from qpik.demo import DEMO_FILES, demo_scenario
 from qpik.errors import RobotLoadError, TaskFileError
 from qpik.plots import plot_run
 from qpik.runner import run_scenario
 from qpik.taskfile import load_task_file, shipped_task_files
 from qpik.tasks import PoseTask, PositionTask
+from qpik.viz.origins import allowed_host, allowed_origin
 
 ROOT = Path(__file__).resolve().parent.parent
 

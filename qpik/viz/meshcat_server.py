@@ -1,4 +1,6 @@
-"""The MeshCat server process as qpik starts it: ``python -m qpik.viz.meshcat_server``.
+"""The MeshCat server process as qpik starts it: ``python -u <this file>`` (run as a file,
+it imports meshcat, tornado and :mod:`qpik.viz.origins` alone, not the qpik package:
+a start takes 0.4 s instead of 1.05; ``python -m qpik.viz.meshcat_server`` works too).
 
 Differences from ``meshcat-server``: the web server listens on 127.0.0.1 only (the
 stock one listens on every interface) unless ``--host`` names another interface, zmq
@@ -18,6 +20,7 @@ import sys
 import threading
 import time
 import warnings
+from collections.abc import Callable
 
 LOOPBACK = "127.0.0.1"
 
@@ -40,7 +43,25 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
+def _origins() -> tuple[Callable[..., bool], Callable[..., bool]]:
+    """qpik.viz.origins' allowed_host and allowed_origin, without the qpik package where
+    this runs as a file."""
+    if __package__:
+        from .origins import allowed_host, allowed_origin
+        return allowed_host, allowed_origin
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "origins.py")
+    spec = importlib.util.spec_from_file_location("qpik_viz_origins", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.allowed_host, module.allowed_origin
+
+
 def main() -> None:
+    if not __package__:  # run as a file: its folder (qpik/viz) must not shadow modules
+        sys.path.pop(0)
     parser = argparse.ArgumentParser(description="MeshCat server bound to 127.0.0.1")
     parser.add_argument("--parent", type=int, required=True, help="pid to die with")
     parser.add_argument("--port", type=int, default=None, help="web port (default: free)")
@@ -57,7 +78,7 @@ def main() -> None:
 
     import tornado.web
 
-    from ..dashboard.server import allowed_host, allowed_origin
+    allowed_host, allowed_origin = _origins()
 
     served: dict[str, int] = {}  # our web port, once bound
 

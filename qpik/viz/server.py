@@ -33,7 +33,9 @@ class MeshcatServer:
 
     def __init__(self, port: int | None = None, startup_timeout: float = 30.0,
                  host: str = "127.0.0.1", allow_ports: Sequence[int] = ()) -> None:
-        cmd = [sys.executable, "-u", "-m", "qpik.viz.meshcat_server", "--parent",
+        # run as a file, so that the child imports meshcat, not the whole qpik package
+        cmd = [sys.executable, "-u", os.path.join(os.path.dirname(__file__),
+                                                  "meshcat_server.py"), "--parent",
                str(os.getpid()), "--host", host]
         for p in allow_ports:  # pages of these ports may connect (the dashboard's)
             cmd += ["--allow-port", str(int(p))]
