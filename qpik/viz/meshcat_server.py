@@ -60,8 +60,9 @@ def _origins() -> tuple[Callable[..., bool], Callable[..., bool]]:
 
 
 def main() -> None:
-    if not __package__:  # run as a file: its folder (qpik/viz) must not shadow modules
-        sys.path.pop(0)
+    here = os.path.dirname(os.path.abspath(__file__))
+    if not __package__ and sys.path and os.path.abspath(sys.path[0] or ".") == here:
+        sys.path.pop(0)  # run as a file: its folder (qpik/viz) must not shadow modules
     parser = argparse.ArgumentParser(description="MeshCat server bound to 127.0.0.1")
     parser.add_argument("--parent", type=int, required=True, help="pid to die with")
     parser.add_argument("--port", type=int, default=None, help="web port (default: free)")
