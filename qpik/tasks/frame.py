@@ -110,11 +110,15 @@ class _FrameTask(Task):
         self.frame = frame
         self.convention = error
         self.mask_axes = mask_axes
-        # deviation()'s position and rotation components, for the mask they were made for
-        self._components: tuple[Any, Array, Array] = (None, np.zeros(0, int), np.zeros(0, int))
         self._target: pin.SE3 | None = None if target is None else as_se3(target)
         self._Jfull = np.zeros((6, 0))
         self._efull = np.zeros(6)
+
+    def bind(self, robot) -> None:
+        super().bind(robot)
+        # the controlled components of [x, y, z] and of [rx, ry, rz] (deviation's)
+        full = np.arange(6)[self.rows][self.mask]
+        self._position_rows, self._rotation_rows = full[full < 3], full[full >= 3] - 3
 
     def _setup(self, robot) -> None:
         self.frame = self.frame or robot.end_effector
@@ -278,11 +282,7 @@ class _FrameTask(Task):
         if self.mask_axes == "local":
             e_p, e_r = R.T @ e_p, R.T @ e_r
         # (run by the monitor after every step of a live loop: small numpy calls only)
-        if self._components[0] is not self.mask:
-            full = np.arange(6)[self.rows][self.mask]
-            self._components = (self.mask, full[full < 3], full[full >= 3] - 3)
-        _, pos, rot = self._components
-        return math.hypot(*e_p[pos]), math.hypot(*e_r[rot])
+        return math.hypot(*e_p[self._position_rows]), math.hypot(*e_r[self._rotation_rows])
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "frame": self.frame, "error": self.convention}

@@ -20,9 +20,7 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable
-
-LOOPBACK = "127.0.0.1"
+from types import ModuleType
 
 
 def _die_with_parent(parent: int) -> None:
@@ -43,12 +41,11 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _origins() -> tuple[Callable[..., bool], Callable[..., bool]]:
-    """qpik.viz.origins' allowed_host and allowed_origin, without the qpik package where
-    this runs as a file."""
+def _origins() -> ModuleType:
+    """qpik.viz.origins, without the qpik package where this runs as a file."""
     if __package__:
-        from .origins import allowed_host, allowed_origin
-        return allowed_host, allowed_origin
+        from . import origins
+        return origins
     import importlib.util
 
     path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "origins.py")
@@ -56,17 +53,18 @@ def _origins() -> tuple[Callable[..., bool], Callable[..., bool]]:
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.allowed_host, module.allowed_origin
+    return module
 
 
 def main() -> None:
     here = os.path.dirname(os.path.abspath(__file__))
     if not __package__ and sys.path and os.path.abspath(sys.path[0] or ".") == here:
         sys.path.pop(0)  # run as a file: its folder (qpik/viz) must not shadow modules
+    origins = _origins()
     parser = argparse.ArgumentParser(description="MeshCat server bound to 127.0.0.1")
     parser.add_argument("--parent", type=int, required=True, help="pid to die with")
     parser.add_argument("--port", type=int, default=None, help="web port (default: free)")
-    parser.add_argument("--host", default=LOOPBACK, help="interface to listen on")
+    parser.add_argument("--host", default=origins.LOOPBACK, help="interface to listen on")
     parser.add_argument("--allow-port", type=int, action="append", default=[],
                         help="a port whose pages may connect (the dashboard's)")
     args = parser.parse_args()
@@ -79,7 +77,7 @@ def main() -> None:
 
     import tornado.web
 
-    allowed_host, allowed_origin = _origins()
+    allowed_host, allowed_origin = origins.allowed_host, origins.allowed_origin
 
     served: dict[str, int] = {}  # our web port, once bound
 
@@ -110,7 +108,7 @@ def main() -> None:
             return app
 
     # zmq (scene commands, no authentication) stays on loopback whatever --host says.
-    bridge = HostBridge(host=LOOPBACK, port=args.port)
+    bridge = HostBridge(host=origins.LOOPBACK, port=args.port)
     served["port"] = bridge.fileserver_port
     print(f"zmq_url={bridge.zmq_url}", flush=True)
     print(f"web_url={bridge.web_url}", flush=True)

@@ -57,5 +57,3 @@ def allowed_origin(origin: str, bind_host: str, request_host: str | None,
         return False
     return host == _split(request_host)[0]
 
-
-__all__ = ["LOOPBACK", "allowed_host", "allowed_origin", "is_loopback"]
