@@ -13,6 +13,13 @@ import qpik
 from qpik.bench import peers, scenarios
 
 
+@pytest.fixture(autouse=True)
+def _no_warm_up(monkeypatch):
+    """No second of busy CPU before each timed loop here (scenarios.WARM_SECONDS): these
+    tests check what the bench computes, never its times."""
+    monkeypatch.setattr(scenarios, "WARM_SECONDS", 0.0)
+
+
 def test_qpik_equals_pink_and_mink_on_the_moving_target():
     """The moving-target peer problem, bounds inactive: qpik compiled, the reference, pink
     and mink give the same joint velocities (1e-6) at every step, so ratios are printed."""
@@ -83,11 +90,12 @@ def test_the_binding_streaming_loop_times_the_same_problem_as_placos():
     q0 = robot.home.copy()
     out = {"rows": []}
     streaming.binding_replay(out, robot, q0, robot.frame_pose(q0, peers.FRAME), 150, 10,
-                             placo_python())
+                             placo_python(), rounds=2)
     rows = {r["system"]: r for r in out["rows"]}
     assert out["binding_active_fraction"] == 1.0
     assert rows[f"placo, {streaming.BINDING}"]["max_velocity_difference"] <= 1e-6
     assert out["stream_over_placo_binding"] > 0
+    assert [len(rows[name]["round_medians_us"]) for name in rows] == [2, 2]
 
 
 def test_the_collision_bench_runs_qpik_and_mink_on_one_scene():

@@ -181,6 +181,16 @@ def test_one_weighted_level_with_tikhonov_damping(reach):
 
     worst, _ = lockstep(make, r.home, 400)
     assert worst <= (TOL if reach < 1e-3 else 2e-8)
+    if reach > 1e-3:
+        # the bounds bind (the compiled level then goes straight to its QP, which starts
+        # from the unconstrained step) and let go when the hand arrives: the closed form
+        # answers again, so the lockstep above crossed both ways
+        c, q, solvers = make("compiled"), r.home.copy(), []
+        for _ in range(400):
+            q = c.step(q)
+            solvers.append(c.last.solver)
+        first = solvers.index("goldfarb-idnani")
+        assert first < 10 and "closed form" in solvers[first:], solvers
 
 
 def _levels(draw, n):
@@ -396,3 +406,29 @@ def test_a_compiled_step_is_built_from_its_explicit_configuration():
         q = r.integrate(q, expected, 1e-2)
     source = inspect.getsource(engine)
     assert not re.findall(r"\b(?:controller|owner|c)\._[a-z]", source)
+
+
+def test_the_step_places_its_tasks_frames_and_a_reader_sees_every_frame():
+    """A step of frame and posture tasks places only the frames they read (Task::frames:
+    the hand's, 1 of the Panda's 26); the compiled robot's readers place the others
+    first, so every frame equals Pinocchio's at the step's q, and the hand's task rows
+    equal the reference's."""
+    r = robot("panda")
+
+    def make(eng):
+        c = Controller(r, 1e-2, engine=eng)
+        c.add_task(PoseTask(target=r.frame_pose(r.home), gain=1.0), 0)
+        c.add_task(PostureTask(r.home), 1)
+        return c
+
+    worst, _ = lockstep(make, r.home + 0.2, 20)
+    assert worst <= TOL
+    c = make("compiled")
+    twin = engine.compiled_robot(r)
+    for q in (r.home + 0.3, r.home - 0.4):  # (frames left from an earlier q: stale)
+        c.step(q)
+        r.update(q)
+        for fid in range(r.model.nframes):
+            M = r.data.oMf[fid]
+            np.testing.assert_allclose(twin.translation(fid), M.translation, atol=1e-12)
+            np.testing.assert_allclose(twin.rotation(fid), M.rotation, atol=1e-12)

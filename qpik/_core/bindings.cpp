@@ -260,15 +260,23 @@ NB_MODULE(_compiled, m) {
       .def("lower_position_limit", &qpik::Robot::lower_position_limit)
       .def("upper_position_limit", &qpik::Robot::upper_position_limit)
       .def("velocity_limit", &qpik::Robot::velocity_limit)
-      .def("update", &qpik::Robot::update, "q"_a.noconvert())
+      .def("update", [](qpik::Robot& r, const Eigen::Ref<const qpik::Vec>& q) { r.update(q); },
+           "q"_a.noconvert())
       // The Python robot's pinocchio.Data gets every update's kinematics too (kept alive
       // by this robot).
       .def("share_data", [](qpik::Robot& r, nb::handle data) { r.share_data(data.ptr()); },
            "data"_a, nb::keep_alive<1, 2>())
       .def_prop_ro("shares_data", &qpik::Robot::shares_data)
-      .def("translation", [](const qpik::Robot& r, int f) { return qpik::Vec3(r.translation(f)); })
-      .def("rotation", [](const qpik::Robot& r, int f) { return qpik::Mat3(r.rotation(f)); })
-      .def("jacobian", [](const qpik::Robot& r, int f, bool local) {
+      .def("translation", [](qpik::Robot& r, int f) {
+        r.fresh_frames();
+        return qpik::Vec3(r.translation(f));
+      })
+      .def("rotation", [](qpik::Robot& r, int f) {
+        r.fresh_frames();
+        return qpik::Mat3(r.rotation(f));
+      })
+      .def("jacobian", [](qpik::Robot& r, int f, bool local) {
+        r.fresh_frames();
         qpik::Mat6X J(6, r.nv());
         r.frame_jacobian(f, local ? qpik::Axes::local : qpik::Axes::base, J);
         return J;

@@ -156,12 +156,17 @@ void Controller::finalize() {
   hierarchy_->reserve_rows(rows);
   inequalities_.reserve(collisions_.size() + supports_.size() + 1);
   monitor_.resize(static_cast<std::size_t>(n_levels));
+  // The frames the step's rows read (a Panda's pose task: 1 of its 26); every frame where
+  // collisions, supports or closures take part.
+  step_frames_.clear();
+  step_all_frames_ = !collisions_.empty() || !supports_.empty() || !closing_.empty();
+  for (const auto& e : entries_) step_all_frames_ |= !e.task->frames(step_frames_);
 }
 
 const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
   const auto t0 = Clock::now();
   if (!hierarchy_) finalize();
-  robot_->update(q);
+  robot_->update(q, step_all_frames_ ? nullptr : &step_frames_);
   const auto t1 = Clock::now();
   for (auto& e : entries_) {
     auto& L = levels_[static_cast<std::size_t>(e.level)];

@@ -192,14 +192,28 @@ void copy_kinematics(const pinocchio::Data& from, pinocchio::Data& to, bool moti
 }
 }  // namespace
 
-void Robot::update(const Eigen::Ref<const Vec>& q) {
+void Robot::update(const Eigen::Ref<const Vec>& q, const std::vector<int>* frames) {
   pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
-  pinocchio::updateFramePlacements(impl_->model, impl_->data);
+  partial_frames_ = frames != nullptr && !impl_->shared;
+  if (partial_frames_) {
+    for (int fid : *frames)
+      pinocchio::updateFramePlacement(impl_->model, impl_->data,
+                                      static_cast<pinocchio::FrameIndex>(fid));
+  } else {
+    pinocchio::updateFramePlacements(impl_->model, impl_->data);
+  }
   if (impl_->shared) copy_kinematics(impl_->data, *impl_->shared, false);
+}
+
+void Robot::fresh_frames() {
+  if (!partial_frames_) return;
+  pinocchio::updateFramePlacements(impl_->model, impl_->data);
+  partial_frames_ = false;
 }
 
 void Robot::place(const Eigen::Ref<const Vec>& q, const std::vector<int>* frames) {
   pinocchio::forwardKinematics(impl_->model, *impl_->kin, q);
+  if (impl_->kin == &impl_->data) partial_frames_ = frames != nullptr;
   if (frames == nullptr) {
     pinocchio::updateFramePlacements(impl_->model, *impl_->kin);
     return;
@@ -217,6 +231,7 @@ void Robot::update_motion(const Eigen::Ref<const Vec>& q, const Eigen::Ref<const
   pinocchio::computeJointJacobians(impl_->model, impl_->data, q);
   pinocchio::forwardKinematics(impl_->model, impl_->data, q, v, impl_->zero);
   pinocchio::updateFramePlacements(impl_->model, impl_->data);
+  partial_frames_ = false;
   if (impl_->shared) copy_kinematics(impl_->data, *impl_->shared, true);
 }
 

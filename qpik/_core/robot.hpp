@@ -61,8 +61,12 @@ class Robot {
   // Whether the unit quaternions and (cos, sin) pairs of q have norm 1 within 1e-6.
   bool normalized(const Eigen::Ref<const Vec>& q) const;
 
-  // Joint Jacobians and frame placements at q (the step's one kinematics pass).
-  void update(const Eigen::Ref<const Vec>& q);
+  // Joint Jacobians and frame placements at q (the step's one kinematics pass);
+  // `frames` (null: every frame) the frames placed, all of them where a Python Data is
+  // shared. After a partial update fresh_frames() places the others.
+  void update(const Eigen::Ref<const Vec>& q, const std::vector<int>* frames = nullptr);
+  // Every frame placed at the last update's q (the bindings' readers call it first).
+  void fresh_frames();
   // The placements alone (forward kinematics, frames) at q, then on demand the joint
   // Jacobians of those placements: update(q) in two halves, for a Newton loop that reads
   // residuals at every iterate and Jacobians only where it steps again (Controller's
@@ -111,6 +115,7 @@ class Robot {
                   Eigen::Ref<Vec> out) const;
 
  private:
+  bool partial_frames_ = false;  // the step's data has only some frames placed
   friend class CollisionGroup;  // reads the model and data (collision.cpp)
   void init_();  // data, joint kinds and tangent index of impl_->model
   struct Impl;

@@ -196,6 +196,16 @@ const Mat& LevelAlgebra::damped_factor_(double lam2) {
   return Rt_;
 }
 
+const Eigen::LLT<Mat>& LevelAlgebra::damped_llt(double lam2) {
+  if (lam2 != lam2_) {
+    Gl_ = G_;
+    Gl_.diagonal().array() += lam2;
+    llt_damped_.compute(Gl_);
+    lam2_ = lam2;
+  }
+  return llt_damped_;
+}
+
 void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
                               Eigen::Ref<Vec> c) {
   if (rank_ == 0) {
@@ -206,15 +216,7 @@ void LevelAlgebra::pinv_apply(const Eigen::Ref<const Vec>& y, double lam2,
     // Row form: c = Aᵀ(AAᵀ + λ²I)⁻¹y; column form: c = (AᵀA + λ²I)⁻¹Aᵀy.
     if (!(lam2 > 0) && !gram_factored_) factor_gram_();
     const Eigen::LLT<Mat>* f = &llt_;
-    if (lam2 > 0) {
-      if (lam2 != lam2_) {
-        Gl_ = G_;
-        Gl_.diagonal().array() += lam2;
-        llt_damped_.compute(Gl_);
-        lam2_ = lam2;
-      }
-      f = &llt_damped_;
-    }
+    if (lam2 > 0) f = &damped_llt(lam2);
     if (row_form_) {
       t_ = f->solve(y);
       c.noalias() = A_.transpose() * t_;
@@ -428,6 +430,7 @@ bool SubspaceQP::solve(const Mat& H, const Vec& g, const Mat& B, const Vec& xbar
   }
   c = w.x;
   status_ = "";
+  active_ = w.qp.active_size();
   return true;
 }
 
@@ -506,7 +509,7 @@ double CurvedDamping::compute(const Mat& A, const Vec& r, const std::vector<int>
 bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z,
                                 Vec& x_new, Mat& Znext, bool z_diag,
                                 const std::vector<int>* curved, double omega,
-                                double rho_min) {
+                                double rho_min, bool step) {
   mul_right(J, Z, z_diag, A_);
   r_ = p;
   r_.noalias() -= J * x;
@@ -524,11 +527,18 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   }
   const int d = static_cast<int>(Z.cols());
   c_.resize(d);
-  if (tikhonov_ > 0) {
-    // c = V_r s/(s² + t) U_rᵀ (r + A_r w) − w with w = ZᵀWx: the damping pulls x̄ + Zc
-    // toward 0 (see subspace.LevelSolver.unconstrained).
+  if (tikhonov_ > 0) {  // w = ZᵀWx (the QP's gradient takes it too)
     Wx_.noalias() = Wm_ * x;
     mul_transpose(Z, Wx_, z_diag, w_);
+  }
+  if (!step) {
+    alg_.null_basis(Q_);
+    mul_left(Z, Q_, z_diag, Znext);
+    return true;
+  }
+  if (tikhonov_ > 0) {
+    // c = V_r s/(s² + t) U_rᵀ (r + A_r w) − w: the damping pulls x̄ + Zc toward 0 (see
+    // subspace.LevelSolver.unconstrained).
     y_.resize(r_.size());
     alg_.truncated_apply(w_, y_);
     y_ += r_;
@@ -573,7 +583,11 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
                                 const Gaps* gaps, const std::vector<int>* curved,
                                 double omega) {
   Step out;
-  if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag, curved, omega)) {
+  // Bounds held the last step's answer and no damping asks for the unconstrained step
+  // (h = 0): the QP below, whose first iterate that step is, decides at once.
+  const bool to_qp = bounded_last_ && !(h_ > 0);
+  bounded_last_ = false;
+  if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag, curved, omega, 0.0, !to_qp)) {
     out.solver = "none";
     return out;
   }
@@ -591,7 +605,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
       x += gamma * (xn_ - x);
     return true;
   };
-  if (closed_form()) return out;
+  if (!to_qp && closed_form()) return out;
   if (h_ > 0 && (!curved || !curved->empty())) {
     // The step leaves the bounds: where the joints they leave free are near a
     // singularity that the whole level's rows hide (a shoulder at its limit, the elbow
@@ -620,7 +634,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
   } else if (alg_.tall_cholesky()) {
     // Less well conditioned: in w = L̃ᵀc with L̃L̃ᵀ = AᵀA + μI (from the unconstrained
     // step, the same μ) the Hessian is I.
-    const auto& f = alg_.damped_llt();
+    const auto& f = alg_.damped_llt(mu);  // (the unconstrained step's, where it ran)
     g_.noalias() = -A_.transpose() * r_;
     if (tikhonov_ > 0) g_ += tikhonov_ * w_;
     f.matrixL().solveInPlace(g_);
@@ -663,6 +677,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
       B_, x, lo, up, "level kept the higher levels' answer: compiled QP failed",
       gamma);
   if (step.status != Status::failed) step.status = out.status;
+  bounded_last_ = step.status != Status::failed && qp_.active() > 0;
   return step;
 }
 

@@ -29,6 +29,7 @@
 
 #include "dual_qp.hpp"
 #include "singular.hpp"
+#include "small_llt.hpp"
 
 namespace qpik {
 
@@ -79,8 +80,9 @@ class LevelAlgebra {
   bool tall_cholesky() const { return mode_ == Mode::cholesky && !row_form_ && rank_ > 0; }
   // Whether the tall Cholesky path corrects its normal equations (always: it is cheap).
   bool refined() const { return refine_; }
-  // The Cholesky factor of G + λ²I of the last pinv_apply (tall Cholesky path).
-  const Eigen::LLT<Mat>& damped_llt() const { return llt_damped_; }
+  // The Cholesky factor of G + λ²I (tall Cholesky path), made here if the last
+  // pinv_apply did not make it for this λ².
+  const Eigen::LLT<Mat>& damped_llt(double lam2);
   const Mat& Rinv() const { return Rinv_; }
   const Mat& gram() const { return G_; }
   void q_transpose_apply(const Eigen::Ref<const Vec>& y, Eigen::Ref<Vec> out);
@@ -99,7 +101,7 @@ class LevelAlgebra {
   Mode mode_ = Mode::svd;
   bool row_form_ = false, have_svd_ = false, refine_ = false, gram_factored_ = false;
   Mat A_, G_, Gl_, Gt_, X_, P_, R_, Rinv_, S_, Rt_;
-  Eigen::LLT<Mat> llt_, llt_damped_, llt_test_;
+  SmallLLT llt_, llt_damped_, llt_test_;
   Eigen::HouseholderQR<Mat> qr_solver_, qr2_;
   Eigen::JacobiSVD<Mat> svd_solver_;
   Vec t_, u_, e_;
@@ -158,6 +160,8 @@ class SubspaceQP {
              const Vec& up, Vec& c, const Vec* lb = nullptr, const Vec* ub = nullptr,
              int inequality_rows = 0, bool hold = true);
   const char* status() const { return status_; }
+  // Rows active at the last solve's answer.
+  int active() const { return active_; }
   // The step's inequality rows (nullptr or m = 0: none); sizes the buffers once.
   void set_rows(const Rows* rows);
   const Rows* rows() const { return rows_; }
@@ -178,6 +182,7 @@ class SubspaceQP {
   const Rows* rows_ = nullptr;
   std::map<std::pair<int, int>, std::unique_ptr<Work>> work_map_;
   const char* status_ = "";
+  int active_ = 0;
 };
 
 // G = AᵀA, the Gram matrix of A's columns, as dot products of contiguous columns (its
@@ -298,9 +303,10 @@ class LevelSolver {
   // `omega` their largest weight.
   // `rho_min`: a ρ found for the joints the bounds leave free (least_squares); the
   // larger of the two is paid.
+  // `step` false: only the algebra, the residual and Znext (x_new is not computed).
   bool unconstrained(const Mat& J, const Vec& p, const Vec& x, const Mat& Z, Vec& x_new,
                      Mat& Znext, bool z_diag = false, const std::vector<int>* curved = nullptr,
-                     double omega = 1.0, double rho_min = 0.0);
+                     double omega = 1.0, double rho_min = 0.0, bool step = true);
   bool damped() const { return damped_; }
   double r_norm() const { return r_norm_; }
   LevelAlgebra& algebra() { return alg_; }
@@ -336,6 +342,9 @@ class LevelSolver {
   Mat Wm_;
   double regularization_, rank_tol_, tikhonov_, h_;
   bool damped_ = false;
+  // Whether bounds held the last step's answer (least_squares then goes to the QP, which
+  // starts from the unconstrained step itself, where no damping needs that step first).
+  bool bounded_last_ = false;
   double r_norm_ = 0.0, rho_ = 0.0;
   SubspaceQP qp_;
   LevelAlgebra alg_;

@@ -57,6 +57,9 @@ class Task {
   // those are all it reads (the closing step then places those frames alone); false:
   // it may read any frame.
   virtual bool error_frames(std::vector<int>&) const { return false; }
+  // The same for evaluate (the step's rows): the frames it reads, true where those are
+  // all (the step then places those alone); false: it may read any frame.
+  virtual bool frames(std::vector<int>&) const { return false; }
   // The task's rows: J (dim x nv) and ṗ = (K·e + ṗ_ff)[mask].
   void compute(const Robot& robot, const Eigen::Ref<const Vec>& q, double t,
                Eigen::Ref<Mat> J, Eigen::Ref<Vec> pdot);
@@ -135,6 +138,10 @@ class FrameTask : public Task {
     p_t = p;
   }
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+  bool frames(std::vector<int>& out) const override {
+    out.push_back(fid_);
+    return true;
+  }
   void set_target_values(const double* values, int n) override;
 
  protected:
@@ -180,6 +187,7 @@ class PostureTask : public Task {
   void set_target(const Vec& q_ref) { q_ref_ = q_ref; }
   void set_target_values(const double* values, int n) override;
   void evaluate(const Robot& robot, const Eigen::Ref<const Vec>& q, double t) override;
+  bool frames(std::vector<int>&) const override { return true; }  // (q alone)
 
  private:
   Vec q_ref_, target_;  // target_: q_ref ⊕ o(t) (nq)

@@ -25,7 +25,7 @@ import pinocchio as pin
 from ..paths import data_dir
 from ..taskfile import load_task_file
 from . import peers
-from .scenarios import _stats
+from .scenarios import _stats, spin
 
 FILES = ("baxter_box", "allegro_ball", "delta_circle", "fivebar_circle", "fourbar_crank")
 
@@ -154,6 +154,7 @@ def placo_mechanism(name: str, steps: int, warmup: int, placo_python: str | None
     def ours() -> tuple[list[float], list[np.ndarray]]:
         c = sc.controller(engine="compiled")
         q, us, path = sc.q0.copy(), [], []
+        spin()  # (PlaCo's round ran before this one: scenarios.WARM_SECONDS)
         for k in range(n):
             t0 = time.perf_counter()
             q = c.step(q)

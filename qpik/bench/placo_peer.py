@@ -114,5 +114,9 @@ def run_mechanism(python: str | None, robot: Robot, frame: str, q0: np.ndarray,
 
 
 def _worker(python: str | None, payload: dict[str, Any]) -> dict[str, Any]:
+    from . import scenarios
+
+    # (the worker spins this long before its timed loop, as qpik's side does before its)
+    payload = {**payload, "warm_seconds": scenarios.WARM_SECONDS}
     return run_worker(python, WORKER, payload, "PlaCo", "--placo-python", "QPIK_PLACO_PYTHON",
                       PlacoUnavailable)

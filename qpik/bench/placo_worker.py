@@ -21,6 +21,14 @@ import numpy as np
 from urdf_file import meshless_urdf  # (next to this file)
 
 
+def spin(job: dict) -> None:
+    """Keep the CPU busy for the job's ``warm_seconds`` before a timed loop (qpik's
+    scenarios.WARM_SECONDS: this machine's CPU comes back slow from an idle wait)."""
+    end = time.perf_counter() + job.get("warm_seconds", 0.0)
+    while time.perf_counter() < end:
+        pass
+
+
 def kinematics_solver(placo, robot, dt: float):
     """PlaCo's KinematicsSolver as every kinematic row of the bench sets it: the floating
     base masked, joint and velocity limits, the time step, the peers' damping 1e-12."""
@@ -64,11 +72,24 @@ def main() -> None:
     if job.get("mode") == "stream":
         stream(robot, solver, frame, job)
         return
-    state = robot.state.q.copy()
-    us, qdot = [], []
-    timed_target = job.get("target_in_clock", False)  # (a streaming loop's step)
-    for q, T in zip(job["q"], [np.array(T) for T in job["targets"]], strict=True):
+    replay(robot, solver, frame, job, index, vindex)
+
+
+def replay(robot, solver, frame, job: dict, index: list[int], vindex: list[int]) -> None:
+    """Each given configuration set from outside the clock, then the timed
+    ``update_kinematics()`` + ``solve(False)`` (and the target, with target_in_clock).
+    Between steps the loop only sets the next configuration (made beforehand) and keeps
+    the answer, as qpik's side of the binding replay only keeps its own."""
+    states = []
+    for q in job["q"]:
+        state = robot.state.q.copy()
         state[index] = q
+        states.append(state)
+    targets = [np.array(T) for T in job["targets"]]
+    us, dqs = [], []
+    timed_target = job.get("target_in_clock", False)  # (a streaming loop's step)
+    spin(job)
+    for state, T in zip(states, targets, strict=True):
         robot.state.q = state
         if not timed_target:
             frame.T_world_frame = T
@@ -79,7 +100,8 @@ def main() -> None:
         dq = solver.solve(False)
         t1 = time.perf_counter()
         us.append((t1 - t0) * 1e6)
-        qdot.append((np.asarray(dq)[vindex] / job["dt"]).tolist())
+        dqs.append(np.array(dq))  # (a copy, whatever the binding returns)
+    qdot = [(dq[vindex] / job["dt"]).tolist() for dq in dqs]
     json.dump({"us": us, "qdot": qdot, "version": metadata.version("placo")}, sys.stdout)
 
 
@@ -88,15 +110,17 @@ def stream(robot, solver, frame, job: dict) -> None:
     sets the frame task's target, updates the kinematics and solves, applying the
     step to its own configuration, the garbage collector on (qpik bench stream). Prints
     {"us": [...], "version": ...}."""
-    own_loop(robot, solver, frame, "T_world_frame", [np.array(T) for T in job["targets"]])
+    own_loop(robot, solver, frame, "T_world_frame", [np.array(T) for T in job["targets"]],
+             job=job)
 
 
-def own_loop(robot, solver, task, attribute: str, targets: list, index: list[int] | None = None
-             ) -> None:
+def own_loop(robot, solver, task, attribute: str, targets: list, index: list[int] | None = None,
+             job: dict | None = None) -> None:
     """PlaCo's closed loop: each timed step sets ``task.<attribute>`` to the next target,
     updates the kinematics and solves, applying the step. Prints {"us": [...], "version":
     ...}, with "q" after each step (in the job's joint order) where ``index`` is given."""
     us, qs = [], []
+    spin(job or {})
     for x in targets:
         t0 = time.perf_counter()
         setattr(task, attribute, x)
@@ -127,7 +151,7 @@ def mechanism(placo, robot, job: dict, index: list[int]) -> None:
     targets = [np.array(p) for p in job["targets"]]
     effector = solver.add_position_task(job["frame"], targets[0])
     effector.configure("effector", "soft", 1.0)
-    own_loop(robot, solver, effector, "target_world", targets, index)
+    own_loop(robot, solver, effector, "target_world", targets, index, job)
 
 
 def dynamics(placo, robot, job: dict, index: list[int], vindex: list[int]) -> None:

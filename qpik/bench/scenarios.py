@@ -42,6 +42,19 @@ DT_FAST = 1e-3  # seed and static
 RADIUS, PERIOD = 0.10, 2.0
 FAR = np.array([1.5, 0.0, 0.0])  # the binding variant's circle: out of the Panda's reach
 VARIANTS = ("inactive", "binding")
+#: Seconds of busy CPU right before each timed loop that follows a wait, in qpik's
+#: process and in a peer's worker alike: this machine's CPU comes back from an idle wait
+#: (qpik's process waiting on a peer's subprocess) at about half speed for up to a
+#: second. Measured: the binding streaming loop 5.9 µs a step warm, 10-12 µs in its
+#: first 25 ms after a 1 s sleep, still after 0.5 s of spinning, not after 1 s.
+WARM_SECONDS = 1.0
+
+
+def spin(seconds: float | None = None) -> None:
+    """Keep the CPU busy for ``seconds`` (default WARM_SECONDS, read at the call)."""
+    end = time.perf_counter() + (WARM_SECONDS if seconds is None else seconds)
+    while time.perf_counter() < end:
+        pass
 
 
 def _stats(us: list[float]) -> tuple[float, float, float]:

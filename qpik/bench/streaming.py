@@ -21,9 +21,12 @@ runs BLOCK steps in turn) so that they share the machine's state:
   qpik's own hierarchy, the pose at gain 1 above the posture, follows the far circle
   without a shake, its joints below 0.11 rad/s.)
 
-Each row gives the median, p99 and maximum of a step (µs). The plant part: the Panda's
-hand on a 3-D Lissajous (8 cm, 2.1 rad/s) at acceleration level on the MuJoCo plant,
-the target streamed with and without its velocity and acceleration (gain 100).
+qpik's loops and PlaCo's take turns ROUNDS times, each timed loop after a second of
+busy CPU (scenarios.WARM_SECONDS); each row gives the median, p99 and maximum of a step
+(µs) in its median round, each ratio is the median of the rounds' ratios. The plant
+part: the Panda's hand on a 3-D Lissajous (8 cm, 2.1 rad/s) at acceleration level on
+the MuJoCo plant, the target streamed with and without its velocity and acceleration
+(gain 100).
 """
 
 from __future__ import annotations
@@ -37,32 +40,51 @@ import pinocchio as pin
 from ..robot import load_robot
 from ..tasks import PoseTask, PostureTask
 from . import peers
-from .scenarios import DT, _record, _stats, circle_target, placo_controller
+from .scenarios import DT, _record, _stats, circle_target, placo_controller, spin
 
 BLOCK = 100
 #: The streaming loop with the velocity bounds active (:func:`binding_replay`).
 BINDING = "stream, bounds binding"
 
 
-def loops(steps: int = 20000, warmup: int = 500,
-          placo_python: str | None = None) -> dict[str, Any]:
-    robot = load_robot("panda")
-    q0 = robot.home.copy()
-    T0 = robot.frame_pose(q0, peers.FRAME)
-    n = warmup + steps
-    targets = [circle_target(T0, k * DT) for k in range(n)]
-    w = 2 * np.pi / 2.0  # (scenarios.PERIOD)
-    twists = [np.array([-0.1 * w * np.sin(w * k * DT), 0.1 * w * np.cos(w * k * DT), 0.0,
-                        0.0, 0.0, 0.0]) for k in range(n)]
-    kinds = ("step", "stream", "stream, velocity", "solve(q).qdot", "step(q, out=buf)")
+#: The qpik loops of the stream scenario (module doc), timed block-interleaved.
+KINDS = ("step", "stream", "stream, velocity", "solve(q).qdot", "step(q, out=buf)")
+#: qpik's loops and PlaCo's take turns this many times (demos.placo_mechanism's reason:
+#: this machine's speed drifts by up to 2x for seconds at a time, and PlaCo's side runs
+#: in a process of its own, so the two cannot share one clock's blocks).
+ROUNDS = 5
+
+
+def _median_row(system: str, rounds: list[list[float]], **extra: Any) -> dict[str, Any]:
+    """A row of step times timed in several rounds: the median, p99 and maximum of the
+    round whose median is the median of the rounds' medians, and every round's median."""
+    medians = [float(np.median(us)) for us in rounds]
+    k = int(np.argsort(medians)[len(medians) // 2])
+    med, p99, top = _stats(rounds[k])
+    return {"system": system, "median_us": med, "p99_us": p99, "max_us": top,
+            "round_medians_us": medians, **extra}
+
+
+def _paired(a: list[float], b: list[float], op: Any) -> float:
+    """op of two rows' round medians, round by round (each pair ran side by side), then
+    the median over the rounds both ran."""
+    return float(np.median([op(x, y) for x, y in zip(a, b, strict=False)]))
+
+
+def _time_loops(robot: Any, q0: np.ndarray, targets: list[pin.SE3],
+                twists: list[np.ndarray], warmup: int) -> dict[str, list[float]]:
+    """One round of qpik's loops (KINDS) on fresh controllers, block-interleaved: each
+    kind's step times (µs) after the warm-up."""
+    n = len(targets)
     runs = {}
-    for kind in kinds:
+    for kind in KINDS:
         c = placo_controller(robot, q0, targets[0], peers.FRAME)
         runs[kind] = {"c": c, "hand": c.levels[0][0], "q": q0.copy(), "us": [],
                       "bufs": (np.empty(robot.nq), np.empty(robot.nq))}
     pc = time.perf_counter
+    spin()  # (PlaCo's round ran before this one: scenarios.WARM_SECONDS)
     for start in range(0, n, BLOCK):
-        for kind in kinds:
+        for kind in KINDS:
             r = runs[kind]
             c, hand, q, us, bufs = r["c"], r["hand"], r["q"], r["us"], r["bufs"]
             for k in range(start, min(start + BLOCK, n)):
@@ -95,71 +117,127 @@ def loops(steps: int = 20000, warmup: int = 500,
                     q = c.step(q, out=out)
                 us.append((pc() - t0) * 1e6)
             r["q"] = q
-    rows = []
-    for kind in kinds:
-        med, p99, top = _stats(runs[kind]["us"][warmup:])
-        rows.append({"system": f"qpik compiled, {kind}", "median_us": med, "p99_us": p99,
-                     "max_us": top})
-    out: dict[str, Any] = {"scenario": "stream", "robot": "panda", "steps": steps, "dt": DT,
-                           "rows": rows}
+    return {kind: runs[kind]["us"][warmup:] for kind in KINDS}
+
+
+def loops(steps: int = 20000, warmup: int = 500, placo_python: str | None = None,
+          rounds: int = ROUNDS) -> dict[str, Any]:
+    """The stream scenario's loops (module doc): qpik's and PlaCo's take turns ``rounds``
+    times; each row is its median round (:func:`_median_row`), each ratio the median of
+    the rounds' ratios."""
     from . import placo_peer
 
-    try:
-        res = placo_peer.run_stream(placo_python, robot, peers.FRAME, q0,
-                                    [T.homogeneous for T in targets], DT, peers.POSTURE_COST)
-    except placo_peer.PlacoUnavailable as exc:
-        out["placo"] = str(exc)
-    else:
-        med, p99, top = _stats(res["us"][warmup:])
-        rows.append({"system": "placo, stream", "median_us": med, "p99_us": p99,
-                     "max_us": top, "version": res["version"]})
-    med = {r["system"]: r["median_us"] for r in rows}
-    out["set_target_us"] = med["qpik compiled, stream"] - med["qpik compiled, step"]
-    out["set_target_velocity_us"] = (med["qpik compiled, stream, velocity"]
-                                     - med["qpik compiled, step"])
-    out["solve_over_step"] = med["qpik compiled, solve(q).qdot"] / med["qpik compiled, step"]
-    if "placo, stream" in med:
-        out["stream_over_placo"] = med["qpik compiled, stream"] / med["placo, stream"]
-    binding_replay(out, robot, q0, T0, steps, warmup, placo_python)
+    robot = load_robot("panda")
+    q0 = robot.home.copy()
+    T0 = robot.frame_pose(q0, peers.FRAME)
+    n = warmup + steps
+    targets = [circle_target(T0, k * DT) for k in range(n)]
+    w = 2 * np.pi / 2.0  # (scenarios.PERIOD)
+    twists = [np.array([-0.1 * w * np.sin(w * k * DT), 0.1 * w * np.cos(w * k * DT), 0.0,
+                        0.0, 0.0, 0.0]) for k in range(n)]
+    ours: dict[str, list[list[float]]] = {kind: [] for kind in KINDS}
+    theirs: list[list[float]] = []
+    out: dict[str, Any] = {"scenario": "stream", "robot": "panda", "steps": steps, "dt": DT,
+                           "rounds": rounds}
+    version = None
+    for _ in range(rounds):
+        for kind, us in _time_loops(robot, q0, targets, twists, warmup).items():
+            ours[kind].append(us)
+        if "placo" in out:
+            continue
+        try:
+            res = placo_peer.run_stream(placo_python, robot, peers.FRAME, q0,
+                                        [T.homogeneous for T in targets], DT,
+                                        peers.POSTURE_COST)
+        except placo_peer.PlacoUnavailable as exc:
+            out["placo"] = str(exc)
+        else:
+            theirs.append(res["us"][warmup:])
+            version = res["version"]
+    rows = [_median_row(f"qpik compiled, {kind}", ours[kind]) for kind in KINDS]
+    if theirs:
+        rows.append(_median_row("placo, stream", theirs, version=version))
+    out["rows"] = rows
+    med = {r["system"]: r["round_medians_us"] for r in rows}
+    step = med["qpik compiled, step"]
+    out["set_target_us"] = _paired(med["qpik compiled, stream"], step, float.__sub__)
+    out["set_target_velocity_us"] = _paired(med["qpik compiled, stream, velocity"], step,
+                                            float.__sub__)
+    out["solve_over_step"] = _paired(med["qpik compiled, solve(q).qdot"], step,
+                                     float.__truediv__)
+    if theirs:
+        out["stream_over_placo"] = _paired(med["qpik compiled, stream"],
+                                           med["placo, stream"], float.__truediv__)
+    binding_replay(out, robot, q0, T0, steps, warmup, placo_python, rounds)
     out["p99_over_median"] = {r["system"]: r["p99_us"] / r["median_us"] for r in rows}
     return out
 
 
 def binding_replay(out: dict[str, Any], robot: Any, q0: np.ndarray, T0: pin.SE3,
-                   steps: int, warmup: int, placo_python: str | None) -> None:
+                   steps: int, warmup: int, placo_python: str | None,
+                   rounds: int = ROUNDS) -> None:
     """The streaming loop with the bounds binding (module doc), its rows and ratio added
-    to ``out``."""
+    to ``out``; qpik's loop and PlaCo's take turns ``rounds`` times (as in :func:`loops`).
+
+    The timed loop is the user's: ``set_target`` and ``step``, the returned configuration
+    kept, nothing else between steps. What the row reports beside the time (the joint
+    velocities compared with PlaCo's, the share of steps with a bound active) is read in
+    a separate, untimed pass of another controller over the same configurations and
+    targets, which steps exactly as the timed one: reading a Solution between timed
+    steps (``c.last.active_lower`` builds the hierarchy's result) leaves the caches and
+    branch predictors cold for the next step and added 3-5 µs to each here. PlaCo's
+    side likewise only keeps its answer between steps (placo_worker.replay)."""
     from . import placo_peer
 
     n = warmup + steps
     qs, targets, _ = _record(placo_controller(robot, q0, T0, peers.FRAME), T0, n,
                              "binding")
-    c = placo_controller(robot, q0, targets[0], peers.FRAME)
-    hand, pc, us, active, qdots = c.levels[0][0], time.perf_counter, [], 0, []
+    seen = placo_controller(robot, q0, targets[0], peers.FRAME)
+    seen_hand, active, qdots, seen_q = seen.levels[0][0], 0, [], []
     for k, (q, T) in enumerate(zip(qs, targets, strict=True)):
-        t0 = pc()
-        hand.set_target(T)
-        c.step(q)
-        us.append((pc() - t0) * 1e6)
-        qdots.append(c.last.qdot)
-        active += k >= warmup and bool(c.last.active_lower.size or c.last.active_upper.size)
-    med, p99, top = _stats(us[warmup:])
-    out["rows"].append({"system": f"qpik compiled, {BINDING}", "median_us": med,
-                        "p99_us": p99, "max_us": top})
+        seen_hand.set_target(T)
+        seen_q.append(seen.step(q))
+        qdots.append(seen.last.qdot)
+        active += k >= warmup and bool(seen.last.active_lower.size
+                                       or seen.last.active_upper.size)
     out["binding_active_fraction"] = active / steps
-    try:
-        res = placo_peer.run(placo_python, robot, peers.FRAME, qs,
-                             [T.homogeneous for T in targets], DT, peers.POSTURE_COST,
-                             target_in_clock=True)
-    except placo_peer.PlacoUnavailable:
-        return  # (out["placo"] says why already)
-    med_p, p99, top = _stats(res["us"][warmup:])
-    out["rows"].append({"system": f"placo, {BINDING}", "median_us": med_p, "p99_us": p99,
-                        "max_us": top, "version": res["version"],
-                        # the same problem on both sides: PlaCo's answers against qpik's
-                        "max_velocity_difference": float(np.abs(np.asarray(res["qdot"])
-                                                                - np.asarray(qdots)).max())})
-    out["stream_over_placo_binding"] = med / med_p
+    ours, theirs, version, difference, placo = [], [], None, 0.0, True
+    pc = time.perf_counter
+    for _ in range(rounds):
+        c = placo_controller(robot, q0, targets[0], peers.FRAME)
+        hand, us, outs = c.levels[0][0], [], []
+        spin()
+        for q, T in zip(qs, targets, strict=True):
+            t0 = pc()
+            hand.set_target(T)
+            outs.append(c.step(q))
+            us.append((pc() - t0) * 1e6)
+        if max(float(np.abs(a - b).max()) for a, b in zip(outs, seen_q, strict=True)) > 1e-12:
+            raise RuntimeError("the binding replay's timed and untimed passes differ")
+        ours.append(us[warmup:])
+        if not placo:
+            continue
+        try:
+            res = placo_peer.run(placo_python, robot, peers.FRAME, qs,
+                                 [T.homogeneous for T in targets], DT, peers.POSTURE_COST,
+                                 target_in_clock=True)
+        except placo_peer.PlacoUnavailable:
+            placo = False  # (out["placo"] says why already)
+            continue
+        theirs.append(res["us"][warmup:])
+        version = res["version"]
+        # the same problem on both sides: PlaCo's answers against qpik's
+        difference = max(difference, float(np.abs(np.asarray(res["qdot"])
+                                                   - np.asarray(qdots)).max()))
+    row = _median_row(f"qpik compiled, {BINDING}", ours)
+    out["rows"].append(row)
+    if theirs:
+        row_p = _median_row(f"placo, {BINDING}", theirs, version=version,
+                            max_velocity_difference=difference)
+        out["rows"].append(row_p)
+        out["stream_over_placo_binding"] = _paired(row["round_medians_us"],
+                                                   row_p["round_medians_us"],
+                                                   float.__truediv__)
 
 
 def lissajous(T0: pin.SE3, t: float, amplitude: float = 0.08, w: float = 2.1
@@ -221,7 +299,8 @@ def stream(steps: int = 20000, placo_python: str | None = None) -> dict[str, Any
 
 def print_stream(res: dict[str, Any]) -> None:
     print(f"\nstream scenario (Panda, PlaCo's formulation, target on a 10 cm circle, "
-          f"{res['steps']} steps of {res['dt'] * 1e3:g} ms, the garbage collector on)")
+          f"{res['steps']} steps of {res['dt'] * 1e3:g} ms, the garbage collector on; "
+          f"each row the median of {res['rounds']} rounds, qpik's and PlaCo's in turn)")
     print(f"  {'loop':36s} {'median µs':>10s} {'p99 µs':>10s} {'max µs':>10s}  p99/median")
     for row in res["rows"]:
         print(f"  {row['system']:36s} {row['median_us']:10.2f} {row['p99_us']:10.2f} "
