@@ -66,6 +66,7 @@ class ClosureTask : public Task {
     J_.noalias() = S_.lazyProduct(Jr_);
   }
 
+  bool frames(std::vector<int>& out) const override { return error_frames(out); }
   bool error_frames(std::vector<int>& out) const override {
     out.push_back(fid_a_);
     out.push_back(fid_b_);

@@ -156,11 +156,14 @@ void Controller::finalize() {
   hierarchy_->reserve_rows(rows);
   inequalities_.reserve(collisions_.size() + supports_.size() + 1);
   monitor_.resize(static_cast<std::size_t>(n_levels));
-  // The frames the step's rows read (a Panda's pose task: 1 of its 26); every frame where
-  // collisions, supports or closures take part.
-  step_frames_.clear();
-  step_all_frames_ = !collisions_.empty() || !supports_.empty() || !closing_.empty();
+  // The frames the step's rows and its closure residual read (a Panda's pose task: 1 of
+  // its 26; the Delta: 7 of 38); every frame where collisions or supports take part.
+  step_frames_ = closing_frames_;
+  step_all_frames_ = !collisions_.empty() || !supports_.empty() || closing_all_frames_;
   for (const auto& e : entries_) step_all_frames_ |= !e.task->frames(step_frames_);
+  // (a closure is a task and a closing both: its frames once)
+  std::sort(step_frames_.begin(), step_frames_.end());
+  step_frames_.erase(std::unique(step_frames_.begin(), step_frames_.end()), step_frames_.end());
 }
 
 const Vec& Controller::solve(const Eigen::Ref<const Vec>& q, double t) {
