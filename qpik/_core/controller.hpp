@@ -194,10 +194,10 @@ class Controller {
   void passive_solve_();
   void record_closure_residual_(const Eigen::Ref<const Vec>& q, double t);
   std::vector<std::unique_ptr<Task>> closing_;
-  std::vector<int> closing_frames_;
-  std::vector<int> step_frames_;  // the frames update places (finalize)
-  bool step_all_frames_ = true;  // what their residual checks read
+  std::vector<int> closing_frames_;  // what their residual checks read
   bool closing_all_frames_ = false;   // (or every frame)
+  std::vector<int> step_frames_;      // what the step's rows read (finalize)
+  bool step_all_frames_ = true;       // (or every frame)
   std::vector<int> passive_;
   Vec closure_residual_, rc_, dvc_, qc_, deltac_;
   Mat Jc_, Jp_, Gp_;

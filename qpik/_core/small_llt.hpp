@@ -2,7 +2,7 @@
 //
 // Eigen's unblocked kernel calls its general matrix-vector product once per column, and
 // at the sizes of a step (n <= 16: a level's Gram matrix) that product's dispatch costs
-// more than its flops: a 7 x 7 factorisation took 2.2k instructions, this one a fraction.
+// more than its flops: a 7 x 7 factorisation took 2.2k instructions, this one 1.0k.
 // The factor, the failure rule (a pivot <= 0: NumericalIssue) and every accessor are
 // Eigen's (solve, matrixL, matrixLLT, ...); larger matrices take Eigen's own compute.
 #pragma once
