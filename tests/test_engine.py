@@ -432,3 +432,31 @@ def test_the_step_places_its_tasks_frames_and_a_reader_sees_every_frame():
             M = r.data.oMf[fid]
             np.testing.assert_allclose(twin.translation(fid), M.translation, atol=1e-12)
             np.testing.assert_allclose(twin.rotation(fid), M.rotation, atol=1e-12)
+
+
+def test_a_tall_first_level_on_its_bounds_equals_the_reference():
+    """A least-squares first level with more rows than joints on a diagonal W, the bounds
+    its only rows, binding: the compiled step solves that QP in the level's own
+    coordinates on the bounds' rows (DualActiveSetQP::solve_bounds), and a second solve
+    of the same hierarchy goes straight to it (the bounds held the last answer); both
+    equal the Python reference (daqp) to 1e-9 of the solution's size."""
+    core, n = engine.core(), 7
+    checked = 0
+    for seed in range(60):
+        rng = np.random.default_rng(seed)
+        m = int(rng.integers(n + 1, 2 * n))
+        J, v = rng.standard_normal((m, n)), rng.standard_normal(m) * 10.0
+        W = None if seed % 2 else rng.uniform(0.5, 3.0, n)
+        lo, up = -rng.uniform(0.2, 1.0, n), rng.uniform(0.2, 1.0, n)
+        ref = Hierarchy(n, [m], W, "qp", solver="daqp").solve([(J, v)], lo, up)
+        if not (ref.active_lower.size or ref.active_upper.size):
+            continue
+        h = core.Hierarchy(n, [m], np.eye(n) if W is None else np.diag(W),
+                           core.HierarchyParams())
+        scale = max(1.0, float(np.abs(ref.qdot).max()))
+        for _ in range(2):
+            out = h.solve([J], [v], [np.zeros(0)], lo, up)
+            assert out["status"] == ref.status and out["solver"] == engine.COMPILED_SOLVER
+            assert float(np.abs(out["qdot"] - ref.qdot).max()) <= 1e-9 * scale
+        checked += 1
+    assert checked >= 50  # (bounds of 0.2..1 against requests of ~10: nearly every draw)

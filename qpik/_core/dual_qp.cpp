@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 namespace qpik {
 
@@ -32,7 +33,45 @@ void DualActiveSetQP::reset(int n, int m) {
   d_.resize(n);
   active_.resize(n + 1);
   is_active_.resize(m);
+  bound_var_.resize(m);
+  bound_coef_.resize(m);
+  bound_b_.resize(m);
 }
+
+namespace {
+
+// Rows C x + c0 >= 0 (solve).
+struct GeneralRows {
+  const Eigen::MatrixXd& C;
+  const Eigen::VectorXd& c0;
+  void slacks(const Eigen::VectorXd& x, Eigen::VectorXd& s) const {
+    s.noalias() = C * x;
+    s += c0;
+  }
+  double slack(const Eigen::VectorXd& x, int p) const { return C.row(p).dot(x) + c0[p]; }
+  double offset(int p) const { return c0[p]; }
+  void jt_normal(const Eigen::MatrixXd& J, int p, Eigen::VectorXd& d) const {
+    d.noalias() = J.transpose() * C.row(p).transpose();
+  }
+};
+
+// Rows a_p (x_{v_p} − b_p) >= 0, a_p = ±1/scale (solve_bounds): Jᵀn_p = a_p J.row(v_p).
+struct BoundRows {
+  const Eigen::VectorXi& var;
+  const Eigen::VectorXd& coef;
+  const Eigen::VectorXd& b;
+  int m;
+  void slacks(const Eigen::VectorXd& x, Eigen::VectorXd& s) const {
+    for (int p = 0; p < m; ++p) s[p] = slack(x, p);
+  }
+  double slack(const Eigen::VectorXd& x, int p) const { return coef[p] * (x[var[p]] - b[p]); }
+  double offset(int p) const { return -coef[p] * b[p]; }
+  void jt_normal(const Eigen::MatrixXd& J, int p, Eigen::VectorXd& d) const {
+    d = coef[p] * J.row(var[p]).transpose();
+  }
+};
+
+}  // namespace
 
 bool DualActiveSetQP::is_identity_(const Mat& H) {
   for (Eigen::Index j = 0; j < H.cols(); ++j)
@@ -107,7 +146,6 @@ void DualActiveSetQP::drop_(int k) {
 
 QPStatus DualActiveSetQP::solve(const Mat& H, const Vec& g, const Mat& C, const Vec& c0,
                                 Vec& x) {
-  constexpr double inf = std::numeric_limits<double>::infinity();
   iter_ = 0;
   q_ = 0;
   is_active_.setZero();
@@ -122,19 +160,51 @@ QPStatus DualActiveSetQP::solve(const Mat& H, const Vec& g, const Mat& C, const 
     llt_.solveInPlace(x);
     x = -x;  // the unconstrained minimum
   }
+  return run_(GeneralRows{C, c0}, x);
+}
+
+QPStatus DualActiveSetQP::solve_bounds(const Mat& J0, const Vec& x0, const Vec& lo,
+                                       const Vec& up, const Vec& scale, Vec& x) {
+  iter_ = 0;
+  q_ = 0;
+  is_active_.setZero();
+  int finite = 0;
+  for (int i = 0; i < n_; ++i) finite += std::isfinite(lo[i]) + std::isfinite(up[i]);
+  if (finite != m_)
+    throw std::invalid_argument("solve_bounds: reset(n, m) with m the number of finite bounds");
+  int p = 0;
+  for (int i = 0; i < n_; ++i) {
+    if (std::isfinite(lo[i])) {
+      bound_var_[p] = i;
+      bound_coef_[p] = 1.0 / scale[i];
+      bound_b_[p++] = lo[i];
+    }
+    if (std::isfinite(up[i])) {
+      bound_var_[p] = i;
+      bound_coef_[p] = -1.0 / scale[i];
+      bound_b_[p++] = up[i];
+    }
+  }
+  J_ = J0;
+  x = x0;
+  return run_(BoundRows{bound_var_, bound_coef_, bound_b_, m_}, x);
+}
+
+template <class Rows>
+QPStatus DualActiveSetQP::run_(const Rows& rows, Vec& x) {
+  constexpr double inf = std::numeric_limits<double>::infinity();
   if (!x.allFinite()) return QPStatus::non_finite;
   for (;;) {
     // Step 1: the most violated row, if any beyond the tolerance.
     if (++iter_ > max_iter_) return QPStatus::max_iterations;
-    s_.noalias() = C * x;
-    s_ += c0;
+    rows.slacks(x, s_);
     int p = -1;
     double worst = 0.0;
     for (int i = 0; i < m_; ++i) {
       if (is_active_[i]) continue;
       const double si = s_[i];
       if (!std::isfinite(si)) return QPStatus::non_finite;
-      if (si < -VIOLATION_TOL * std::max(1.0, std::abs(c0[i])) && si < worst) {
+      if (si < -VIOLATION_TOL * std::max(1.0, std::abs(rows.offset(i))) && si < worst) {
         worst = si;
         p = i;
       }
@@ -143,7 +213,7 @@ QPStatus DualActiveSetQP::solve(const Mat& H, const Vec& g, const Mat& C, const 
     double up = 0.0;  // the multiplier of row p
     // Step 2: move x and the multipliers until row p holds (or the QP proves infeasible).
     for (;;) {
-      d_.noalias() = J_.transpose() * C.row(p).transpose();
+      rows.jt_normal(J_, p, d_);
       const int free = n_ - q_;
       const double d2 = d_.tail(free).squaredNorm();
       const bool dependent = !(d2 > DEPENDENT_TOL * DEPENDENT_TOL * d_.squaredNorm());
@@ -175,7 +245,7 @@ QPStatus DualActiveSetQP::solve(const Mat& H, const Vec& g, const Mat& C, const 
           break;
         }
         drop_(l);  // a partial step: the blocking row leaves
-        s_[p] = C.row(p).dot(x) + c0[p];
+        s_[p] = rows.slack(x, p);
       }
       if (++iter_ > max_iter_) return QPStatus::max_iterations;
     }

@@ -53,10 +53,22 @@ class DualActiveSetQP {
   int max_iterations() const { return max_iter_; }
   // Solves the QP; x is the minimiser on optimal, the last iterate otherwise.
   QPStatus solve(const Mat& H, const Vec& g, const Mat& C, const Vec& c0, Vec& x);
+  // The same method with bounds for its only rows, lo <= x <= up (an infinite entry is
+  // no row; reset(n, m) with m the finite ones), each row x_i >= lo_i or −x_i >= −up_i
+  // divided by scale_i (> 0: unit rows in the metric of H, as the caller's rows are).
+  // H comes as J0 = L⁻ᵀ (H = LLᵀ) and x0 = −H⁻¹g, which the caller has from its own
+  // factorisation: no row matrix, and a row's Jᵀn and slack are a row of J and a
+  // subtraction. The iterates are those of solve() on the same rows.
+  QPStatus solve_bounds(const Mat& J0, const Vec& x0, const Vec& lo, const Vec& up,
+                        const Vec& scale, Vec& x);
   int iterations() const { return iter_; }
   int active_size() const { return q_; }
 
  private:
+  // The method on rows that give their slacks and Jᵀn (dual_qp.cpp: general and bounds);
+  // J_ and x hold the unconstrained start.
+  template <class Rows>
+  QPStatus run_(const Rows& rows, Vec& x);
   void add_(int p);   // appends row p to the active set, with d_ = Jᵀn_p
   void drop_(int k);  // removes the k-th active row
   static void givens_(double a, double b, double& c, double& s, double& h);
@@ -68,6 +80,9 @@ class DualActiveSetQP {
   Mat J_, R_;
   Vec s_, u_, r_, z_, d_;
   Eigen::VectorXi active_, is_active_;  // active_[k]: row of the k-th active constraint
+  // solve_bounds' rows: the coordinate, ±1/scale and the bound of each
+  Eigen::VectorXi bound_var_;
+  Vec bound_coef_, bound_b_;
 };
 
 }  // namespace qpik

@@ -637,6 +637,12 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
     const auto& f = alg_.damped_llt(mu);  // (the unconstrained step's, where it ran)
     g_.noalias() = -A_.transpose() * r_;
     if (tikhonov_ > 0) g_ += tikhonov_ * w_;
+    if (z_diag && !(qp_.rows() && qp_.rows()->m > 0)) {
+      Step step = bounds_step_(f, x, Z, lo, up, gamma);
+      if (step.status != Status::failed) step.status = out.status;
+      bounded_last_ = step.status != Status::failed && bounds_qp_.active_size() > 0;
+      return step;
+    }
     f.matrixL().solveInPlace(g_);
     H_ = Mat::Identity(d, d);
     if (z_diag) {
@@ -695,6 +701,46 @@ Step LevelSolver::bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& 
   }
   if (gamma != 1.0) c_ *= gamma;
   x.noalias() += B * c_;
+  clip(x, lo, up);
+  return out;
+}
+
+Step LevelSolver::bounds_step_(const Eigen::LLT<Mat>& f, Vec& x, const Mat& Z,
+                               const Vec& lo, const Vec& up, double gamma) {
+  Step out;
+  out.solver = COMPILED_QP;
+  const int n = static_cast<int>(x.size());
+  if (ones_.size() != n) ones_ = Vec::Ones(n);
+  lower_solve_diagonal(f.matrixLLT(), ones_, Linv_);  // L̃⁻¹
+  J0_ = Linv_.transpose();                            // J = L̃⁻ᵀ: JJᵀ = H⁻¹
+  c0_ = f.solve(g_);
+  c0_ = -c0_;  // the unconstrained minimum −H⁻¹g
+  lo_c_.resize(n);
+  up_c_.resize(n);
+  scale_.resize(n);
+  int rows = 0;
+  for (int i = 0; i < n; ++i) {
+    // x_i within its bounds, relaxed by RELAX as SubspaceQP's rows; the w form's row of
+    // bound i is ±z_i (L̃⁻ᵀ)_i, of norm z_i ‖L̃⁻¹e_i‖: in c it divides by ‖L̃⁻¹e_i‖
+    const double z = Z(i, i);
+    lo_c_[i] = (lo[i] - RELAX * std::max(1.0, std::abs(lo[i])) - x[i]) / z;
+    up_c_[i] = (up[i] + RELAX * std::max(1.0, std::abs(up[i])) - x[i]) / z;
+    scale_[i] = Linv_.col(i).norm();
+    rows += std::isfinite(lo[i]) + std::isfinite(up[i]);
+  }
+  if (rows != bounds_rows_) {
+    bounds_qp_.reset(n, rows);
+    bounds_rows_ = rows;
+  }
+  c_.resize(n);
+  const QPStatus st = bounds_qp_.solve_bounds(J0_, c0_, lo_c_, up_c_, scale_, c_);
+  if (st != QPStatus::optimal) {
+    out.status = Status::failed;
+    out.message = "level kept the higher levels' answer: compiled QP failed";
+    return out;
+  }
+  if (gamma != 1.0) c_ *= gamma;
+  x += Z.diagonal().cwiseProduct(c_);
   clip(x, lo, up);
   return out;
 }

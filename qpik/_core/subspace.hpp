@@ -332,6 +332,12 @@ class LevelSolver {
  private:
   Step bounded_step_(const Mat& B, Vec& x, const Vec& lo, const Vec& up, const char* failure,
                      double gamma);
+  // The tall level's bounded step where the bounds are its only rows on a diagonal basis
+  // (the first level of a diagonal W): the QP in c itself (x = x̄ + Z c, H = L̃L̃ᵀ from
+  // `f`), solved by DualActiveSetQP::solve_bounds on the bounds' rows, each scaled to the
+  // unit rows of the form in w = L̃ᵀc (the same QP and iterates, no row matrix built).
+  Step bounds_step_(const Eigen::LLT<Mat>& f, Vec& x, const Mat& Z, const Vec& lo,
+                    const Vec& up, double gamma);
   double freeze_(const Gaps* gaps, double request_norm, const Mat& Z, const Vec& x,
                  const Vec& lo, const Vec& up);
   // ρ of the level's rows with each joint's column scaled by its room_share (the step
@@ -360,6 +366,11 @@ class LevelSolver {
   InequalityWork& inequality_work_(int d, int mh, int m);
   std::map<std::tuple<int, int, int>, std::unique_ptr<InequalityWork>> ineq_work_;
   Vec r_, w_, y_, c_, xn_, g_, Wx_, gain_, share_;
+  // bounds_step_'s solver and buffers (sized on first use)
+  DualActiveSetQP bounds_qp_;
+  int bounds_rows_ = -1;
+  Mat Linv_, J0_;
+  Vec c0_, lo_c_, up_c_, scale_, ones_;
   Mat A_, Q_, H_, B_, Bt_, SZ_, A_free_;
 };
 
