@@ -163,7 +163,7 @@ QPStatus DualActiveSetQP::solve(const Mat& H, const Vec& g, const Mat& C, const 
   return run_(GeneralRows{C, c0}, x);
 }
 
-QPStatus DualActiveSetQP::solve_bounds(const Mat& J0, const Vec& x0, const Vec& lo,
+QPStatus DualActiveSetQP::solve_bounds(const Mat& Linv, const Vec& x0, const Vec& lo,
                                        const Vec& up, const Vec& scale, Vec& x) {
   iter_ = 0;
   q_ = 0;
@@ -185,7 +185,7 @@ QPStatus DualActiveSetQP::solve_bounds(const Mat& J0, const Vec& x0, const Vec& 
       bound_b_[p++] = up[i];
     }
   }
-  J_ = J0;
+  J_ = Linv.transpose();  // J = L⁻ᵀ: JJᵀ = H⁻¹
   x = x0;
   return run_(BoundRows{bound_var_, bound_coef_, bound_b_, m_}, x);
 }

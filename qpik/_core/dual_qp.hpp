@@ -56,10 +56,10 @@ class DualActiveSetQP {
   // The same method with bounds for its only rows, lo <= x <= up (an infinite entry is
   // no row; reset(n, m) with m the finite ones), each row x_i >= lo_i or −x_i >= −up_i
   // divided by scale_i (> 0: unit rows in the metric of H, as the caller's rows are).
-  // H comes as J0 = L⁻ᵀ (H = LLᵀ) and x0 = −H⁻¹g, which the caller has from its own
-  // factorisation: no row matrix, and a row's Jᵀn and slack are a row of J and a
-  // subtraction. The iterates are those of solve() on the same rows.
-  QPStatus solve_bounds(const Mat& J0, const Vec& x0, const Vec& lo, const Vec& up,
+  // H comes as L⁻¹ (H = LLᵀ; the start J = L⁻ᵀ) and x0 = −H⁻¹g, which the caller has
+  // from its own factorisation: no row matrix, and a row's Jᵀn and slack are a row of J
+  // and a subtraction. The iterates are those of solve() on the same rows.
+  QPStatus solve_bounds(const Mat& Linv, const Vec& x0, const Vec& lo, const Vec& up,
                         const Vec& scale, Vec& x);
   int iterations() const { return iter_; }
   int active_size() const { return q_; }

@@ -712,7 +712,6 @@ Step LevelSolver::bounds_step_(const Eigen::LLT<Mat>& f, Vec& x, const Mat& Z,
   const int n = static_cast<int>(x.size());
   if (ones_.size() != n) ones_ = Vec::Ones(n);
   lower_solve_diagonal(f.matrixLLT(), ones_, Linv_);  // L̃⁻¹
-  J0_ = Linv_.transpose();                            // J = L̃⁻ᵀ: JJᵀ = H⁻¹
   c0_ = f.solve(g_);
   c0_ = -c0_;  // the unconstrained minimum −H⁻¹g
   lo_c_.resize(n);
@@ -733,7 +732,7 @@ Step LevelSolver::bounds_step_(const Eigen::LLT<Mat>& f, Vec& x, const Mat& Z,
     bounds_rows_ = rows;
   }
   c_.resize(n);
-  const QPStatus st = bounds_qp_.solve_bounds(J0_, c0_, lo_c_, up_c_, scale_, c_);
+  const QPStatus st = bounds_qp_.solve_bounds(Linv_, c0_, lo_c_, up_c_, scale_, c_);
   if (st != QPStatus::optimal) {
     out.status = Status::failed;
     out.message = "level kept the higher levels' answer: compiled QP failed";

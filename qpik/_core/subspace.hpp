@@ -369,7 +369,7 @@ class LevelSolver {
   // bounds_step_'s solver and buffers (sized on first use)
   DualActiveSetQP bounds_qp_;
   int bounds_rows_ = -1;
-  Mat Linv_, J0_;
+  Mat Linv_;
   Vec c0_, lo_c_, up_c_, scale_, ones_;
   Mat A_, Q_, H_, B_, Bt_, SZ_, A_free_;
 };
