@@ -273,8 +273,10 @@ class CompiledStep:
             i = core.add_task(type(task).compiled_kind, level, weight, task.gain, mask,
                               ints, reals)
         else:  # a user's own task: its rows come from its _evaluate, called back
-            i = core.add_callback(level, weight, task.gain, mask, task.full_dim,
-                                  *self._callbacks(task))
+            calls = self._callbacks(task)
+            i = core.add_callback(level, weight, task.gain, mask, task.full_dim, *calls)
+            for a in calls[2:4]:  # q and v: the step fills them, the user's code reads
+                a.flags.writeable = False
         assert i == len(self.tasks)
         core.set_curved(i, curved)  # (tasks.base.damped_tasks)
         self.tasks.append(task)
@@ -289,20 +291,23 @@ class CompiledStep:
             else None
 
     def _callbacks(self, task: Task) -> tuple:
-        """(evaluate, drift, J, e, ff, drift values, acc_ff, feedforward) of a user's task
-        for Controller.add_callback: the callbacks run the task's own methods, which fill
-        its buffers, on the step's kinematics in robot.data (Robot.share_data: joint and
-        frame placements, joint Jacobians, and at acceleration level v and a; where the
-        data cannot be shared, the callbacks compute them)."""
+        """(evaluate, drift, q, v, J, e, ff, drift values, acc_ff, feedforward) of a user's
+        task for Controller.add_callback: the callbacks run the task's own methods, which
+        fill its buffers, on the step's kinematics in robot.data (Robot.share_data: joint
+        and frame placements, joint Jacobians, and at acceleration level v and a; where
+        the data cannot be shared, the callbacks compute them). The step copies its
+        configuration and velocity into q and v, read-only arrays made once, so that a
+        call back creates no array."""
         # The C++ controller holds the callbacks, and the Python collector cannot see
         # through C++: they hold the task (which holds the controller's twin) weakly.
         ref = weakref.ref(task)
         J, e, ff, drift = task._J, task._e, task._ff, task._drift
         acc_ff = np.zeros(task.full_dim)
-
+        nv = self.config.robot.nv
+        q, v = np.zeros(nv), np.zeros(nv)
         shared = compiled_robot(self.config.robot).shares_data
 
-        def evaluate(q: np.ndarray, t: float) -> None:
+        def evaluate(t: float) -> None:
             task = ref()
             if not shared:
                 task.robot.update(q)
@@ -311,7 +316,7 @@ class CompiledStep:
             if task._J is not J or task._e is not e or task._ff is not ff:
                 J[...], e[...], ff[...] = task._J, task._e, task._ff  # (rebound: copied)
 
-        def drift_call(q: np.ndarray, v: np.ndarray, t: float) -> None:
+        def drift_call(t: float) -> None:
             task = ref()
             if not shared:
                 task.robot.update_motion(q, v)
@@ -323,7 +328,8 @@ class CompiledStep:
             if task.trajectory is not None:
                 acc_ff[...] = task._feedforward_acceleration()
 
-        return (evaluate, drift_call, J, e, ff, drift, acc_ff, task.trajectory is not None)
+        return (evaluate, drift_call, q, v, J, e, ff, drift, acc_ff,
+                task.trajectory is not None)
 
     def release(self) -> None:
         """Detach the Python tasks from this twin (the controller changed)."""

@@ -195,3 +195,25 @@ def test_the_demos_bench_times_the_closed_chains_on_both_engines_and_pink():
     pink = rows[("pink (daqp)", "baxter box, pink's form")]
     assert pink["failed_steps"] == 0 and pink["max_velocity_difference"] < 1e-6
     assert rows[("qpik compiled", "baxter box, pink's form")]["median_us"] > 0
+
+
+def test_the_user_task_rows_time_one_problem_on_both_engines():
+    """qpik bench stream's user-task rows: the user's own height task (called back) and
+    the built-in z-position task in its place drive the arm along the same path (1e-9),
+    which is the reference engine's; the loop that is timed runs compiled."""
+    from qpik.bench import streaming
+    from qpik.bench.scenarios import DT, circle_target
+
+    robot = qpik.load_robot("panda")
+    q0 = robot.home.copy()
+    T0 = robot.frame_pose(q0, peers.FRAME)
+    targets = [circle_target(T0, k * DT) for k in range(160)]
+    out = {"rows": []}
+    streaming.user_task(out, robot, q0, targets, 10, rounds=2, checked=160)
+    assert out["user_task_vs_reference"] <= 1e-9
+    assert out["user_task_vs_builtin"] <= 1e-9
+    assert "'height' (Height) called back" in out["user_task_engine_reason"]
+    assert [r["system"] for r in out["rows"]] == [f"qpik compiled, {k}"
+                                                  for k in streaming.USER_KINDS]
+    assert [len(r["round_medians_us"]) for r in out["rows"]] == [2, 2]
+    assert out["user_task_over_builtin"] > 0

@@ -9,39 +9,13 @@ import pytest
 from conftest import robot
 
 import qpik
+from qpik.examples.height import Height
 from qpik.tasks import PoseTask, PositionTask, PostureTask
 from qpik.tasks.base import Task
 from qpik.trajectory import Sine, Trajectory
 
 DT = 1e-2
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-class Height(Task):
-    """The hand's height z, held 5 cm above where it starts (a user's 1-D task: six
-    lines of _evaluate on Pinocchio's frame Jacobian); with a trajectory, its z offset
-    and rate fill the feedforward."""
-
-    name = "height"
-    full_dim = 1
-
-    def _setup(self, robot):
-        self.fid = robot.frame_id()
-        self.z = robot.frame_pose(robot.home).translation[2] + 0.05
-
-    def _evaluate(self, q):
-        J = pin.getFrameJacobian(self.robot.model, self.robot.data, self.fid, LWA)
-        self._J[0] = J[2]
-        off, vel = self.reference_offset()
-        goal = self.z + (0.0 if off is None else off[0])
-        self._e[0] = goal - self.robot.data.oMf[self.fid].translation[2]
-        if vel is not None:
-            self._ff[0] = vel[0]
-
-    def _evaluate_drift(self, q, v):
-        a = pin.getFrameClassicalAcceleration(self.robot.model, self.robot.data, self.fid,
-                                              LWA)
-        self._drift[0] = a.linear[2]
 
 
 class Wave(Trajectory):
@@ -105,6 +79,48 @@ def test_called_back_code_runs_compiled_as_the_reference(case, level):
     assert ("height" if case != "user trajectory" else "Wave") in comp.engine_reason
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
     assert np.abs(a - a[0]).max() > 1e-2  # the loop moved
+
+
+class SineSum(Task):
+    """A user's task on q and v themselves (no kinematics): f(q) = Σ sin q_i held at
+    f(home) + 0.3, J = cos q, J̇ q̇ = −Σ sin q_i v_i². It reads the q and v it is
+    called with, so a stale or wrong buffer from the compiled step changes its rows."""
+
+    name = "sine sum"
+    full_dim = 1
+    seen_read_only = True
+
+    def _setup(self, robot):
+        self.goal = float(np.sin(robot.home).sum()) + 0.3
+
+    def _evaluate(self, q):
+        SineSum.seen_read_only &= not q.flags.writeable
+        self._J[0] = np.cos(q)
+        self._e[0] = self.goal - np.sin(q).sum()
+
+    def _evaluate_drift(self, q, v):
+        self._drift[0] = -(np.sin(q) * v * v).sum()
+
+
+@pytest.mark.parametrize("level", ["velocity", "acceleration"])
+def test_a_user_task_on_q_and_v_runs_compiled_as_the_reference(level):
+    """The compiled step hands the task its configuration and velocity in arrays it
+    fills in place (no array made per call): each call sees the step's own q and v,
+    read-only, and the loop equals the reference engine's, which passes its own."""
+
+    def make(c):
+        c.add_task(PoseTask(gain=5.0, mask=[0, 1, 2]), 0)
+        c.add_task(SineSum(gain=5.0), 0)
+        c.add_task(PostureTask(gain=1.0), 1)
+
+    SineSum.seen_read_only = True
+    comp, a = loop(make, "compiled", level)
+    assert SineSum.seen_read_only  # (the reference engine passes its own array)
+    _, b = loop(make, "reference", level)
+    assert "sine sum" in comp.engine_reason
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    q = a[-1, :comp.robot.nq]
+    assert abs(np.sin(q).sum() - np.sin(comp.robot.home).sum() - 0.3) < 1e-3
 
 
 def test_the_height_task_holds_its_height():

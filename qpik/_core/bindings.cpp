@@ -79,6 +79,8 @@ class Buffer1D {
 // The values of a float64 array of any layout (1-D, or 2-D read row by row) into buf:
 // what a task's generic target and stream setters take, without a copy on the Python side.
 using Values = nb::ndarray<const double, nb::device::cpu>;
+// An array the C++ fills in place (a called-back task's q and v).
+using Buffer = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 int values_into(const Values& a, std::vector<double>& buf, const char* name) {
   if (a.ndim() == 0 || a.ndim() > 2)
     throw std::invalid_argument(std::string(name) + " must be a 1-D or 2-D array");
@@ -420,14 +422,16 @@ NB_MODULE(_compiled, m) {
            }, "level"_a, "corners"_a, "margin"_a, "gain"_a, "dt"_a)
       .def("set_support_polygon", [](Controller& c, int g, const qpik::Mat& A,
                                      const qpik::Vec& b) { c.support(g).set_polygon(A, b); })
-      // A task written in Python (qpik/engine.py): `evaluate(q, t)` runs its _evaluate and
-      // leaves J (row-major), e and ff in the arrays given; `drift(q, v, t)` its drift and
-      // its trajectory's acceleration (acceleration level). The arrays are the Python
-      // task's own and stay alive with the callbacks.
+      // A task written in Python (qpik/engine.py): `evaluate(t)` runs its _evaluate on the
+      // configuration this copies into `q` and leaves J (row-major), e and ff in the arrays
+      // given; `drift(t)` its drift at (q, v) and its trajectory's acceleration
+      // (acceleration level). The arrays are the Python task's own and stay alive with the
+      // callbacks; q and v are filled in place, so that a call creates no array (one made
+      // per call cost 8.6k instructions, more than the rest of the callback).
       .def("add_callback", [](Controller& c, int level, double weight, double gain,
                               const std::vector<int>& mask, int full_dim, nb::object evaluate,
-                              nb::object drift, Values J, Values e, Values ff, Values dr,
-                              Values acc_ff, bool feedforward) {
+                              nb::object drift, Buffer q, Buffer v, Values J, Values e,
+                              Values ff, Values dr, Values acc_ff, bool feedforward) {
              const int nv = c.robot().nv();
              if (static_cast<int>(J.size()) != full_dim * nv || J.ndim() != 2 ||
                  J.stride(1) != 1 || J.stride(0) != nv)
@@ -437,25 +441,34 @@ NB_MODULE(_compiled, m) {
                if (static_cast<int>(a->size()) != full_dim || a->stride(0) != 1)
                  throw std::invalid_argument("a Python task's buffers must be contiguous "
                                              "float64 arrays of full_dim entries");
+             if (static_cast<int>(q.size()) != nv || static_cast<int>(v.size()) != nv)
+               throw std::invalid_argument("a Python task's q and v buffers must have nv "
+                                           "entries");
              // The arrays travel with the callbacks (kept alive by them).
              auto keep = std::make_shared<std::vector<nb::object>>(std::vector<nb::object>{
-                 nb::cast(J), nb::cast(e), nb::cast(ff), nb::cast(dr), nb::cast(acc_ff)});
+                 nb::cast(q), nb::cast(v), nb::cast(J), nb::cast(e), nb::cast(ff),
+                 nb::cast(dr), nb::cast(acc_ff)});
+             double *qp = q.data(), *vp = v.data();
              qpik::CallbackTask::Evaluate ev =
-                 [evaluate, keep](const Eigen::Ref<const qpik::Vec>& q, double t) {
-                   evaluate(qpik::Vec(q), t);
+                 [evaluate, keep, qp, nv](const Eigen::Ref<const qpik::Vec>& qs, double t) {
+                   Eigen::Map<qpik::Vec>(qp, nv) = qs;
+                   evaluate(t);
                  };
              qpik::CallbackTask::Drift dv =
-                 [drift, keep](const Eigen::Ref<const qpik::Vec>& q,
-                               const Eigen::Ref<const qpik::Vec>& v, double t) {
-                   drift(qpik::Vec(q), qpik::Vec(v), t);
+                 [drift, keep, qp, vp, nv](const Eigen::Ref<const qpik::Vec>& qs,
+                                           const Eigen::Ref<const qpik::Vec>& vs, double t) {
+                   Eigen::Map<qpik::Vec>(qp, nv) = qs;
+                   Eigen::Map<qpik::Vec>(vp, nv) = vs;
+                   drift(t);
                  };
              return c.add(std::make_unique<qpik::CallbackTask>(
                               full_dim, nv, gain, mask, std::move(ev), std::move(dv), J.data(),
                               e.data(), ff.data(), dr.data(), acc_ff.data(), feedforward),
                           level, weight);
            }, "level"_a, "weight"_a, "gain"_a, "mask"_a, "full_dim"_a, "evaluate"_a,
-           "drift"_a, "J"_a.noconvert(), "e"_a.noconvert(), "ff"_a.noconvert(),
-           "drift_values"_a.noconvert(), "acc_ff"_a.noconvert(), "feedforward"_a)
+           "drift"_a, "q"_a.noconvert(), "v"_a.noconvert(), "J"_a.noconvert(),
+           "e"_a.noconvert(), "ff"_a.noconvert(), "drift_values"_a.noconvert(),
+           "acc_ff"_a.noconvert(), "feedforward"_a)
       .def("set_callback_feedforward", [](Controller& c, int i, bool on) {
         auto* t = dynamic_cast<qpik::CallbackTask*>(&c.task(i));
         if (!t) throw std::invalid_argument("not a Python task");

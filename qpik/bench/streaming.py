@@ -21,6 +21,13 @@ runs BLOCK steps in turn) so that they share the machine's state:
   qpik's own hierarchy, the pose at gain 1 above the posture, follows the far circle
   without a shake, its joints below 0.11 rad/s.)
 
+- ``user task`` against ``built-in task``: the Panda's hand pose (gain 1) streamed on
+  the circle, with a 1-D task beside the posture at priority 1: a user's own
+  (:class:`qpik.examples.height.Height`, six lines of Python called back by the compiled
+  step) against a built-in z-position task in its place, both beside the rest of the
+  hand's pose at priority 0; and the user's loop against the reference engine and
+  against the built-in one on the same targets (issue 25: ≤ 2x, equal to 1e-9).
+
 qpik's loops and PlaCo's take turns ROUNDS times, each timed loop after a second of
 busy CPU (scenarios.WARM_SECONDS); each row gives the median, p99 and maximum of a step
 (µs) in its median round, each ratio is the median of the rounds' ratios. The plant
@@ -169,8 +176,76 @@ def loops(steps: int = 20000, warmup: int = 500, placo_python: str | None = None
         out["stream_over_placo"] = _paired(med["qpik compiled, stream"],
                                            med["placo, stream"], float.__truediv__)
     binding_replay(out, robot, q0, T0, steps, warmup, placo_python, rounds)
+    user_task(out, robot, q0, targets, warmup, rounds)
     out["p99_over_median"] = {r["system"]: r["p99_us"] / r["median_us"] for r in rows}
     return out
+
+
+#: The user-task loops (module doc): a user's 1-D task, and a built-in one in its place.
+USER_KINDS = ("user task", "built-in task")
+
+
+def _user_controller(robot: Any, kind: str, engine: str = "compiled") -> tuple[Any, Any]:
+    """The Panda's hand pose but its height at gain 1, and beside it the height as the
+    1-D task of ``kind``, held 5 cm above home; the posture below. (controller, hand)"""
+    from ..controller import Controller
+    from ..examples.height import Height
+    from ..tasks import PositionTask
+
+    c = Controller(robot, DT, engine=engine)
+    hand = c.add_task(PoseTask(gain=1.0, mask=[0, 1, 3, 4, 5]), 0)
+    if kind == "user task":
+        c.add_task(Height(rise=0.05), 0)
+    else:
+        goal = robot.frame_pose(robot.home).translation + np.array([0.0, 0.0, 0.05])
+        c.add_task(PositionTask(mask=[2], target=goal), 0)
+    c.add_task(PostureTask(), 1)
+    return c, hand
+
+
+def user_task(out: dict[str, Any], robot: Any, q0: np.ndarray, targets: list[pin.SE3],
+              warmup: int, rounds: int = ROUNDS, checked: int = 300) -> None:
+    """The user-task rows and their ratio (module doc) added to ``out``, the two loops
+    block-interleaved in each of ``rounds`` rounds; and the largest |Δq| between the
+    user's compiled loop and the reference engine's, and the built-in one's, over their
+    first ``checked`` steps."""
+    times: dict[str, list[list[float]]] = {kind: [] for kind in USER_KINDS}
+    pc = time.perf_counter
+    for _ in range(rounds):
+        runs = {}
+        for kind in USER_KINDS:
+            c, hand = _user_controller(robot, kind)
+            runs[kind] = [c, hand, q0.copy(), []]
+        spin()
+        for start in range(0, len(targets), BLOCK):
+            for kind in USER_KINDS:
+                c, hand, q, us = runs[kind]
+                for T in targets[start:start + BLOCK]:
+                    t0 = pc()
+                    hand.set_target(T)
+                    q = c.step(q)
+                    us.append((pc() - t0) * 1e6)
+                runs[kind][2] = q
+        for kind in USER_KINDS:
+            times[kind].append(runs[kind][3][warmup:])
+    rows = [_median_row(f"qpik compiled, {kind}", times[kind]) for kind in USER_KINDS]
+    out["rows"].extend(rows)
+    out["user_task_over_builtin"] = _paired(rows[0]["round_medians_us"],
+                                            rows[1]["round_medians_us"], float.__truediv__)
+    paths = []
+    for kind, engine in (("user task", "compiled"), ("user task", "reference"),
+                         ("built-in task", "compiled")):
+        c, hand = _user_controller(robot, kind, engine)
+        q, path = q0.copy(), []
+        for T in targets[:checked]:
+            hand.set_target(T)
+            q = c.step(q)
+            path.append(q)
+        paths.append(np.array(path))
+        if len(paths) == 1:
+            out["user_task_engine_reason"] = c.engine_reason
+    out["user_task_vs_reference"] = float(np.abs(paths[0] - paths[1]).max())
+    out["user_task_vs_builtin"] = float(np.abs(paths[0] - paths[2]).max())
 
 
 def binding_replay(out: dict[str, Any], robot: Any, q0: np.ndarray, T0: pin.SE3,
@@ -314,6 +389,11 @@ def print_stream(res: dict[str, Any]) -> None:
         print(f"  bounds binding (a bound active on {100 * res['binding_active_fraction']:.0f}%"
               f" of the steps): the streaming loop / PlaCo's = "
               f"{res['stream_over_placo_binding']:.2f}")
+    if "user_task_over_builtin" in res:
+        print(f"  a user's own 1-D task (called back) / a built-in one in its place = "
+              f"{res['user_task_over_builtin']:.2f}; max |Δq| against the reference "
+              f"engine {res['user_task_vs_reference']:.1e}, against the built-in task "
+              f"{res['user_task_vs_builtin']:.1e}")
     if "placo" in res:
         print(f"  placo: {res['placo']}")
     plant = res.get("plant")

@@ -333,7 +333,10 @@ class Task(abc.ABC):
     @abc.abstractmethod
     def _evaluate(self, q: Array) -> None:
         """Fill self._J and self._e at q (kinematics already updated), and self._ff
-        (the trajectory's feedforward) when the task follows a trajectory."""
+        (the trajectory's feedforward) when the task follows a trajectory.
+
+        q is read-only, and valid for the call only: the compiled step fills one array in
+        place each step (copy it to keep it)."""
 
     def compute(self, q: Array) -> tuple[Array, Array]:
         """(J, ṗ) at q, masked. Requires robot.update(q) to have been called."""
