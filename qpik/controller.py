@@ -347,16 +347,20 @@ class Controller:
     def collision_groups(self) -> list[CollisionAvoidance]:
         return list(self._collisions)
 
-    def move_obstacle(self, name: str, position: Any) -> None:
+    def move_obstacle(self, name: str, position: Any, velocity: Any = None) -> None:
         """Put the obstacle called ``name`` at ``position`` (m, base frame) now: a moving
-        one goes on at its velocity from there (every group that has it)."""
+        one goes on at its velocity from there, or at ``velocity`` (m/s, base frame) if
+        given, which the velocity damper then counts with (every group that has it)."""
         p = checks.vector(position, "position", 3)
+        v = None if velocity is None else checks.vector(velocity, "velocity", 3)
         found = False
         for g, group in enumerate(self._collisions):
             hit = group.obstacle(name)
             if hit is None:
                 continue
             i, o = hit
+            if v is not None:
+                o.velocity = v.copy()
             o.position = p - self.time * o.velocity  # its pose at t = self.time is p
             found = True
             if self._compiled is not None:

@@ -219,3 +219,41 @@ def test_a_mechanism_sends_its_closure_residual():
         expected = np.linalg.norm(robot.closure_residual(q_solved))
         assert sent == pytest.approx(expected, rel=1e-6, abs=1e-15), name
         assert sent <= 1e-8 and np.linalg.norm(robot.closure_residual(live.q)) <= 1e-8, name
+
+
+def test_the_obstacle_slider_glides_the_ball_and_every_pair_keeps_d_s():
+    """The page's obstacle slider on panda_table, 5 s in (the ball against the arm): the
+    ball glides to the slider's offset at OBSTACLE_SPEED, its glide counted by the
+    velocity damper, so every pair stays d_s apart on its way; put there at once, it
+    would be 3 cm inside the arm (the distances at the configuration of the move)."""
+    from qpik.dashboard.session import OBSTACLE_SPEED, DashboardSession
+    from qpik.demo import LiveRun
+    from qpik.taskfile import load_task_file
+
+    live = LiveRun(load_task_file("panda_table"), None, realtime=False)
+    session, c = DashboardSession(live), live.controller
+    d_s = live.scenario.collisions["d_s"]
+    for _ in range(5000):
+        session.apply_pending()
+        live.step()
+    q_move, t_move = live.q.copy(), c.time
+    ball = session.obstacle
+    reply = session.handle_message('{"cmd": "move_obstacle", "axis": "x", "value": 0.3}')
+    assert reply["type"] == "ack"
+    seen, steps = [], 0
+    glide_steps = int(np.ceil(0.3 / (OBSTACLE_SPEED * c.dt)))
+    for _ in range(glide_steps + 500):
+        session.apply_pending()
+        live.step()
+        seen.append(c.last.min_distance)
+        steps += session.obstacle_offset[0] < 0.3 - 1e-12
+    assert steps == glide_steps - 1  # (the last glide step lands on it)
+    assert min(seen) >= d_s - 1e-6 and min(seen) <= d_s + 1e-3
+    group = c.collision_groups[0]
+    _, moved = group.obstacle("ball")
+    np.testing.assert_allclose(moved.placement(c.time).translation,
+                               ball.placement(c.time).translation + np.array([0.3, 0.0, 0.0]),
+                               atol=1e-12)
+    np.testing.assert_array_equal(moved.velocity, ball.velocity)  # the glide is over
+    c.robot.update(q_move)
+    assert min(d.distance for d in group.distances(t_move)) < -0.02

@@ -115,7 +115,7 @@ def collision_scene():
 def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_moved(
         browser, collision_scene):
     """Issue 14: the obstacles are in the 3-D scene (the ball moving), the close pairs are
-    drawn, the distance plot runs, the ball's sliders move it while every pair stays d_s
+    drawn, the distance plot runs, the ball's sliders glide it while every pair stays d_s
     apart, and the page offers no null-space method (it has no inequalities)."""
     from browser import HAS_NODE_JS
 
@@ -134,12 +134,14 @@ def test_obstacles_pairs_and_the_distance_plot_are_shown_and_the_ball_can_be_mov
         # it moves at 0.1 m/s toward the arm
         page.wait_for_function(f"() => ({ball_y})() < {y0 - 0.02}", timeout=60000)
         page.wait_for_function("() => qpikDashboard.last.min_distance !== null", timeout=60000)
+        t_move = state(page, "t")
         page.fill("#obs-x", "0.3")
+        # the ball glides there (session.OBSTACLE_SPEED)
         page.wait_for_function("() => Math.abs(qpikDashboard.last.obstacle_offset[0] - 0.3)"
                                " < 1e-9", timeout=60000)
-        # the distance plot's samples after the move (read in one call: each round trip
-        # waits for a frame of software WebGL, ~4 s here under load)
-        t_move = state(page, "t")
+        # the distance plot's samples from the move on, the glide's with them (read in
+        # one call: each round trip waits for a frame of software WebGL, ~4 s here under
+        # load)
         after = f"qpikDashboard.series.dist.filter((d, i) => qpikDashboard.series.t[i] > {t_move})"
         page.wait_for_function(f"() => {after}.length >= 20", timeout=60000)
         seen = page.evaluate(f"() => {after}")

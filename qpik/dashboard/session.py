@@ -24,6 +24,11 @@ from ..tasks.relative import _RelativeTask
 from ..trajectory import Offset
 from . import protocol
 
+#: How fast (m/s) the obstacle the page moves glides to the sliders' offset: a jump could
+#: put it inside the arm, which would have no time to give way; gliding, its velocity
+#: (the scenario's plus the glide's) is in the velocity damper's rows.
+OBSTACLE_SPEED = 0.2
+
 
 class DashboardSession:
     def __init__(self, live: Any, rate: float = 25.0) -> None:
@@ -76,7 +81,11 @@ class DashboardSession:
         movable = sorted((o for o in self.live.scenario.obstacles if o.shape != "halfspace"),
                          key=lambda o: not o.moving)
         self.obstacle = movable[0] if movable and groups else None
+        #: The sliders' offset of that obstacle (m), and the offset it is at now, gliding
+        #: to theirs (_glide_obstacle).
+        self.obstacle_goal = np.zeros(3)
         self.obstacle_offset = np.zeros(3)
+        self._gliding = False
 
     # -- from the page (server thread) ---------------------------------------------
     def handle_message(self, text: str | bytes) -> dict[str, Any]:
@@ -95,12 +104,34 @@ class DashboardSession:
 
     # -- in the control loop -----------------------------------------------------------
     def apply_pending(self) -> None:
+        """Apply the page's queued commands, then (unless paused) glide the obstacle one
+        step toward the sliders' offset."""
         while True:
             try:
                 cmd = self.commands.get_nowait()
             except queue.Empty:
-                return
+                break
             self._apply(cmd)
+        if not self.live.paused:
+            self._glide_obstacle()
+
+    def _glide_obstacle(self) -> None:
+        """Glide the obstacle toward the sliders' offset by at most OBSTACLE_SPEED · dt in
+        the step about to run: placed where it is now, at the scenario's velocity plus
+        the glide's, so that the step's velocity damper counts with where it will be at
+        the step's end (placed there before the step, it would come a glide's step
+        nearer than the damper knows)."""
+        gap = self.obstacle_goal - self.obstacle_offset
+        dist = float(np.linalg.norm(gap))
+        if self.obstacle is None or (dist == 0.0 and not self._gliding):
+            return
+        c = self.live.controller
+        reach = OBSTACLE_SPEED * c.dt
+        move = gap if dist <= reach else gap * (reach / dist)
+        c.move_obstacle(self.obstacle.name, self.obstacle.placement(c.time).translation
+                        + self.obstacle_offset, self.obstacle.velocity + move / c.dt)
+        self.obstacle_offset += move
+        self._gliding = dist > 0.0  # one more step then, back at the scenario's velocity
 
     def _apply(self, cmd: protocol.Command) -> None:
         live, c = self.live, self.live.controller
@@ -135,10 +166,7 @@ class DashboardSession:
         elif cmd.name == "set_method":
             c.set_method(cmd.value)
         elif cmd.name == "move_obstacle" and self.obstacle is not None:
-            self.obstacle_offset["xyz".index(cmd.axis)] = cmd.value
-            # the scenario's pose of it now, moved by the sliders' offset
-            base = self.obstacle.placement(c.time).translation
-            c.move_obstacle(self.obstacle.name, base + self.obstacle_offset)
+            self.obstacle_goal["xyz".index(cmd.axis)] = cmd.value  # (glides there)
 
     def snapshot(self, force: bool = False) -> None:
         now = time.perf_counter()
