@@ -303,8 +303,8 @@ class CompiledStep:
         ref = weakref.ref(task)
         J, e, ff, drift = task._J, task._e, task._ff, task._drift
         acc_ff = np.zeros(task.full_dim)
-        nv = self.config.robot.nv
-        q, v = np.zeros(nv), np.zeros(nv)
+        robot = self.config.robot
+        q, v = np.zeros(robot.nq), np.zeros(robot.nv)
         shared = compiled_robot(self.config.robot).shares_data
 
         def evaluate(t: float) -> None:

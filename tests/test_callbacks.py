@@ -162,3 +162,39 @@ def test_the_step_gives_its_kinematics_to_the_python_robot():
     np.testing.assert_allclose(pin.getFrameJacobian(r.model, r.data, fid, LWA),
                                pin.getFrameJacobian(other.model, other.data, fid, LWA),
                                atol=1e-15)
+
+
+class Recorded(Height):
+    """The height task, keeping a copy of every configuration it is called with."""
+
+    def _setup(self, robot):
+        super()._setup(robot)
+        self.seen = []
+
+    def _evaluate(self, q):
+        self.seen.append(q.copy())
+        super()._evaluate(q)
+
+
+@pytest.mark.parametrize("name", ["kinova", "tiago"])
+def test_a_user_task_gets_the_whole_configuration_where_nq_exceeds_nv(name):
+    """Continuous joints (Kinova: nq 9, nv 6) and a mobile base (Tiago: nq 12, nv 11): the
+    array the compiled step fills for the user's task has nq entries, each call the
+    configuration of that step, and the loop equals the reference engine's."""
+    r = robot(name)
+    paths, tasks = [], []
+    for engine in ("compiled", "reference"):
+        c = qpik.Controller(r, DT, engine=engine)
+        c.add_task(PoseTask(gain=5.0, mask=[0, 1, 3, 4, 5]), 0)
+        h = c.add_task(Recorded(gain=5.0), 0)
+        c.add_task(PostureTask(gain=1.0), 1)
+        q, path = r.home.copy(), []
+        for _ in range(100):
+            path.append(q)
+            q = c.step(q)
+        paths.append(np.array(path))
+        tasks.append(h)
+    assert r.nq > r.nv and tasks[0].seen[0].shape == (r.nq,)
+    np.testing.assert_array_equal(np.array(tasks[0].seen[-100:]), paths[0])
+    np.testing.assert_allclose(paths[0], paths[1], rtol=0, atol=1e-9)
+    assert np.abs(paths[0] - paths[0][0]).max() > 1e-2

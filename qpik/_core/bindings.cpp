@@ -441,23 +441,25 @@ NB_MODULE(_compiled, m) {
                if (static_cast<int>(a->size()) != full_dim || a->stride(0) != 1)
                  throw std::invalid_argument("a Python task's buffers must be contiguous "
                                              "float64 arrays of full_dim entries");
-             if (static_cast<int>(q.size()) != nv || static_cast<int>(v.size()) != nv)
-               throw std::invalid_argument("a Python task's q and v buffers must have nv "
-                                           "entries");
+             const int nq = c.robot().nq();
+             if (static_cast<int>(q.size()) != nq || static_cast<int>(v.size()) != nv)
+               throw std::invalid_argument("a Python task's q and v buffers must have nq "
+                                           "and nv entries");
              // The arrays travel with the callbacks (kept alive by them).
              auto keep = std::make_shared<std::vector<nb::object>>(std::vector<nb::object>{
                  nb::cast(q), nb::cast(v), nb::cast(J), nb::cast(e), nb::cast(ff),
                  nb::cast(dr), nb::cast(acc_ff)});
              double *qp = q.data(), *vp = v.data();
              qpik::CallbackTask::Evaluate ev =
-                 [evaluate, keep, qp, nv](const Eigen::Ref<const qpik::Vec>& qs, double t) {
-                   Eigen::Map<qpik::Vec>(qp, nv) = qs;
+                 [evaluate, keep, qp, nq](const Eigen::Ref<const qpik::Vec>& qs, double t) {
+                   Eigen::Map<qpik::Vec>(qp, nq) = qs;
                    evaluate(t);
                  };
              qpik::CallbackTask::Drift dv =
-                 [drift, keep, qp, vp, nv](const Eigen::Ref<const qpik::Vec>& qs,
-                                           const Eigen::Ref<const qpik::Vec>& vs, double t) {
-                   Eigen::Map<qpik::Vec>(qp, nv) = qs;
+                 [drift, keep, qp, vp, nq, nv](const Eigen::Ref<const qpik::Vec>& qs,
+                                               const Eigen::Ref<const qpik::Vec>& vs,
+                                               double t) {
+                   Eigen::Map<qpik::Vec>(qp, nq) = qs;
                    Eigen::Map<qpik::Vec>(vp, nv) = vs;
                    drift(t);
                  };
