@@ -1,6 +1,9 @@
 """Random problem generators shared by the resolution tests, and the peers' guard."""
 
+import contextlib
+import io
 import os
+import subprocess
 
 import numpy as np
 from optional import unavailable
@@ -61,3 +64,26 @@ def peer_python(env: str, peer: str) -> str:
     if not python:
         _not_here(f"{peer}'s environment not given: set {env} (see the README)")
     return python
+
+
+def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    """``qpik ARGS`` run by qpik.cli.main in this process, in ``cwd``, its stdout and
+    stderr captured: what the command prints and returns, as a subprocess would show
+    it, without a second interpreter and its 1.5 s of imports. For the commands that
+    print a report or an error and end (a demo, a server or a pipe gets a process); an
+    exception main() does not turn into a message fails the test as a traceback would."""
+    from qpik.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:  # argparse's --help, --version and usage errors
+                code = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(["qpik", *args], code, out.getvalue(), err.getvalue())

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from helpers import run_cli
 
 import qpik
 from qpik.cli import main
@@ -24,9 +25,9 @@ from qpik.viz.origins import allowed_host, allowed_origin
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def cli(*args, cwd=None, timeout=120):
-    return subprocess.run([sys.executable, "-m", "qpik.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=timeout)
+def cli(*args, cwd=None):
+    """``qpik ARGS`` as a user's shell would run it, in this process (helpers.run_cli)."""
+    return run_cli(*args, cwd=cwd)
 
 
 # -- item 5: shipped task files by name -----------------------------------------------------

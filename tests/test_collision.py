@@ -1,13 +1,12 @@
 """Issue 14 (reference engine): collision avoidance as inequality rows of the cascade."""
 
 import json
-import subprocess
-import sys
 from collections import Counter
 
 import numpy as np
 import pytest
 import qpsolvers
+from helpers import run_cli
 
 import qpik
 from qpik.collision import CollisionAvoidance
@@ -338,8 +337,7 @@ def test_compiled_cascade_with_inequality_rows_equals_the_reference():
 
 
 def test_run_json_reports_the_minimum_distance_and_its_pair():
-    p = subprocess.run([sys.executable, "-m", "qpik.cli", "run", "planar3r_disc", "--json"],
-                       capture_output=True, text=True, timeout=300)
+    p = run_cli("run", "planar3r_disc", "--json")
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert 0.02 - 1e-6 <= out["min_distance"] < 0.03

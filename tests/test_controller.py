@@ -1,13 +1,12 @@
 """Issue 4: the controller — the chapter's problem, elbow self-motion, statuses, limits."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import robot
+from helpers import run_cli
 
 import qpik
 from qpik.controller import Controller
@@ -147,9 +146,9 @@ def test_add_remove_and_retarget():
 
 @pytest.mark.parametrize("name", ["elbow_swing", "panda_elbow"])
 def test_shipped_demo_scenarios_meet_the_issue_targets(name):
-    out = subprocess.run([sys.executable, "-m", "qpik.cli", "run", str(ROOT / "tasks" /
-                          f"{name}.toml"), "--json"], capture_output=True, text=True,
-                         check=True).stdout
+    p = run_cli("run", str(ROOT / "tasks" / f"{name}.toml"), "--json")
+    assert p.returncode == 0, p.stderr
+    out = p.stdout
     m = json.loads(out)
     assert m["steps"] == 5000
     assert m["ee_position_drift_max_m"] <= 1e-6

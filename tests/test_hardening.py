@@ -1,11 +1,10 @@
 """Issue 13 (part): bad task files get a TaskFileError naming the key, never a traceback;
 what is legal but doubtful gets a warning."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from helpers import run_cli
 
 from qpik.errors import TaskFileError
 from qpik.taskfile import load_task_file, shipped_task_files
@@ -47,8 +46,7 @@ def test_bad_files_name_the_key(tmp_path, change, key, match):
     with pytest.raises(TaskFileError, match=match) as info:
         load_task_file(f)
     assert info.value.key == key
-    p = subprocess.run([sys.executable, "-m", "qpik.cli", "run", str(f)], capture_output=True,
-                       text=True, timeout=120)
+    p = run_cli("run", str(f))
     assert p.returncode == 2 and "Traceback" not in p.stderr and match.split()[0] in p.stderr
 
 
@@ -84,8 +82,7 @@ def test_q0_outside_the_limits_is_a_warning_and_is_brought_back(tmp_path):
                                      "q0 = [0.0, 0.3, 0.0, -3.5, 0.0, 0.5, 0.0]"))
     sc = load_task_file(f)
     assert len(sc.notes) == 1 and "q0 is outside the joint limits of" in sc.notes[0]
-    p = subprocess.run([sys.executable, "-m", "qpik.cli", "run", str(f), "--json"],
-                       capture_output=True, text=True, timeout=120)
+    p = run_cli("run", str(f), "--json")
     assert p.returncode == 0 and "warning:" in p.stderr and "bring it back" in p.stderr
     c = sc.controller()
     q = sc.q0.copy()

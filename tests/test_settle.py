@@ -8,6 +8,7 @@ singularity, eq. 3-38), with a status that never changed.
 import numpy as np
 import pytest
 from conftest import ALL_ROBOTS, robot
+from helpers import run_cli
 
 import qpik
 from qpik.controller import Controller
@@ -221,8 +222,6 @@ def test_stall_monitor():
 
 def test_qpik_run_warns_about_a_stalled_task(tmp_path):
     import json
-    import subprocess
-    import sys
 
     f = tmp_path / "far.toml"
     f.write_text('description = "panda: the hand asked 3 m away"\nrobot = "panda"\n'
@@ -230,8 +229,7 @@ def test_qpik_run_warns_about_a_stalled_task(tmp_path):
                  'type = "position"\ngain = 10.0\n'
                  'target = { position = [3.0, 0.0, 0.5] }\n')
     for extra in ([], ["--json"]):
-        p = subprocess.run([sys.executable, "-m", "qpik.cli", "run", str(f), *extra],
-                           capture_output=True, text=True, timeout=120)
+        p = run_cli("run", str(f), *extra)
         assert p.returncode == 0, p.stderr
         lines = [s for s in p.stderr.splitlines() if s.startswith("warning:")]
         assert len(lines) == 1 and "'position' stalled" in lines[0]

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run_cli
 
 import qpik
 from qpik.runner import run_scenario
@@ -140,13 +141,9 @@ def test_missing_file():
 
 
 def test_cli_reports_task_file_errors_without_traceback(tmp_path):
-    import subprocess
-    import sys
-
     f = tmp_path / "broken.toml"
     f.write_text(GOOD.replace('type = "pose"', 'type = "pose"\nframe = "flang"'))
-    p = subprocess.run([sys.executable, "-m", "qpik.cli", "run", str(f)], capture_output=True,
-                       text=True)
+    p = run_cli("run", str(f))
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "levels[0].tasks[0].frame" in p.stderr and "'flange'" in p.stderr
 

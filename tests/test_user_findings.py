@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from conftest import robot
+from helpers import run_cli
 
 import qpik
 
@@ -171,10 +172,8 @@ def test_ik_of_a_frame_upstream_of_the_wrist():
     assert np.abs(res.q[4:] - r.home[4:]).max() == 0.0  # the joints past it keep q0's
     p = target.translation
     rpy = np.degrees(pin.rpy.matrixToRpy(target.rotation))
-    out = subprocess.run([sys.executable, "-m", "qpik.cli", "ik", "panda", "--frame",
-                          "panda_link4", "--position", *map(str, p), "--rpy-deg",
-                          *map(str, rpy), "--time-budget", "1"], capture_output=True,
-                         text=True, timeout=120)
+    out = run_cli("ik", "panda", "--frame", "panda_link4", "--position", *map(str, p),
+                  "--rpy-deg", *map(str, rpy), "--time-budget", "1")
     assert out.returncode == 0, out.stderr
     assert "solved" in out.stdout
 
@@ -428,9 +427,7 @@ def test_mesh_mistakes_are_named_plainly(tmp_path):
 
 
 def test_qpik_run_prints_the_minimum_distance(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "qpik.cli", "run",
-                          str(sphere_file(tmp_path, "0.06"))], capture_output=True, text=True,
-                         timeout=120)
+    out = run_cli("run", str(sphere_file(tmp_path, "0.06")))
     assert out.returncode == 0, out.stderr
     line = next(s for s in out.stdout.splitlines() if "minimum distance" in s)
     assert "mm (" in line and "ball" in line
