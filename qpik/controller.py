@@ -359,9 +359,7 @@ class Controller:
             if hit is None:
                 continue
             i, o = hit
-            if v is not None:
-                o.velocity = v.copy()
-            o.position = p - self.time * o.velocity  # its pose at t = self.time is p
+            o.set_motion(p, self.time, v)
             found = True
             if self._compiled is not None:
                 self._compiled.core.set_obstacle(g, i, o.position, o.velocity)

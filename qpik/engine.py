@@ -274,9 +274,9 @@ class CompiledStep:
                               ints, reals)
         else:  # a user's own task: its rows come from its _evaluate, called back
             calls = self._callbacks(task)
-            i = core.add_callback(level, weight, task.gain, mask, task.full_dim, *calls)
-            for a in calls[2:4]:  # q and v: the step fills them, the user's code reads
-                a.flags.writeable = False
+            i = core.add_callback(level, weight, task.gain, mask, task.full_dim, **calls)
+            for key in ("q", "v"):  # the step fills them, the user's code reads them
+                calls[key].flags.writeable = False
         assert i == len(self.tasks)
         core.set_curved(i, curved)  # (tasks.base.damped_tasks)
         self.tasks.append(task)
@@ -290,9 +290,9 @@ class CompiledStep:
             len(task._watchers) == 1 and registry.is_builtin(task) and task.has_target() \
             else None
 
-    def _callbacks(self, task: Task) -> tuple:
-        """(evaluate, drift, q, v, J, e, ff, drift values, acc_ff, feedforward) of a user's
-        task for Controller.add_callback: the callbacks run the task's own methods, which
+    def _callbacks(self, task: Task) -> dict[str, Any]:
+        """Controller.add_callback's keywords for a user's task (evaluate, drift, q, v, J,
+        e, ff, drift_values, acc_ff, feedforward): the callbacks run the task's own methods, which
         fill its buffers, on the step's kinematics in robot.data (Robot.share_data: joint
         and frame placements, joint Jacobians, and at acceleration level v and a; where
         the data cannot be shared, the callbacks compute them). The step copies its
@@ -328,8 +328,9 @@ class CompiledStep:
             if task.trajectory is not None:
                 acc_ff[...] = task._feedforward_acceleration()
 
-        return (evaluate, drift_call, q, v, J, e, ff, drift, acc_ff,
-                task.trajectory is not None)
+        return {"evaluate": evaluate, "drift": drift_call, "q": q, "v": v, "J": J, "e": e,
+                "ff": ff, "drift_values": drift, "acc_ff": acc_ff,
+                "feedforward": task.trajectory is not None}
 
     def release(self) -> None:
         """Detach the Python tasks from this twin (the controller changed)."""

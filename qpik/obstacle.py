@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,8 @@ SHAPES = {
     "halfspace": "the outward normal [nx, ny, nz] (free space on its side)",
     "mesh": "a scale [sx, sy, sz] (default 1); the file is `mesh`",
 }
+#: Guards an obstacle's position and velocity as one (Obstacle.set_motion, placement).
+_MOTION = threading.Lock()
 _SIZES = {"sphere": 1, "box": 3, "capsule": 2, "halfspace": 3, "mesh": 3}
 
 
@@ -122,7 +125,20 @@ class Obstacle:
     def placement(self, t: float = 0.0) -> pin.SE3:
         """The obstacle's pose at time t (s)."""
         R = pin.rpy.rpyToMatrix(*np.radians(self.rpy_deg))
-        return pin.SE3(R, self.position + t * self.velocity)
+        with _MOTION:  # (position and velocity of one set_motion)
+            p = self.position + t * self.velocity
+        return pin.SE3(R, p)
+
+    def set_motion(self, position: np.ndarray, t: float,
+                   velocity: np.ndarray | None = None) -> None:
+        """Its pose at time t is ``position`` (m), and it moves on at ``velocity`` (m/s;
+        default: its own). Both change together for a reader in another thread (the
+        viewer's): position is its pose at t = 0, so a velocity read with the other's
+        position would put it t·Δv away."""
+        with _MOTION:
+            if velocity is not None:
+                self.velocity = np.array(velocity, dtype=float)
+            self.position = np.asarray(position, dtype=float) - t * self.velocity
 
     def describe(self) -> str:
         """One line: name, shape, size (m), position (m) and velocity (m/s)."""

@@ -83,7 +83,8 @@ def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
             try:
                 code = main(list(args))
             except SystemExit as exc:  # argparse's --help, --version and usage errors
-                code = exc.code if isinstance(exc.code, int) else 2
+                # (as the interpreter maps it: None is 0, a message is 1)
+                code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
     finally:
         os.chdir(here)
     return subprocess.CompletedProcess(["qpik", *args], code, out.getvalue(), err.getvalue())

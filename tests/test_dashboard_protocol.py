@@ -240,7 +240,12 @@ def test_the_obstacle_slider_glides_the_ball_and_every_pair_keeps_d_s():
     ball = session.obstacle
     reply = session.handle_message('{"cmd": "move_obstacle", "axis": "x", "value": 0.3}')
     assert reply["type"] == "ack"
-    seen, steps = [], 0
+    session.apply_pending()
+    live.step()
+    session.snapshot(force=True)  # the page's sliders show where it goes, not where it is
+    snap = session._snap
+    assert snap["obstacle_goal"] == [0.3, 0.0, 0.0] and 0 < snap["obstacle_offset"][0] < 0.01
+    seen, steps = [c.last.min_distance], 1
     glide_steps = int(np.ceil(0.3 / (OBSTACLE_SPEED * c.dt)))
     for _ in range(glide_steps + 500):
         session.apply_pending()

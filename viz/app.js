@@ -285,7 +285,8 @@
       push(closure, Math.max(m.closure_residual ?? 1e-16, 1e-16));
     }
     if (cfg.obstacle) {
-      ["x", "y", "z"].forEach((axis, i) => showValue($(`obs-${axis}`), m.obstacle_offset[i], 3));
+      // (the sliders' own offset: the obstacle glides there, m.obstacle_offset)
+      ["x", "y", "z"].forEach((axis, i) => showValue($(`obs-${axis}`), m.obstacle_goal[i], 3));
     }
     schedulePlots();
     $("step").textContent = m.step + (m.paused ? " (paused)" : "");

@@ -200,10 +200,11 @@ class DashboardSession:
             # what the controls act on, as it is now (a sine or a circle moves them)
             "offset": self._hand_offset().tolist(), "secondary_value": self._secondary_value(),
             # collision avoidance: the nearest pair now (m; None without), the obstacle's
-            # offset as the page set it
+            # offset as the page set it and where its glide has brought it
             "min_distance": sol.min_distance if sol is not None and self.collides
             else None,
             "min_distance_pair": list(sol.min_distance_pair) if sol is not None else [],
+            "obstacle_goal": self.obstacle_goal.tolist(),
             "obstacle_offset": self.obstacle_offset.tolist(),
             # on the MuJoCo plant: its tracking error and torques (PlantRun.plant_state)
             "plant": live.plant_state() if hasattr(live, "plant_state") else None,
