@@ -25,9 +25,7 @@ from qpik.viz.origins import allowed_host, allowed_origin
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def cli(*args, cwd=None):
-    """``qpik ARGS`` as a user's shell would run it, in this process (helpers.run_cli)."""
-    return run_cli(*args, cwd=cwd)
+cli = run_cli  # ``qpik ARGS`` as a user's shell would run it, in this process
 
 
 # -- item 5: shipped task files by name -----------------------------------------------------

@@ -21,12 +21,12 @@ runs BLOCK steps in turn) so that they share the machine's state:
   qpik's own hierarchy, the pose at gain 1 above the posture, follows the far circle
   without a shake, its joints below 0.11 rad/s.)
 
-- ``user task`` against ``built-in task``: the Panda's hand pose (gain 1) streamed on
-  the circle, with a 1-D task beside the posture at priority 1: a user's own
-  (:class:`qpik.examples.height.Height`, six lines of Python called back by the compiled
-  step) against a built-in z-position task in its place, both beside the rest of the
-  hand's pose at priority 0; and the user's loop against the reference engine and
-  against the built-in one on the same targets (issue 25: ≤ 2x, equal to 1e-9).
+- ``user task`` against ``built-in task``: the Panda's hand pose but its height (gain 1)
+  streamed on the circle, and beside it at priority 0 the height as a 1-D task, the
+  posture below: a user's own (:class:`qpik.examples.height.Height`, six lines of Python
+  called back by the compiled step) against a built-in z-position task in its place;
+  and the user's loop against the reference engine and against the built-in one on the
+  same targets (issue 25: ≤ 2x, equal to 1e-9).
 
 qpik's loops and PlaCo's take turns ROUNDS times, each timed loop after a second of
 busy CPU (scenarios.WARM_SECONDS); each row gives the median, p99 and maximum of a step
@@ -209,6 +209,15 @@ def user_task(out: dict[str, Any], robot: Any, q0: np.ndarray, targets: list[pin
     block-interleaved in each of ``rounds`` rounds; and the largest |Δq| between the
     user's compiled loop and the reference engine's, and the built-in one's, over their
     first ``checked`` steps."""
+    def path(kind: str, engine: str) -> np.ndarray:
+        c, hand = _user_controller(robot, kind, engine)
+        q, out_q = q0.copy(), []
+        for T in targets[:checked]:
+            hand.set_target(T)
+            q = c.step(q)
+            out_q.append(q)
+        return np.array(out_q)
+
     times: dict[str, list[list[float]]] = {kind: [] for kind in USER_KINDS}
     pc = time.perf_counter
     for _ in range(rounds):
@@ -232,20 +241,10 @@ def user_task(out: dict[str, Any], robot: Any, q0: np.ndarray, targets: list[pin
     out["rows"].extend(rows)
     out["user_task_over_builtin"] = _paired(rows[0]["round_medians_us"],
                                             rows[1]["round_medians_us"], float.__truediv__)
-    paths = []
-    for kind, engine in (("user task", "compiled"), ("user task", "reference"),
-                         ("built-in task", "compiled")):
-        c, hand = _user_controller(robot, kind, engine)
-        q, path = q0.copy(), []
-        for T in targets[:checked]:
-            hand.set_target(T)
-            q = c.step(q)
-            path.append(q)
-        paths.append(np.array(path))
-        if len(paths) == 1:
-            out["user_task_engine_reason"] = c.engine_reason
-    out["user_task_vs_reference"] = float(np.abs(paths[0] - paths[1]).max())
-    out["user_task_vs_builtin"] = float(np.abs(paths[0] - paths[2]).max())
+    out["user_task_engine_reason"] = _user_controller(robot, "user task")[0].engine_reason
+    user = path("user task", "compiled")
+    out["user_task_vs_reference"] = float(np.abs(user - path("user task", "reference")).max())
+    out["user_task_vs_builtin"] = float(np.abs(user - path("built-in task", "compiled")).max())
 
 
 def binding_replay(out: dict[str, Any], robot: Any, q0: np.ndarray, T0: pin.SE3,
