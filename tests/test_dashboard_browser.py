@@ -169,7 +169,8 @@ def test_reset_brings_the_page_back_in_step(page):
     # the demo's own ±60° sine (period 5 s) again, not the 40° the slider had set
     assert abs(m["secondary_value"] - 60.0 * math.sin(2 * math.pi * m["t"] / 5.0)) < 0.5
     assert slider(page, "off-x") == 0.0
-    shown, real = secondary_now(page)
+    wait_messages(page, 2)  # a later telemetry message: on a fast machine the reads above
+    shown, real = secondary_now(page)  # and this one could otherwise share one
     assert abs(shown - real) <= 0.5 and abs(real - m["secondary_value"]) > 0  # the sine, live
     t, kept = page.evaluate("() => [qpikDashboard.t, qpikDashboard.plot_points]")
     # one time axis from the reset on: from 0 unless the plots' window is full (a loaded
