@@ -60,8 +60,15 @@ ALPHA_EPS_DAMPED = 10.0
 ALPHA_TOL = 1e-9
 #: An inexact backend's α above 1 − INEXACT_ALPHA_TOL is re-checked at full speed.
 INEXACT_ALPHA_TOL = 1e-4
-#: ε·‖x_p‖²_W of the α-QP: small enough that the regularised LP keeps α* exactly.
+#: ε·‖x_p‖²_W of the α-QP: small enough that the regularised LP keeps α* exactly where
+#: the null-space part is of the size of x_p (see ALPHA_REG_SHARE).
 ALPHA_EPS = 1e-4
+#: The regularisation keeps α* only while ε·u·du/dα < 1 along the optimal face: where the
+#: bounds need a null-space part u far larger than x_p, ε‖u‖² above this share of the
+#: α-term's slope says it may not have, and the α-QP is solved again with ε·ALPHA_EPS_RETRY.
+ALPHA_REG_SHARE = 1e-3
+#: What ε is multiplied by in that second α-QP.
+ALPHA_EPS_RETRY = 1e-2
 #: ṗ counts as inside the range of J when ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞).
 RANGE_TOL = 1e-9
 
@@ -253,8 +260,11 @@ class VelocityQP:
             out = None
             if y2 > 0:
                 # (an overflowing ‖x_p‖ is left unscaled: it is reported below)
-                out = self._scaled(x_p, Z, self._eps(y2, p_norm, achieved_norm), lo, up,
-                                   float(np.sqrt(y2)) if np.isfinite(y2) else 1.0)
+                eps = self._eps(y2, p_norm, achieved_norm)
+                # (step damping's larger ε prices joint speed on purpose: kept as it is)
+                out = self._scaled(x_p, Z, eps, lo, up,
+                                   float(np.sqrt(y2)) if np.isfinite(y2) else 1.0,
+                                   retry=eps == ALPHA_EPS / y2)
             if out is None or (self.step_damping > 0 and out.alpha < ALPHA_BLEND):
                 out = self._blend(out, J, p, lo, up)
         if gain is not None and out.status in (OPTIMAL, SCALED):
@@ -305,24 +315,30 @@ class VelocityQP:
                       ls.recovered_from or scaled.recovered_from)
 
     def _scaled(self, x_p: Array, Z: Array, eps: float, lo: Array, up: Array,
-                scale: float = 1.0) -> Level0 | None:
+                scale: float = 1.0, retry: bool = True) -> Level0 | None:
         """Steps 2 and 3 in one QP: the largest feasible α <= 1 and the W-smallest qdot at
         it (α = 1: the optimum of step 2); None if no α > ALPHA_MIN is feasible.
 
         The null-space part is u = scale·v with scale = ‖x_p‖_W, so that the QP's
         variables are of one size (its Hessian ε·scale² next to 1 instead of ε next to 1,
-        ε ~ 1/‖x_p‖²: a tiny ṗ made it ill-conditioned to 1e20)."""
+        ε ~ 1/‖x_p‖²: a tiny ṗ made it ill-conditioned to 1e20). With ``retry``, an
+        answer short of full speed whose ε‖u‖² exceeds ALPHA_REG_SHARE is solved again
+        at a smaller ε (a box pinning all but one joint: α 0.9986 where 1 was feasible)."""
         d = Z.shape[1]
-        H = np.diag(np.concatenate([np.full(d, eps * scale * scale), [1.0]]))
-        g = np.zeros(d + 1)
-        g[d] = -2.0
         C = np.hstack([Z * scale, x_p[:, None]])
         lb = np.concatenate([np.full(d, -np.inf), [0.0]])
         ub = np.concatenate([np.full(d, np.inf), [1.0]])
         try:
-            z, name = self._qp.solve(H, g, C, np.zeros(self.n), lo, up, lb, ub, hold=False)
+            z, name = self._alpha_qp(eps * scale * scale, C, lo, up, lb, ub)
         except SolverError:
             return None
+        share = eps * scale * scale * float(z[:d] @ z[:d])
+        if retry and z[d] < 1.0 - ALPHA_TOL and share > ALPHA_REG_SHARE:
+            try:
+                z, name = self._alpha_qp(eps * scale * scale * ALPHA_EPS_RETRY, C, lo, up,
+                                         lb, ub)
+            except SolverError:
+                pass  # keep the first answer: feasible, at most a little slow
         alpha = float(z[d])
         if alpha <= ALPHA_MIN:
             return None
@@ -347,6 +363,15 @@ class VelocityQP:
             f"ṗ scaled to {alpha:.6g} of its speed to fit the bounds")
         return Level0(fast_clip(alpha * x_p + Z @ u, lo, up), Z, status, alpha, name,
                       message, recovered)
+
+    def _alpha_qp(self, eps_v: float, C: Array, lo: Array, up: Array, lb: Array,
+                  ub: Array) -> tuple[Array, str]:
+        """min ½(α − 2)² + ½ε_v‖v‖² s.t. lo <= C (v, α) <= up, lb <= (v, α) <= ub."""
+        d = C.shape[1] - 1
+        H = np.diag(np.concatenate([np.full(d, eps_v), [1.0]]))
+        g = np.zeros(d + 1)
+        g[d] = -2.0
+        return self._qp.solve(H, g, C, np.zeros(self.n), lo, up, lb, ub, hold=False)
 
     def _least_squares(self, J: Array, p: Array, lo: Array, up: Array) -> Level0:
         """Step 3, first stage: the smallest residual from x̄ = clip(0) over the whole space."""

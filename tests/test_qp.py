@@ -212,13 +212,14 @@ def test_scale_of_W_does_not_matter(rng):
 
 
 # -- issue 11: every backend, one answer, bounded time ---------------------------------
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import HealthCheck, example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2**31), st.sampled_from([3, 7, 9]),
        st.sampled_from(["inside", "on a face", "dependent rows", "a single point"]))
+@example(37266, 9, "a single point")  # α 0.9986 on every backend before ALPHA_REG_SHARE
 def test_feasible_bounded_problems_on_every_backend(seed, n, kind):
     """J x with x inside the box, clipped onto it (active bounds at the solution), with
     dependent rows of J (a degenerate equality), or with the box pinning every joint J
@@ -247,6 +248,50 @@ def test_feasible_bounded_problems_on_every_backend(seed, n, kind):
     costs = {s: float(q @ (W * q)) for s, q in answers.items()}
     best = min(costs.values())
     assert all(c <= best * (1 + 1e-6) + 1e-12 for c in costs.values()), costs
+
+
+def _one_free_joint(seed: int, n: int):
+    """A box that pins every joint but one, whose column of J is small (0.02) against
+    the others': J qdot = ṗ is feasible at one point, far from the W-smallest x_p, so the
+    α-QP's null-space part u is large against x_p (hypothesis found one such case)."""
+    rng = np.random.default_rng(seed)
+    J = rng.standard_normal((1, n))
+    free = int(rng.integers(n))
+    J[0, free] = 0.02 * rng.choice([-1.0, 1.0])
+    W = rng.uniform(0.1, 10.0, n)
+    lo, up = -rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 2.0, n)
+    x = rng.uniform(0.5 * lo, 0.5 * up)
+    pinned = np.arange(n) != free
+    lo[pinned] = up[pinned] = x[pinned]
+    return J, J @ x, W, lo, up
+
+
+def test_a_feasible_ps_far_from_x_p_is_met_at_full_speed_on_both_engines(monkeypatch):
+    """ε‖u‖² of the α-QP can outweigh the slope of its α-term where u ≫ x_p: its answer
+    then stops short of the feasible α = 1 (scaled, even least squares). The second
+    α-QP at a smaller ε (qp.ALPHA_REG_SHARE) meets ṗ exactly on every backend, and the
+    compiled step does the same."""
+    from qpik.engine import core
+    from qpik.hierarchy import Hierarchy
+
+    cases = [_one_free_joint(seed, n) for seed in range(200) for n in (5, 9)]
+    monkeypatch.setattr(qpik.qp, "ALPHA_EPS_RETRY", 1.0)  # the second solve changes nothing
+    short = sum(qpik.solve_velocity_qp(*c, solver="daqp").status != "optimal" for c in cases)
+    assert short >= 3, short  # the cases exist: without the retry these fall short
+    monkeypatch.undo()
+    mod = core()
+    for J, p, W, lo, up in cases:
+        for solver in SOLVERS:
+            r = qpik.solve_velocity_qp(J, p, W, lo, up, solver=solver)
+            assert r.status == "optimal", (solver, r.status, r.message)
+            np.testing.assert_allclose(J @ r.qdot, p, atol=1e-7)
+        n = J.shape[1]
+        ref = Hierarchy(n, [1], W).solve([(J, p)], lo, up)
+        twin = mod.Hierarchy(n, [1], np.diag(W), mod.HierarchyParams()).solve(
+            [J], [p], [], lo, up)
+        assert ref.status == twin["status"] == "optimal"
+        # (the free joint's column is 0.02: J's conditioning amplifies round-off 50×)
+        assert np.abs(twin["qdot"] - ref.qdot).max() <= 1e-8
 
 
 def test_rank_deficient_least_squares_is_the_same_on_every_backend():

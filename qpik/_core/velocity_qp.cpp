@@ -59,9 +59,10 @@ Level0 VelocityQP::solve_level(const Mat& J, const Vec& p, const Vec& lo, const 
     double eps = ALPHA_EPS / y2;
     if (h_ > 0 && achieved > 0)
       eps = std::max(eps, ALPHA_EPS_DAMPED * h_ * p_norm / (achieved * achieved));
-    // (an overflowing ‖x_p‖ is left unscaled, as the reference does)
-    const bool ok =
-        y2 > 0 && scaled_(lo, up, eps, std::isfinite(y2) ? std::sqrt(y2) : 1.0, out, x, Z);
+    // (an overflowing ‖x_p‖ is left unscaled, as the reference does; step damping's
+    // larger ε prices joint speed on purpose and is not retried)
+    const bool ok = y2 > 0 && scaled_(lo, up, eps, std::isfinite(y2) ? std::sqrt(y2) : 1.0,
+                                      eps == ALPHA_EPS / y2, out, x, Z);
     if (!ok)
       least_squares_(J, p, lo, up, out, x, Z);
     else if (h_ > 0 && out.alpha < ALPHA_BLEND)
@@ -129,7 +130,7 @@ void VelocityQP::blend_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up
 }
 
 bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, double scale,
-                         Level0& out, Vec& x, Mat& Z) {
+                         bool retry, Level0& out, Vec& x, Mat& Z) {
   // min ½(α − 2)² + ½ε‖u‖²  s.t.  lo <= α x_p + Z u <= up,  0 <= α <= 1, in v = u/scale
   // (scale = ‖x_p‖_W: variables of one size; qp.VelocityQP._scaled).
   const int d = static_cast<int>(Z.cols());
@@ -147,6 +148,14 @@ bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, double scale,
   ub_[d] = 1.0;
   z_.resize(d + 1);
   if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_, 0, false)) return false;
+  // ε keeps α* only while ε·u·du/dα < 1: a large null-space part says it may not have
+  // (qp.VelocityQP._scaled); a failed second solve keeps the first, feasible answer.
+  const double share = eps * scale * scale * z_.head(d).squaredNorm();
+  if (retry && z_[d] < 1.0 - ALPHA_TOL && share > ALPHA_REG_SHARE) {
+    zs_ = z_;
+    H_.diagonal().head(d) *= ALPHA_EPS_RETRY;
+    if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_, 0, false)) z_ = zs_;
+  }
   double alpha = z_[d];
   if (alpha >= 1.0 - ALPHA_TOL) {
     alpha = 1.0;

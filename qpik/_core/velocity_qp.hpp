@@ -11,6 +11,10 @@ namespace qpik {
 constexpr double ALPHA_MIN = 1e-6;  // α below: no progress along ṗ (least squares)
 constexpr double ALPHA_TOL = 1e-9;  // α above 1 − ALPHA_TOL: full speed (optimal)
 constexpr double ALPHA_EPS = 1e-4;  // ε·‖x_p‖²_W of the α-QP
+// An answer short of full speed with ε‖u‖² above this share may owe it to ε: the α-QP is
+// solved again with ε·ALPHA_EPS_RETRY (qp.ALPHA_REG_SHARE).
+constexpr double ALPHA_REG_SHARE = 1e-3;
+constexpr double ALPHA_EPS_RETRY = 1e-2;
 constexpr double RANGE_TOL = 1e-9;  // ṗ in range(J): ‖J x_p − ṗ‖ <= RANGE_TOL·max(1, ‖ṗ‖∞)
 constexpr double ALPHA_BLEND = 1e-2;  // with step damping, a smaller α blends in least squares
 constexpr double ALPHA_EPS_DAMPED = 10.0;  // ε >= ALPHA_EPS_DAMPED·λ₀²/‖J x_p‖² (qp._eps)
@@ -45,8 +49,8 @@ class VelocityQP {
   LevelAlgebra& algebra() { return alg_; }
 
  private:
-  bool scaled_(const Vec& lo, const Vec& up, double eps, double scale, Level0& out, Vec& x,
-               Mat& Z);
+  bool scaled_(const Vec& lo, const Vec& up, double eps, double scale, bool retry,
+               Level0& out, Vec& x, Mat& Z);
   void least_squares_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up,
                       Level0& out, Vec& x, Mat& Z);
   void blend_(const Mat& J, const Vec& p, const Vec& lo, const Vec& up, Level0& out, Vec& x,
@@ -60,7 +64,7 @@ class VelocityQP {
   LevelAlgebra alg_;
   SubspaceQP qp_;
   Mat B_, Q_, H_, C_, Zs_;
-  Vec coef_, xp_, res_, g_, z_, lb_, ub_, zero_, start_, Jx_, gain_, xs_;
+  Vec coef_, xp_, res_, g_, z_, zs_, lb_, ub_, zero_, start_, Jx_, gain_, xs_;
 };
 
 }  // namespace qpik
