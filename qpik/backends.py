@@ -18,6 +18,7 @@ import abc
 import functools
 import inspect
 import time
+import warnings
 from collections.abc import Sequence
 from ctypes import c_int
 from dataclasses import dataclass
@@ -345,7 +346,11 @@ class QpsolversBackend(Backend):
             lb=np.clip(lb, -_BIG, _BIG) if self.box else None,
             ub=np.clip(ub, -_BIG, _BIG) if self.box else None,
         )
-        sol = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
+        with warnings.catch_warnings():
+            # (Clarabel's "AlmostSolved" and the like: every answer's feasibility is
+            # checked here and an inexact one re-solved, so the warning is not news)
+            warnings.simplefilter("ignore", UserWarning)
+            sol = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
         if not sol.found or sol.x is None:
             return None, "not found"
         return np.array(sol.x, dtype=float), "solved"  # a fresh, writable copy

@@ -295,3 +295,67 @@ def test_mechanism_markers_span_their_segment_and_lie_along_their_axis(rng):
         R = axis_rotation(axis)
         np.testing.assert_allclose(R[:3, 1], axis / np.linalg.norm(axis), atol=1e-12)
         assert rotation_and_scale(R) == pytest.approx(1.0)
+
+
+def _recorded(anim, node: str, prop: str = "position") -> np.ndarray:
+    """A node's recorded values, frame by frame (``node`` under the scene's root)."""
+    clips = {path.lower(): clip for path, clip in anim.clips.items()}
+    track = clips[f"/meshcat/{node}"].tracks[prop]
+    assert track.frames == list(range(len(track.frames)))
+    return np.array(track.values)
+
+
+def test_a_recording_moves_the_carried_ball_and_the_obstacles_with_the_arm():
+    """A recording holds, frame by frame, what moves in the live view beside the arm: the
+    Allegro's ball where its fingertips hold it (each fingertip keeps its distance to
+    the centre while the ball turns), panda_table's ball at position + t·velocity of the
+    task file at each frame's time, and the hand's marker at the hand (forward
+    kinematics). It once held the links only: the ball hung where the run ended."""
+    from qpik.taskfile import load_task_file
+
+    sc = load_task_file("allegro_ball")
+    viewer = Viewer(sc.robot)
+    try:
+        live = LiveRun(sc, None, realtime=False)
+        viewer.set_carried(sc.carried, live._grasps())
+        qs = []
+        for k in range(2000):  # half the ±10° turn's period
+            live.step()
+            if k % 100 == 0:
+                viewer.record_frame(live.q, live.controller.time)
+                qs.append(live.q.copy())
+        anim = viewer.animation()
+    finally:
+        viewer.close()
+    centre = _recorded(anim, "qpik/carried/ball")
+    turn = _recorded(anim, "qpik/carried/ball", "quaternion")
+    assert len(centre) == len(qs) == 20
+    grasp = live._grasps()["ball"]
+    r = sc.robot
+    tips = np.array([[r.frame_pose(q, r.model.frames[f].name).translation for f in grasp.fids]
+                     for q in qs])
+    reach = np.linalg.norm(tips - centre[:, None, :], axis=2)  # frames × fingertips
+    assert np.abs(reach - reach[0]).max() < 1e-4
+    assert np.abs(centre - centre[0]).max() < 1e-3
+    angle = 2 * np.degrees(np.arccos(np.clip(np.abs(turn @ turn[0]), 0.0, 1.0)))
+    assert 5.0 < angle.max() < 25.0, angle  # the ball turned with the fingers
+
+    sc = load_task_file("panda_table")
+    viewer = Viewer(sc.robot)
+    try:
+        live = LiveRun(sc, None, realtime=False)
+        viewer.set_collisions(live.controller.collision_groups)
+        times, hands = [], []
+        for k in range(1000):
+            live.step()
+            if k % 100 == 0:
+                t = live.controller.time
+                viewer.record_frame(live.q, t)
+                times.append(t)
+                hands.append(sc.robot.frame_pose(live.q).translation)
+        anim = viewer.animation()
+    finally:
+        viewer.close()
+    expected = np.array([-0.17, 0.6, 0.62]) + np.outer(times, [0.0, -0.1, 0.0])
+    np.testing.assert_allclose(_recorded(anim, "qpik/obstacles/ball"), expected, atol=1e-12)
+    np.testing.assert_allclose(_recorded(anim, "qpik/markers/hand"), hands, atol=1e-12)

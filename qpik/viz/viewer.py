@@ -162,7 +162,8 @@ class Viewer:
         self._pushed = 0
         self._shown_seq = 0
         self.errors = 0
-        self._recording: list[np.ndarray] | None = None
+        #: recorded frames: (q, time, target frames) at most ``fps`` a second
+        self._recording: list[tuple[np.ndarray, float, list[np.ndarray]]] | None = None
         self._last_record = -1.0
         self._collisions: list[Any] = []
         self._obstacle_nodes: list[str] = []
@@ -269,7 +270,7 @@ class Viewer:
         m, data = r.model, self._data
         motors = set(r.actuated_index.tolist())
         pin.computeJointJacobians(m, data, r.home)
-        self._mechanism_joints = []  # (joint id, node, placement of the marker in the joint)
+        self._mechanism_joints = []  # (joint id, node path, placement of the marker in it)
         for jid in range(1, m.njoints):
             joint = m.joints[jid]
             if joint.nv != 1:
@@ -279,11 +280,11 @@ class Viewer:
             col = pin.getJointJacobian(m, data, jid, pin.LOCAL)[:, joint.idx_v]
             axis = col[3:] if np.linalg.norm(col[3:]) > 1e-9 else col[:3]
             motor = joint.idx_v in motors
-            node = v["motors" if motor else "passive"][m.names[jid]]
-            node.set_object(g.Cylinder((1.6 if motor else 1.0) * size, 2.4 * size),
+            path = f"{'motors' if motor else 'passive'}/{m.names[jid]}"
+            v[path].set_object(g.Cylinder((1.6 if motor else 1.0) * size, 2.4 * size),
                             g.MeshLambertMaterial(color=MOTOR_COLOR if motor
                                                   else PASSIVE_COLOR))
-            self._mechanism_joints.append((jid, node, axis_rotation(axis)))
+            self._mechanism_joints.append((jid, path, axis_rotation(axis)))
 
     def frame(self, qs: np.ndarray | list[np.ndarray], aspect: float = 1.0) -> View:
         """Point the camera so that the robot at the configurations ``qs`` (or moving
@@ -356,7 +357,7 @@ class Viewer:
             for o, _ in self._carried:
                 _draw_obstacle(self.vis["qpik/carried"][o.name], o)
 
-    def _draw_carried(self, data: pin.Data) -> None:
+    def _draw_carried(self, vis: Any, data: pin.Data) -> None:
         for o, carrier in self._carried:
             if isinstance(carrier, int):
                 pose = data.oMf[carrier]
@@ -365,17 +366,21 @@ class Viewer:
             else:
                 pose = rigid_fit(carrier.contacts,
                                  np.array([data.oMf[f].translation for f in carrier.fids]))
-            self.vis["qpik/carried"][o.name].set_transform(o.placement_on(pose).homogeneous)
+            vis["qpik/carried"][o.name].set_transform(o.placement_on(pose).homogeneous)
+
+    def _place_obstacles(self, vis: Any, t: float) -> None:
+        for grp in self._collisions:
+            for o in grp.obstacles:
+                vis["qpik/obstacles"][o.name].set_transform(o.placement(t).homogeneous)
 
     def _draw_collisions(self, q: np.ndarray, t: float) -> None:
         if not self._collisions:
             return
         data = self._collision_data
         pin.forwardKinematics(self.robot.model, data, q)
+        self._place_obstacles(self.vis, t)
         points, colors = [], []
         for grp in self._collisions:
-            for o in grp.obstacles:
-                self.vis["qpik/obstacles"][o.name].set_transform(o.placement(t).homogeneous)
             for d in grp.distances(t, grp.d_i, data):
                 if d.distance >= grp.d_i:
                     continue
@@ -414,13 +419,10 @@ class Viewer:
         pin.forwardKinematics(r.model, data, q)
         pin.updateFramePlacements(r.model, data)
         v = self.vis["qpik"]
-        hand = data.oMf[r.frame_id()].translation.copy()
-        v["markers/hand"].set_transform(tf.translation_matrix(hand))
-        self._trails["hand"].append(hand)
+        self._place_markers(self.vis, data)
+        self._trails["hand"].append(data.oMf[r.frame_id()].translation.copy())
         if r.elbow:
-            elbow = data.oMf[r.frame_id(r.elbow)].translation.copy()
-            v["markers/elbow"].set_transform(tf.translation_matrix(elbow))
-            self._trails["elbow"].append(elbow)
+            self._trails["elbow"].append(data.oMf[r.frame_id(r.elbow)].translation.copy())
         for name, color in (("hand", 0x1565C0), ("elbow", 0xFF8F00)):
             pts = self._trails[name]
             if len(pts) >= 2:
@@ -428,28 +430,38 @@ class Viewer:
                                                    g.LineBasicMaterial(color=color)))
         if r.shoulder and r.elbow and r.wrist:
             self._draw_swivel(data)
-        self._draw_carried(data)
-        if r.closures:
-            self._draw_mechanism(data)
         qt = q[r.tangent_index]
         dist = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
-        for j, jid in self._halos.items():
+        for j in self._halos:
             self._set_joint_color(j, bool(dist[j] < self.warn_margin))
-            v["joints"][str(j)].set_transform(tf.translation_matrix(data.oMi[jid].translation))
         if "targets" in info:
             self.set_targets(info["targets"])
         self._draw_collisions(q, info.get("time", 0.0))
 
-    def _draw_mechanism(self, data: pin.Data) -> None:
-        v = self.vis["qpik"]
+    def _place_markers(self, vis: Any, data: pin.Data) -> None:
+        """Every overlay that moves with q as a transform: the hand and elbow markers, the
+        joints' halos, the carried bodies and a mechanism's markers (``vis``: the scene,
+        or a recording's animation frame, which holds transforms only)."""
+        r, v = self.robot, vis["qpik"]
+        v["markers/hand"].set_transform(tf.translation_matrix(data.oMf[r.frame_id()].translation))
+        if r.elbow:
+            v["markers/elbow"].set_transform(
+                tf.translation_matrix(data.oMf[r.frame_id(r.elbow)].translation))
+        for j, jid in self._halos.items():
+            v["joints"][str(j)].set_transform(tf.translation_matrix(data.oMi[jid].translation))
+        self._draw_carried(vis, data)
+        if r.closures:
+            self._draw_mechanism(v, data)
+
+    def _draw_mechanism(self, v: Any, data: pin.Data) -> None:
         for name, fa, fb in self._closure_fids:
             a, b = data.oMf[fa].translation, data.oMf[fb].translation
             node = v["closures"][name]
             node["a"].set_transform(tf.translation_matrix(a))
             node["b"].set_transform(tf.translation_matrix(b))
             node["gap"].set_transform(segment_matrix(a, b))
-        for jid, node, M in self._mechanism_joints:
-            node.set_transform(data.oMi[jid].homogeneous @ M)
+        for jid, path, M in self._mechanism_joints:
+            v[path].set_transform(data.oMi[jid].homogeneous @ M)
 
     def _draw_swivel(self, data: pin.Data) -> None:
         r = self.robot
@@ -479,7 +491,8 @@ class Viewer:
         if self._recording is not None:
             now = time.perf_counter()
             if now - self._last_record >= 1.0 / self.fps:
-                self._recording.append(np.array(q, dtype=float))
+                info = info or {}
+                self.record_frame(q, info.get("time", 0.0), info.get("targets"))
                 self._last_record = now
 
     def start(self) -> None:
@@ -527,32 +540,54 @@ class Viewer:
     def start_recording(self) -> None:
         self._recording = []
 
-    def record_frame(self, q: np.ndarray) -> None:
+    def record_frame(self, q: np.ndarray, t: float = 0.0,
+                     targets: Sequence[np.ndarray] | None = None) -> None:
+        """Add a frame: the configuration q at time t (the obstacles' motion) and the
+        target frames drawn then (4x4 matrices)."""
         if self._recording is None:
             self._recording = []
-        self._recording.append(np.array(q, dtype=float))
+        self._recording.append((np.array(q, dtype=float), float(t),
+                                [np.array(T, dtype=float) for T in targets or ()]))
 
-    def save_recording(self, filename: str | Path) -> int:
-        """Write the recorded frames as a standalone HTML animation; returns frame count."""
+    def animation(self) -> Animation:
+        """The recorded frames as a MeshCat animation: the robot's links and every overlay
+        that moves as a transform (markers, halos, carried bodies, a mechanism's markers,
+        obstacles, targets). What a frame redraws as new geometry (the pairs' lines) an
+        animation cannot hold; ``save_recording`` leaves it out of the file."""
         frames = self._recording or []
         if not frames:
             raise ValueError("nothing was recorded")
-        self.stop_display()
         anim = Animation(default_framerate=self.fps)
-        real = self.viz.viewer
-        self._io.acquire()
-        try:
-            for i, q in enumerate(frames):
-                with anim.at_frame(self.vis, i) as frame:
-                    self.viz.viewer = frame
-                    self.viz.display(q)
+        real, data = self.viz.viewer, self.robot.model.createData()
+        with self._io:
+            try:
+                for i, (q, t, targets) in enumerate(frames):
+                    with anim.at_frame(self.vis, i) as frame:
+                        self.viz.viewer = frame
+                        self.viz.display(q)
+                        if self.overlays:
+                            pin.forwardKinematics(self.robot.model, data, q)
+                            pin.updateFramePlacements(self.robot.model, data)
+                            self._place_markers(frame, data)
+                            for k, T in enumerate(targets[:len(self._targets)]):
+                                frame["qpik/targets"][str(k)].set_transform(T)
+                        self._place_obstacles(frame, t)
+            finally:
+                self.viz.viewer = real
+        return anim
+
+    def save_recording(self, filename: str | Path) -> int:
+        """Write the recorded frames as a standalone HTML animation; returns frame count."""
+        if not self._recording:
+            raise ValueError("nothing was recorded")
+        self.stop_display()
+        anim = self.animation()
+        with self._io:
+            self.vis["qpik/pairs"].delete()  # (one frame's lines, frozen, would mislead)
             self.vis.set_animation(anim, play=True, repetitions=1000)
             html = self.vis.static_html()
-        finally:
-            self.viz.viewer = real
-            self._io.release()
         Path(filename).write_text(html)
-        return len(frames)
+        return len(self._recording or [])
 
     def stop_display(self) -> None:
         with self._cond:
