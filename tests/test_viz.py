@@ -195,12 +195,29 @@ def test_live_view_draws_the_arm_and_the_elbow_moves(browser):
         viewer.close()
 
 
+def recorded_frames(html: Path) -> int:
+    """How many frames the HTML file's MeshCat animation holds (its set_animation
+    command, msgpack in a data URL)."""
+    import base64
+    import re
+
+    import msgpack
+
+    for blob in re.findall(r'base64,([A-Za-z0-9+/=]+)"', html.read_text()):
+        command = msgpack.unpackb(base64.b64decode(blob), strict_map_key=False)
+        if command.get("type") == "set_animation":
+            return len(command["animations"][0]["clip"]["tracks"][0]["keys"])
+    raise AssertionError(f"no animation in {html}")
+
+
 @pytest.mark.browser
 def test_recording_plays_offline(browser, tmp_path):
     html = tmp_path / "demo.html"
-    subprocess.run([sys.executable, "-m", "qpik.cli", "demo", "--steps", "2500", "--record",
-                    str(html)], check=True, capture_output=True, timeout=300)
+    # headless, faster than real time: the frames are taken on the run's own clock
+    subprocess.run([sys.executable, "-m", "qpik.cli", "demo", "--no-viz", "--steps", "2500",
+                    "--record", str(html)], check=True, capture_output=True, timeout=300)
     assert html.stat().st_size > 100_000
+    assert recorded_frames(html) == 75  # 2.5 s at 30 frames a second
     page = browser.page()
     requests = []
     page.on("request", lambda req: requests.append(req.url))
@@ -359,3 +376,28 @@ def test_a_recording_moves_the_carried_ball_and_the_obstacles_with_the_arm():
     expected = np.array([-0.17, 0.6, 0.62]) + np.outer(times, [0.0, -0.1, 0.0])
     np.testing.assert_allclose(_recorded(anim, "qpik/obstacles/ball"), expected, atol=1e-12)
     np.testing.assert_allclose(_recorded(anim, "qpik/markers/hand"), hands, atol=1e-12)
+
+
+def test_frames_are_recorded_on_the_runs_clock():
+    """push records a frame every 1/fps of the run's time (its info's "time"), at
+    multiples of it, however fast the run steps, and at once after a reset's clock went
+    back; without a time, by the wall clock."""
+    viewer = Viewer(robot("planar2r"), fps=30)
+    try:
+        q = viewer.robot.home
+        viewer.start_recording()
+        for k in range(1, 2501):  # 2.5 s in steps of 1 ms, pushed as fast as it can
+            viewer.push(q, {"time": k * 1e-3})
+        times = [t for _, t, _ in viewer._recording]
+        assert len(times) == 75 and times[0] == 1e-3
+        # frame k the first step at or after k/30 s from the first: no drift, however long
+        late = np.array(times) - times[0] - np.arange(75) / 30
+        assert late.min() > -1e-9 and late.max() < 1e-3 + 1e-9, late
+        viewer.push(q, {"time": 1e-3})  # reset: t = 0 again
+        assert len(viewer._recording) == 76
+        viewer.start_recording()
+        for _ in range(50):
+            viewer.push(q)  # no time: 50 pushes within a few ms of wall time, one frame
+        assert len(viewer._recording) == 1
+    finally:
+        viewer.close()

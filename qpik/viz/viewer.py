@@ -164,7 +164,7 @@ class Viewer:
         self.errors = 0
         #: recorded frames: (q, time, target frames) at most ``fps`` a second
         self._recording: list[tuple[np.ndarray, float, list[np.ndarray]]] | None = None
-        self._last_record = -1.0
+        self._record_due = self._record_last = -np.inf  # (push: when the next frame is due)
         self._collisions: list[Any] = []
         self._obstacle_nodes: list[str] = []
         # (body, its frame's id or its GraspTask)
@@ -489,11 +489,19 @@ class Viewer:
             self._pushed += 1
             self._cond.notify()
         if self._recording is not None:
-            now = time.perf_counter()
-            if now - self._last_record >= 1.0 / self.fps:
-                info = info or {}
+            # A frame every 1/fps of the run's own time (info["time"]; the wall clock
+            # without it): a headless run steps faster than real time, and frames taken
+            # by the wall clock made its animation a few frames long.
+            info = info or {}
+            t = info.get("time")
+            now = time.perf_counter() if t is None else float(t)
+            due, period = self._record_due, 1.0 / self.fps
+            if now >= due or now < self._record_last:  # (a reset's clock goes back)
                 self.record_frame(q, info.get("time", 0.0), info.get("targets"))
-                self._last_record = now
+                # at multiples of 1/fps, so that the animation keeps the run's pace; a
+                # frame later than a period starts the count afresh
+                self._record_due = due + period if due <= now < due + period else now + period
+                self._record_last = now
 
     def start(self) -> None:
         if self._thread is None:
@@ -539,6 +547,7 @@ class Viewer:
     # -- recording ----------------------------------------------------------------------
     def start_recording(self) -> None:
         self._recording = []
+        self._record_due = self._record_last = -np.inf
 
     def record_frame(self, q: np.ndarray, t: float = 0.0,
                      targets: Sequence[np.ndarray] | None = None) -> None:
