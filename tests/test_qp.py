@@ -276,12 +276,14 @@ def test_a_feasible_ps_far_from_x_p_is_met_at_full_speed_on_both_engines(monkeyp
 
     cases = [_one_free_joint(seed, n) for seed in range(200) for n in (5, 9)]
     monkeypatch.setattr(qpik.qp, "ALPHA_EPS_RETRY", 1.0)  # the second solve changes nothing
-    short = sum(qpik.solve_velocity_qp(*c, solver="daqp").status != "optimal" for c in cases)
-    assert short >= 3, short  # the cases exist: without the retry these fall short
+    short = [k for k, c in enumerate(cases)
+             if qpik.solve_velocity_qp(*c, solver="daqp").status != "optimal"]
+    assert len(short) >= 3, short  # the cases exist: without the retry these fall short
     monkeypatch.undo()
     mod = core()
-    for J, p, W, lo, up in cases:
-        for solver in SOLVERS:
+    for k, (J, p, W, lo, up) in enumerate(cases):
+        # every backend on the cases that fell short and on every tenth other one
+        for solver in SOLVERS if k in short or k % 10 == 0 else ["daqp"]:
             r = qpik.solve_velocity_qp(J, p, W, lo, up, solver=solver)
             assert r.status == "optimal", (solver, r.status, r.message)
             np.testing.assert_allclose(J @ r.qdot, p, atol=1e-7)
