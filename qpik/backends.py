@@ -346,15 +346,19 @@ class QpsolversBackend(Backend):
             lb=np.clip(lb, -_BIG, _BIG) if self.box else None,
             ub=np.clip(ub, -_BIG, _BIG) if self.box else None,
         )
-        with warnings.catch_warnings():
-            # (Clarabel's "AlmostSolved" and the like: every answer's feasibility is
-            # checked here and an inexact one re-solved, so the warning is not news)
-            warnings.simplefilter("ignore", UserWarning)
-            sol = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
+        sol = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
         if not sol.found or sol.x is None:
             return None, "not found"
         return np.array(sol.x, dtype=float), "solved"  # a fresh, writable copy
 
+
+# qpsolvers warns when a backend stops short of its tolerance ("Clarabel.rs terminated
+# with status AlmostSolved"): every answer's feasibility is checked here and an inexact
+# one re-solved, so that is not the user's news. Its other warnings (an unknown setting)
+# still are. (A filter installed once: catch_warnings around each solve is not
+# thread-safe.)
+warnings.filterwarnings("ignore", message=r".* terminated with status", category=UserWarning,
+                        module=r"qpsolvers\.")
 
 _DIRECT: dict[str, type[Backend]] = {
     "daqp": DaqpBackend, "quadprog": QuadprogBackend, "osqp": OsqpBackend,

@@ -335,10 +335,13 @@ class VelocityQP:
         share = eps * scale * scale * float(z[:d] @ z[:d])
         if retry and z[d] < 1.0 - ALPHA_TOL and share > ALPHA_REG_SHARE:
             try:
-                z, name = self._alpha_qp(eps * scale * scale * ALPHA_EPS_RETRY, C, lo, up,
-                                         lb, ub)
+                z2, name2 = self._alpha_qp(eps * scale * scale * ALPHA_EPS_RETRY, C, lo, up,
+                                           lb, ub)
             except SolverError:
                 pass  # keep the first answer: feasible, at most a little slow
+            else:
+                if z2[d] >= z[d]:  # (as exact arithmetic has it; an inexact backend may not)
+                    z, name = z2, name2
         alpha = float(z[d])
         if alpha <= ALPHA_MIN:
             return None

@@ -322,63 +322,85 @@ def _recorded(anim, node: str, prop: str = "position") -> np.ndarray:
     return np.array(track.values)
 
 
-def test_a_recording_moves_the_carried_ball_and_the_obstacles_with_the_arm():
-    """A recording holds, frame by frame, what moves in the live view beside the arm: the
-    Allegro's ball where its fingertips hold it (each fingertip keeps its distance to
-    the centre while the ball turns), panda_table's ball at position + t·velocity of the
-    task file at each frame's time, and the hand's marker at the hand (forward
-    kinematics). It once held the links only: the ball hung where the run ended."""
+def _record_headless(name: str, steps: int, then=None):
+    """Run a shipped scene headless for ``steps`` with a recording viewer (the frames come
+    from push, as in ``qpik run --record``), then ``then(live)`` if given: (its LiveRun,
+    the animation, the frames)."""
     from qpik.taskfile import load_task_file
 
-    sc = load_task_file("allegro_ball")
+    sc = load_task_file(name)
     viewer = Viewer(sc.robot)
     try:
-        live = LiveRun(sc, None, realtime=False)
-        viewer.set_carried(sc.carried, live._grasps())
-        qs = []
-        for k in range(2000):  # half the ±10° turn's period
+        live = LiveRun(sc, viewer, realtime=False)
+        viewer.start_recording()
+        for _ in range(steps):
             live.step()
-            if k % 100 == 0:
-                viewer.record_frame(live.q, live.controller.time)
-                qs.append(live.q.copy())
-        anim = viewer.animation()
+        if then is not None:
+            then(live)
+        return live, viewer.animation(), list(viewer._recording)
     finally:
         viewer.close()
+
+
+def test_a_recording_moves_what_the_live_view_moves():
+    """A recording holds, frame by frame, what moves in the live view beside the links:
+    the Allegro's ball where its fingertips hold it (each fingertip keeps its distance to
+    the centre while the ball turns); panda_table's ball at position + t·velocity of the
+    task file at each frame's time, the hand's marker at the hand (forward kinematics),
+    the moving target's triad where the run drew it and each halo shown only within the
+    warning margin of its limit; the four-bar's closure gap at its length. It once held
+    the links only: the ball hung where the run ended."""
+    from qpik.viz.viewer import GAP_MIN, WARN_MARGIN
+
+    live, anim, frames = _record_headless("allegro_ball", 2000)  # half the turn's period
+    r = live.scenario.robot
     centre = _recorded(anim, "qpik/carried/ball")
     turn = _recorded(anim, "qpik/carried/ball", "quaternion")
-    assert len(centre) == len(qs) == 20
+    assert len(centre) == len(frames) == 60  # 2 s at 30 frames a second
     grasp = live._grasps()["ball"]
-    r = sc.robot
     tips = np.array([[r.frame_pose(q, r.model.frames[f].name).translation for f in grasp.fids]
-                     for q in qs])
+                     for q, _, _ in frames])
     reach = np.linalg.norm(tips - centre[:, None, :], axis=2)  # frames × fingertips
     assert np.abs(reach - reach[0]).max() < 1e-4
     assert np.abs(centre - centre[0]).max() < 1e-3
     angle = 2 * np.degrees(np.arccos(np.clip(np.abs(turn @ turn[0]), 0.0, 1.0)))
     assert 5.0 < angle.max() < 25.0, angle  # the ball turned with the fingers
 
-    sc = load_task_file("panda_table")
-    viewer = Viewer(sc.robot)
-    try:
-        live = LiveRun(sc, None, realtime=False)
-        viewer.set_collisions(live.controller.collision_groups)
-        times, hands = [], []
-        for k in range(1000):
+    def at_a_limit(live):  # 0.1 s more, from the elbow 0.05 rad inside its limit
+        r = live.scenario.robot
+        live.q[r.tangent_index[3]] = r.tangent_q_max[3] - 0.05
+        for _ in range(100):
             live.step()
-            if k % 100 == 0:
-                t = live.controller.time
-                viewer.record_frame(live.q, t)
-                times.append(t)
-                hands.append(sc.robot.frame_pose(live.q).translation)
-        anim = viewer.animation()
-    finally:
-        viewer.close()
+
+    live, anim, frames = _record_headless("panda_table", 1500, at_a_limit)
+    r = live.scenario.robot
+    times = np.array([t for _, t, _ in frames])
     expected = np.array([-0.17, 0.6, 0.62]) + np.outer(times, [0.0, -0.1, 0.0])
     np.testing.assert_allclose(_recorded(anim, "qpik/obstacles/ball"), expected, atol=1e-12)
+    hands = [r.frame_pose(q).translation for q, _, _ in frames]
     np.testing.assert_allclose(_recorded(anim, "qpik/markers/hand"), hands, atol=1e-12)
+    drawn = np.array([T[0][:3, 3] for _, _, T in frames])  # the circling pose target
+    assert np.ptp(drawn, axis=0)[:2].min() > 0.05
+    np.testing.assert_allclose(_recorded(anim, "qpik/targets/0"), drawn, atol=1e-12)
+    qt = np.array([q[r.tangent_index] for q, _, _ in frames])
+    near = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt) < WARN_MARGIN
+    shown = np.array([_recorded(anim, f"qpik/joints/{j}", "visible") for j in r.limited]).T
+    assert (shown == near[:, r.limited]).all() and near[:, 3].sum() >= 2 and not near[0].any()
+
+    live, anim, frames = _record_headless("fourbar_crank", 300)
+    ends = [[r.frame_pose(q, f).translation for f in (c.frame_a, c.frame_b)]
+            for q, _, _ in frames for r in [live.scenario.robot]
+            for c in live.scenario.robot.closures]
+    lengths = [max(float(np.linalg.norm(b - a)), GAP_MIN) for a, b in ends]
+    scale = _recorded(anim, "qpik/closures/coupler_rocker/gap", "scale")
+    np.testing.assert_allclose(scale[:, 0], lengths, rtol=1e-9, atol=1e-15)
 
 
-def test_frames_are_recorded_on_the_runs_clock():
+def test_frames_are_recorded_on_the_runs_clock(monkeypatch):
+    from types import SimpleNamespace
+
+    import qpik.viz.viewer as viewer_module
+
     """push records a frame every 1/fps of the run's time (its info's "time"), at
     multiples of it, however fast the run steps, and at once after a reset's clock went
     back; without a time, by the wall clock."""
@@ -395,9 +417,12 @@ def test_frames_are_recorded_on_the_runs_clock():
         assert late.min() > -1e-9 and late.max() < 1e-3 + 1e-9, late
         viewer.push(q, {"time": 1e-3})  # reset: t = 0 again
         assert len(viewer._recording) == 76
+        clock = [100.0]  # without a time: by the wall clock (a fake one, 3 ms a push)
+        monkeypatch.setattr(viewer_module, "time", SimpleNamespace(perf_counter=lambda: clock[0]))
         viewer.start_recording()
         for _ in range(50):
-            viewer.push(q)  # no time: 50 pushes within a few ms of wall time, one frame
-        assert len(viewer._recording) == 1
+            viewer.push(q)
+            clock[0] += 0.003
+        assert len(viewer._recording) == 5  # 0.147 s: frames at 0, 1/30, ..., 4/30 s
     finally:
         viewer.close()

@@ -204,8 +204,8 @@ NB_MODULE(_compiled, m) {
     k["qp.ALPHA_MIN"] = qpik::ALPHA_MIN;
     k["qp.ALPHA_TOL"] = qpik::ALPHA_TOL;
     k["qp.ALPHA_EPS"] = qpik::ALPHA_EPS;
-  k["qp.ALPHA_REG_SHARE"] = qpik::ALPHA_REG_SHARE;
-  k["qp.ALPHA_EPS_RETRY"] = qpik::ALPHA_EPS_RETRY;
+    k["qp.ALPHA_REG_SHARE"] = qpik::ALPHA_REG_SHARE;
+    k["qp.ALPHA_EPS_RETRY"] = qpik::ALPHA_EPS_RETRY;
     k["qp.RANGE_TOL"] = qpik::RANGE_TOL;
     k["qp.ALPHA_BLEND"] = qpik::ALPHA_BLEND;
     k["qp.ALPHA_EPS_DAMPED"] = qpik::ALPHA_EPS_DAMPED;

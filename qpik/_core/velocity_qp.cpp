@@ -149,12 +149,13 @@ bool VelocityQP::scaled_(const Vec& lo, const Vec& up, double eps, double scale,
   z_.resize(d + 1);
   if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_, 0, false)) return false;
   // ε keeps α* only while ε·u·du/dα < 1: a large null-space part says it may not have
-  // (qp.VelocityQP._scaled); a failed second solve keeps the first, feasible answer.
+  // (qp.VelocityQP._scaled); a failed or slower second solve keeps the first answer.
   const double share = eps * scale * scale * z_.head(d).squaredNorm();
   if (retry && z_[d] < 1.0 - ALPHA_TOL && share > ALPHA_REG_SHARE) {
     zs_ = z_;
     H_.diagonal().head(d) *= ALPHA_EPS_RETRY;
-    if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_, 0, false)) z_ = zs_;
+    if (!qp_.solve(H_, g_, C_, zero_, lo, up, z_, &lb_, &ub_, 0, false) || z_[d] < zs_[d])
+      z_ = zs_;
   }
   double alpha = z_[d];
   if (alpha >= 1.0 - ALPHA_TOL) {

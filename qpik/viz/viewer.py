@@ -35,7 +35,7 @@ with warnings.catch_warnings():
     import meshcat.geometry as g
     import meshcat.transformations as tf
     import zmq
-    from meshcat.animation import Animation
+    from meshcat.animation import Animation, AnimationFrameVisualizer
     from pinocchio.visualize import MeshcatVisualizer
 
 WARN_COLOR = 0xE02020
@@ -459,7 +459,11 @@ class Viewer:
             node = v["closures"][name]
             node["a"].set_transform(tf.translation_matrix(a))
             node["b"].set_transform(tf.translation_matrix(b))
-            node["gap"].set_transform(segment_matrix(a, b))
+            gap = segment_matrix(a, b)
+            node["gap"].set_transform(gap)
+            if isinstance(v, AnimationFrameVisualizer):  # (a frame keeps no scale of its own)
+                length = float(np.linalg.norm(gap[:3, 0]))
+                node["gap"].set_property("scale", "vector3", [length, 1.0, 1.0])
         for jid, path, M in self._mechanism_joints:
             v[path].set_transform(data.oMi[jid].homogeneous @ M)
 
@@ -561,26 +565,37 @@ class Viewer:
     def animation(self) -> Animation:
         """The recorded frames as a MeshCat animation: the robot's links and every overlay
         that moves as a transform (markers, halos, carried bodies, a mechanism's markers,
-        obstacles, targets). What a frame redraws as new geometry (the pairs' lines) an
-        animation cannot hold; ``save_recording`` leaves it out of the file."""
-        frames = self._recording or []
+        obstacles, targets) and the halos' visibility. What a frame redraws as new geometry
+        (the pairs' lines, the trails, the swivel circle) an animation cannot hold;
+        ``save_recording`` leaves it out of the file."""
+        frames = list(self._recording or [])
         if not frames:
             raise ValueError("nothing was recorded")
         anim = Animation(default_framerate=self.fps)
-        real, data = self.viz.viewer, self.robot.model.createData()
+        r, data = self.robot, self.robot.model.createData()
         with self._io:
+            real = self.viz.viewer
+            most = max(frames, key=lambda f: len(f[2]))[2]
+            if self.overlays and len(most) > len(self._targets):
+                self.set_targets(most)  # (a headless run drew none: their triads)
             try:
                 for i, (q, t, targets) in enumerate(frames):
                     with anim.at_frame(self.vis, i) as frame:
                         self.viz.viewer = frame
                         self.viz.display(q)
-                        if self.overlays:
-                            pin.forwardKinematics(self.robot.model, data, q)
-                            pin.updateFramePlacements(self.robot.model, data)
-                            self._place_markers(frame, data)
-                            for k, T in enumerate(targets[:len(self._targets)]):
-                                frame["qpik/targets"][str(k)].set_transform(T)
                         self._place_obstacles(frame, t)
+                        if not self.overlays:
+                            continue
+                        pin.forwardKinematics(r.model, data, q)
+                        pin.updateFramePlacements(r.model, data)
+                        self._place_markers(frame, data)
+                        for k, T in enumerate(targets):
+                            frame["qpik/targets"][str(k)].set_transform(T)
+                        qt = q[r.tangent_index]
+                        near = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
+                        for j in self._halos:
+                            frame["qpik/joints"][str(j)].set_property(
+                                "visible", "boolean", bool(near[j] < self.warn_margin))
             finally:
                 self.viz.viewer = real
         return anim
@@ -590,13 +605,16 @@ class Viewer:
         if not self._recording:
             raise ValueError("nothing was recorded")
         self.stop_display()
+        frames = len(self._recording)
         anim = self.animation()
         with self._io:
-            self.vis["qpik/pairs"].delete()  # (one frame's lines, frozen, would mislead)
+            # what each frame redraws as new geometry would stand frozen at the last one
+            for node in ("qpik/pairs", "qpik/trail", "qpik/axis", "qpik/swivel_circle"):
+                self.vis[node].delete()
             self.vis.set_animation(anim, play=True, repetitions=1000)
             html = self.vis.static_html()
         Path(filename).write_text(html)
-        return len(self._recording or [])
+        return frames
 
     def stop_display(self) -> None:
         with self._cond:
