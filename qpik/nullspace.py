@@ -33,7 +33,14 @@ from .singular import (
     step_freeze,
     stop_ramp,
 )
-from .subspace import Curved, LevelSolver, curved_part, decompose
+from .subspace import (
+    Curved,
+    LevelSolver,
+    curved_part,
+    decompose,
+    projected_zero,
+    singular_point,
+)
 
 #: One level as the hierarchy hands it over: row-weighted J and ṗ.
 WeightedLevel = tuple[Array, Array]
@@ -55,8 +62,10 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
     for k, (J, p) in enumerate(levels):
         A = J @ Z
         dec = decompose(A, rank_tol)
-        r = dec.rank
+        r = 0 if projected_zero(dec.fro2, J, Z) else dec.rank
         acted = False
+        if not r and singular_point(J, p - J @ x, p):  # (subspace.singular_point)
+            gap, acted = 0.0, step_h > 0
         if r:
             s = dec.s[:r]
             lam2 = tikhonov + damping_for(s[-1], damping, True, threshold)

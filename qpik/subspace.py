@@ -54,6 +54,15 @@ Curved = tuple[Array, float] | None
 INEQUALITY_MOTION_WEIGHT = 1e-6
 #: An inequality row holds when G x <= h + ROW_SLACK·max(1, |h|) (the QP's relaxation).
 ROW_SLACK = 1e-9
+#: A level's rows projected into what the levels above leave free, A = J Z, count as zero
+#: where ‖A‖_F <= PROJECTED_ZERO·‖J‖_F·‖Z‖_F: what is left there is the rounding of the
+#: projection (a task the levels above imply, a mechanism at a dead point), which the
+#: rank test relative to ‖A‖ itself would keep as a direction of σ ~ 1e-17, and whose
+#: freeze stopped every level below.
+PROJECTED_ZERO = 1e-12
+#: A level's request r = ṗ − J x̄ is met where ‖r‖ <= REQUEST_MET_TOL·max(1, ‖ṗ‖∞) (the
+#: range test of qp.RANGE_TOL).
+REQUEST_MET_TOL = 1e-9
 
 
 def curved_part(A: Array, r: Array, curved: Curved) -> tuple[Array, Array, float]:
@@ -61,6 +70,22 @@ def curved_part(A: Array, r: Array, curved: Curved) -> tuple[Array, Array, float
     if curved is None:
         return A, r, 1.0
     return A[curved[0]], r[curved[0]], curved[1]
+
+
+def projected_zero(fro2: float, J: Array, Z: Array) -> bool:
+    """Whether A = J Z, of squared norm ``fro2``, is zero but for rounding (PROJECTED_ZERO)."""
+    return fro2 <= PROJECTED_ZERO * PROJECTED_ZERO * float(np.vdot(J, J)) * float(np.vdot(Z, Z))
+
+
+def singular_point(J: Array, r: Array, p: Array) -> bool:
+    """A level with nothing left to act on (A = J Z zero) whose rows do move (J ≠ 0) and
+    whose request r is not met sits at a singular configuration of its rows within the
+    levels above (a four-bar at its dead point, the target beyond its reach): there its
+    smallest σ is 0 for the freeze of the levels below (:func:`qpik.singular.freeze`),
+    which would otherwise push the mechanism through the dead point for one step at each
+    return to it. A level the levels above imply and meet (r = 0) is not one."""
+    tol = REQUEST_MET_TOL * max(1.0, float(np.abs(p).max(initial=0.0)))
+    return bool(J.any()) and float(np.sqrt(r @ r)) > tol
 
 
 def full_space(W: Array | None, n: int) -> Array:
@@ -252,8 +277,11 @@ class LevelSolver:
         A = J @ Z
         dec = decompose(A, self.rank_tol)
         rank = dec.rank
-        if rank == 0:  # A = 0: this level cannot move anything
-            return Unconstrained(x, Z, None)
+        if rank == 0 or projected_zero(dec.fro2, J, Z):  # A = 0: nothing to move
+            r = p - J @ x
+            stuck = singular_point(J, r, p)
+            return Unconstrained(x, Z, None, stuck and self.step_damping > 0,
+                                 float(np.sqrt(r @ r)), 0.0 if stuck else float("inf"))
         d = Z.shape[1]
         B = Z @ dec.Vt.T
         mu = self.tikhonov if self.tikhonov > 0 else self.regularization * dec.fro2
@@ -289,7 +317,7 @@ class LevelSolver:
         step = self.unconstrained(J, p, x, Z, curved)
         gap = min(sigma_gap, step.sigma_min)
         if step.qp is None:
-            return Step(x, Z, "optimal", "none", sigma_gap=gap)
+            return Step(x, Z, "singular" if step.damped else "optimal", "none", sigma_gap=gap)
         status = "singular" if step.damped else "optimal"
         gamma = step_freeze(sigma_gap, step.r_norm, self.step_damping, Z, x, lo, up)
         if gamma < GAMMA_SKIP:  # frozen: the higher levels' answer stands

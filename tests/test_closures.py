@@ -143,6 +143,40 @@ def test_a_rocker_driven_into_its_dead_point_comes_to_rest_there(engine):
     assert abs(abs(math.remainder(q[1], 2 * math.pi)) - math.pi) < 1e-4  # folded
 
 
+def test_a_hand_held_at_a_dead_point_by_a_target_beyond_stays_there_on_both_engines():
+    """The four-bar's hand asked to a point beyond its path (priority 0), a posture below:
+    the hand comes to the nearest point of its path, where crank and coupler lie in one
+    line (a dead point: turning the crank moves the hand at second order only). There
+    the posture must not turn the crank: it would push the mechanism through the dead
+    point for a step and be pulled back, at each return (the compiled step kicked so,
+    0.36 rad/s from rest, where the reference's rank test kept a σ of 1e-17 and froze
+    the posture: subspace.singular_point). Both engines in lockstep, and the compiled
+    one's own loop at rest too."""
+    r = robot("fourbar")
+    target = np.array([0.47622457, 0.20551555, 0.0])
+
+    def make(engine):
+        c = qpik.Controller(r, 1e-2, engine=engine)
+        c.add_task(qpik.PositionTask(target=target, gain=10.0, mask=[0, 1]), 0)
+        c.add_task(qpik.PostureTask(gain=0.5), 1)
+        return c
+
+    ref, comp, alone = make("reference"), make("compiled"), make("compiled")
+    q = q_alone = r.home.copy()
+    rates, rates_alone = [], []
+    for _ in range(600):
+        a, b = ref.step(q), comp.step(q)
+        assert np.abs(a - b).max() <= 1e-9
+        q_alone = alone.step(q_alone)
+        rates.append(ref.last.qdot.copy())
+        rates_alone.append(alone.last.qdot.copy())
+        q = a
+    assert abs(math.remainder(q[1], 2 * math.pi)) < 1e-6  # crank and coupler in line
+    for c, qd in ((ref, rates), (alone, rates_alone)):
+        assert np.abs(np.array(qd[300:])).max() < 1e-9
+        assert c.last.status == "stalled" and c.last.level_status[1] == "singular"
+
+
 @pytest.mark.parametrize("engine", ["reference", "compiled"])
 def test_the_closure_drift_is_taken_back(engine):
     """Off the loop (the rocker 0.05 rad off), the joint velocity corrects the drift as

@@ -159,3 +159,30 @@ def test_row_weights_decide_between_conflicting_tasks_of_one_level(method):
     r = solve_hierarchy([(J, p, np.array([1.0, 100.0]))], None, -10.0, 10.0, method=method,
                         solver="daqp")
     assert r.qdot[0] == pytest.approx(201.0 / 101.0, abs=1e-7)
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_a_level_the_levels_above_imply_does_not_stop_the_levels_below(engine, method):
+    """The hand's position at priority 1 under its whole pose at priority 0, one target:
+    level 1's rows, projected into what level 0 leaves free, are rounding (σ ~ 1e-17),
+    which a rank test relative to their own size kept as a direction of the level; its
+    freeze then stopped the posture below (q̇ = 0, every status 'optimal'). The posture
+    acts as it does without level 1 (subspace.PROJECTED_ZERO)."""
+    r = qpik.load_robot("panda")
+    q = r.home.copy()
+    q[0] += 0.3
+    q[3] -= 0.2
+    T = r.frame_pose(q)
+    answers = []
+    for implied in (False, True):
+        c = qpik.Controller(r, 1e-3, engine=engine, method=method)
+        c.add_task(qpik.PoseTask(target=T, gain=1.0), 0)
+        if implied:
+            c.add_task(qpik.PositionTask(target=T.translation, gain=1.0), 1)
+        c.add_task(qpik.PostureTask(gain=1.0), 1 + implied)
+        s = c.solve(q)
+        assert set(s.level_status) == {"optimal"}
+        answers.append(s.qdot)
+    assert np.abs(answers[0]).max() > 0.1  # the posture moves the arm
+    assert np.abs(answers[1] - answers[0]).max() <= 1e-9

@@ -200,6 +200,8 @@ NB_MODULE(_compiled, m) {
     k["subspace.RELAX"] = qpik::RELAX;
     k["subspace.NULL_WEIGHT"] = qpik::NULL_WEIGHT;
     k["subspace.ROW_SLACK"] = qpik::ROW_SLACK;
+    k["subspace.PROJECTED_ZERO"] = qpik::PROJECTED_ZERO;
+    k["subspace.REQUEST_MET_TOL"] = qpik::REQUEST_MET_TOL;
     k["subspace.INEQUALITY_MOTION_WEIGHT"] = qpik::INEQUALITY_MOTION_WEIGHT;
     k["qp.ALPHA_MIN"] = qpik::ALPHA_MIN;
     k["qp.ALPHA_TOL"] = qpik::ALPHA_TOL;

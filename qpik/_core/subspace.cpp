@@ -59,6 +59,7 @@ void LevelAlgebra::compute(const Eigen::Ref<const Mat>& A, double rank_tol,
   have_svd_ = false;
   lam2_ = -1.0;
   refine_ = false;
+  singular_point_ = false;
   sigma_min_ = std::numeric_limits<double>::quiet_NaN();
   if (!(fro2_ > 0.0)) {
     rank_ = 0;
@@ -138,12 +139,13 @@ void LevelAlgebra::svd_(double rank_tol) {
 }
 
 double LevelAlgebra::sigma_min_exact() {
-  if (rank_ == 0) return 0.0;
+  if (rank_ == 0) return 0.0;  // (a singular point's σ: 0)
   if (mode_ == Mode::svd) return sigma_min_;
   return svd().singularValues()[rank_ - 1];  // rank = min(m, d) on the fast paths
 }
 
 bool LevelAlgebra::sigma_min_below(double s) {
+  if (singular_point_) return s > 0.0;
   if (rank_ == 0 || lb_ >= s) return false;
   if (mode_ == Mode::svd) return sigma_min_ < s;
   if (mode_ == Mode::cholesky) {
@@ -518,13 +520,18 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   // rows (CurvedDamping) on every direction, 0 away from their singularities
   // (subspace.LevelSolver.unconstrained); "damped" (status singular) where it acts.
   alg_.compute(A_, rank_tol_, 0.0, ls_floor(h_));
-  rho_ = std::max(rho_min, curved_.compute(A_, r_, curved, omega, h_, rank_tol_, alg_));
+  if (alg_.rank() > 0 && projected_zero(alg_.fro2(), J, Z)) alg_.set_zero(false);
   damped_ = false;
-  if (alg_.rank() == 0) {
+  if (alg_.rank() == 0) {  // A = 0: nothing to move (subspace.LevelSolver.unconstrained)
+    const bool stuck = singular_point(J, r_, p);
+    alg_.set_zero(stuck);
+    damped_ = stuck && h_ > 0;
+    rho_ = 0.0;
     x_new = x;
     Znext = Z;
     return false;
   }
+  rho_ = std::max(rho_min, curved_.compute(A_, r_, curved, omega, h_, rank_tol_, alg_));
   const int d = static_cast<int>(Z.cols());
   c_.resize(d);
   if (tikhonov_ > 0) {  // w = ZᵀWx (the QP's gradient takes it too)
@@ -589,6 +596,7 @@ Step LevelSolver::least_squares(const Mat& J, const Vec& p, Vec& x, const Mat& Z
   bounded_last_ = false;
   if (!unconstrained(J, p, x, Z, xn_, Znext, z_diag, curved, omega, 0.0, !to_qp)) {
     out.solver = "none";
+    if (damped_) out.status = Status::singular;
     return out;
   }
   if (damped_) out.status = Status::singular;

@@ -48,6 +48,16 @@ class LevelAlgebra {
   }
 
   int rank() const { return rank_; }
+  // A = J Z found zero but for rounding (projected_zero): rank 0 from here on; at a
+  // singular point of the level's rows (singular_point) its smallest σ counts as 0 for
+  // the freeze of the levels below (Gaps). compute() clears both.
+  void set_zero(bool at_singular_point) {
+    rank_ = 0;
+    mode_ = Mode::cholesky;
+    sigma_min_ = lb_ = 0.0;
+    singular_point_ = at_singular_point;
+  }
+  bool at_singular_point() const { return singular_point_; }
   double fro2() const { return fro2_; }
   // Smallest kept singular value; only meaningful when !fast().
   double sigma_min_kept() const { return sigma_min_; }
@@ -100,6 +110,7 @@ class LevelAlgebra {
   double fro2_ = 0.0, sigma_min_ = 0.0, lam2_ = -1.0, lb_ = 0.0;
   Mode mode_ = Mode::svd;
   bool row_form_ = false, have_svd_ = false, refine_ = false, gram_factored_ = false;
+  bool singular_point_ = false;
   Mat A_, G_, Gl_, Gt_, X_, P_, R_, Rinv_, S_, Rt_;
   SmallLLT llt_, llt_damped_, llt_test_;
   Eigen::HouseholderQR<Mat> qr_solver_, qr2_;
@@ -135,6 +146,18 @@ constexpr double GRAM_REFINED_MIN = 1e-12;
 
 // An inequality row holds when G x <= h + ROW_SLACK·max(1, |h|) (twin of subspace.ROW_SLACK).
 constexpr double ROW_SLACK = 1e-9;
+// A = J Z is zero but for rounding where ‖A‖_F <= PROJECTED_ZERO·‖J‖_F·‖Z‖_F, and a
+// level's request r is met where ‖r‖ <= REQUEST_MET_TOL·max(1, ‖ṗ‖∞) (twins of
+// subspace.PROJECTED_ZERO and subspace.REQUEST_MET_TOL; subspace.singular_point).
+constexpr double PROJECTED_ZERO = 1e-12;
+constexpr double REQUEST_MET_TOL = 1e-9;
+inline bool projected_zero(double fro2, const Mat& J, const Mat& Z) {
+  return fro2 <= PROJECTED_ZERO * PROJECTED_ZERO * J.squaredNorm() * Z.squaredNorm();
+}
+inline bool singular_point(const Mat& J, const Vec& r, const Vec& p) {
+  const double scale = std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
+  return J.squaredNorm() > 0.0 && r.norm() > REQUEST_MET_TOL * scale;
+}
 // Weight of the joint motion against the rows' violation (subspace.INEQUALITY_MOTION_WEIGHT).
 constexpr double INEQUALITY_MOTION_WEIGHT = 1e-6;
 
@@ -258,7 +281,7 @@ class Gaps {
   void clear() { v_.clear(); }
   // A level with rank > 0 (its algebra stays valid until the step ends).
   void add(LevelAlgebra& a) {
-    if (a.rank() > 0) v_.push_back(&a);
+    if (a.rank() > 0 || a.at_singular_point()) v_.push_back(&a);
   }
   bool empty() const { return v_.empty(); }
   // γ of singular.freeze for the smallest kept σ times bg (0 <= bg <= 1).
