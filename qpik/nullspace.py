@@ -64,7 +64,8 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
         dec = decompose(A, rank_tol)
         r = 0 if projected_zero(dec.fro2, J, Z) else dec.rank
         acted = False
-        if not r and singular_point(J, p - J @ x, p):  # (subspace.singular_point)
+        ck = None if curved is None else curved[k]
+        if not r and singular_point(J, p - J @ x, p, ck):  # (subspace.singular_point)
             gap, acted = 0.0, step_h > 0
         if r:
             s = dec.s[:r]
@@ -77,7 +78,6 @@ def damped_closed_form(levels: list[WeightedLevel], Z0: Array, rank_tol: float,
                 if gain is None:
                     gain = s / (s * s + lam2)
             else:
-                ck = None if curved is None else curved[k]
                 rho = curved_damping(*curved_part(A, res, ck), step_h, rank_tol)
                 gain = s / (s * s + lam2 + rho)
                 acted = step_h > 0 and (rho > 0.0 or in_stop_band(float(s[-1]), dec.fro2))

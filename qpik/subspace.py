@@ -77,13 +77,18 @@ def projected_zero(fro2: float, J: Array, Z: Array) -> bool:
     return fro2 <= PROJECTED_ZERO * PROJECTED_ZERO * float(np.vdot(J, J)) * float(np.vdot(Z, Z))
 
 
-def singular_point(J: Array, r: Array, p: Array) -> bool:
-    """A level with nothing left to act on (A = J Z zero) whose rows do move (J ≠ 0) and
-    whose request r is not met sits at a singular configuration of its rows within the
+def singular_point(J: Array, r: Array, p: Array, curved: Curved = None) -> bool:
+    """A level with nothing left to act on (A = J Z zero) whose curved rows (``curved``:
+    :meth:`LevelSolver.unconstrained`; None: every row) do move (J ≠ 0) and whose request
+    r on them is not met sits at a singular configuration of those rows within the
     levels above (a four-bar at its dead point, the target beyond its reach): there its
     smallest σ is 0 for the freeze of the levels below (:func:`qpik.singular.freeze`),
     which would otherwise push the mechanism through the dead point for one step at each
-    return to it. A level the levels above imply and meet (r = 0) is not one."""
+    return to it. A level the levels above imply and meet (r = 0) is not one, nor one of
+    joint-space rows (a posture: no second-order term, no dead point)."""
+    if curved is not None:
+        rows = curved[0]
+        J, r, p = J[rows], r[rows], p[rows]
     tol = REQUEST_MET_TOL * max(1.0, float(np.abs(p).max(initial=0.0)))
     return bool(J.any()) and float(np.sqrt(r @ r)) > tol
 
@@ -279,7 +284,7 @@ class LevelSolver:
         rank = dec.rank
         if rank == 0 or projected_zero(dec.fro2, J, Z):  # A = 0: nothing to move
             r = p - J @ x
-            stuck = singular_point(J, r, p)
+            stuck = singular_point(J, r, p, curved)
             return Unconstrained(x, Z, None, stuck and self.step_damping > 0,
                                  float(np.sqrt(r @ r)), 0.0 if stuck else float("inf"))
         d = Z.shape[1]

@@ -186,3 +186,26 @@ def test_a_level_the_levels_above_imply_does_not_stop_the_levels_below(engine, m
         answers.append(s.qdot)
     assert np.abs(answers[0]).max() > 0.1  # the posture moves the arm
     assert np.abs(answers[1] - answers[0]).max() <= 1e-9
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+@pytest.mark.parametrize("method", ["qp", "nullspace"])
+def test_a_joint_space_level_with_nothing_left_is_no_singular_point(engine, method):
+    """The first joint's posture row at priority 0 and again at priority 1 at another
+    gain (its request unmet, its rows projected to exactly 0): joint-space rows have no
+    second-order term and no dead point, so the whole posture below acts as it does
+    without level 1, every status 'optimal'."""
+    r = qpik.load_robot("panda")
+    q = r.home + 0.2
+    answers = []
+    for between in (False, True):
+        c = qpik.Controller(r, 1e-3, engine=engine, method=method)
+        c.add_task(qpik.PostureTask(gain=1.0, mask=[0]), 0)
+        if between:
+            c.add_task(qpik.PostureTask(gain=3.0, mask=[0]), 1)
+        c.add_task(qpik.PostureTask(r.home - 0.1, gain=1.0), 1 + between)
+        s = c.solve(q)
+        assert set(s.level_status) == {"optimal"}, s.level_status
+        answers.append(s.qdot)
+    assert np.abs(answers[0]).max() > 0.1
+    assert np.abs(answers[1] - answers[0]).max() <= 1e-9

@@ -41,7 +41,7 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
     else
       w.alg.compute(w.A, rank_tol_, threshold_, ls_floor(h_));
     if (w.alg.rank() > 0 && projected_zero(w.alg.fro2(), L.J, Z)) w.alg.set_zero(false);
-    if (w.alg.rank() == 0 && singular_point(L.J, w.r, L.p)) {  // (nullspace.damped_closed_form)
+    if (w.alg.rank() == 0 && singular_point(L.J, w.r, L.p, L.curved)) {  // (nullspace.damped_closed_form)
       w.alg.set_zero(true);
       gaps_.add(w.alg);
       damped_[k] = h_ > 0;

@@ -523,7 +523,7 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   if (alg_.rank() > 0 && projected_zero(alg_.fro2(), J, Z)) alg_.set_zero(false);
   damped_ = false;
   if (alg_.rank() == 0) {  // A = 0: nothing to move (subspace.LevelSolver.unconstrained)
-    const bool stuck = singular_point(J, r_, p);
+    const bool stuck = singular_point(J, r_, p, curved);
     alg_.set_zero(stuck);
     damped_ = stuck && h_ > 0;
     rho_ = 0.0;

@@ -154,9 +154,21 @@ constexpr double REQUEST_MET_TOL = 1e-9;
 inline bool projected_zero(double fro2, const Mat& J, const Mat& Z) {
   return fro2 <= PROJECTED_ZERO * PROJECTED_ZERO * J.squaredNorm() * Z.squaredNorm();
 }
-inline bool singular_point(const Mat& J, const Vec& r, const Vec& p) {
-  const double scale = std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
-  return J.squaredNorm() > 0.0 && r.norm() > REQUEST_MET_TOL * scale;
+// On the curved rows `rows` (nullptr: every row).
+inline bool singular_point(const Mat& J, const Vec& r, const Vec& p,
+                           const std::vector<int>* rows) {
+  if (!rows) {
+    const double scale = std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
+    return (J.array() != 0.0).any() && r.norm() > REQUEST_MET_TOL * scale;
+  }
+  bool moves = false;
+  double r2 = 0.0, scale = 1.0;
+  for (const int i : *rows) {
+    moves = moves || (J.row(i).array() != 0.0).any();
+    r2 += r[i] * r[i];
+    scale = std::max(scale, std::abs(p[i]));
+  }
+  return moves && std::sqrt(r2) > REQUEST_MET_TOL * scale;
 }
 // Weight of the joint motion against the rows' violation (subspace.INEQUALITY_MOTION_WEIGHT).
 constexpr double INEQUALITY_MOTION_WEIGHT = 1e-6;
