@@ -40,11 +40,13 @@ void ClosedForms::damped(const std::vector<WeightedLevel>& levels, bool hard0, V
       w.alg.compute(w.A, rank_tol_, filter_floor(h_, r_norm), threshold_);
     else
       w.alg.compute(w.A, rank_tol_, threshold_, ls_floor(h_));
-    if (w.alg.rank() > 0 && projected_zero(w.alg.fro2(), L.J, Z)) w.alg.set_zero(false);
-    if (w.alg.rank() == 0 && singular_point(L.J, w.r, L.p, L.curved)) {  // (nullspace.damped_closed_form)
-      w.alg.set_zero(true);
-      gaps_.add(w.alg);
-      damped_[k] = h_ > 0;
+    if (w.alg.rank() == 0 || projected_zero(w.alg.fro2(), L.J, Z)) {
+      // nothing to move; at a singular point, σ 0 for the levels below
+      // (nullspace.damped_closed_form)
+      const bool stuck = singular_point(L.J, w.r, L.p, L.curved);
+      w.alg.set_zero(stuck);
+      if (stuck) gaps_.add(w.alg);
+      damped_[k] = stuck && h_ > 0;
     }
     if (w.alg.rank()) {
       double lam2 =

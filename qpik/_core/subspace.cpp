@@ -520,9 +520,9 @@ bool LevelSolver::unconstrained(const Mat& J, const Vec& p, const Vec& x, const 
   // rows (CurvedDamping) on every direction, 0 away from their singularities
   // (subspace.LevelSolver.unconstrained); "damped" (status singular) where it acts.
   alg_.compute(A_, rank_tol_, 0.0, ls_floor(h_));
-  if (alg_.rank() > 0 && projected_zero(alg_.fro2(), J, Z)) alg_.set_zero(false);
   damped_ = false;
-  if (alg_.rank() == 0) {  // A = 0: nothing to move (subspace.LevelSolver.unconstrained)
+  if (alg_.rank() == 0 || projected_zero(alg_.fro2(), J, Z)) {
+    // A = 0: nothing to move (subspace.LevelSolver.unconstrained)
     const bool stuck = singular_point(J, r_, p, curved);
     alg_.set_zero(stuck);
     damped_ = stuck && h_ > 0;

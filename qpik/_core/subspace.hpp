@@ -157,17 +157,17 @@ inline bool projected_zero(double fro2, const Mat& J, const Mat& Z) {
 // On the curved rows `rows` (nullptr: every row).
 inline bool singular_point(const Mat& J, const Vec& r, const Vec& p,
                            const std::vector<int>* rows) {
-  if (!rows) {
-    const double scale = std::max(1.0, p.size() ? p.cwiseAbs().maxCoeff() : 0.0);
-    return (J.array() != 0.0).any() && r.norm() > REQUEST_MET_TOL * scale;
-  }
   bool moves = false;
   double r2 = 0.0, scale = 1.0;
-  for (const int i : *rows) {
+  const auto take = [&](Eigen::Index i) {
     moves = moves || (J.row(i).array() != 0.0).any();
     r2 += r[i] * r[i];
     scale = std::max(scale, std::abs(p[i]));
-  }
+  };
+  if (rows)
+    for (const int i : *rows) take(i);
+  else
+    for (Eigen::Index i = 0; i < J.rows(); ++i) take(i);
   return moves && std::sqrt(r2) > REQUEST_MET_TOL * scale;
 }
 // Weight of the joint motion against the rows' violation (subspace.INEQUALITY_MOTION_WEIGHT).

@@ -430,13 +430,19 @@ class Viewer:
                                                    g.LineBasicMaterial(color=color)))
         if r.shoulder and r.elbow and r.wrist:
             self._draw_swivel(data)
-        qt = q[r.tangent_index]
-        dist = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
+        near = self._near_limits(q)
         for j in self._halos:
-            self._set_joint_color(j, bool(dist[j] < self.warn_margin))
+            self._set_joint_color(j, bool(near[j]))
         if "targets" in info:
             self.set_targets(info["targets"])
         self._draw_collisions(q, info.get("time", 0.0))
+
+    def _near_limits(self, q: np.ndarray) -> np.ndarray:
+        """Per velocity coordinate, whether q is within ``warn_margin`` of a limit (its
+        halo shown)."""
+        r = self.robot
+        qt = q[r.tangent_index]
+        return np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt) < self.warn_margin
 
     def _place_markers(self, vis: Any, data: pin.Data) -> None:
         """Every overlay that moves with q as a transform: the hand and elbow markers, the
@@ -591,11 +597,10 @@ class Viewer:
                         self._place_markers(frame, data)
                         for k, T in enumerate(targets):
                             frame["qpik/targets"][str(k)].set_transform(T)
-                        qt = q[r.tangent_index]
-                        near = np.minimum(qt - r.tangent_q_min, r.tangent_q_max - qt)
+                        near = self._near_limits(q)
                         for j in self._halos:
                             frame["qpik/joints"][str(j)].set_property(
-                                "visible", "boolean", bool(near[j] < self.warn_margin))
+                                "visible", "boolean", bool(near[j]))
             finally:
                 self.viz.viewer = real
         return anim
