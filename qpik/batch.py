@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import socket
 import sys
 from collections.abc import Sequence
@@ -105,16 +106,57 @@ def _solve_chunk(chunk: list) -> list[tuple]:
 
 
 def _local(robot: Robot, problems: list, options: dict[str, Any], n: int) -> list[tuple]:
+    """The problems on n processes of this machine, each given every n-th chunk.
+
+    Not multiprocessing.Pool: at Ctrl-C its terminate() first takes the task queue's
+    lock, which a worker waiting for its next task holds, and hung there (1 interrupt
+    in 16 of ``qpik reach tiago --processes 2``). Here a worker's chunks are its own and
+    its answers come back on a pipe of its own; an interrupt kills the workers."""
     if n == 1:
         _init(robot, options)
         return _solve_chunk(problems)
     # fork where there is one: the workers inherit the imported modules instead of
-    # importing Pinocchio again; each builds its own solver from the pickled robot.
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
-    ctx = multiprocessing.get_context(method)
-    with ctx.Pool(n, initializer=_init, initargs=(robot, options)) as pool:
-        parts = pool.map(_solve_chunk, _chunks(problems, n), chunksize=1)
+    # importing Pinocchio again; each builds its own solver from the robot.
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    chunks = _chunks(problems, n)
+    workers, pipes = [], []
+    try:
+        for i in range(n):
+            mine, theirs = ctx.Pipe(duplex=False)
+            w = ctx.Process(target=_work, args=(robot, options, chunks[i::n], theirs),
+                            daemon=True)
+            w.start()
+            theirs.close()  # (the worker's end: its death ends our recv)
+            workers.append(w)
+            pipes.append(mine)
+        parts: list[list] = [[] for _ in chunks]
+        for i, pipe in enumerate(pipes):
+            try:
+                answer = pipe.recv()
+            except EOFError:
+                raise RuntimeError(f"ik_batch: worker process {i} died (exit code "
+                                   f"{workers[i].exitcode}) before it answered") from None
+            if isinstance(answer, BaseException):
+                raise answer
+            parts[i::n] = answer
+    finally:
+        for w in workers:
+            if w.is_alive():
+                w.kill()
+            w.join()
     return [row for part in parts for row in part]
+
+
+def _work(robot: Robot, options: dict[str, Any], chunks: list[list], pipe: Any) -> None:
+    """A worker process: its chunks' answers, or the exception that stopped them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # (Ctrl-C is the parent's: it kills us)
+    try:
+        _init(robot, options)
+        answer: Any = [_solve_chunk(chunk) for chunk in chunks]
+    except Exception as exc:
+        answer = exc
+    pipe.send(answer)
+    pipe.close()
 
 
 def _on_ray(robot: Robot, problems: list, options: dict[str, Any], address: str,

@@ -17,6 +17,19 @@ if TYPE_CHECKING:
 class QpikError(Exception):
     """Base class of every error raised by qpik."""
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Its subclasses take their own arguments, not the message that Exception's
+        # pickling would pass back: rebuilt from the message and the attributes, an
+        # error raised in a worker process (qpik.ik_batch) reaches the caller as itself.
+        return _rebuild, (type(self), self.args, self.__dict__)
+
+
+def _rebuild(cls: type[QpikError], args: tuple, state: dict[str, Any]) -> QpikError:
+    error = cls.__new__(cls)
+    Exception.__init__(error, *args)
+    error.__dict__.update(state)
+    return error
+
 
 class FrameNotFoundError(QpikError, KeyError):
     """A frame name that the robot model does not have."""

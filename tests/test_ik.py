@@ -242,6 +242,25 @@ def test_ik_batch_bad_input():
         qpik.ik_batch(r, [T], processes=2, tasks=[ElbowTask()])
 
 
+def test_a_workers_error_reaches_the_caller_as_itself():
+    """A task file that does not exist, found in the worker processes: the caller gets
+    the TaskFileError naming it (qpik's errors survive pickling with their attributes;
+    their own constructors once made the worker's answer unreadable)."""
+    import pickle
+
+    from qpik.errors import FrameNotFoundError, TaskFileError
+
+    r = robot("panda")
+    with pytest.raises(TaskFileError, match="no_such_tasks: file does not exist") as info:
+        qpik.ik_batch(r, [r.frame_pose(r.home)] * 4, processes=2, tasks="no_such_tasks")
+    assert info.value.path == "no_such_tasks"
+    for error in (TaskFileError("a.toml", "levels[0].gain", "expected a number"),
+                  FrameNotFoundError("hnad", ["hand", "elbow"], "panda")):
+        back = pickle.loads(pickle.dumps(error))
+        assert type(back) is type(error) and str(back) == str(error)
+        assert back.__dict__ == error.__dict__
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
